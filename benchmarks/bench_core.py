@@ -1,0 +1,134 @@
+"""Per-step cost of the EKF core against filterpy, and end-to-end speed on the peer's bag.
+
+Prints a table; nothing here is asserted (targets are in the README).  Run: ``make bench``.
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from roboloc.core.ekf import Ekf
+from roboloc.core.measurement import Measurement
+from roboloc.core.motion import transition, transition_jacobian
+from roboloc.core.state import STATE_SIZE
+
+REPEATS = 7
+STEPS = 5000
+DT = 0.02
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "robot_localization"
+
+
+def _median_us(step: Callable[[], None]) -> float:
+    for _ in range(200):  # warm-up (compilation, caches)
+        step()
+    runs = []
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        for _ in range(STEPS):
+            step()
+        runs.append((time.perf_counter() - t0) / STEPS * 1e6)
+    return statistics.median(runs)
+
+
+def _measurement(m: int) -> Measurement:
+    idx = np.arange(6, 6 + m) if m <= 9 else np.arange(m)
+    rng = np.random.default_rng(m)
+    return Measurement.create("bench", "/bench", 0.0, idx.astype(np.int64), rng.normal(0, 0.01, m),
+                       np.eye(m) * 0.01)  # fmt: skip
+
+
+def bench_roboloc(m: int) -> float:
+    Q = np.eye(STATE_SIZE) * 0.01
+    ekf = Ekf(process_noise=Q, initial_covariance=np.eye(STATE_SIZE))
+    ekf.initialized = True
+    meas = _measurement(m)
+
+    def step() -> None:
+        ekf.predict(DT)
+        ekf.correct(meas)
+
+    return _median_us(step)
+
+
+def bench_filterpy(m: int) -> float | None:
+    try:
+        from filterpy.kalman import ExtendedKalmanFilter
+    except ImportError:
+        return None
+
+    class _Model(ExtendedKalmanFilter):  # type: ignore[misc]
+        def predict_x(self, u: object = 0) -> None:
+            state = np.asarray(getattr(self, "x"), dtype=np.float64)  # noqa: B009
+            setattr(self, "x", transition(state.ravel(), DT).reshape(-1, 1))  # noqa: B010
+
+    f = _Model(dim_x=STATE_SIZE, dim_z=m)
+    f.Q = np.eye(STATE_SIZE) * 0.01 * DT
+    meas = _measurement(m)
+    H = np.zeros((m, STATE_SIZE))
+    H[np.arange(m), meas.indices] = 1.0
+    z = meas.z.reshape(-1, 1)
+
+    def step() -> None:
+        f.F = transition_jacobian(f.x.ravel(), DT)
+        f.predict()
+        f.update(z, lambda x: H, lambda x: H @ x, R=meas.R)
+
+    return _median_us(step)
+
+
+def bench_bag() -> tuple[float, float] | None:
+    config_path = DATA / "config" / "noetic_test_ekf_localization_node_bag1.test"
+    bag = DATA / "test1.bag"
+    if not bag.exists():
+        return None
+    from roboloc.config import load_filter_config
+    from roboloc.runner import run_log
+
+    config = load_filter_config(config_path)
+    run_log(config, bag)  # warm-up
+    walls = []
+    for _ in range(3):
+        result = run_log(config, bag)
+        walls.append(result.wall_s)
+    wall = statistics.median(walls)
+    return wall, result.data_duration_s / wall
+
+
+def main() -> int:
+    rows = [("case", "roboloc", "filterpy", "target")]
+    for m, target in ((6, "<= 8 us"), (15, "<= 15 us")):
+        ours = bench_roboloc(m)
+        theirs = bench_filterpy(m)
+        rows.append((
+            f"predict+correct, {m}-variable measurement (median us)",
+            f"{ours:.2f}",
+            "n/a" if theirs is None else f"{theirs:.1f}",
+            target,
+        ))  # fmt: skip
+    try:
+        bag = bench_bag()
+    except ImportError:
+        bag = None
+    if bag is None:
+        rows.append(("test1.bag end to end", "skipped: ../shared/data absent", "", ""))
+    else:
+        wall, rtf = bag
+        rows.append(("test1.bag end to end: wall s", f"{wall:.2f}", "", ""))
+        rows.append(("test1.bag end to end: real-time factor", f"{rtf:.0f}x", "", ">= 300x"))
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    for k, r in enumerate(rows):
+        print("  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in
+                        enumerate(zip(r, widths, strict=True))))  # fmt: skip
+        if k == 0:
+            print("  ".join("-" * w for w in widths))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

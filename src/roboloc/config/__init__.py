@@ -1,0 +1,31 @@
+"""Configuration: the peer robot_localization's parameter files, read unchanged, checked strictly.
+
+:func:`load_filter_config` reads a ROS 2 parameter YAML, a ROS 1 rosparam YAML or a roslaunch
+XML file and returns the validated :class:`FilterConfig` of its ekf/ukf node;
+:func:`parse_filter_params` does the same for a mapping already in memory.  Every parameter is
+described in docs/config.md.
+"""
+
+from __future__ import annotations
+
+from ._parse import parse_filter_params
+from .loaders import load_filter_config
+from .schema import (
+    LIVE_ONLY_KEYS,
+    FilterConfig,
+    FilterType,
+    SensorConfig,
+    SensorKind,
+    StaticTransformSpec,
+)
+
+__all__ = [
+    "LIVE_ONLY_KEYS",
+    "FilterConfig",
+    "FilterType",
+    "SensorConfig",
+    "SensorKind",
+    "StaticTransformSpec",
+    "load_filter_config",
+    "parse_filter_params",
+]

@@ -1,0 +1,366 @@
+"""Validation of one node's flat parameters into a :class:`FilterConfig`."""
+
+from __future__ import annotations
+
+import difflib
+import re
+from collections.abc import Iterable, Mapping
+from typing import cast
+
+from roboloc.errors import ConfigError
+from roboloc.frames import normalize_frame_id
+
+from . import _values as v
+from ._values import STATE_SIZE, Where
+from .schema import (
+    CONTROL_KEYS,
+    DEFAULT_INITIAL_ESTIMATE_COVARIANCE,
+    DEFAULT_PROCESS_NOISE_COVARIANCE,
+    FILTER_KEYS,
+    LIVE_ONLY_KEYS,
+    SENSOR_KINDS,
+    SENSOR_SUFFIXES,
+    FilterConfig,
+    FilterType,
+    SensorConfig,
+    SensorKind,
+    StaticTransformSpec,
+)
+
+__all__ = ["parse_filter_params"]
+
+_SENSOR_KEY = re.compile(r"^(odom|imu|pose|twist)(\d+)(?:_(.+))?$")
+_LIVE_PREFIXES = ("qos_overrides.",)
+_CONTROL_SIZE = 6  # vx, vy, vz, vroll, vpitch, vyaw
+# Names seen in the wild (the first even in the peer's documentation) that the peer never reads.
+_SUFFIX_ALIASES = {
+    "angular_velocity_rejection_threshold": "twist_rejection_threshold",
+    "orientation_rejection_threshold": "pose_rejection_threshold",
+}
+
+
+def parse_filter_params(
+    params: Mapping[str, object],
+    *,
+    source: str = "<params>",
+    node_name: str = "",
+    filter_type: FilterType | None = None,
+    static_transforms: tuple[StaticTransformSpec, ...] = (),
+) -> FilterConfig:
+    """Validate the parameters of one ekf/ukf node and return its :class:`FilterConfig`.
+
+    Args:
+        params: flat parameter names (without ``~`` or namespace) and their values, as YAML
+            gives them (bools, ints, floats, strings, lists).
+        source: where the parameters came from, for messages (a file path).
+        node_name: the node they belong to, for messages and :attr:`FilterConfig.node_name`.
+        filter_type: the filter the node runs when known from elsewhere (a launch file's node
+            type); a ``filter_type`` parameter that disagrees with it is an error.
+        static_transforms: transforms found next to the node (launch files).
+
+    Raises:
+        ConfigError: naming the parameter, where it came from and what is wrong with it.
+    """
+    where = Where(source, node_name)
+    if not isinstance(params, Mapping):
+        raise where.error(
+            f"The parameters must be a mapping of names to values. Got {v.describe(params)}."
+        )
+    for key in params:
+        if not isinstance(key, str):
+            raise where.error(f"Parameter names must be strings. Got {v.describe(key)}.")
+    sensor_keys = _check_keys(where, params)
+    p = params
+
+    def get(key: str, default: object) -> object:
+        return p.get(key, default)
+
+    chosen_type = _filter_type(where, p, filter_type)
+    if v.flag(where, "use_control", get("use_control", False)):
+        raise where.error(
+            "use_control is not supported by roboloc yet (the peer's control-input term "
+            "from cmd_vel is not implemented). Set use_control to false or remove it."
+        )
+    inactive = _control_settings(where, p)
+    live_only = _live_only(where, p)
+
+    frequency = v.number(where, "frequency", get("frequency", 30.0), positive=True)
+    sensor_timeout = v.number(
+        where, "sensor_timeout", get("sensor_timeout", 1.0 / frequency), minimum=0.0
+    )
+    frames = _frames(where, p, live_only.get("tf_prefix", ""))
+    process_noise = (
+        v.covariance(where, "process_noise_covariance", p["process_noise_covariance"])
+        if "process_noise_covariance" in p
+        else DEFAULT_PROCESS_NOISE_COVARIANCE
+    )
+    initial_covariance = (
+        v.covariance(where, "initial_estimate_covariance", p["initial_estimate_covariance"])
+        if "initial_estimate_covariance" in p
+        else DEFAULT_INITIAL_ESTIMATE_COVARIANCE
+    )
+    initial_state = v.number_vector(
+        where,
+        "initial_state",
+        get("initial_state", [0.0] * STATE_SIZE),
+        (STATE_SIZE,),
+        f"a list of {STATE_SIZE} numbers",
+    )
+
+    def flag(key: str, default: bool = False) -> bool:
+        return v.flag(where, key, get(key, default))
+
+    def real(key: str, default: float, *, minimum: float | None = None) -> float:
+        return v.number(where, key, get(key, default), minimum=minimum)
+
+    return FilterConfig(
+        node_name=node_name,
+        source=source,
+        filter_type=chosen_type,
+        frequency=frequency,
+        sensor_timeout=sensor_timeout,
+        two_d_mode=flag("two_d_mode"),
+        map_frame=frames["map_frame"],
+        odom_frame=frames["odom_frame"],
+        base_link_frame=frames["base_link_frame"],
+        world_frame=frames["world_frame"],
+        base_link_frame_output=frames["base_link_frame_output"],
+        transform_time_offset=real("transform_time_offset", 0.0),
+        transform_timeout=real("transform_timeout", 0.0, minimum=0.0),
+        publish_tf=flag("publish_tf", True),
+        publish_acceleration=flag("publish_acceleration"),
+        permit_corrected_publication=flag("permit_corrected_publication"),
+        smooth_lagged_data=flag("smooth_lagged_data"),
+        history_length=real("history_length", 0.0, minimum=0.0),
+        predict_to_current_time=flag("predict_to_current_time"),
+        dynamic_process_noise_covariance=flag("dynamic_process_noise_covariance"),
+        process_noise_covariance=process_noise,
+        initial_estimate_covariance=initial_covariance,
+        initial_state=initial_state,
+        gravitational_acceleration=real("gravitational_acceleration", 9.80665, minimum=0.0),
+        reset_on_time_jump=flag("reset_on_time_jump"),
+        disabled_at_startup=flag("disabled_at_startup"),
+        alpha=v.number(where, "alpha", get("alpha", 0.001), positive=True),
+        kappa=real("kappa", 0.0),
+        beta=real("beta", 2.0),
+        sensors=_sensors(where, p, sensor_keys),
+        static_transforms=static_transforms,
+        live_only=live_only,
+        inactive=inactive,
+    )
+
+
+def _closest(word: str, choices: Iterable[str], cutoff: float) -> str | None:
+    matches = difflib.get_close_matches(word, sorted(choices), n=1, cutoff=cutoff)
+    return matches[0] if matches else None
+
+
+def _check_keys(where: Where, params: Mapping[str, object]) -> dict[tuple[str, int], set[str]]:
+    """Reject unknown keys; return the suffixes given for each sensor (``""`` = its topic)."""
+    known = FILTER_KEYS | CONTROL_KEYS | LIVE_ONLY_KEYS
+    sensors: dict[tuple[str, int], set[str]] = {}
+    for key in params:
+        if key in known or key.startswith(_LIVE_PREFIXES):
+            continue
+        match = _SENSOR_KEY.match(key)
+        if match is None or match.group(2) != str(int(match.group(2))):
+            suggestion = _closest(key, known, 0.6)
+            hint = f" Did you mean '{suggestion}'?" if suggestion else ""
+            raise ConfigError(
+                f"Unknown parameter '{key}' in {where}.{hint} "
+                "See docs/config.md for the parameters roboloc accepts."
+            )
+        kind = cast(SensorKind, match.group(1))
+        index, suffix = int(match.group(2)), match.group(3) or ""
+        if suffix and suffix not in SENSOR_SUFFIXES[kind]:
+            valid = SENSOR_SUFFIXES[kind]
+            alias = _SUFFIX_ALIASES.get(suffix)
+            best = alias if alias in valid else _closest(suffix, valid, 0.4)
+            hint = f" Did you mean '{kind}{index}_{best}'?" if best else ""
+            raise ConfigError(
+                f"Unknown parameter '{key}' in {where}.{hint} "
+                f"{kind} sensors take: {', '.join(sorted(valid))}."
+            )
+        sensors.setdefault((kind, index), set()).add(suffix)
+    for (sensor_kind, index), suffixes in sorted(sensors.items()):
+        name = f"{sensor_kind}{index}"
+        if "" not in suffixes:
+            given = ", ".join(sorted(f"{name}_{s}" for s in suffixes))
+            raise where.error(
+                f"The sensor '{name}' has settings ({given}) but no '{name}' parameter "
+                "giving its topic."
+            )
+        if index > 0 and (sensor_kind, index - 1) not in sensors:
+            raise where.error(
+                f"The sensor '{name}' is given but '{sensor_kind}{index - 1}' is not; sensors of "
+                f"a kind must be numbered from 0 without gaps (the peer stops reading at "
+                "the first missing number)."
+            )
+    return sensors
+
+
+def _filter_type(where: Where, params: Mapping[str, object], hint: FilterType | None) -> FilterType:
+    if "filter_type" not in params:
+        return hint or "ekf"
+    value = v.text(where, "filter_type", params["filter_type"], what="'ekf' or 'ukf'").lower()
+    if value not in ("ekf", "ukf"):
+        raise where.error(f"The 'filter_type' parameter must be 'ekf' or 'ukf'. Got {value!r}.")
+    if hint is not None and value != hint:
+        raise where.error(
+            f"The 'filter_type' parameter is {value!r} but the node runs the {hint} filter."
+        )
+    return cast(FilterType, value)
+
+
+def _control_settings(where: Where, params: Mapping[str, object]) -> dict[str, object]:
+    """Check the control-term settings (kept without effect while use_control is off)."""
+    result: dict[str, object] = {}
+    for key in sorted(CONTROL_KEYS & params.keys()):
+        value = params[key]
+        if key == "stamped_control":
+            result[key] = v.flag(where, key, value)
+        elif key == "control_timeout":
+            result[key] = v.number(where, key, value, minimum=0.0)
+        elif key == "control_config":
+            result[key] = v.bool_vector(where, key, value, _CONTROL_SIZE)
+        else:
+            numbers = v.number_vector(
+                where, key, value, (_CONTROL_SIZE,), f"a list of {_CONTROL_SIZE} numbers"
+            )
+            result[key] = tuple(float(x) for x in numbers)
+    return result
+
+
+_LIVE_BOOLS = frozenset(
+    {
+        "print_diagnostics",
+        "debug",
+        "use_sim_time",
+        "clear_params",
+        "silent_tf_failure",
+        "diagnostic_updater.use_fqn",
+        "start_type_description_service",
+    }
+)
+_LIVE_STRINGS = frozenset({"debug_out_file", "tf_prefix"})
+
+
+def _live_only(where: Where, params: Mapping[str, object]) -> dict[str, object]:
+    result: dict[str, object] = {}
+    for key, value in params.items():
+        if key in _LIVE_BOOLS:
+            result[key] = v.flag(where, key, value)
+        elif key in _LIVE_STRINGS:
+            if not isinstance(value, str):
+                raise where.error(
+                    f"The '{key}' parameter must be a string. Got {v.describe(value)}."
+                )
+            result[key] = value.strip()
+        elif key in LIVE_ONLY_KEYS:  # the diagnostic periods
+            result[key] = v.number(where, key, value, minimum=0.0)
+        elif key.startswith(_LIVE_PREFIXES):
+            result[key] = value
+    return result
+
+
+def _frames(where: Where, params: Mapping[str, object], tf_prefix: object) -> dict[str, str]:
+    """The frame ids, normalised, with a ROS 1 ``tf_prefix`` prepended as the peer does."""
+    frames: dict[str, str] = {}
+    for key, default in (
+        ("map_frame", "map"),
+        ("odom_frame", "odom"),
+        ("base_link_frame", "base_link"),
+    ):
+        frames[key] = v.text(where, key, params.get(key, default), what="a frame id")
+    frames["base_link_frame_output"] = v.text(
+        where,
+        "base_link_frame_output",
+        params.get("base_link_frame_output", frames["base_link_frame"]),
+        what="a frame id",
+    )
+    frames["world_frame"] = v.text(
+        where, "world_frame", params.get("world_frame", frames["odom_frame"]), what="a frame id"
+    )
+    prefix = normalize_frame_id(str(tf_prefix)).rstrip("/")
+    for key, value in frames.items():
+        value = normalize_frame_id(value)
+        if not value:
+            raise where.error(f"The '{key}' parameter must be a frame id. Got {value!r}.")
+        frames[key] = f"{prefix}/{value}" if prefix else value
+    if frames["world_frame"] not in (frames["map_frame"], frames["odom_frame"]):
+        raise where.error(
+            f"The 'world_frame' parameter must be the map_frame ({frames['map_frame']!r}) or "
+            f"the odom_frame ({frames['odom_frame']!r}). Got {frames['world_frame']!r}."
+        )
+    pairs = (
+        ("map_frame", "odom_frame"),
+        ("map_frame", "base_link_frame"),
+        ("odom_frame", "base_link_frame"),
+        ("map_frame", "base_link_frame_output"),
+        ("odom_frame", "base_link_frame_output"),
+    )
+    for first, second in pairs:
+        if frames[first] == frames[second]:
+            raise where.error(
+                f"The '{first}' and '{second}' parameters must name different frames. "
+                f"Both are {frames[first]!r}."
+            )
+    return frames
+
+
+def _sensors(
+    where: Where, params: Mapping[str, object], sensor_keys: Mapping[tuple[str, int], set[str]]
+) -> tuple[SensorConfig, ...]:
+    order: dict[str, int] = {kind: position for position, kind in enumerate(SENSOR_KINDS)}
+    result = []
+    for kind_name, index in sorted(sensor_keys, key=lambda item: (order[item[0]], item[1])):
+        kind = cast(SensorKind, kind_name)
+        result.append(_sensor(where, params, kind, f"{kind}{index}"))
+    return tuple(result)
+
+
+def _sensor(
+    where: Where, params: Mapping[str, object], kind: SensorKind, name: str
+) -> SensorConfig:
+    def get(suffix: str, default: object) -> object:
+        return params.get(f"{name}_{suffix}", default)
+
+    def flag(suffix: str) -> bool:
+        return v.flag(where, f"{name}_{suffix}", get(suffix, False))
+
+    def threshold(suffix: str) -> float:
+        key = f"{name}_{suffix}"
+        return v.number(where, key, params.get(key, float("inf")), minimum=0.0, allow_inf=True)
+
+    topic = v.text(where, name, params[name], what="a topic name (a string)")
+    update_vector = (
+        v.bool_vector(where, f"{name}_config", params[f"{name}_config"], STATE_SIZE)
+        if f"{name}_config" in params
+        else (False,) * STATE_SIZE
+    )
+    differential = flag("differential") if kind != "twist" else False
+    relative = flag("relative") if kind != "twist" else False
+    if differential and relative:
+        relative = False  # the peer warns and uses differential mode
+    single = kind in ("pose", "twist")
+    pose_key = "rejection_threshold" if single else "pose_rejection_threshold"
+    twist_key = "rejection_threshold" if single else "twist_rejection_threshold"
+    return SensorConfig(
+        name=name,
+        kind=kind,
+        topic=topic,
+        update_vector=update_vector,
+        differential=differential,
+        relative=relative,
+        pose_rejection_threshold=threshold(pose_key) if kind != "twist" else float("inf"),
+        twist_rejection_threshold=threshold(twist_key) if kind != "pose" else float("inf"),
+        linear_acceleration_rejection_threshold=(
+            threshold("linear_acceleration_rejection_threshold") if kind == "imu" else float("inf")
+        ),
+        remove_gravitational_acceleration=(
+            flag("remove_gravitational_acceleration") if kind == "imu" else False
+        ),
+        pose_use_child_frame=flag("pose_use_child_frame") if kind in ("odom", "pose") else False,
+        queue_size=v.integer(where, f"{name}_queue_size", get("queue_size", 1)),
+        nodelay=flag("nodelay"),
+    )

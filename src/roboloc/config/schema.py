@@ -1,0 +1,285 @@
+"""The validated configuration of one state-estimation node, and the names it accepts.
+
+:func:`roboloc.config.parse_filter_params` fills these records from the flat parameters of
+one ekf/ukf node; the key tables here are the names it accepts.  docs/config.md lists every
+parameter with its type, default and meaning.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from roboloc.errors import ConfigError
+from roboloc.frames import Transform
+
+from ._values import STATE_SIZE
+
+__all__ = [
+    "CONTROL_KEYS",
+    "DEFAULT_INITIAL_ESTIMATE_COVARIANCE",
+    "DEFAULT_PROCESS_NOISE_COVARIANCE",
+    "FILTER_KEYS",
+    "LIVE_ONLY_KEYS",
+    "SENSOR_KINDS",
+    "SENSOR_SUFFIXES",
+    "FilterConfig",
+    "FilterType",
+    "SensorConfig",
+    "SensorKind",
+    "StaticTransformSpec",
+]
+
+FloatArray = npt.NDArray[np.float64]
+SensorKind = Literal["odom", "imu", "pose", "twist"]
+FilterType = Literal["ekf", "ukf"]
+
+SENSOR_KINDS: tuple[SensorKind, ...] = ("odom", "imu", "pose", "twist")
+"""Sensor kinds in the order :attr:`FilterConfig.sensors` lists them."""
+
+SENSOR_SUFFIXES: Mapping[SensorKind, frozenset[str]] = MappingProxyType(
+    {
+        "odom": frozenset(
+            {
+                "config",
+                "differential",
+                "relative",
+                "pose_rejection_threshold",
+                "twist_rejection_threshold",
+                "pose_use_child_frame",
+                "queue_size",
+                "nodelay",
+            }
+        ),
+        "imu": frozenset(
+            {
+                "config",
+                "differential",
+                "relative",
+                "pose_rejection_threshold",
+                "twist_rejection_threshold",
+                "linear_acceleration_rejection_threshold",
+                "remove_gravitational_acceleration",
+                "queue_size",
+                "nodelay",
+            }
+        ),
+        "pose": frozenset(
+            {
+                "config",
+                "differential",
+                "relative",
+                "rejection_threshold",
+                "pose_use_child_frame",
+                "queue_size",
+                "nodelay",
+            }
+        ),
+        "twist": frozenset({"config", "rejection_threshold", "queue_size", "nodelay"}),
+    }
+)
+"""For each sensor kind, the suffixes ``<kind><N>_<suffix>`` the peer reads."""
+
+FILTER_KEYS: frozenset[str] = frozenset(
+    {
+        "filter_type",
+        "frequency",
+        "sensor_timeout",
+        "two_d_mode",
+        "map_frame",
+        "odom_frame",
+        "base_link_frame",
+        "base_link_frame_output",
+        "world_frame",
+        "transform_time_offset",
+        "transform_timeout",
+        "publish_tf",
+        "publish_acceleration",
+        "permit_corrected_publication",
+        "smooth_lagged_data",
+        "history_length",
+        "predict_to_current_time",
+        "dynamic_process_noise_covariance",
+        "process_noise_covariance",
+        "initial_estimate_covariance",
+        "initial_state",
+        "gravitational_acceleration",
+        "reset_on_time_jump",
+        "disabled_at_startup",
+        "use_control",
+        "alpha",
+        "kappa",
+        "beta",
+    }
+)
+"""Node-wide keys that become fields of :class:`FilterConfig`."""
+
+CONTROL_KEYS: frozenset[str] = frozenset(
+    {
+        "stamped_control",
+        "control_timeout",
+        "control_config",
+        "acceleration_limits",
+        "deceleration_limits",
+        "acceleration_gains",
+        "deceleration_gains",
+    }
+)
+"""Settings of the peer's control-input term; accepted (checked) only while use_control is off."""
+
+LIVE_ONLY_KEYS: frozenset[str] = frozenset(
+    {
+        "print_diagnostics",
+        "debug",
+        "debug_out_file",
+        "use_sim_time",
+        "clear_params",
+        "silent_tf_failure",
+        "tf_prefix",
+        "diagnostic_period",
+        "diagnostic_updater.period",
+        "diagnostic_updater.use_fqn",
+        "start_type_description_service",
+    }
+)
+"""Node-wide keys only a live ROS node uses; they go to :attr:`FilterConfig.live_only`.
+
+Keys starting with ``qos_overrides.`` (ROS 2) are live-only too, and so are the per-sensor
+``<sensor>_queue_size`` and ``<sensor>_nodelay`` (kept on :class:`SensorConfig`).
+"""
+
+DEFAULT_PROCESS_NOISE_COVARIANCE: FloatArray = np.diag(
+    [0.05, 0.05, 0.06, 0.03, 0.03, 0.06, 0.025, 0.025, 0.04, 0.01, 0.01, 0.02, 0.01, 0.01, 0.015]
+)
+DEFAULT_PROCESS_NOISE_COVARIANCE.setflags(write=False)
+DEFAULT_INITIAL_ESTIMATE_COVARIANCE: FloatArray = 1e-9 * np.eye(STATE_SIZE)
+DEFAULT_INITIAL_ESTIMATE_COVARIANCE.setflags(write=False)
+
+
+def _read_only(values: npt.ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
+    array = np.array(values, dtype=np.float64)
+    if array.shape != shape:
+        raise ConfigError(f"The '{name}' field must have shape {shape}. Got {array.shape}.")
+    array.setflags(write=False)
+    return array
+
+
+def _empty_mapping() -> Mapping[str, object]:
+    return MappingProxyType({})
+
+
+@dataclass(frozen=True)
+class StaticTransformSpec:
+    """A fixed transform ``parent_from_child``, e.g. from a static_transform_publisher node."""
+
+    parent: str
+    child: str
+    transform: Transform
+
+
+@dataclass(frozen=True, kw_only=True)
+class SensorConfig:
+    """One input of the filter: ``odom0``, ``imu2``, ``pose1``, ``twist0``, ..."""
+
+    name: str
+    kind: SensorKind
+    topic: str
+    update_vector: tuple[bool, ...] = (False,) * STATE_SIZE
+    differential: bool = False
+    relative: bool = False
+    pose_rejection_threshold: float = math.inf
+    twist_rejection_threshold: float = math.inf
+    linear_acceleration_rejection_threshold: float = math.inf
+    remove_gravitational_acceleration: bool = False
+    pose_use_child_frame: bool = False
+    queue_size: int = 1
+    nodelay: bool = False
+
+    def __post_init__(self) -> None:
+        if len(self.update_vector) != STATE_SIZE:
+            raise ConfigError(
+                f"The update vector of sensor '{self.name}' must have {STATE_SIZE} entries. "
+                f"Got {len(self.update_vector)}."
+            )
+
+    @property
+    def index(self) -> int:
+        """The number in the sensor's name (``imu2`` -> 2)."""
+        return int(self.name[len(self.kind) :])
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class FilterConfig:
+    """Everything a state-estimation node is configured with, validated.
+
+    Arrays are read-only; equality is identity (arrays have no single truth value).  The
+    derived fields ``sensor_timeout``, ``world_frame`` and ``base_link_frame_output`` have no
+    default here; :func:`parse_filter_params` fills them as the peer does.
+    """
+
+    node_name: str = ""
+    source: str = "<params>"
+    filter_type: FilterType = "ekf"
+    frequency: float = 30.0
+    sensor_timeout: float
+    two_d_mode: bool = False
+    map_frame: str = "map"
+    odom_frame: str = "odom"
+    base_link_frame: str = "base_link"
+    world_frame: str
+    base_link_frame_output: str
+    transform_time_offset: float = 0.0
+    transform_timeout: float = 0.0
+    publish_tf: bool = True
+    publish_acceleration: bool = False
+    permit_corrected_publication: bool = False
+    smooth_lagged_data: bool = False
+    history_length: float = 0.0
+    predict_to_current_time: bool = False
+    dynamic_process_noise_covariance: bool = False
+    process_noise_covariance: FloatArray = field(
+        default_factory=lambda: DEFAULT_PROCESS_NOISE_COVARIANCE
+    )
+    initial_estimate_covariance: FloatArray = field(
+        default_factory=lambda: DEFAULT_INITIAL_ESTIMATE_COVARIANCE
+    )
+    initial_state: FloatArray = field(default_factory=lambda: np.zeros(STATE_SIZE))
+    gravitational_acceleration: float = 9.80665
+    reset_on_time_jump: bool = False
+    disabled_at_startup: bool = False
+    alpha: float = 0.001
+    kappa: float = 0.0
+    beta: float = 2.0
+    sensors: tuple[SensorConfig, ...] = ()
+    static_transforms: tuple[StaticTransformSpec, ...] = ()
+    live_only: Mapping[str, object] = field(default_factory=_empty_mapping)
+    inactive: Mapping[str, object] = field(default_factory=_empty_mapping)
+
+    def __post_init__(self) -> None:
+        n = STATE_SIZE
+        for name, shape in (
+            ("process_noise_covariance", (n, n)),
+            ("initial_estimate_covariance", (n, n)),
+            ("initial_state", (n,)),
+        ):
+            object.__setattr__(self, name, _read_only(getattr(self, name), shape, name))
+        object.__setattr__(self, "live_only", MappingProxyType(dict(self.live_only)))
+        object.__setattr__(self, "inactive", MappingProxyType(dict(self.inactive)))
+
+    def sensor(self, name: str) -> SensorConfig:
+        """The sensor called ``name`` (``"imu0"``).
+
+        Raises:
+            ConfigError: listing the configured sensors when there is none of that name.
+        """
+        for sensor in self.sensors:
+            if sensor.name == name:
+                return sensor
+        known = ", ".join(s.name for s in self.sensors) or "none"
+        raise ConfigError(f"No sensor '{name}' is configured (sensors: {known}).")

@@ -1,0 +1,1 @@
+"""The estimation core: pure numpy (plus compiled kernels). No I/O, no ROS, nothing at import."""

@@ -1,0 +1,361 @@
+"""Compiled (numba, cached) predict and correct kernels of the EKF, in place, allocation-free.
+
+Every kernel writes into arrays its caller owns: the filter keeps the workspaces, so the
+per-measurement path allocates nothing.  The kernels exploit the structure of the problem:
+
+* the measurement matrix H is a selection of state rows, so ``H P H'`` is ``P[idx][:, idx]`` and
+  ``P H'`` is ``P[:, idx]``; no H is ever formed;
+* the innovation covariance (at most 15x15) is factored with an in-kernel Cholesky;
+* the covariance update is the Joseph form ``(I - K H) P (I - K H)' + K R K'``, evaluated as
+  ``A - (A[:, idx] - K R) K'`` with ``A = P - K P[idx, :]``.
+
+Each function is also callable uncompiled through ``.py_func``; the tests check that the two
+agree and that both match a textbook dense implementation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "ACCEPTED",
+    "NOT_POSITIVE_DEFINITE",
+    "REJECTED",
+    "SUBNORMAL_FLUSH",
+    "correct_inplace",
+    "predict_inplace",
+]
+
+ACCEPTED = 0
+REJECTED = 1
+NOT_POSITIVE_DEFINITE = 2
+
+# Covariance entries smaller than this are set to zero: they would decay into subnormal floats
+# (below 2.2e-308) when a state is never observed, and arithmetic on subnormals is 2-17x slower.
+SUBNORMAL_FLUSH = 1e-280
+
+_TWO_PI = 2.0 * math.pi
+_N = 15
+
+
+@njit(cache=True, error_model="numpy")
+def _wrap(angle: float) -> float:  # pragma: no cover - compiled
+    while angle > math.pi:
+        angle -= _TWO_PI
+    while angle < -math.pi:
+        angle += _TWO_PI
+    return angle
+
+
+@njit(cache=True, error_model="numpy")
+def _symmetrize_and_flush(P: np.ndarray) -> None:  # pragma: no cover - compiled
+    n = P.shape[0]
+    for i in range(n):
+        for j in range(i, n):
+            v = 0.5 * (P[i, j] + P[j, i])
+            if abs(v) < SUBNORMAL_FLUSH:
+                v = 0.0
+            P[i, j] = v
+            P[j, i] = v
+
+
+# Columns that can be non-zero in each row of the transition Jacobian (padded with -1).
+_J_PATTERN = np.array(
+    [
+        [0, 3, 4, 5, 6, 7, 8, 12, 13, 14],
+        [1, 3, 4, 5, 6, 7, 8, 12, 13, 14],
+        [2, 3, 4, 5, 6, 7, 8, 12, 13, 14],
+        [3, 4, 9, 10, 11, -1, -1, -1, -1, -1],
+        [3, 4, 10, 11, -1, -1, -1, -1, -1, -1],
+        [3, 4, 5, 10, 11, -1, -1, -1, -1, -1],
+        [6, 12, -1, -1, -1, -1, -1, -1, -1, -1],
+        [7, 13, -1, -1, -1, -1, -1, -1, -1, -1],
+        [8, 14, -1, -1, -1, -1, -1, -1, -1, -1],
+        [9, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+        [10, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+        [11, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+        [12, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+        [13, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+        [14, -1, -1, -1, -1, -1, -1, -1, -1, -1],
+    ],
+    dtype=np.int64,
+)
+
+
+@njit(cache=True, error_model="numpy")
+def _sparse_rows_times(J: np.ndarray, M: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    """``out = J @ M`` for J with the sparsity of :data:`_J_PATTERN`."""
+    for i in range(_N):
+        for j in range(_N):
+            out[i, j] = 0.0
+        for c in range(_J_PATTERN.shape[1]):
+            k = _J_PATTERN[i, c]
+            if k < 0:
+                break
+            jik = J[i, k]
+            for j in range(_N):
+                out[i, j] += jik * M[k, j]
+
+
+@njit(cache=True, error_model="numpy")
+def predict_inplace(
+    x: np.ndarray,
+    P: np.ndarray,
+    dt: float,
+    Q: np.ndarray,
+    dynamic_noise: bool,
+    J: np.ndarray,
+    work: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Advance ``x`` and ``P`` by ``dt`` seconds: ``x = f(x)``, ``P = J P J' + dt Q``.
+
+    ``J`` and ``work`` are 15x15 workspaces.  With ``dynamic_noise`` the pose block of ``Q`` is
+    scaled by the squared norm of the twist, as robot_localization does.
+    """
+    roll = x[3]
+    pitch = x[4]
+    yaw = x[5]
+    cr = math.cos(roll)
+    sr = math.sin(roll)
+    cp = math.cos(pitch)
+    sp = math.sin(pitch)
+    cy = math.cos(yaw)
+    sy = math.sin(yaw)
+    tp = sp / cp
+    cpi = 1.0 / cp
+    half_dt2 = 0.5 * dt * dt
+
+    # rotation body -> world
+    r00 = cy * cp
+    r01 = cy * sp * sr - sy * cr
+    r02 = cy * sp * cr + sy * sr
+    r10 = sy * cp
+    r11 = sy * sp * sr + cy * cr
+    r12 = sy * sp * cr - cy * sr
+    r20 = -sp
+    r21 = cp * sr
+    r22 = cp * cr
+
+    vx = x[6]
+    vy = x[7]
+    vz = x[8]
+    wr = x[9]
+    wp = x[10]
+    wy = x[11]
+    ax = x[12]
+    ay = x[13]
+    az = x[14]
+    dx = vx * dt + ax * half_dt2
+    dy = vy * dt + ay * half_dt2
+    dz = vz * dt + az * half_dt2
+
+    # Jacobian
+    for i in range(_N):
+        for j in range(_N):
+            J[i, j] = 0.0
+        J[i, i] = 1.0
+    J[0, 6] = r00 * dt
+    J[0, 7] = r01 * dt
+    J[0, 8] = r02 * dt
+    J[1, 6] = r10 * dt
+    J[1, 7] = r11 * dt
+    J[1, 8] = r12 * dt
+    J[2, 6] = r20 * dt
+    J[2, 7] = r21 * dt
+    J[2, 8] = r22 * dt
+    J[0, 12] = r00 * half_dt2
+    J[0, 13] = r01 * half_dt2
+    J[0, 14] = r02 * half_dt2
+    J[1, 12] = r10 * half_dt2
+    J[1, 13] = r11 * half_dt2
+    J[1, 14] = r12 * half_dt2
+    J[2, 12] = r20 * half_dt2
+    J[2, 13] = r21 * half_dt2
+    J[2, 14] = r22 * half_dt2
+    J[3, 9] = dt
+    J[3, 10] = sr * tp * dt
+    J[3, 11] = cr * tp * dt
+    J[4, 10] = cr * dt
+    J[4, 11] = -sr * dt
+    J[5, 10] = sr * cpi * dt
+    J[5, 11] = cr * cpi * dt
+    J[6, 12] = dt
+    J[7, 13] = dt
+    J[8, 14] = dt
+    # d position / d (roll, pitch, yaw)
+    J[0, 3] = (cy * sp * cr + sy * sr) * dy + (-cy * sp * sr + sy * cr) * dz
+    J[1, 3] = (sy * sp * cr - cy * sr) * dy + (-sy * sp * sr - cy * cr) * dz
+    J[2, 3] = cp * cr * dy - cp * sr * dz
+    J[0, 4] = -cy * sp * dx + cy * cp * sr * dy + cy * cp * cr * dz
+    J[1, 4] = -sy * sp * dx + sy * cp * sr * dy + sy * cp * cr * dz
+    J[2, 4] = -cp * dx - sp * sr * dy - sp * cr * dz
+    J[0, 5] = -sy * cp * dx + (-sy * sp * sr - cy * cr) * dy + (-sy * sp * cr + cy * sr) * dz
+    J[1, 5] = r00 * dx + r01 * dy + r02 * dz
+    # d orientation / d (roll, pitch)
+    sec2 = cpi * cpi
+    J[3, 3] = 1.0 + (cr * tp * wp - sr * tp * wy) * dt
+    J[3, 4] = (sr * wp + cr * wy) * sec2 * dt
+    J[4, 3] = (-sr * wp - cr * wy) * dt
+    J[5, 3] = (cr * wp - sr * wy) * cpi * dt
+    J[5, 4] = (sr * wp + cr * wy) * sp * sec2 * dt
+
+    # state
+    x[0] += r00 * dx + r01 * dy + r02 * dz
+    x[1] += r10 * dx + r11 * dy + r12 * dz
+    x[2] += r20 * dx + r21 * dy + r22 * dz
+    x[3] = _wrap(roll + (wr + sr * tp * wp + cr * tp * wy) * dt)
+    x[4] = _wrap(pitch + (cr * wp - sr * wy) * dt)
+    x[5] = _wrap(yaw + (sr * cpi * wp + cr * cpi * wy) * dt)
+    x[6] += ax * dt
+    x[7] += ay * dt
+    x[8] += az * dt
+
+    # P = J P J' + dt Q, using the fixed sparsity of J, row operations over contiguous memory:
+    # work = J P;  P = J work'  (P and the result are symmetric)
+    _sparse_rows_times(J, P, work)
+    for i in range(_N):
+        for j in range(i + 1, _N):
+            t = work[i, j]
+            work[i, j] = work[j, i]
+            work[j, i] = t
+    _sparse_rows_times(J, work, P)
+    noise_scale = 1.0
+    if dynamic_noise:
+        noise_scale = vx * vx + vy * vy + vz * vz + wr * wr + wp * wp + wy * wy
+    for i in range(_N):
+        for j in range(_N):
+            q = Q[i, j] * dt
+            if dynamic_noise and i < 6 and j < 6:
+                q *= noise_scale
+            P[i, j] += q
+    _symmetrize_and_flush(P)
+
+
+@njit(cache=True, error_model="numpy")
+def correct_inplace(
+    x: np.ndarray,
+    P: np.ndarray,
+    packed: np.ndarray,
+    threshold: float,
+    idx: np.ndarray,
+    R: np.ndarray,
+    L: np.ndarray,
+    rows: np.ndarray,
+    K: np.ndarray,
+    A: np.ndarray,
+    y: np.ndarray,
+    out_nis: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """Fuse one packed measurement ``[m, indices, z, R]`` (see ``pack_measurement``).
+
+    Workspaces: ``idx`` (15,) int64, ``R``, ``L``, ``rows``, ``K``, ``A`` (15, 15), ``y`` (15,).
+    The squared Mahalanobis distance (NIS) is written to ``out_nis[0]``.  Returns ACCEPTED,
+    REJECTED (NIS >= threshold^2; state untouched) or NOT_POSITIVE_DEFINITE (state untouched).
+    """
+    m = int(packed[0])
+    z_at = 1 + m
+    r_at = 1 + 2 * m
+    for k in range(m):
+        idx[k] = int(packed[1 + k])
+    for a in range(m):
+        for b in range(m):
+            R[a, b] = packed[r_at + a * m + b]
+    # innovation, angles wrapped
+    for k in range(m):
+        v = packed[z_at + k] - x[idx[k]]
+        if 3 <= idx[k] <= 5:
+            v = _wrap(v)
+        y[k] = v
+    # rows = P[idx, :]
+    for k in range(m):
+        for j in range(_N):
+            rows[k, j] = P[idx[k], j]
+    # S = P[idx][:, idx] + R, factored in place: S = L L'
+    for a in range(m):
+        for b in range(m):
+            L[a, b] = 0.5 * (rows[a, idx[b]] + rows[b, idx[a]]) + 0.5 * (R[a, b] + R[b, a])
+    for j in range(m):
+        s = L[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0 or not math.isfinite(s):
+            out_nis[0] = math.nan
+            return NOT_POSITIVE_DEFINITE
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, m):
+            s = L[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / d
+        for i in range(j):
+            L[i, j] = 0.0
+    # NIS = |L^-1 y|^2
+    nis = 0.0
+    for i in range(m):
+        s = y[i]
+        for k in range(i):
+            s -= L[i, k] * A[0, k]
+        s /= L[i, i]
+        A[0, i] = s  # scratch
+        nis += s * s
+    out_nis[0] = nis
+    if nis >= threshold * threshold:
+        return REJECTED
+    # K' = S^-1 rows (m x 15), by forward and back substitution on whole rows
+    Kt = K  # K is used as its transpose: Kt[k, :] is column k of the gain
+    for i in range(m):
+        for j in range(_N):
+            Kt[i, j] = rows[i, j]
+        for k in range(i):
+            lik = L[i, k]
+            for j in range(_N):
+                Kt[i, j] -= lik * Kt[k, j]
+        d = 1.0 / L[i, i]
+        for j in range(_N):
+            Kt[i, j] *= d
+    for i in range(m - 1, -1, -1):
+        for k in range(i + 1, m):
+            lki = L[k, i]
+            for j in range(_N):
+                Kt[i, j] -= lki * Kt[k, j]
+        d = 1.0 / L[i, i]
+        for j in range(_N):
+            Kt[i, j] *= d
+    # state
+    for k in range(m):
+        yk = y[k]
+        for i in range(_N):
+            x[i] += Kt[k, i] * yk
+    x[3] = _wrap(x[3])
+    x[4] = _wrap(x[4])
+    x[5] = _wrap(x[5])
+    # A = P - K rows
+    for i in range(_N):
+        for j in range(_N):
+            A[i, j] = P[i, j]
+        for k in range(m):
+            kik = Kt[k, i]
+            for j in range(_N):
+                A[i, j] -= kik * rows[k, j]
+    # C = A[:, idx] - K R, stored transposed in rows: rows[k, i] = C[i, k]
+    for k in range(m):
+        for i in range(_N):
+            rows[k, i] = A[i, idx[k]]
+        for b in range(m):
+            rbk = R[b, k]
+            for i in range(_N):
+                rows[k, i] -= Kt[b, i] * rbk
+    # P = A - C K'
+    for i in range(_N):
+        for j in range(_N):
+            P[i, j] = A[i, j]
+        for k in range(m):
+            cik = rows[k, i]
+            for j in range(_N):
+                P[i, j] -= cik * Kt[k, j]
+    _symmetrize_and_flush(P)
+    return ACCEPTED

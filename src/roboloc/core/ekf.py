@@ -1,0 +1,107 @@
+"""The extended Kalman filter of robot_localization: its motion model, Joseph-form update.
+
+:class:`Ekf` is the stateful filter used by the fusion loop; :func:`ekf_predict` and
+:func:`ekf_correct` are the same steps as pure functions (they copy their inputs).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from roboloc.core import _kernels
+from roboloc.core.filter_base import KalmanFilter
+from roboloc.core.measurement import Measurement, Outcome
+from roboloc.core.state import STATE_SIZE
+
+__all__ = ["Ekf", "ekf_correct", "ekf_predict"]
+
+FloatArray = npt.NDArray[np.float64]
+
+_STATUS = {
+    _kernels.ACCEPTED: "fused",
+    _kernels.REJECTED: "rejected",
+    _kernels.NOT_POSITIVE_DEFINITE: "failed",
+}
+
+
+class _Workspace:
+    """Preallocated scratch arrays, so predict and correct allocate nothing."""
+
+    def __init__(self) -> None:
+        n = STATE_SIZE
+        self.J = np.zeros((n, n))
+        self.work = np.zeros((n, n))
+        self.L = np.zeros((n, n))
+        self.rows = np.zeros((n, n))
+        self.K = np.zeros((n, n))
+        self.A = np.zeros((n, n))
+        self.y = np.zeros(n)
+        self.nis = np.zeros(1)
+        self.idx = np.zeros(n, dtype=np.int64)
+        self.R = np.zeros((n, n))
+
+
+def _predict(
+    x: FloatArray, P: FloatArray, dt: float, Q: FloatArray, dyn: bool, ws: _Workspace
+) -> None:
+    _kernels.predict_inplace(x, P, dt, Q, dyn, ws.J, ws.work)
+
+
+def _correct(x: FloatArray, P: FloatArray, m: Measurement, ws: _Workspace) -> Outcome:
+    status = _kernels.correct_inplace(
+        x, P, m.packed, m.threshold, ws.idx, ws.R, ws.L, ws.rows, ws.K, ws.A, ws.y, ws.nis
+    )
+    return Outcome(_STATUS[int(status)], float(ws.nis[0]))
+
+
+class Ekf(KalmanFilter):
+    """robot_localization's EKF over the 15-variable state.
+
+    Args (keyword-only):
+        process_noise: Q (15, 15) per second; a step of ``dt`` adds ``dt * Q``.
+        initial_covariance: P before the first measurement.
+        initial_state: x before the first measurement (default zeros).
+        dynamic_process_noise: scale the pose block of Q by |twist|^2 (the peer's
+            ``dynamic_process_noise_covariance``).
+    """
+
+    def __init__(
+        self,
+        *,
+        process_noise: npt.ArrayLike,
+        initial_covariance: npt.ArrayLike,
+        initial_state: npt.ArrayLike | None = None,
+        dynamic_process_noise: bool = False,
+    ) -> None:
+        super().__init__(
+            process_noise=process_noise,
+            initial_covariance=initial_covariance,
+            initial_state=initial_state,
+            dynamic_process_noise=dynamic_process_noise,
+        )
+        self._ws = _Workspace()
+
+    def predict(self, dt: float) -> None:
+        _predict(self.x, self.P, dt, self.Q, self.dynamic_process_noise, self._ws)
+
+    def _correct(self, measurement: Measurement) -> Outcome:
+        return _correct(self.x, self.P, measurement, self._ws)
+
+
+def ekf_predict(
+    x: FloatArray, P: FloatArray, dt: float, Q: FloatArray, *, dynamic_process_noise: bool = False
+) -> tuple[FloatArray, FloatArray]:
+    """Pure EKF prediction: returns new ``(x, P)``, inputs untouched."""
+    x2, P2 = np.array(x, dtype=np.float64), np.array(P, dtype=np.float64)
+    _predict(x2, P2, dt, np.asarray(Q, dtype=np.float64), dynamic_process_noise, _Workspace())
+    return x2, P2
+
+
+def ekf_correct(
+    x: FloatArray, P: FloatArray, measurement: Measurement
+) -> tuple[FloatArray, FloatArray, Outcome]:
+    """Pure EKF correction: returns new ``(x, P, outcome)``, inputs untouched."""
+    x2, P2 = np.array(x, dtype=np.float64), np.array(P, dtype=np.float64)
+    outcome = _correct(x2, P2, measurement, _Workspace())
+    return x2, P2, outcome

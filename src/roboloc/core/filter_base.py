@@ -1,0 +1,147 @@
+"""What every Kalman filter of roboloc shares: state, time keeping, initialisation, snapshots.
+
+The time logic is robot_localization's ``FilterBase::processMeasurement``: a measurement newer
+than the last one first predicts the state forward to its stamp, then corrects; one that is not
+newer only corrects; the very first measurement sets the measured variables (and their
+covariance block) directly.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from roboloc.core.measurement import Measurement, Outcome
+from roboloc.core.state import STATE_SIZE, Gaussian, wrap_angle
+from roboloc.errors import ConfigError
+
+__all__ = ["FilterSnapshot", "KalmanFilter"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class FilterSnapshot:
+    """Everything needed to put a filter back where it was (for lagged-data replay)."""
+
+    x: FloatArray
+    P: FloatArray
+    last_measurement_time: float
+    initialized: bool
+
+
+def _check_matrix(name: str, value: npt.ArrayLike) -> FloatArray:
+    M = np.array(value, dtype=np.float64)
+    if M.shape != (STATE_SIZE, STATE_SIZE):
+        raise ConfigError(f"The {name!r} must be a 15x15 matrix. Got shape {M.shape}.")
+    if not np.all(np.isfinite(M)):
+        raise ConfigError(f"The {name!r} must be finite.")
+    if not np.allclose(M, M.T, rtol=1e-9, atol=1e-12):
+        raise ConfigError(f"The {name!r} must be symmetric.")
+    return M
+
+
+class KalmanFilter(ABC):
+    """State ``x`` (15,) and covariance ``P`` (15, 15) with robot_localization's time logic.
+
+    Subclasses implement :meth:`predict` and :meth:`_correct`.
+    """
+
+    def __init__(
+        self,
+        *,
+        process_noise: npt.ArrayLike,
+        initial_covariance: npt.ArrayLike,
+        initial_state: npt.ArrayLike | None = None,
+        dynamic_process_noise: bool = False,
+    ) -> None:
+        self.Q = _check_matrix("process_noise_covariance", process_noise)
+        self._P0 = _check_matrix("initial_estimate_covariance", initial_covariance)
+        x0 = np.zeros(STATE_SIZE) if initial_state is None else np.array(initial_state, float)
+        if x0.shape != (STATE_SIZE,) or not np.all(np.isfinite(x0)):
+            raise ConfigError(f"The 'initial_state' must be 15 finite numbers. Got {x0.shape}.")
+        self._x0 = x0
+        self.dynamic_process_noise = dynamic_process_noise
+        self.x = np.empty(STATE_SIZE)
+        self.P = np.empty((STATE_SIZE, STATE_SIZE))
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the initial state and covariance, uninitialised."""
+        self.x[:] = self._x0
+        for i in (3, 4, 5):
+            self.x[i] = wrap_angle(float(self.x[i]))
+        self.P[:] = self._P0
+        self.initialized = False
+        self.last_measurement_time = 0.0
+
+    # -- the filter-specific steps ------------------------------------------------------------
+    @abstractmethod
+    def predict(self, dt: float) -> None:
+        """Advance the state by ``dt`` > 0 seconds."""
+
+    @abstractmethod
+    def _correct(self, measurement: Measurement) -> Outcome:
+        """Fuse one measurement at the current state time."""
+
+    # -- shared logic ---------------------------------------------------------------------------
+    def correct(self, measurement: Measurement) -> Outcome:
+        return self._correct(measurement)
+
+    def initialize(self, measurement: Measurement) -> Outcome:
+        """Set the measured variables and their covariance block from ``measurement``."""
+        idx = measurement.indices
+        self.x[idx] = measurement.z
+        self.P[np.ix_(idx, idx)] = measurement.R
+        for i in (3, 4, 5):
+            self.x[i] = wrap_angle(float(self.x[i]))
+        self.initialized = True
+        self.last_measurement_time = measurement.stamp
+        return Outcome("initialized")
+
+    def process(self, measurement: Measurement) -> Outcome:
+        """Predict to the measurement's time (if it is newer) and correct."""
+        if not self.initialized:
+            return self.initialize(measurement)
+        dt = measurement.stamp - self.last_measurement_time
+        if dt > 0.0:
+            self.predict(dt)
+        outcome = self.correct(measurement)
+        if dt >= 0.0:
+            self.last_measurement_time = measurement.stamp
+        return outcome
+
+    def predict_to(self, stamp: float) -> None:
+        """Predict forward to ``stamp`` (no-op if not initialised or not later)."""
+        if self.initialized:
+            dt = stamp - self.last_measurement_time
+            if dt > 0.0:
+                self.predict(dt)
+                self.last_measurement_time = stamp
+
+    def snapshot(self) -> FilterSnapshot:
+        return FilterSnapshot(
+            self.x.copy(), self.P.copy(), self.last_measurement_time, self.initialized
+        )
+
+    def restore(self, snapshot: FilterSnapshot) -> None:
+        self.x[:] = snapshot.x
+        self.P[:] = snapshot.P
+        self.last_measurement_time = snapshot.last_measurement_time
+        self.initialized = snapshot.initialized
+
+    def estimate(self, stamp: float | None = None) -> Gaussian:
+        """A frozen copy of the current estimate (stamped with the last measurement time)."""
+        t = self.last_measurement_time if stamp is None else stamp
+        return Gaussian(t, self.x.copy(), self.P.copy())
+
+    def is_finite(self) -> bool:
+        return bool(np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.P)))
+
+    def _check_finite_dt(self, dt: float) -> None:
+        if not math.isfinite(dt) or dt < 0.0:
+            raise ValueError(f"A prediction step must be a finite, non-negative time. Got {dt}.")

@@ -1,0 +1,174 @@
+"""The time-ordered fusion loop: a measurement queue, timer ticks, history and replay.
+
+This is the timer logic of robot_localization's node, independent of where time comes from (a
+log's clock offline, the ROS clock live):
+
+* measurements wait in a queue ordered by stamp; each :meth:`FusionLoop.update` (a timer tick at
+  ``frequency`` Hz) fuses every queued measurement stamped at or before the tick, in stamp order;
+* with no measurement for ``sensor_timeout`` seconds the state is predicted to the tick;
+  ``predict_to_current_time`` predicts to every tick;
+* a measurement older than the last fused one is *lagged*: with ``smooth_lagged_data`` and within
+  ``history_length`` the filter is put back to its state before the measurement and everything
+  after it is fused again in order (the result equals in-order fusion); otherwise it is dropped
+  and counted.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from roboloc.core.filter_base import FilterSnapshot, KalmanFilter
+from roboloc.core.measurement import Measurement, Outcome
+from roboloc.core.state import Gaussian
+
+__all__ = ["FusionLoop", "FusionSettings", "FusionStats", "OutcomeCallback"]
+
+OutcomeCallback = Callable[[Measurement, Outcome], None]
+
+
+@dataclass(frozen=True)
+class FusionSettings:
+    """Timer and history settings (seconds, Hz)."""
+
+    frequency: float = 30.0
+    sensor_timeout: float = 1.0 / 30.0
+    smooth_lagged_data: bool = False
+    history_length: float = 0.0
+    predict_to_current_time: bool = False
+
+
+@dataclass
+class FusionStats:
+    """Counts of what the loop did, besides the per-measurement outcomes."""
+
+    processed: int = 0
+    lagged_replayed: int = 0
+    lagged_dropped: int = 0
+    replays: int = 0
+    timeout_predictions: int = 0
+
+
+@dataclass
+class _Entry:
+    measurement: Measurement
+    after: FilterSnapshot
+
+
+class FusionLoop:
+    """Fuses queued measurements into ``filter`` in stamp order, tick by tick.
+
+    ``on_outcome(measurement, outcome)`` is called once per measurement when it is first fused,
+    rejected or dropped as lagged (``Outcome("lagged")``); replays do not call it again.
+    """
+
+    def __init__(
+        self,
+        filter: KalmanFilter,
+        settings: FusionSettings,
+        on_outcome: OutcomeCallback | None = None,
+    ) -> None:
+        self.filter = filter
+        self.settings = settings
+        self.stats = FusionStats()
+        self._on_outcome = on_outcome
+        self._queue: list[tuple[float, int, Measurement]] = []
+        self._seq = itertools.count()
+        self._seen: set[int] = set()
+        self._history: deque[_Entry] = deque()
+        self._base = filter.snapshot()
+        self.last_update_time: float | None = None
+
+    def __len__(self) -> int:
+        return len(self._queue)
+
+    def add(self, measurement: Measurement) -> None:
+        """Queue a measurement; it is fused at the first tick at or after its stamp."""
+        heapq.heappush(self._queue, (measurement.stamp, next(self._seq), measurement))
+
+    def reset(self) -> None:
+        """Empty the queue and history and reset the filter (the peer's ``reset`` service)."""
+        self._queue.clear()
+        self._history.clear()
+        self._seen.clear()
+        self.filter.reset()
+        self._base = self.filter.snapshot()
+        self.last_update_time = None
+
+    def update(self, now: float) -> Gaussian | None:
+        """One timer tick at time ``now``; returns the estimate if the filter is initialised."""
+        predict_now = self.settings.predict_to_current_time
+        if self._queue and self._queue[0][0] <= now:
+            self._integrate(now)
+            self.last_update_time = now
+        elif self.filter.initialized:
+            last = self.last_update_time if self.last_update_time is not None else now
+            if now - last >= self.settings.sensor_timeout:
+                predict_now = True
+                self.stats.timeout_predictions += 1
+        if self.filter.initialized and predict_now:
+            self.filter.predict_to(now)
+        if self.last_update_time is None:
+            self.last_update_time = now
+        return self.filter.estimate() if self.filter.initialized else None
+
+    def drain(self) -> Gaussian | None:
+        """Fuse everything still queued, whatever its stamp (end of a log)."""
+        if self._queue:
+            self._integrate(max(stamp for stamp, _, _ in self._queue))
+        return self.filter.estimate() if self.filter.initialized else None
+
+    # -- internals --------------------------------------------------------------------------------
+    def _report(self, measurement: Measurement, outcome: Outcome) -> None:
+        if self.settings.smooth_lagged_data:
+            key = id(measurement)
+            if key in self._seen:
+                return
+            self._seen.add(key)
+        if self._on_outcome is not None:
+            self._on_outcome(measurement, outcome)
+
+    def _integrate(self, now: float) -> None:
+        smooth = self.settings.smooth_lagged_data
+        while self._queue and self._queue[0][0] <= now:
+            stamp, _, measurement = heapq.heappop(self._queue)
+            if self.filter.initialized and stamp < self.filter.last_measurement_time:
+                if not (smooth and self._revert_to(stamp)):
+                    self.stats.lagged_dropped += 1
+                    self._report(measurement, Outcome("lagged"))
+                    continue
+                self.stats.lagged_replayed += 1
+            outcome = self.filter.process(measurement)
+            self.stats.processed += 1
+            self._report(measurement, outcome)
+            if smooth:
+                self._history.append(_Entry(measurement, self.filter.snapshot()))
+        if smooth:
+            self._trim_history()
+        # the measurement ids only matter while they can still be replayed
+        if smooth and len(self._seen) > 4 * len(self._history) + 1024:
+            alive = {id(e.measurement) for e in self._history}
+            alive.update(id(m) for _, _, m in self._queue)
+            self._seen &= alive
+
+    def _revert_to(self, stamp: float) -> bool:
+        """Put the filter back to its state before ``stamp``; re-queue what came after."""
+        if stamp < self._base.last_measurement_time and self._base.initialized:
+            return False
+        requeued = 0
+        while self._history and self._history[-1].measurement.stamp > stamp:
+            entry = self._history.pop()
+            self.add(entry.measurement)
+            requeued += 1
+        snapshot = self._history[-1].after if self._history else self._base
+        self.filter.restore(snapshot)
+        self.stats.replays += 1
+        return True
+
+    def _trim_history(self) -> None:
+        cutoff = self.filter.last_measurement_time - self.settings.history_length
+        while self._history and self._history[0].measurement.stamp < cutoff:
+            self._base = self._history.popleft().after

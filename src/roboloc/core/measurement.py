@@ -1,0 +1,120 @@
+"""Measurement records as the filters consume them: which state variables, values, noise."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from roboloc.core.state import ANGLES, STATE_NAMES, STATE_SIZE
+from roboloc.errors import DataError
+
+__all__ = ["Measurement", "Outcome", "pack_measurement"]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+
+def pack_measurement(indices: npt.ArrayLike, z: npt.ArrayLike, R: npt.ArrayLike) -> FloatArray:
+    """One float64 array ``[m, indices (m), z (m), R (m*m, row-major)]``.
+
+    The packed form is what the compiled kernels read: one array per measurement, made once.
+
+    Raises:
+        DataError: if the shapes disagree or the indices are not distinct state indices.
+    """
+    idx = np.asarray(indices, dtype=np.int64).ravel()
+    zz = np.asarray(z, dtype=np.float64).ravel()
+    RR = np.asarray(R, dtype=np.float64)
+    m = idx.shape[0]
+    if m == 0 or m > STATE_SIZE:
+        raise DataError(f"A measurement must measure 1 to {STATE_SIZE} variables. Got {m}.")
+    if zz.shape != (m,) or RR.shape != (m, m):
+        raise DataError(
+            f"A measurement of {m} variables needs z of shape ({m},) and R of shape ({m}, {m}). "
+            f"Got {zz.shape} and {RR.shape}."
+        )
+    if idx.min() < 0 or idx.max() >= STATE_SIZE or np.any(np.diff(idx) <= 0):
+        raise DataError(f"Measurement indices must be ascending state indices. Got {idx.tolist()}.")
+    packed = np.empty(1 + 2 * m + m * m)
+    packed[0] = m
+    packed[1 : 1 + m] = idx
+    packed[1 + m : 1 + 2 * m] = zz
+    packed[1 + 2 * m :] = RR.ravel()
+    return packed
+
+
+@dataclass(frozen=True, slots=True)
+class Measurement:
+    """A direct measurement of some state variables, already in the filter's frames.
+
+    Attributes:
+        source: what produced it, e.g. ``"odom0_twist"`` (a sensor and a part of its message).
+        topic: the log or ROS topic it came from.
+        stamp: measurement time, seconds.
+        packed: indices, values and noise in one array (see :func:`pack_measurement`); read them
+            through :attr:`indices`, :attr:`z` and :attr:`R`.
+        threshold: Mahalanobis rejection threshold in sigmas (``inf``: never reject).
+    """
+
+    source: str
+    topic: str
+    stamp: float
+    packed: FloatArray
+    threshold: float = math.inf
+
+    @staticmethod
+    def create(
+        source: str,
+        topic: str,
+        stamp: float,
+        indices: npt.ArrayLike,
+        z: npt.ArrayLike,
+        R: npt.ArrayLike,
+        threshold: float = math.inf,
+    ) -> Measurement:
+        """A measurement of the state variables ``indices`` (ascending) with values and noise."""
+        return Measurement(source, topic, stamp, pack_measurement(indices, z, R), threshold)
+
+    @property
+    def size(self) -> int:
+        return int(self.packed[0])
+
+    @property
+    def indices(self) -> IntArray:
+        m = self.size
+        return self.packed[1 : 1 + m].astype(np.int64)
+
+    @property
+    def z(self) -> FloatArray:
+        m = self.size
+        return self.packed[1 + m : 1 + 2 * m]
+
+    @property
+    def R(self) -> FloatArray:  # noqa: N802 - the conventional name of the noise covariance
+        m = self.size
+        return self.packed[1 + 2 * m :].reshape(m, m)
+
+    @property
+    def is_angle(self) -> npt.NDArray[np.bool_]:
+        return np.isin(self.indices, ANGLES)
+
+    @property
+    def variables(self) -> tuple[str, ...]:
+        return tuple(STATE_NAMES[i] for i in self.indices)
+
+
+@dataclass(frozen=True, slots=True)
+class Outcome:
+    """What a filter did with a measurement.
+
+    ``status`` is "fused", "rejected" (Mahalanobis gate), "initialized" (first measurement set the
+    state), "failed" (innovation covariance not positive definite; state untouched) or "lagged"
+    (older than the filter's history; dropped by the fusion loop).
+    ``nis`` is the squared Mahalanobis distance of the innovation (NaN when not computed).
+    """
+
+    status: str
+    nis: float = math.nan

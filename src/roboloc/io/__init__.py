@@ -1,0 +1,34 @@
+"""Log I/O: ROS 1 bags, ROS 2 bags (sqlite3 and MCAP) and TUM / CSV trajectories, via rosbags.
+
+Reading: :func:`open_log` returns a :class:`LogReader` whose ``messages(topics)`` yields
+``(topic, log_time_ns, record)`` with the records of :mod:`roboloc.messages`; :func:`to_record`
+is the converter it uses, public for the live node.  Writing: :func:`write_estimates` (TUM, CSV,
+bag, MCAP), :func:`write_test_log` (records into a bag, MCAP, ``.db3`` or bag directory) and
+:func:`read_tum`.
+"""
+
+from __future__ import annotations
+
+from roboloc.io._convert import CONVERTED_TYPES, to_record
+from roboloc.io.reader import TF_TOPICS, LogReader, TopicInfo, open_log
+from roboloc.io.writers import (
+    ESTIMATE_SUFFIXES,
+    ODOMETRY_TOPIC,
+    read_tum,
+    write_estimates,
+    write_test_log,
+)
+
+__all__ = [
+    "CONVERTED_TYPES",
+    "ESTIMATE_SUFFIXES",
+    "ODOMETRY_TOPIC",
+    "TF_TOPICS",
+    "LogReader",
+    "TopicInfo",
+    "open_log",
+    "read_tum",
+    "to_record",
+    "write_estimates",
+    "write_test_log",
+]

@@ -1,0 +1,345 @@
+"""Writing roboloc records into ROS logs: the reverse of :func:`roboloc.io.to_record`.
+
+Kinds of log, chosen by the target path:
+
+* ``x.bag`` -- ROS 1 bag (format 2.0), ROS Noetic definitions; ``/tf_static`` is latched;
+* ``x.mcap`` -- one ROS 2 MCAP file (rosbag2 format 8, ROS 2 Humble definitions).  rosbags writes
+  a bag directory; its single ``.mcap`` is moved onto the target and the ``metadata.yaml`` beside
+  it dropped -- the file embeds schemas, statistics and that metadata, so it is complete alone;
+* ``x.db3`` -- one ROS 2 sqlite3 storage file, obtained the same way;
+* a path without extension -- a ROS 2 bag directory with sqlite3 storage (``x/x.db3`` and
+  ``x/metadata.yaml``), the layout ``ros2 bag record -o x`` makes.
+
+Every write goes to a temporary name next to the target and is renamed onto it only on success.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import shutil
+import tempfile
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+from rosbags.rosbag1 import Writer as Rosbag1Writer
+from rosbags.rosbag1 import WriterError as Rosbag1WriterError
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as Rosbag2Writer
+from rosbags.rosbag2 import WriterError as Rosbag2WriterError
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+from roboloc.errors import DataError
+from roboloc.messages import (
+    ImuMsg,
+    OdometryMsg,
+    PoseMsg,
+    PoseWithCovariance,
+    TransformMsg,
+    TwistMsg,
+    TwistWithCovariance,
+)
+
+__all__ = ["LOG_SUFFIXES", "staged_output", "write_test_log"]
+
+#: Target kinds of :func:`write_test_log`; ``""`` is a ROS 2 bag directory.
+LOG_SUFFIXES: tuple[str, ...] = (".bag", ".mcap", ".db3", "")
+
+_NS_PER_S = 1_000_000_000
+_ROS1_MAX_NS = (2**32) * _NS_PER_S - 1  # ROS 1 time is uint32 seconds
+_ROS2_MAX_NS = (2**31) * _NS_PER_S - 1  # ROS 2 time is int32 seconds
+_ODOMETRY = "nav_msgs/msg/Odometry"
+_IMU = "sensor_msgs/msg/Imu"
+_POSE = "geometry_msgs/msg/PoseWithCovarianceStamped"
+_TWIST = "geometry_msgs/msg/TwistWithCovarianceStamped"
+_TF = "tf2_msgs/msg/TFMessage"
+_WRITE_ERRORS = (
+    Rosbag1WriterError,
+    Rosbag2WriterError,
+    SerdeError,
+    TypesysError,
+    OSError,
+)
+# /tf_static as tf2's static broadcaster offers it: reliable, transient local, depth 1
+_STATIC_QOS = Qos(
+    history=QosHistory.KEEP_LAST,
+    depth=1,
+    reliability=QosReliability.RELIABLE,
+    durability=QosDurability.TRANSIENT_LOCAL,
+    deadline=QosTime(sec=0, nsec=0),
+    lifespan=QosTime(sec=0, nsec=0),
+    liveliness=QosLiveliness.AUTOMATIC,
+    liveliness_lease_duration=QosTime(sec=0, nsec=0),
+    avoid_ros_namespace_conventions=False,
+)
+
+
+@functools.cache
+def _typestore(ros1: bool) -> Typestore:
+    if not ros1:
+        return get_typestore(Stores.ROS2_HUMBLE)
+    store = get_typestore(Stores.ROS1_NOETIC)
+    # rosbags' Noetic store lacks tf2_msgs; its definition is one line
+    store.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", _TF))
+    return store
+
+
+class _MessageFactory:
+    """Builds rosbags message objects of one typestore from roboloc records."""
+
+    def __init__(self, *, ros1: bool) -> None:
+        self.ros1 = ros1
+        self.store = _typestore(ros1)
+        types: dict[str, Any] = dict(self.store.types)
+        self._time = types["builtin_interfaces/msg/Time"]
+        self._header = types["std_msgs/msg/Header"]
+        self._point = types["geometry_msgs/msg/Point"]
+        self._vector3 = types["geometry_msgs/msg/Vector3"]
+        self._quaternion = types["geometry_msgs/msg/Quaternion"]
+        self._pose = types["geometry_msgs/msg/Pose"]
+        self._pose_cov = types["geometry_msgs/msg/PoseWithCovariance"]
+        self._twist = types["geometry_msgs/msg/Twist"]
+        self._twist_cov = types["geometry_msgs/msg/TwistWithCovariance"]
+        self._transform = types["geometry_msgs/msg/Transform"]
+        self._transform_stamped = types["geometry_msgs/msg/TransformStamped"]
+        self._types = types
+        self._seq: dict[str, int] = {}
+
+    def serialize(self, msg: object, msgtype: str) -> memoryview:
+        if self.ros1:
+            return self.store.serialize_ros1(msg, msgtype)
+        return self.store.serialize_cdr(msg, msgtype)
+
+    def _stamped_header(self, stamp_ns: int, frame_id: str, topic: str) -> object:
+        sec, nanosec = divmod(int(stamp_ns), _NS_PER_S)
+        stamp = self._time(sec=sec, nanosec=nanosec)
+        if not self.ros1:
+            return self._header(stamp=stamp, frame_id=frame_id)
+        seq = self._seq.get(topic, 0)
+        self._seq[topic] = seq + 1
+        return self._header(seq=seq, stamp=stamp, frame_id=frame_id)
+
+    def _vec(self, values: Any) -> object:
+        x, y, z = (float(v) for v in np.asarray(values, dtype=np.float64).reshape(3))
+        return self._vector3(x=x, y=y, z=z)
+
+    def _quat(self, q_xyzw: Any) -> object:
+        x, y, z, w = (float(v) for v in np.asarray(q_xyzw, dtype=np.float64).reshape(4))
+        return self._quaternion(x=x, y=y, z=z, w=w)
+
+    @staticmethod
+    def _flat(covariance: Any, n: int) -> np.ndarray:
+        return np.array(covariance, dtype=np.float64).reshape(n * n)
+
+    def _pose_with_covariance(self, p: PoseWithCovariance) -> object:
+        x, y, z = (float(v) for v in np.asarray(p.position, dtype=np.float64).reshape(3))
+        pose = self._pose(position=self._point(x=x, y=y, z=z), orientation=self._quat(p.q_xyzw))
+        return self._pose_cov(pose=pose, covariance=self._flat(p.covariance, 6))
+
+    def _twist_with_covariance(self, t: TwistWithCovariance) -> object:
+        twist = self._twist(linear=self._vec(t.linear), angular=self._vec(t.angular))
+        return self._twist_cov(twist=twist, covariance=self._flat(t.covariance, 6))
+
+    def message(self, record: object, topic: str) -> tuple[str, object]:
+        """``(msgtype, message)`` of a record.
+
+        Raises:
+            TypeError: for an object that is not one of the records.
+            ValueError: for an array of the wrong size.
+        """
+        if isinstance(record, OdometryMsg):
+            return _ODOMETRY, self._types[_ODOMETRY](
+                header=self._stamped_header(record.stamp_ns, record.frame_id, topic),
+                child_frame_id=record.child_frame_id,
+                pose=self._pose_with_covariance(record.pose),
+                twist=self._twist_with_covariance(record.twist),
+            )
+        if isinstance(record, ImuMsg):
+            return _IMU, self._types[_IMU](
+                header=self._stamped_header(record.stamp_ns, record.frame_id, topic),
+                orientation=self._quat(record.q_xyzw),
+                orientation_covariance=self._flat(record.orientation_covariance, 3),
+                angular_velocity=self._vec(record.angular_velocity),
+                angular_velocity_covariance=self._flat(record.angular_velocity_covariance, 3),
+                linear_acceleration=self._vec(record.linear_acceleration),
+                linear_acceleration_covariance=self._flat(record.linear_acceleration_covariance, 3),
+            )
+        if isinstance(record, PoseMsg):
+            return _POSE, self._types[_POSE](
+                header=self._stamped_header(record.stamp_ns, record.frame_id, topic),
+                pose=self._pose_with_covariance(record.pose),
+            )
+        if isinstance(record, TwistMsg):
+            return _TWIST, self._types[_TWIST](
+                header=self._stamped_header(record.stamp_ns, record.frame_id, topic),
+                twist=self._twist_with_covariance(record.twist),
+            )
+        if isinstance(record, list | tuple) and all(isinstance(t, TransformMsg) for t in record):
+            transforms = [
+                self._transform_stamped(
+                    header=self._stamped_header(t.stamp_ns, t.parent_frame, topic),
+                    child_frame_id=t.child_frame,
+                    transform=self._transform(
+                        translation=self._vec(t.translation), rotation=self._quat(t.q_xyzw)
+                    ),
+                )
+                for t in record
+            ]
+            return _TF, self._types[_TF](transforms=transforms)
+        raise TypeError(
+            f"{type(record).__name__} is not a record roboloc can write; expected OdometryMsg, "
+            "ImuMsg, PoseMsg, TwistMsg or a list of TransformMsg"
+        )
+
+
+def _check_parent(target: Path) -> None:
+    parent = target.parent
+    if not parent.is_dir():
+        raise DataError(f"Cannot write {target}: the directory {parent} does not exist.")
+
+
+@contextmanager
+def staged_output(target: Path, *, directory: bool = False) -> Iterator[Path]:
+    """Yield a temporary path next to ``target``; rename it onto ``target`` if the block succeeds.
+
+    An existing file at ``target`` is replaced; an existing directory never is.  Whatever the
+    block leaves is removed when it fails, so a failed write leaves no partial output.
+
+    Raises:
+        DataError: when the target's directory is missing, ``target`` is an existing directory,
+            or the temporary path cannot be created or renamed.
+    """
+    _check_parent(target)
+    if target.is_dir():
+        raise DataError(f"Cannot write {target}: a directory of that name exists.")
+    if directory and target.exists():
+        raise DataError(f"Cannot write {target}: a file of that name exists.")
+    try:
+        workdir = Path(
+            tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+        )
+    except OSError as err:
+        raise DataError(f"Cannot write {target}: {err}") from err
+    try:
+        staged = workdir / target.name
+        yield staged
+        try:
+            os.replace(staged, target)
+        except OSError as err:
+            raise DataError(f"Cannot write {target}: {err}") from err
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
+
+
+def _checked_stamp(index: int, topic: str, stamp_ns: object, limit: int) -> int:
+    if isinstance(stamp_ns, bool) or not isinstance(stamp_ns, int | np.integer):
+        raise DataError(
+            f"Message {index} on '{topic}': the stamp must be integer nanoseconds. "
+            f"Got {stamp_ns!r}."
+        )
+    value = int(stamp_ns)
+    if not 0 <= value <= limit:
+        raise DataError(
+            f"Message {index} on '{topic}': the stamp {value} ns is outside 0 .. {limit} ns."
+        )
+    return value
+
+
+def _fill(
+    writer: Rosbag1Writer | Rosbag2Writer,
+    factory: _MessageFactory,
+    messages: Iterable[tuple[str, int, object]],
+) -> None:
+    limit = _ROS1_MAX_NS if factory.ros1 else _ROS2_MAX_NS
+    connections: dict[str, Any] = {}
+    for index, (topic, stamp_ns, record) in enumerate(messages):
+        log_ns = _checked_stamp(index, topic, stamp_ns, limit)
+        try:
+            msgtype, msg = factory.message(record, topic)
+        except (TypeError, ValueError) as err:
+            raise DataError(f"Message {index} on '{topic}' cannot be written: {err}.") from err
+        connection = connections.get(topic)
+        if connection is None:
+            static = topic == "/tf_static"
+            if isinstance(writer, Rosbag1Writer):
+                connection = writer.add_connection(
+                    topic, msgtype, typestore=factory.store, latching=1 if static else None
+                )
+            else:
+                connection = writer.add_connection(
+                    topic,
+                    msgtype,
+                    typestore=factory.store,
+                    offered_qos_profiles=[_STATIC_QOS] if static else (),
+                )
+            connections[topic] = connection
+        elif connection.msgtype != msgtype:
+            raise DataError(
+                f"Message {index} on '{topic}' is a {msgtype}, but the topic already has "
+                f"{connection.msgtype} messages."
+            )
+        writer.write(connection, log_ns, factory.serialize(msg, msgtype))
+
+
+def write_log_file(
+    target: Path, messages: Iterable[tuple[str, int, object]], *, suffix: str
+) -> None:
+    """Write ``messages`` into a log of kind ``suffix`` (one of :data:`LOG_SUFFIXES`)."""
+    ros1 = suffix == ".bag"
+    factory = _MessageFactory(ros1=ros1)
+    with staged_output(target, directory=suffix == "") as staged:
+        try:
+            if ros1:
+                with Rosbag1Writer(staged) as writer1:
+                    _fill(writer1, factory, messages)
+            elif suffix == "":
+                with Rosbag2Writer(staged, version=8) as writer2:
+                    _fill(writer2, factory, messages)
+            else:
+                plugin = StoragePlugin.MCAP if suffix == ".mcap" else StoragePlugin.SQLITE3
+                bag_dir = staged.parent / staged.stem
+                with Rosbag2Writer(bag_dir, version=8, storage_plugin=plugin) as writer2:
+                    _fill(writer2, factory, messages)
+                (bag_dir / f"{bag_dir.name}{suffix}").replace(staged)
+        except _WRITE_ERRORS as err:
+            raise DataError(f"Cannot write {target}: {err}") from err
+
+
+def write_test_log(
+    path: str | os.PathLike[str], messages: Sequence[tuple[str, int, object]]
+) -> None:
+    """Write ``(topic, log_time_ns, record)`` items into a ROS log, all or nothing.
+
+    Records are those of :mod:`roboloc.messages` -- OdometryMsg, ImuMsg, PoseMsg, TwistMsg -- or a
+    ``list[TransformMsg]`` (one TFMessage).  The log time is the receive time; each message's
+    header stamp comes from its record.  The kind of log follows the path: ``.bag`` (ROS 1),
+    ``.mcap`` or ``.db3`` (one ROS 2 storage file), or no extension (a ROS 2 bag directory).
+    :func:`~roboloc.io.open_log` reads all of them back.
+
+    Raises:
+        DataError: for an unsupported extension, a missing output directory, an existing
+            directory at ``path``, a stamp that is not integer nanoseconds in range, an object
+            that is not a record, or two message types on one topic.  Nothing is left at
+            ``path`` then.
+    """
+    target = Path(path)
+    suffix = target.suffix
+    if suffix not in LOG_SUFFIXES:
+        raise DataError(
+            f"Cannot write {target}: unsupported extension {suffix!r}; use .bag (ROS 1), "
+            ".mcap or .db3 (ROS 2 file) or no extension (ROS 2 bag directory)."
+        )
+    write_log_file(target, messages, suffix=suffix)

@@ -1,0 +1,240 @@
+"""The offline runner: a configuration and a recorded log in, estimates and a summary out.
+
+The clock is the data: it advances with the newest message stamp seen, and the fusion loop ticks
+at ``frequency`` Hz of that clock, exactly as the peer's timer does under ``use_sim_time`` when a
+bag is played.  The same :class:`~roboloc.core.fusion.FusionLoop`, filter classes and
+:class:`~roboloc.sensors.SensorPipeline` serve the live node.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+
+from roboloc.config import FilterConfig
+from roboloc.core.ekf import Ekf
+from roboloc.core.filter_base import KalmanFilter
+from roboloc.core.fusion import FusionLoop, FusionSettings, FusionStats
+from roboloc.core.measurement import Measurement, Outcome
+from roboloc.core.state import Gaussian
+from roboloc.diagnostics import Diagnostics, TopicStats
+from roboloc.errors import ConfigError, DataError
+from roboloc.frames import Transform, TransformTree
+from roboloc.io import open_log
+from roboloc.messages import ImuMsg, OdometryMsg, PoseMsg, TransformMsg, TwistMsg
+from roboloc.sensors import SensorPipeline
+
+__all__ = ["Localizer", "RunResult", "build_filter", "run_log"]
+
+StaticTf = tuple[str, str, Transform]
+_SENSOR_TYPES = (OdometryMsg, ImuMsg, PoseMsg, TwistMsg)
+
+
+def build_filter(config: FilterConfig) -> KalmanFilter:
+    """The filter a configuration asks for."""
+    if config.filter_type != "ekf":
+        raise ConfigError(
+            f"filter_type {config.filter_type!r} ({config.source}) is not available yet; "
+            "roboloc currently provides the EKF ('ekf')."
+        )
+    return Ekf(
+        process_noise=config.process_noise_covariance,
+        initial_covariance=config.initial_estimate_covariance,
+        initial_state=config.initial_state,
+        dynamic_process_noise=config.dynamic_process_noise_covariance,
+    )
+
+
+def settings_from(config: FilterConfig) -> FusionSettings:
+    return FusionSettings(
+        frequency=config.frequency,
+        sensor_timeout=config.sensor_timeout,
+        smooth_lagged_data=config.smooth_lagged_data,
+        history_length=config.history_length,
+        predict_to_current_time=config.predict_to_current_time,
+    )
+
+
+class Localizer:
+    """One filter with its sensor pipeline, fusion loop and transform tree.
+
+    The glue both the offline runner and the live node drive: feed it messages with
+    :meth:`handle` and time with :meth:`tick`.
+    """
+
+    def __init__(
+        self,
+        config: FilterConfig,
+        *,
+        static_transforms: Iterable[StaticTf] = (),
+        diagnostics: Diagnostics | None = None,
+    ) -> None:
+        self.config = config
+        self.diagnostics = diagnostics if diagnostics is not None else Diagnostics()
+        self.tree = TransformTree()
+        for spec in config.static_transforms:
+            self.tree.add_static(spec.parent, spec.child, spec.transform)
+        for parent, child, transform in static_transforms:
+            self.tree.add_static(parent, child, transform)
+        self.filter = build_filter(config)
+        self.pipeline = SensorPipeline(config, self.tree, self.diagnostics, lambda: self.filter.x)
+        self.loop = FusionLoop(self.filter, settings_from(config), self._count)
+
+    def _count(self, measurement: Measurement, outcome: Outcome) -> None:
+        stats = self.diagnostics.stats(measurement.topic)
+        if outcome.status in ("fused", "initialized"):
+            stats.fused += 1
+        elif outcome.status == "rejected":
+            stats.rejected += 1
+            self.diagnostics.warn(
+                measurement.topic,
+                "rejected",
+                f"{measurement.source} rejected by the Mahalanobis gate "
+                f"(squared distance {outcome.nis:.3g} >= {measurement.threshold:.3g}^2)",
+            )
+        elif outcome.status == "failed":
+            stats.failed += 1
+            self.diagnostics.warn(
+                measurement.topic,
+                "failed",
+                f"{measurement.source}: innovation covariance not positive definite; skipped",
+            )
+        else:
+            stats.dropped[f"older than the {self.config.history_length:g} s history"] += 1
+            self.diagnostics.warn(
+                measurement.topic,
+                "lagged",
+                f"dropped: {measurement.source} at {measurement.stamp:.3f} s is older than the "
+                "last fused measurement"
+                + ("" if self.config.smooth_lagged_data else " (smooth_lagged_data is off)"),
+            )
+
+    @property
+    def topics(self) -> list[str]:
+        return self.pipeline.topics
+
+    def add_transforms(self, transforms: Sequence[TransformMsg]) -> None:
+        for tf in transforms:
+            t = Transform.from_xyz_quaternion(tf.translation, tf.q_xyzw)
+            if tf.static:
+                self.tree.add_static(tf.parent_frame, tf.child_frame, t)
+            else:
+                self.tree.add_dynamic(tf.parent_frame, tf.child_frame, tf.stamp_ns * 1e-9, t)
+
+    def handle(self, topic: str, record: object) -> int:
+        """Convert a message into measurements and queue them; returns how many were queued."""
+        self.diagnostics.stats(topic).read += 1
+        if not isinstance(record, _SENSOR_TYPES):
+            self.diagnostics.drop(topic, "unsupported type", f"{type(record).__name__} messages")
+            return 0
+        measurements = self.pipeline.convert(topic, record)
+        for m in measurements:
+            self.loop.add(m)
+        self.diagnostics.stats(topic).measurements += len(measurements)
+        return len(measurements)
+
+    def tick(self, now: float) -> Gaussian | None:
+        return self.loop.update(now)
+
+    def finish(self) -> Gaussian | None:
+        return self.loop.drain()
+
+
+@dataclass
+class RunResult:
+    """What a run produced and counted."""
+
+    estimates: list[Gaussian]
+    final: Gaussian | None
+    topics: dict[str, TopicStats]
+    fusion: FusionStats
+    log_duration_s: float
+    data_duration_s: float
+    wall_s: float
+    messages: int
+    extra: dict[str, object] = field(default_factory=dict)
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.data_duration_s / self.wall_s if self.wall_s > 0 else math.inf
+
+
+def run_log(
+    config: FilterConfig,
+    log_path: str | os.PathLike[str],
+    *,
+    static_transforms: Iterable[StaticTf] = (),
+    progress: Callable[[int, int], None] | None = None,
+) -> RunResult:
+    """Fuse the configured sensor topics of a log; return every tick's estimate and the last.
+
+    Raises:
+        DataError: the log cannot be read, or a configured topic is not in it.
+        ConfigError: the configuration cannot be run (e.g. an unavailable filter type).
+    """
+    started = time.perf_counter()
+    localizer = Localizer(config, static_transforms=static_transforms)
+    period = 1.0 / config.frequency
+    estimates: list[Gaussian] = []
+    first_stamp: float | None = None
+    clock = -math.inf
+    next_tick = math.inf
+    count = 0
+
+    def emit(estimate: Gaussian | None) -> None:
+        if estimate is not None and (not estimates or estimate.stamp > estimates[-1].stamp):
+            estimates.append(estimate)
+
+    with open_log(log_path) as log:
+        missing = [t for t in localizer.topics if t not in log.topics]
+        if missing:
+            have = ", ".join(sorted(log.topics)) or "no topics"
+            raise DataError(
+                f"Topic {missing[0]!r} of {config.source} is not in {log.path}; it has: {have}."
+            )
+        total = sum(log.topics[t].count for t in localizer.topics)
+        if "/tf_static" in log.topics:
+            for _, _, record in log.messages(["/tf_static"]):
+                if isinstance(record, list):
+                    localizer.add_transforms(record)
+        for topic, _, record in log.messages(localizer.topics):
+            if topic in ("/tf", "/tf_static"):
+                if isinstance(record, list) and topic == "/tf":
+                    localizer.add_transforms(record)
+                continue
+            count += 1
+            stamp_ns = getattr(record, "stamp_ns", 0)
+            stamp = stamp_ns * 1e-9
+            if stamp_ns > 0 and stamp > clock:
+                clock = stamp
+                if first_stamp is None:
+                    first_stamp = stamp
+                    next_tick = stamp
+                while next_tick <= clock:
+                    emit(localizer.tick(next_tick))
+                    next_tick += period
+            localizer.handle(topic, record)
+            if progress is not None and count % 500 == 0:
+                progress(count, total)
+        log_duration = log.duration_s
+    if progress is not None:
+        progress(count, total)
+    final = localizer.finish()
+    emit(final)
+    wall = time.perf_counter() - started
+    data_duration = 0.0 if first_stamp is None else clock - first_stamp
+    if final is not None and not localizer.filter.is_finite():
+        raise DataError("The filter state became non-finite; this is a bug, please report it.")
+    return RunResult(
+        estimates=estimates,
+        final=final,
+        topics=localizer.diagnostics.topics,
+        fusion=localizer.loop.stats,
+        log_duration_s=log_duration,
+        data_duration_s=data_duration,
+        wall_s=wall,
+        messages=count,
+    )

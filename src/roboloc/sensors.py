@@ -1,0 +1,443 @@
+"""From sensor messages to filter measurements: frames, masks, covariances, bad-input checks.
+
+This is robot_localization's measurement preparation (``RosFilter::prepare*``), done once for the
+offline runner and the live node alike:
+
+* an Odometry message gives a pose part (world frame) and a twist part (its ``child_frame_id``);
+* an Imu message gives an orientation part, an angular-velocity part and a linear-acceleration
+  part; a covariance whose first element is -1 means that part is absent;
+* every part is checked (finite values and covariance, symmetric, no negative variance, a new
+  timestamp), transformed into the filter's frames (world frame for poses, base_link for twists
+  and accelerations) with the update mask and covariance rotated along, and compacted into a
+  :class:`~roboloc.core.measurement.Measurement` of just the fused variables.
+
+Differences from the peer, on purpose: an IMU's orientation is turned into the body's by proper
+rotation composition (``world_from_base = world_from_imu @ imu_from_base``) instead of subtracting
+Euler angles; a bad part is dropped and counted instead of silently patched (the peer takes the
+absolute value of a negative variance); linear acceleration measured away from the body origin
+has its centripetal part removed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import numpy.typing as npt
+
+from roboloc.config import FilterConfig, SensorConfig
+from roboloc.core import _prep_kernels as _prep
+from roboloc.core.measurement import Measurement
+from roboloc.core.state import STATE_SIZE, StateIndex
+from roboloc.diagnostics import Diagnostics
+from roboloc.errors import FrameError
+from roboloc.frames import (
+    Transform,
+    TransformTree,
+    matrix_from_quaternion,
+    matrix_from_rpy,
+    normalize_frame_id,
+    rpy_from_matrix,
+)
+from roboloc.messages import (
+    ImuMsg,
+    OdometryMsg,
+    PoseMsg,
+    PoseWithCovariance,
+    SensorMsg,
+    TwistMsg,
+)
+
+__all__ = ["MIN_VARIANCE", "TWO_D_VARIABLES", "SensorPipeline"]
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+#: Variances below this are raised to it, as the peer does, so the gain cannot blow up.
+MIN_VARIANCE = 1e-9
+#: In two_d_mode these variables are measured as 0 with variance 1e-6 alongside every part.
+TWO_D_VARIABLES = (
+    StateIndex.Z,
+    StateIndex.ROLL,
+    StateIndex.PITCH,
+    StateIndex.VZ,
+    StateIndex.VROLL,
+    StateIndex.VPITCH,
+    StateIndex.AZ,
+)
+_TWO_D_VARIANCE = 1e-6
+
+
+class _DropError(Exception):
+    """A message part cannot be used; carries the reason key and a message."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+        self.message = message
+
+
+_CODES = {
+    _prep.BAD_VALUE: ("non-finite value", "has a NaN or infinite value"),
+    _prep.BAD_COVARIANCE: ("non-finite covariance", "covariance has a NaN or infinite entry"),
+    _prep.BAD_NEGATIVE: ("negative variance", "covariance has a negative variance"),
+    _prep.BAD_ASYMMETRIC: ("non-symmetric covariance", "covariance is not symmetric"),
+    _prep.BAD_QUATERNION: ("invalid quaternion", "quaternion is zero or not finite"),
+}
+_IMU_PARTS = ("orientation", "angular_velocity", "acceleration")
+
+
+def _raise_for(code: int, what: str) -> None:
+    if code != _prep.OK:
+        reason, text = _CODES[code]
+        raise _DropError(reason, f"{what} {text}")
+
+
+class _Buffers:
+    """Full-size scratch buffers a part is prepared into before compaction."""
+
+    def __init__(self) -> None:
+        self.z = np.zeros(STATE_SIZE)
+        self.R = np.zeros((STATE_SIZE, STATE_SIZE))
+        self.mask = np.zeros(STATE_SIZE, dtype=np.bool_)
+        self.dirty = False
+
+    def clear(self) -> _Buffers:
+        """The buffers, zeroed (compaction leaves them zeroed; a dropped part may not)."""
+        if self.dirty:
+            self.z.fill(0.0)
+            self.R.fill(0.0)
+            self.mask.fill(False)
+        self.dirty = True
+        return self
+
+
+class SensorPipeline:
+    """Turns sensor messages into measurements for one filter configuration.
+
+    Args:
+        config: the validated filter configuration (its sensors, frames, two_d_mode, gravity).
+        tree: transforms between frames (static ones from the log, config or command line).
+        diagnostics: where drops are counted and warned about.
+        state: returns the filter's current state (needed to remove the lever-arm part of a
+            twist or acceleration and to remove gravity when an IMU gives no orientation).
+    """
+
+    def __init__(
+        self,
+        config: FilterConfig,
+        tree: TransformTree,
+        diagnostics: Diagnostics,
+        state: Callable[[], FloatArray],
+    ) -> None:
+        self.config = config
+        self.tree = tree
+        self.diagnostics = diagnostics
+        self._state = state
+        self.world_frame = normalize_frame_id(config.world_frame)
+        self.base_link_frame = normalize_frame_id(config.base_link_frame)
+        self.by_topic: dict[str, list[SensorConfig]] = {}
+        for sensor in config.sensors:
+            self.by_topic.setdefault(sensor.topic, []).append(sensor)
+        self._update_vectors = {
+            s.name: np.array(s.update_vector, dtype=np.bool_) for s in config.sensors
+        }
+        self._forced = np.array(TWO_D_VARIABLES if config.two_d_mode else (), dtype=np.int64)
+        self._buf = _Buffers()
+        self._codes = np.zeros(3, dtype=np.int64)
+        self._gravity_world = np.array([0.0, 0.0, config.gravitational_acceleration])
+        self._last_stamp: dict[str, int] = {}
+        self._initial_pose: dict[str, Transform] = {}
+        self._previous_pose: dict[str, tuple[Transform, FloatArray, float]] = {}
+
+    @property
+    def topics(self) -> list[str]:
+        return list(self.by_topic)
+
+    def reset(self) -> None:
+        """Forget per-sensor memory (last stamps, relative/differential references)."""
+        self._last_stamp.clear()
+        self._initial_pose.clear()
+        self._previous_pose.clear()
+
+    # -- entry point ----------------------------------------------------------------------------
+    def convert(self, topic: str, msg: SensorMsg) -> list[Measurement]:
+        """Measurements from one message (possibly several parts, possibly none).
+
+        A bad message, or a bad part of one, is dropped and counted with its reason.
+        """
+        out: list[Measurement] = []
+        for sensor in self.by_topic.get(topic, ()):
+            try:
+                self._check_stamp(sensor, msg)
+            except _DropError as drop:
+                self.diagnostics.drop(topic, drop.reason, f"{sensor.name}: {drop.message}")
+                continue
+            if isinstance(msg, ImuMsg):
+                self._imu(sensor, topic, msg, out)
+                continue
+            for part, build, threshold in self._parts(sensor, msg):
+                try:
+                    built = build()
+                except _DropError as drop:
+                    self.diagnostics.drop(
+                        topic, drop.reason, f"{sensor.name} {part}: {drop.message}"
+                    )
+                    continue
+                if built:
+                    measurement = self._finish(sensor, topic, part, msg.stamp_ns, threshold)
+                    if measurement is not None:
+                        out.append(measurement)
+        return out
+
+    def _check_stamp(self, sensor: SensorConfig, msg: SensorMsg) -> None:
+        expected = _EXPECTED[sensor.kind]
+        if not isinstance(msg, expected):
+            raise _DropError(
+                "wrong message type",
+                f"expected {expected.__name__} for a {sensor.kind} sensor, "
+                f"got {type(msg).__name__}",
+            )
+        stamp_ns = msg.stamp_ns
+        if stamp_ns <= 0:
+            raise _DropError("zero timestamp", "the message has a zero or negative timestamp")
+        last = self._last_stamp.get(sensor.name)
+        if last is not None and stamp_ns <= last:
+            kind = "repeated timestamp" if stamp_ns == last else "timestamp went back"
+            raise _DropError(
+                kind,
+                f"stamp {stamp_ns * 1e-9:.9f} s is not after the previous {last * 1e-9:.9f} s",
+            )
+        self._last_stamp[sensor.name] = stamp_ns
+
+    def _parts(
+        self, sensor: SensorConfig, msg: SensorMsg
+    ) -> list[tuple[str, Callable[[], bool | None], float]]:
+        """(part name, builder, threshold) for every part of ``msg`` the sensor fuses."""
+        uv = self._update_vectors[sensor.name]
+        stamp = msg.stamp_ns * 1e-9
+        parts: list[tuple[str, Callable[[], bool | None], float]] = []
+        pose_t, twist_t = sensor.pose_rejection_threshold, sensor.twist_rejection_threshold
+        if isinstance(msg, OdometryMsg):
+            if uv[:6].any():
+                parts.append(("pose", lambda: self._pose(
+                    sensor, msg.frame_id, msg.child_frame_id, msg.pose, uv, stamp
+                ), pose_t))  # fmt: skip
+            if uv[6:12].any():
+                parts.append(("twist", lambda: self._twist(
+                    msg.child_frame_id, msg.twist.linear, msg.twist.angular,
+                    msg.twist.covariance, uv[6:12], stamp, "twist",
+                ), twist_t))  # fmt: skip
+        elif isinstance(msg, PoseMsg):
+            if uv[:6].any():
+                parts.append(("pose", lambda: self._pose(
+                    sensor, msg.frame_id, "", msg.pose, uv, stamp
+                ), pose_t))  # fmt: skip
+        elif isinstance(msg, TwistMsg) and uv[6:12].any():
+            parts.append(("twist", lambda: self._twist(
+                msg.frame_id, msg.twist.linear, msg.twist.angular,
+                msg.twist.covariance, uv[6:12], stamp, "twist",
+            ), twist_t))  # fmt: skip
+        return parts
+
+    # -- message parts: each fills self._buf and returns True, or None for "nothing to fuse" ---
+    def _lookup(self, target: str, source: str, stamp: float) -> Transform:
+        try:
+            return self.tree.lookup(target, source, stamp)
+        except FrameError as err:
+            raise _DropError("unknown frame", str(err)) from err
+
+    def _imu(self, sensor: SensorConfig, topic: str, msg: ImuMsg, out: list[Measurement]) -> None:
+        """The orientation, angular velocity and acceleration parts of an Imu, in one kernel."""
+        uv = self._update_vectors[sensor.name]
+        has_orientation = not _absent(msg.orientation_covariance)
+        wanted = np.array((
+            bool(uv[3:6].any()) and has_orientation,
+            bool(uv[9:12].any()) and not _absent(msg.angular_velocity_covariance),
+            bool(uv[12:15].any()) and not _absent(msg.linear_acceleration_covariance),
+        ))  # fmt: skip
+        if not wanted.any():
+            return
+        frame = normalize_frame_id(msg.frame_id) or self.base_link_frame
+        stamp = msg.stamp_ns * 1e-9
+        try:
+            base_from_imu = self._lookup(self.base_link_frame, frame, stamp)
+        except _DropError as drop:
+            self.diagnostics.drop(topic, drop.reason, f"{sensor.name}: {drop.message}")
+            return
+        gravity_mode = 0
+        if sensor.remove_gravitational_acceleration:
+            gravity_mode = 1 if has_orientation and not sensor.relative else 2
+        b = self._buf.clear()
+        results = _prep.imu_parts(
+            base_from_imu.rotation, base_from_imu.translation, self._state(), msg.q_xyzw,
+            msg.orientation_covariance, msg.angular_velocity, msg.angular_velocity_covariance,
+            msg.linear_acceleration, msg.linear_acceleration_covariance, uv, wanted,
+            gravity_mode, self.config.gravitational_acceleration, self._forced,
+            _TWO_D_VARIANCE, MIN_VARIANCE, self._codes, b.z, b.R, b.mask,
+        )  # fmt: skip
+        b.dirty = False
+        thresholds = (
+            sensor.pose_rejection_threshold,
+            sensor.twist_rejection_threshold,
+            sensor.linear_acceleration_rejection_threshold,
+        )
+        for k, part in enumerate(_IMU_PARTS):
+            if not wanted[k]:
+                continue
+            code = int(self._codes[k])
+            if code != _prep.OK:
+                reason, text = _CODES[code]
+                self.diagnostics.drop(topic, reason, f"{sensor.name} {part}: {part} {text}")
+                continue
+            packed = results[k]
+            if packed[0] > 0:
+                out.append(Measurement(
+                    f"{sensor.name}_{part}", topic, stamp, packed, thresholds[k]
+                ))  # fmt: skip
+
+    def _twist(
+        self,
+        frame_id: str,
+        linear: FloatArray,
+        angular: FloatArray,
+        covariance: FloatArray,
+        used: BoolArray,
+        stamp: float,
+        what: str,
+    ) -> bool:
+        frame = normalize_frame_id(frame_id) or self.base_link_frame
+        base_from_sensor = self._lookup(self.base_link_frame, frame, stamp)
+        b = self._buf.clear()
+        code = _prep.twist_part(
+            base_from_sensor.rotation, base_from_sensor.translation, self._state(),
+            linear, angular, covariance, used, b.z, b.R, b.mask,
+        )  # fmt: skip
+        _raise_for(code, what)
+        return True
+
+    def _acceleration(
+        self,
+        sensor: SensorConfig,
+        frame: str,
+        msg: ImuMsg,
+        uv: BoolArray,
+        world_from_imu: Callable[[], FloatArray] | None,
+    ) -> bool:
+        base_from_imu = self._lookup(self.base_link_frame, frame, msg.stamp_ns * 1e-9)
+        R = base_from_imu.rotation
+        gravity_base = _ZERO3
+        if sensor.remove_gravitational_acceleration:
+            g_world = self._gravity_world
+            if world_from_imu is not None and not sensor.relative:
+                gravity_base = R @ (world_from_imu().T @ g_world)
+            else:
+                state = self._state()
+                world_from_base = matrix_from_rpy(float(state[3]), float(state[4]), float(state[5]))
+                gravity_base = world_from_base.T @ g_world
+        b = self._buf.clear()
+        code = _prep.accel_part(
+            R, base_from_imu.translation, self._state(), msg.linear_acceleration,
+            msg.linear_acceleration_covariance, uv[12:15], gravity_base, b.z, b.R, b.mask,
+        )  # fmt: skip
+        _raise_for(code, "linear acceleration")
+        return True
+
+    def _pose(
+        self,
+        sensor: SensorConfig,
+        frame_id: str,
+        child_frame_id: str,
+        pose: PoseWithCovariance,
+        uv: BoolArray,
+        stamp: float,
+    ) -> bool | None:
+        used6 = uv[:6]
+        values = np.concatenate((pose.position, _ZERO3))
+        _raise_for(_prep.check_block(values, pose.covariance, used6), "pose")
+        if used6[3:].any() or float(np.linalg.norm(pose.q_xyzw)) > 0.0:
+            rotation = _rotation_of(pose.q_xyzw, "pose orientation")
+        else:
+            rotation = np.eye(3)  # an all-zero quaternion is tolerated when orientation is unused
+        measured = Transform(rotation, np.array(pose.position, dtype=np.float64))
+        if sensor.differential:
+            return self._differential(sensor, child_frame_id, measured, pose.covariance, uv, stamp)
+        frame = normalize_frame_id(frame_id) or self.world_frame
+        world_from_frame = self._lookup(self.world_frame, frame, stamp)
+        if sensor.pose_use_child_frame and child_frame_id:
+            child = normalize_frame_id(child_frame_id)
+            measured = measured @ self._lookup(child, self.base_link_frame, stamp)
+        if sensor.relative:
+            initial = self._initial_pose.setdefault(sensor.name, measured)
+            measured = initial.inverse() @ measured
+        result = world_from_frame @ measured
+        b = self._buf.clear()
+        b.z[0:3] = result.translation
+        b.z[3:6] = rpy_from_matrix(result.rotation)
+        _prep.rotate_block(world_from_frame.rotation, pose.covariance, used6, 0, b.R, b.mask)
+        return True
+
+    def _differential(
+        self,
+        sensor: SensorConfig,
+        child_frame_id: str,
+        measured: Transform,
+        covariance: FloatArray,
+        uv: BoolArray,
+        stamp: float,
+    ) -> bool | None:
+        """Pose differences as a body-frame twist (the peer's ``_differential``).
+
+        The first message only becomes the reference.  The covariance is the peer's
+        ``(C_previous + C_now) * dt``, kept so that users' tuning carries over.
+        """
+        previous = self._previous_pose.get(sensor.name)
+        self._previous_pose[sensor.name] = (measured, covariance.copy(), stamp)
+        if previous is None:
+            return None
+        prev_pose, prev_cov, prev_stamp = previous
+        dt = stamp - prev_stamp
+        delta = prev_pose.inverse() @ measured
+        frame = normalize_frame_id(child_frame_id) or self.base_link_frame
+        return self._twist(
+            frame,
+            delta.translation / dt,
+            np.array(rpy_from_matrix(delta.rotation)) / dt,
+            (covariance + prev_cov) * dt,
+            uv[0:6],
+            stamp,
+            "differential pose",
+        )
+
+    # -- compaction -------------------------------------------------------------------------------
+    def _finish(
+        self, sensor: SensorConfig, topic: str, part: str, stamp_ns: int, threshold: float
+    ) -> Measurement | None:
+        b = self._buf
+        packed = _prep.compact(b.z, b.R, b.mask, self._forced, _TWO_D_VARIANCE, MIN_VARIANCE)
+        b.dirty = False
+        if packed[0] == 0:
+            return None
+        return Measurement(f"{sensor.name}_{part}", topic, stamp_ns * 1e-9, packed, threshold)
+
+
+_EXPECTED: dict[str, type] = {
+    "odom": OdometryMsg,
+    "imu": ImuMsg,
+    "pose": PoseMsg,
+    "twist": TwistMsg,
+}
+_ZERO3 = np.zeros(3)
+_ZERO3.setflags(write=False)
+
+
+def _absent(covariance: FloatArray) -> bool:
+    """sensor_msgs/Imu: a covariance whose first element is -1 means "not provided"."""
+    return abs(float(covariance[0, 0]) + 1.0) < 1e-9
+
+
+def _rotation_of(q_xyzw: FloatArray, what: str) -> FloatArray:
+    try:
+        return matrix_from_quaternion(q_xyzw)
+    except FrameError as err:
+        raise _DropError("invalid quaternion", f"{what}: {err}") from err
