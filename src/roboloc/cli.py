@@ -1,23 +1,23 @@
-"""The ``roboloc`` command: parse arguments, call the library, map errors to exit codes.
+"""The ``roboloc`` command: parse arguments, run a subcommand, map errors to exit codes.
 
 Exit codes: 0 success, 1 internal error, 2 bad configuration or arguments, 3 bad data.
-Errors print one line; ``--debug`` shows the traceback.
+Errors print one line; ``--debug`` shows the traceback.  The subcommands live in
+:mod:`roboloc.commands`; each keeps its heavy imports inside its ``run``.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import logging
-import math
 import sys
 from collections.abc import Sequence
-from pathlib import Path
-from typing import TextIO
 
 from roboloc import __version__
+from roboloc.commands import COMMANDS
 from roboloc.errors import ConfigError, DataError, FrameError, RobolocError
 
-__all__ = ["main"]
+__all__ = ["EXIT_CONFIG", "EXIT_DATA", "EXIT_INTERNAL", "EXIT_OK", "main"]
 
 EXIT_OK = 0
 EXIT_INTERNAL = 1
@@ -31,112 +31,18 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"roboloc {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    run = sub.add_parser(
-        "run",
-        help="fuse the sensors of a recorded log (ROS 1 .bag, ROS 2 .db3 or .mcap)",
-        description="Run the filter described by CONFIG over the sensor topics of a log.",
-    )
-    run.add_argument(
-        "config", help="robot_localization parameters: ROS 2 YAML, ROS 1 YAML or launch XML"
-    )
-    run.add_argument("--bag", required=True, help="the log: .bag, ROS 2 bag folder/.db3, or .mcap")
-    run.add_argument("--output", "-o", help="estimates: .tum, .csv, .bag or .mcap (by extension)")
-    run.add_argument("--node", help="which node of a multi-node parameter file to run")
-    run.add_argument(
-        "--static-tf",
-        action="append",
-        default=[],
-        metavar='"x y z yaw pitch roll parent child"',
-        help="a static transform, in static_transform_publisher's argument order (repeatable)",
-    )
-    run.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
-    run.add_argument("--debug", action="store_true", help="show tracebacks and debug logging")
+    for name, module, help_text in COMMANDS:
+        command = sub.add_parser(name, help=help_text)
+        command.add_argument(
+            "--debug", action="store_true", help="show tracebacks and debug logging"
+        )
+        getattr(_module(module), "add_arguments")(command)  # noqa: B009
+        command.set_defaults(module=module)
     return parser
 
 
-class _Progress:
-    """A one-line progress bar on a terminal; silent when not a terminal."""
-
-    def __init__(self, stream: TextIO) -> None:
-        self.stream = stream
-        self.enabled = stream.isatty()
-
-    def __call__(self, done: int, total: int) -> None:
-        if not self.enabled or total <= 0:
-            return
-        width = 30
-        filled = int(width * min(done, total) / total)
-        self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} messages")
-        if done >= total:
-            self.stream.write("\n")
-        self.stream.flush()
-
-
-def _format_summary(result: object) -> str:
-    from roboloc.runner import RunResult
-
-    assert isinstance(result, RunResult)
-    rows = [("topic", "read", "fused", "rejected", "dropped", "why dropped")]
-    for topic, st in sorted(result.topics.items()):
-        why = ", ".join(f"{reason}: {n}" for reason, n in st.dropped.most_common())
-        rows.append((topic, str(st.read), str(st.fused), str(st.rejected),
-                     str(st.dropped_total), why or "-"))  # fmt: skip
-    widths = [max(len(r[i]) for r in rows) for i in range(5)]
-    lines = [
-        "  ".join(r[i].ljust(widths[i]) if i == 0 else r[i].rjust(widths[i]) for i in range(5))
-        + "  "
-        + r[5]
-        for r in rows
-    ]
-    lines.append(
-        f"data {result.data_duration_s:.1f} s, wall {result.wall_s:.2f} s, "
-        f"real-time factor {result.realtime_factor:.0f}x, "
-        f"{result.fusion.processed} measurements fused or gated, "
-        f"{result.fusion.lagged_dropped} lagged dropped, {result.fusion.replays} replays"
-    )
-    if result.final is not None:
-        x = result.final.x
-        lines.append(
-            f"final t={result.final.stamp:.3f} s  x={x[0]:.4f} y={x[1]:.4f} z={x[2]:.4f}  "
-            f"roll={x[3]:.4f} pitch={x[4]:.4f} yaw={x[5]:.4f}"
-        )
-    return "\n".join(lines)
-
-
-def _cmd_run(args: argparse.Namespace) -> int:
-    from roboloc.config import load_filter_config
-    from roboloc.frames import parse_static_transform_args
-    from roboloc.io import write_estimates
-    from roboloc.runner import run_log
-
-    config = load_filter_config(args.config, node=args.node)
-    try:
-        static = [parse_static_transform_args(text) for text in args.static_tf]
-    except FrameError as err:
-        raise ConfigError(f"--static-tf: {err}") from err
-    if args.output:
-        out_dir = Path(args.output).resolve().parent
-        if not out_dir.is_dir():
-            raise DataError(f"The output folder {out_dir} does not exist.")
-    progress = None if args.quiet else _Progress(sys.stderr)
-    result = run_log(config, args.bag, static_transforms=static, progress=progress)
-    if result.final is None:
-        raise DataError(
-            f"No measurement of {args.bag} could be fused, so there is no estimate "
-            "(see the warnings above)."
-        )
-    if args.output:
-        write_estimates(
-            args.output,
-            result.estimates,
-            world_frame=config.world_frame,
-            base_link_frame=config.base_link_frame,
-        )
-    if not args.quiet:
-        print(_format_summary(result))
-        if args.output:
-            print(f"wrote {len(result.estimates)} estimates to {args.output}")
-    return EXIT_OK if all(math.isfinite(v) for v in result.final.x) else EXIT_INTERNAL
+def _module(module: str) -> object:
+    return importlib.import_module(f"roboloc.commands.{module}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -147,8 +53,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         format="roboloc: %(levelname)s: %(message)s",
     )
     try:
-        if args.command == "run":
-            return _cmd_run(args)
+        code: int = getattr(_module(args.module), "run")(args)  # noqa: B009
+        return code
     except ConfigError as err:
         if args.debug:
             raise
@@ -164,7 +70,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"roboloc: error: {err}", file=sys.stderr)
         return EXIT_INTERNAL
-    return EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -85,9 +85,10 @@ class Localizer:
 
     def _count(self, measurement: Measurement, outcome: Outcome) -> None:
         stats = self.diagnostics.stats(measurement.topic)
-        if outcome.status in ("fused", "initialized"):
+        status = outcome.status
+        if status == "fused" or status == "initialized":
             stats.fused += 1
-        elif outcome.status == "rejected":
+        elif status == "rejected":
             stats.rejected += 1
             self.diagnostics.warn(
                 measurement.topic,
@@ -95,7 +96,7 @@ class Localizer:
                 f"{measurement.source} rejected by the Mahalanobis gate "
                 f"(squared distance {outcome.nis:.3g} >= {measurement.threshold:.3g}^2)",
             )
-        elif outcome.status == "failed":
+        elif status == "failed":
             stats.failed += 1
             self.diagnostics.warn(
                 measurement.topic,
@@ -126,14 +127,16 @@ class Localizer:
 
     def handle(self, topic: str, record: object) -> int:
         """Convert a message into measurements and queue them; returns how many were queued."""
-        self.diagnostics.stats(topic).read += 1
+        stats = self.diagnostics.stats(topic)
+        stats.read += 1
         if not isinstance(record, _SENSOR_TYPES):
             self.diagnostics.drop(topic, "unsupported type", f"{type(record).__name__} messages")
             return 0
         measurements = self.pipeline.convert(topic, record)
+        add = self.loop.add
         for m in measurements:
-            self.loop.add(m)
-        self.diagnostics.stats(topic).measurements += len(measurements)
+            add(m)
+        stats.measurements += len(measurements)
         return len(measurements)
 
     def tick(self, now: float) -> Gaussian | None:

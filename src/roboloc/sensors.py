@@ -145,6 +145,11 @@ class SensorPipeline:
         self._forced = np.array(TWO_D_VARIABLES if config.two_d_mode else (), dtype=np.int64)
         self._buf = _Buffers()
         self._codes = np.zeros(3, dtype=np.int64)
+        self._wanted = np.zeros(3, dtype=np.bool_)
+        self._imu_uses = {
+            name: (bool(uv[3:6].any()), bool(uv[9:12].any()), bool(uv[12:15].any()))
+            for name, uv in self._update_vectors.items()
+        }
         self._gravity_world = np.array([0.0, 0.0, config.gravitational_acceleration])
         self._last_stamp: dict[str, int] = {}
         self._initial_pose: dict[str, Transform] = {}
@@ -250,13 +255,13 @@ class SensorPipeline:
     def _imu(self, sensor: SensorConfig, topic: str, msg: ImuMsg, out: list[Measurement]) -> None:
         """The orientation, angular velocity and acceleration parts of an Imu, in one kernel."""
         uv = self._update_vectors[sensor.name]
+        uses = self._imu_uses[sensor.name]
         has_orientation = not _absent(msg.orientation_covariance)
-        wanted = np.array((
-            bool(uv[3:6].any()) and has_orientation,
-            bool(uv[9:12].any()) and not _absent(msg.angular_velocity_covariance),
-            bool(uv[12:15].any()) and not _absent(msg.linear_acceleration_covariance),
-        ))  # fmt: skip
-        if not wanted.any():
+        wanted = self._wanted
+        wanted[0] = uses[0] and has_orientation
+        wanted[1] = uses[1] and not _absent(msg.angular_velocity_covariance)
+        wanted[2] = uses[2] and not _absent(msg.linear_acceleration_covariance)
+        if not (wanted[0] or wanted[1] or wanted[2]):
             return
         frame = normalize_frame_id(msg.frame_id) or self.base_link_frame
         stamp = msg.stamp_ns * 1e-9
@@ -433,7 +438,7 @@ _ZERO3.setflags(write=False)
 
 def _absent(covariance: FloatArray) -> bool:
     """sensor_msgs/Imu: a covariance whose first element is -1 means "not provided"."""
-    return abs(float(covariance[0, 0]) + 1.0) < 1e-9
+    return abs(covariance.item(0) + 1.0) < 1e-9
 
 
 def _rotation_of(q_xyzw: FloatArray, what: str) -> FloatArray:

@@ -112,8 +112,9 @@ def predict_inplace(
 ) -> None:  # pragma: no cover - compiled
     """Advance ``x`` and ``P`` by ``dt`` seconds: ``x = f(x)``, ``P = J P J' + dt Q``.
 
-    ``J`` and ``work`` are 15x15 workspaces.  With ``dynamic_noise`` the pose block of ``Q`` is
-    scaled by the squared norm of the twist, as robot_localization does.
+    ``J`` and ``work`` are 15x15 workspaces; ``J`` must be zero outside :data:`_J_PATTERN`
+    (allocate it with zeros and let only this kernel write it).  With ``dynamic_noise`` the pose
+    block of ``Q`` is scaled by the squared norm of the twist, as robot_localization does.
     """
     roll = x[3]
     pitch = x[4]
@@ -152,10 +153,8 @@ def predict_inplace(
     dy = vy * dt + ay * half_dt2
     dz = vz * dt + az * half_dt2
 
-    # Jacobian
+    # Jacobian: only the entries of _J_PATTERN are written; the caller's J is zero elsewhere
     for i in range(_N):
-        for j in range(_N):
-            J[i, j] = 0.0
         J[i, i] = 1.0
     J[0, 6] = r00 * dt
     J[0, 7] = r01 * dt

@@ -18,11 +18,12 @@ __all__ = ["Ekf", "ekf_correct", "ekf_predict"]
 
 FloatArray = npt.NDArray[np.float64]
 
-_STATUS = {
+_STATUS_BY_CODE = {
     _kernels.ACCEPTED: "fused",
     _kernels.REJECTED: "rejected",
     _kernels.NOT_POSITIVE_DEFINITE: "failed",
 }
+_STATUS = tuple(_STATUS_BY_CODE[code] for code in range(len(_STATUS_BY_CODE)))
 
 
 class _Workspace:
@@ -52,7 +53,7 @@ def _correct(x: FloatArray, P: FloatArray, m: Measurement, ws: _Workspace) -> Ou
     status = _kernels.correct_inplace(
         x, P, m.packed, m.threshold, ws.idx, ws.R, ws.L, ws.rows, ws.K, ws.A, ws.y, ws.nis
     )
-    return Outcome(_STATUS[int(status)], float(ws.nis[0]))
+    return Outcome(_STATUS[status], ws.nis.item(0))
 
 
 class Ekf(KalmanFilter):
@@ -83,9 +84,12 @@ class Ekf(KalmanFilter):
         self._ws = _Workspace()
 
     def predict(self, dt: float) -> None:
-        _predict(self.x, self.P, dt, self.Q, self.dynamic_process_noise, self._ws)
+        ws = self._ws
+        _kernels.predict_inplace(
+            self.x, self.P, dt, self.Q, self.dynamic_process_noise, ws.J, ws.work
+        )
 
-    def _correct(self, measurement: Measurement) -> Outcome:
+    def correct(self, measurement: Measurement) -> Outcome:
         return _correct(self.x, self.P, measurement, self._ws)
 
 

@@ -48,7 +48,7 @@ def _check_matrix(name: str, value: npt.ArrayLike) -> FloatArray:
 class KalmanFilter(ABC):
     """State ``x`` (15,) and covariance ``P`` (15, 15) with robot_localization's time logic.
 
-    Subclasses implement :meth:`predict` and :meth:`_correct`.
+    Subclasses implement :meth:`predict` and :meth:`correct`.
     """
 
     def __init__(
@@ -85,13 +85,10 @@ class KalmanFilter(ABC):
         """Advance the state by ``dt`` > 0 seconds."""
 
     @abstractmethod
-    def _correct(self, measurement: Measurement) -> Outcome:
+    def correct(self, measurement: Measurement) -> Outcome:
         """Fuse one measurement at the current state time."""
 
     # -- shared logic ---------------------------------------------------------------------------
-    def correct(self, measurement: Measurement) -> Outcome:
-        return self._correct(measurement)
-
     def initialize(self, measurement: Measurement) -> Outcome:
         """Set the measured variables and their covariance block from ``measurement``."""
         idx = measurement.indices

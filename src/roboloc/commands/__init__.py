@@ -1,0 +1,16 @@
+"""Subcommands of the ``roboloc`` tool, one module each.
+
+Every module defines ``add_arguments(parser)`` (its arguments) and ``run(args) -> int`` (parse
+-> library call -> exit code).  :data:`COMMANDS` lists them.  A module imports only what its
+arguments need at import time; optional dependencies (plotting, rospy) are imported inside
+``run``.
+"""
+
+from __future__ import annotations
+
+__all__ = ["COMMANDS"]
+
+#: (command name, module under roboloc.commands, one-line help)
+COMMANDS: tuple[tuple[str, str, str], ...] = (
+    ("run", "run", "fuse the sensors of a recorded log (ROS 1 .bag, ROS 2 .db3 or .mcap)"),
+)

@@ -1,0 +1,113 @@
+"""``roboloc run CONFIG --bag LOG``: the offline runner."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import TextIO
+
+from roboloc.config import load_filter_config
+from roboloc.errors import ConfigError, DataError, FrameError
+from roboloc.frames import parse_static_transform_args
+from roboloc.io import write_estimates
+from roboloc.runner import RunResult, run_log
+
+__all__ = ["add_arguments", "format_summary", "run"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = "Run the filter described by CONFIG over the sensor topics of a log."
+    parser.add_argument(
+        "config", help="robot_localization parameters: ROS 2 YAML, ROS 1 YAML or launch XML"
+    )
+    parser.add_argument("--bag", required=True, help="the log: .bag, ROS 2 bag folder/.db3, .mcap")
+    parser.add_argument("--output", "-o", help="estimates: .tum, .csv, .bag or .mcap (by suffix)")
+    parser.add_argument("--node", help="which node of a multi-node parameter file to run")
+    parser.add_argument(
+        "--static-tf",
+        action="append",
+        default=[],
+        metavar='"x y z yaw pitch roll parent child"',
+        help="a static transform, in static_transform_publisher's argument order (repeatable)",
+    )
+    parser.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
+
+
+class _Progress:
+    """A one-line progress bar on a terminal; silent when not a terminal."""
+
+    def __init__(self, stream: TextIO) -> None:
+        self.stream = stream
+        self.enabled = stream.isatty()
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled or total <= 0:
+            return
+        width = 30
+        filled = int(width * min(done, total) / total)
+        self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} messages")
+        if done >= total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def format_summary(result: RunResult) -> str:
+    """The end-of-run table: per topic read / fused / rejected / dropped, then totals."""
+    rows = [("topic", "read", "fused", "rejected", "dropped", "why dropped")]
+    for topic, st in sorted(result.topics.items()):
+        why = ", ".join(f"{reason}: {n}" for reason, n in st.dropped.most_common())
+        rows.append((topic, str(st.read), str(st.fused), str(st.rejected),
+                     str(st.dropped_total), why or "-"))  # fmt: skip
+    widths = [max(len(r[i]) for r in rows) for i in range(5)]
+    lines = [
+        "  ".join(r[i].ljust(widths[i]) if i == 0 else r[i].rjust(widths[i]) for i in range(5))
+        + "  "
+        + r[5]
+        for r in rows
+    ]
+    lines.append(
+        f"data {result.data_duration_s:.1f} s, wall {result.wall_s:.2f} s, "
+        f"real-time factor {result.realtime_factor:.0f}x, "
+        f"{result.fusion.processed} measurements processed, "
+        f"{result.fusion.lagged_dropped} lagged dropped, {result.fusion.replays} replays"
+    )
+    if result.final is not None:
+        x = result.final.x
+        lines.append(
+            f"final t={result.final.stamp:.3f} s  x={x[0]:.4f} y={x[1]:.4f} z={x[2]:.4f}  "
+            f"roll={x[3]:.4f} pitch={x[4]:.4f} yaw={x[5]:.4f}"
+        )
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    config = load_filter_config(args.config, node=args.node)
+    try:
+        static = [parse_static_transform_args(text) for text in args.static_tf]
+    except FrameError as err:
+        raise ConfigError(f"--static-tf: {err}") from err
+    if args.output:
+        out_dir = Path(args.output).resolve().parent
+        if not out_dir.is_dir():
+            raise DataError(f"The output folder {out_dir} does not exist.")
+    progress = None if args.quiet else _Progress(sys.stderr)
+    result = run_log(config, args.bag, static_transforms=static, progress=progress)
+    if result.final is None:
+        raise DataError(
+            f"No measurement of {args.bag} could be fused, so there is no estimate "
+            "(see the warnings above)."
+        )
+    if args.output:
+        write_estimates(
+            args.output,
+            result.estimates,
+            world_frame=config.world_frame,
+            base_link_frame=config.base_link_frame_output,
+        )
+    if not args.quiet:
+        print(format_summary(result))
+        if args.output:
+            print(f"wrote {len(result.estimates)} estimates to {args.output}")
+    return 0 if all(math.isfinite(v) for v in result.final.x) else 1
