@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 from roboloc.config import FilterConfig
 from roboloc.core.ekf import Ekf
 from roboloc.core.filter_base import KalmanFilter
-from roboloc.core.fusion import FusionLoop, FusionSettings, FusionStats
-from roboloc.core.measurement import Measurement, Outcome
+from roboloc.core.fusion import AnyMeasurement, FusionLoop, FusionSettings, FusionStats
+from roboloc.core.measurement import Outcome
 from roboloc.core.state import Gaussian
 from roboloc.diagnostics import Diagnostics, TopicStats
 from roboloc.errors import ConfigError, DataError
@@ -83,7 +83,7 @@ class Localizer:
         self.pipeline = SensorPipeline(config, self.tree, self.diagnostics, lambda: self.filter.x)
         self.loop = FusionLoop(self.filter, settings_from(config), self._count)
 
-    def _count(self, measurement: Measurement, outcome: Outcome) -> None:
+    def _count(self, measurement: AnyMeasurement, outcome: Outcome) -> None:
         stats = self.diagnostics.stats(measurement.topic)
         status = outcome.status
         if status == "fused" or status == "initialized":

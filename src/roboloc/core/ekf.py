@@ -12,7 +12,8 @@ import numpy.typing as npt
 from roboloc.core import _kernels
 from roboloc.core.filter_base import KalmanFilter
 from roboloc.core.measurement import Measurement, Outcome
-from roboloc.core.state import STATE_SIZE
+from roboloc.core.models import ModelMeasurement
+from roboloc.core.state import ANGLES, STATE_SIZE, wrap_angle
 
 __all__ = ["Ekf", "ekf_correct", "ekf_predict"]
 
@@ -89,8 +90,40 @@ class Ekf(KalmanFilter):
             self.x, self.P, dt, self.Q, self.dynamic_process_noise, ws.J, ws.work
         )
 
-    def correct(self, measurement: Measurement) -> Outcome:
-        return _correct(self.x, self.P, measurement, self._ws)
+    def correct(self, measurement: Measurement | ModelMeasurement) -> Outcome:
+        if isinstance(measurement, Measurement):
+            return _correct(self.x, self.P, measurement, self._ws)
+        return _correct_model(self.x, self.P, measurement)
+
+
+def _correct_model(x: FloatArray, P: FloatArray, m: ModelMeasurement) -> Outcome:
+    """EKF update through a measurement model's Jacobian (Joseph form), in place."""
+    H = np.asarray(m.model.jacobian(x), dtype=np.float64)
+    y = m.model.residual(m.z, m.model.h(x))
+    S = H @ P @ H.T + m.R
+    S = 0.5 * (S + S.T)
+    try:
+        L = np.linalg.cholesky(S)
+    except np.linalg.LinAlgError:
+        return Outcome("failed")
+    u = np.linalg.solve(L, y)
+    nis = float(u @ u)
+    if not np.isfinite(nis):
+        return Outcome("failed")
+    if nis >= m.threshold * m.threshold:
+        return Outcome("rejected", nis)
+    PHt = P @ H.T
+    K = np.linalg.solve(L.T, np.linalg.solve(L, PHt.T)).T
+    x_new = x + K @ y
+    IKH = np.eye(STATE_SIZE) - K @ H
+    P_new = IKH @ P @ IKH.T + K @ m.R @ K.T
+    if not (np.all(np.isfinite(x_new)) and np.all(np.isfinite(P_new))):
+        return Outcome("failed", nis)
+    for i in ANGLES:
+        x_new[i] = wrap_angle(float(x_new[i]))
+    x[:] = x_new
+    P[:] = 0.5 * (P_new + P_new.T)
+    return Outcome("fused", nis)
 
 
 def ekf_predict(
@@ -103,9 +136,12 @@ def ekf_predict(
 
 
 def ekf_correct(
-    x: FloatArray, P: FloatArray, measurement: Measurement
+    x: FloatArray, P: FloatArray, measurement: Measurement | ModelMeasurement
 ) -> tuple[FloatArray, FloatArray, Outcome]:
     """Pure EKF correction: returns new ``(x, P, outcome)``, inputs untouched."""
     x2, P2 = np.array(x, dtype=np.float64), np.array(P, dtype=np.float64)
-    outcome = _correct(x2, P2, measurement, _Workspace())
+    if isinstance(measurement, Measurement):
+        outcome = _correct(x2, P2, measurement, _Workspace())
+    else:
+        outcome = _correct_model(x2, P2, measurement)
     return x2, P2, outcome

@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from roboloc.core.measurement import Measurement, Outcome
+from roboloc.core.models import ModelMeasurement
 from roboloc.core.state import STATE_SIZE, Gaussian, wrap_angle
 from roboloc.errors import ConfigError
 
@@ -85,12 +86,21 @@ class KalmanFilter(ABC):
         """Advance the state by ``dt`` > 0 seconds."""
 
     @abstractmethod
-    def correct(self, measurement: Measurement) -> Outcome:
+    def correct(self, measurement: Measurement | ModelMeasurement) -> Outcome:
         """Fuse one measurement at the current state time."""
 
     # -- shared logic ---------------------------------------------------------------------------
-    def initialize(self, measurement: Measurement) -> Outcome:
-        """Set the measured variables and their covariance block from ``measurement``."""
+    def initialize(self, measurement: Measurement | ModelMeasurement) -> Outcome:
+        """Set the measured variables and their covariance block from ``measurement``.
+
+        A model measurement (a range, a bearing) cannot set state variables directly: the
+        filter starts from its initial state and covariance and fuses it normally.
+        """
+        if isinstance(measurement, ModelMeasurement):
+            self.initialized = True
+            self.last_measurement_time = measurement.stamp
+            outcome = self.correct(measurement)
+            return Outcome("initialized", outcome.nis) if outcome.status == "fused" else outcome
         idx = measurement.indices
         self.x[idx] = measurement.z
         self.P[np.ix_(idx, idx)] = measurement.R
@@ -100,7 +110,7 @@ class KalmanFilter(ABC):
         self.last_measurement_time = measurement.stamp
         return Outcome("initialized")
 
-    def process(self, measurement: Measurement) -> Outcome:
+    def process(self, measurement: Measurement | ModelMeasurement) -> Outcome:
         """Predict to the measurement's time (if it is newer) and correct."""
         if not self.initialized:
             return self.initialize(measurement)

@@ -23,11 +23,13 @@ from dataclasses import dataclass
 
 from roboloc.core.filter_base import FilterSnapshot, KalmanFilter
 from roboloc.core.measurement import Measurement, Outcome
+from roboloc.core.models import ModelMeasurement
 from roboloc.core.state import Gaussian
 
-__all__ = ["FusionLoop", "FusionSettings", "FusionStats", "OutcomeCallback"]
+__all__ = ["AnyMeasurement", "FusionLoop", "FusionSettings", "FusionStats", "OutcomeCallback"]
 
-OutcomeCallback = Callable[[Measurement, Outcome], None]
+AnyMeasurement = Measurement | ModelMeasurement
+OutcomeCallback = Callable[[AnyMeasurement, Outcome], None]
 
 
 @dataclass(frozen=True)
@@ -54,7 +56,7 @@ class FusionStats:
 
 @dataclass
 class _Entry:
-    measurement: Measurement
+    measurement: AnyMeasurement
     after: FilterSnapshot
 
 
@@ -75,7 +77,7 @@ class FusionLoop:
         self.settings = settings
         self.stats = FusionStats()
         self._on_outcome = on_outcome
-        self._queue: list[tuple[float, int, Measurement]] = []
+        self._queue: list[tuple[float, int, AnyMeasurement]] = []
         self._seq = itertools.count()
         self._seen: set[int] = set()
         self._history: deque[_Entry] = deque()
@@ -85,7 +87,7 @@ class FusionLoop:
     def __len__(self) -> int:
         return len(self._queue)
 
-    def add(self, measurement: Measurement) -> None:
+    def add(self, measurement: AnyMeasurement) -> None:
         """Queue a measurement; it is fused at the first tick at or after its stamp."""
         heapq.heappush(self._queue, (measurement.stamp, next(self._seq), measurement))
 
@@ -122,7 +124,7 @@ class FusionLoop:
         return self.filter.estimate() if self.filter.initialized else None
 
     # -- internals --------------------------------------------------------------------------------
-    def _report(self, measurement: Measurement, outcome: Outcome) -> None:
+    def _report(self, measurement: AnyMeasurement, outcome: Outcome) -> None:
         if self.settings.smooth_lagged_data:
             key = id(measurement)
             if key in self._seen:

@@ -1,0 +1,261 @@
+"""Measurement models beyond direct state measurements: a small public protocol.
+
+A model says what a sensor would read in state ``x``: ``h(x)`` (m,), its Jacobian (analytic, or
+numerical by central differences when not given), and how to subtract two readings (angles
+wrapped).  Both filters use models through :class:`ModelMeasurement`: the EKF linearises with the
+Jacobian, the UKF propagates sigma points through ``h``.
+
+Built in: range to a known beacon (UWB), range and bearing to a known landmark, position only
+(2D or 3D), heading only, and the wheel speeds of a differential drive.  Positions are metres in
+the world frame, angles radians, speeds metres per second.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from roboloc.core.state import STATE_SIZE, StateIndex, wrap_angle
+from roboloc.errors import DataError
+
+__all__ = [
+    "DiffDriveWheelSpeeds",
+    "Heading",
+    "MeasurementModel",
+    "ModelMeasurement",
+    "Position",
+    "RangeBearingToLandmark",
+    "RangeToBeacon",
+    "numerical_jacobian",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def numerical_jacobian(model: MeasurementModel, x: FloatArray, *, step: float = 1e-6) -> FloatArray:
+    """Central-difference Jacobian (m, 15) of ``model.h`` at ``x`` (residuals wrapped)."""
+    J = np.empty((model.size, STATE_SIZE))
+    for i in range(STATE_SIZE):
+        xp = np.array(x, dtype=np.float64)
+        xm = np.array(x, dtype=np.float64)
+        xp[i] += step
+        xm[i] -= step
+        J[:, i] = model.residual(model.h(xp), model.h(xm)) / (2.0 * step)
+    return J
+
+
+class MeasurementModel(ABC):
+    """What a sensor reads in a state: ``h(x)``, its Jacobian, and a residual.
+
+    Subclasses set :attr:`size` and :attr:`angular` (which outputs are angles) and implement
+    :meth:`h`; they override :meth:`jacobian` when an analytic one is known.
+    """
+
+    size: int = 1
+    angular: tuple[bool, ...] = (False,)
+
+    @abstractmethod
+    def h(self, x: FloatArray) -> FloatArray:
+        """The predicted reading (m,) in state ``x`` (15,)."""
+
+    def jacobian(self, x: FloatArray) -> FloatArray:
+        """d h / d x (m, 15); numerical unless overridden."""
+        return numerical_jacobian(self, x)
+
+    def residual(self, a: FloatArray, b: FloatArray) -> FloatArray:
+        """``a - b`` with angular outputs wrapped into [-pi, pi)."""
+        d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
+        for k, is_angle in enumerate(self.angular):
+            if is_angle:
+                d[k] = wrap_angle(float(d[k]))
+        return d
+
+
+def _lever_world(x: FloatArray, lever: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """World position of a point ``lever`` (body frame) and d(position)/d(yaw).
+
+    Only yaw is used to rotate the lever arm (planar robots; roll and pitch are small).
+    """
+    c, s = math.cos(float(x[StateIndex.YAW])), math.sin(float(x[StateIndex.YAW]))
+    p = x[0:3] + np.array([c * lever[0] - s * lever[1], s * lever[0] + c * lever[1], lever[2]])
+    dp_dyaw = np.array([-s * lever[0] - c * lever[1], c * lever[0] - s * lever[1], 0.0])
+    return p, dp_dyaw
+
+
+@dataclass(frozen=True)
+class RangeToBeacon(MeasurementModel):
+    """Distance from a tag on the robot (``lever``, body frame) to a beacon at ``beacon``.
+
+    ``bias`` is a constant added to every reading (configured, e.g. a UWB antenna delay);
+    ``planar`` ignores the height difference.
+    """
+
+    beacon: FloatArray
+    lever: FloatArray = field(default_factory=lambda: np.zeros(3))
+    bias: float = 0.0
+    planar: bool = False
+    size: int = 1
+    angular: tuple[bool, ...] = (False,)
+
+    def _delta(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        p, dp_dyaw = _lever_world(x, self.lever)
+        d = p - self.beacon
+        if self.planar:
+            d[2] = 0.0
+            dp_dyaw = dp_dyaw.copy()
+            dp_dyaw[2] = 0.0
+        return d, dp_dyaw
+
+    def h(self, x: FloatArray) -> FloatArray:
+        d, _ = self._delta(x)
+        return np.array([float(np.linalg.norm(d)) + self.bias])
+
+    def jacobian(self, x: FloatArray) -> FloatArray:
+        d, dp_dyaw = self._delta(x)
+        r = max(float(np.linalg.norm(d)), 1e-9)
+        J = np.zeros((1, STATE_SIZE))
+        J[0, 0:3] = d / r
+        if self.planar:
+            J[0, 2] = 0.0
+        J[0, StateIndex.YAW] = float(d @ dp_dyaw) / r
+        return J
+
+
+@dataclass(frozen=True)
+class RangeBearingToLandmark(MeasurementModel):
+    """Planar range and bearing (relative to the sensor's heading) to a landmark.
+
+    The sensor sits at ``lever`` (body frame) and looks along the body x axis.
+    """
+
+    landmark: FloatArray
+    lever: FloatArray = field(default_factory=lambda: np.zeros(3))
+    size: int = 2
+    angular: tuple[bool, ...] = (False, True)
+
+    def h(self, x: FloatArray) -> FloatArray:
+        p, _ = _lever_world(x, self.lever)
+        dx, dy = float(self.landmark[0] - p[0]), float(self.landmark[1] - p[1])
+        bearing = wrap_angle(math.atan2(dy, dx) - float(x[StateIndex.YAW]))
+        return np.array([math.hypot(dx, dy), bearing])
+
+    def jacobian(self, x: FloatArray) -> FloatArray:
+        p, dp_dyaw = _lever_world(x, self.lever)
+        dx, dy = float(self.landmark[0] - p[0]), float(self.landmark[1] - p[1])
+        q = max(dx * dx + dy * dy, 1e-18)
+        r = math.sqrt(q)
+        J = np.zeros((2, STATE_SIZE))
+        # d/dp of range and of atan2(dy, dx); p moves with x, y and (through the lever) yaw
+        J[0, 0], J[0, 1] = -dx / r, -dy / r
+        J[1, 0], J[1, 1] = dy / q, -dx / q
+        J[0, StateIndex.YAW] = (-dx * dp_dyaw[0] - dy * dp_dyaw[1]) / r
+        J[1, StateIndex.YAW] = (dy * dp_dyaw[0] - dx * dp_dyaw[1]) / q - 1.0
+        return J
+
+
+@dataclass(frozen=True)
+class Position(MeasurementModel):
+    """Position of a point ``lever`` on the robot: x, y (``dims=2``) or x, y, z (``dims=3``)."""
+
+    dims: int = 2
+    lever: FloatArray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self) -> None:
+        if self.dims not in (2, 3):
+            raise DataError(f"A Position model has 2 or 3 dimensions. Got {self.dims}.")
+        object.__setattr__(self, "size", self.dims)
+        object.__setattr__(self, "angular", (False,) * self.dims)
+
+    def h(self, x: FloatArray) -> FloatArray:
+        p, _ = _lever_world(x, self.lever)
+        return p[: self.dims].copy()
+
+    def jacobian(self, x: FloatArray) -> FloatArray:
+        _, dp_dyaw = _lever_world(x, self.lever)
+        J = np.zeros((self.dims, STATE_SIZE))
+        for k in range(self.dims):
+            J[k, k] = 1.0
+            J[k, StateIndex.YAW] = dp_dyaw[k]
+        return J
+
+
+@dataclass(frozen=True)
+class Heading(MeasurementModel):
+    """The yaw angle, plus a constant ``offset`` (e.g. a compass's mounting)."""
+
+    offset: float = 0.0
+    size: int = 1
+    angular: tuple[bool, ...] = (True,)
+
+    def h(self, x: FloatArray) -> FloatArray:
+        return np.array([wrap_angle(float(x[StateIndex.YAW]) + self.offset)])
+
+    def jacobian(self, x: FloatArray) -> FloatArray:
+        J = np.zeros((1, STATE_SIZE))
+        J[0, StateIndex.YAW] = 1.0
+        return J
+
+
+@dataclass(frozen=True)
+class DiffDriveWheelSpeeds(MeasurementModel):
+    """Left and right wheel ground speeds of a differential drive with track ``track_m``.
+
+    ``v_left = vx - vyaw * track / 2``, ``v_right = vx + vyaw * track / 2``.
+    """
+
+    track_m: float = 0.5
+    size: int = 2
+    angular: tuple[bool, ...] = (False, False)
+
+    def __post_init__(self) -> None:
+        if not (self.track_m > 0.0 and math.isfinite(self.track_m)):
+            raise DataError(f"The wheel track must be a positive length. Got {self.track_m}.")
+
+    def h(self, x: FloatArray) -> FloatArray:
+        half = 0.5 * self.track_m * float(x[StateIndex.VYAW])
+        v = float(x[StateIndex.VX])
+        return np.array([v - half, v + half])
+
+    def jacobian(self, x: FloatArray) -> FloatArray:
+        J = np.zeros((2, STATE_SIZE))
+        J[:, StateIndex.VX] = 1.0
+        J[0, StateIndex.VYAW] = -0.5 * self.track_m
+        J[1, StateIndex.VYAW] = 0.5 * self.track_m
+        return J
+
+
+@dataclass(frozen=True)
+class ModelMeasurement:
+    """A reading ``z`` (m,) of a :class:`MeasurementModel` with noise ``R`` (m, m).
+
+    Attributes mirror :class:`~roboloc.core.measurement.Measurement`: ``source`` (sensor and
+    part), ``topic``, ``stamp`` (seconds), ``threshold`` (Mahalanobis gate in sigmas).
+    """
+
+    source: str
+    topic: str
+    stamp: float
+    model: MeasurementModel
+    z: FloatArray
+    R: FloatArray
+    threshold: float = math.inf
+
+    def __post_init__(self) -> None:
+        m = self.model.size
+        z = np.asarray(self.z, dtype=np.float64).reshape(-1)
+        R = np.asarray(self.R, dtype=np.float64)
+        if z.shape != (m,) or R.shape != (m, m):
+            raise DataError(
+                f"{self.source}: a {type(self.model).__name__} reading needs z of shape ({m},) "
+                f"and R of shape ({m}, {m}). Got {z.shape} and {R.shape}."
+            )
+        if not (np.all(np.isfinite(z)) and np.all(np.isfinite(R))):
+            raise DataError(f"{self.source}: the reading or its noise is not finite.")
+        if np.any(np.diag(R) <= 0.0) or not np.allclose(R, R.T):
+            raise DataError(f"{self.source}: the noise must be symmetric with positive variances.")
+        object.__setattr__(self, "z", z)
+        object.__setattr__(self, "R", R)
