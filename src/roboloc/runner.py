@@ -104,7 +104,12 @@ class Localizer:
                 f"{measurement.source}: innovation covariance not positive definite; skipped",
             )
         else:
-            stats.dropped[f"older than the {self.config.history_length:g} s history"] += 1
+            reason = (
+                f"older than the {self.config.history_length:g} s history"
+                if self.config.smooth_lagged_data
+                else "lagged (smooth_lagged_data off)"
+            )
+            stats.dropped[reason] += 1
             self.diagnostics.warn(
                 measurement.topic,
                 "lagged",

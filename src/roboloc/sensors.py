@@ -35,7 +35,6 @@ from roboloc.frames import (
     Transform,
     TransformTree,
     matrix_from_quaternion,
-    matrix_from_rpy,
     normalize_frame_id,
     rpy_from_matrix,
 )
@@ -273,6 +272,9 @@ class SensorPipeline:
         gravity_mode = 0
         if sensor.remove_gravitational_acceleration:
             gravity_mode = 1 if has_orientation and not sensor.relative else 2
+        if wanted[0] and (sensor.relative or sensor.differential):
+            wanted[0] = False  # the kernel's absolute orientation is not what is fused
+            self._imu_orientation_change(sensor, topic, msg, base_from_imu.rotation, uv, out)
         b = self._buf.clear()
         results = _prep.imu_parts(
             base_from_imu.rotation, base_from_imu.translation, self._state(), msg.q_xyzw,
@@ -301,6 +303,51 @@ class SensorPipeline:
                     f"{sensor.name}_{part}", topic, stamp, packed, thresholds[k]
                 ))  # fmt: skip
 
+    def _imu_orientation_change(
+        self,
+        sensor: SensorConfig,
+        topic: str,
+        msg: ImuMsg,
+        base_from_imu: FloatArray,
+        uv: BoolArray,
+        out: list[Measurement],
+    ) -> None:
+        """An IMU orientation with ``_relative`` (first reading is the origin) or
+        ``_differential`` (orientation changes become body angular velocity)."""
+        stamp = msg.stamp_ns * 1e-9
+        try:
+            _raise_for(
+                _prep.check_block(_ZERO3, msg.orientation_covariance, uv[3:6]), "orientation"
+            )
+            world_from_imu = _rotation_of(msg.q_xyzw, "orientation")
+            body = Transform(world_from_imu @ base_from_imu.T, _ZERO3)
+            cov6 = np.zeros((6, 6))
+            mask = np.zeros(STATE_SIZE, dtype=np.bool_)
+            _prep.rotate_block(base_from_imu, msg.orientation_covariance, uv[3:6], 3, cov6, mask)
+            if sensor.differential:
+                used = np.zeros(STATE_SIZE, dtype=np.bool_)
+                used[:6] = mask[:6]
+                built = self._differential(sensor, self.base_link_frame, body, cov6, used, stamp)
+                part = "orientation_rate"
+            else:
+                initial = self._initial_pose.setdefault(sensor.name, body)
+                relative = initial.inverse() @ body
+                b = self._buf.clear()
+                b.z[3:6] = rpy_from_matrix(relative.rotation)
+                b.R[3:6, 3:6] = cov6[3:, 3:]
+                b.mask[3:6] = mask[3:6]
+                built = True
+                part = "orientation"
+        except _DropError as drop:
+            self.diagnostics.drop(topic, drop.reason, f"{sensor.name} orientation: {drop.message}")
+            return
+        if built:
+            measurement = self._finish(
+                sensor, topic, part, msg.stamp_ns, sensor.pose_rejection_threshold
+            )
+            if measurement is not None:
+                out.append(measurement)
+
     def _twist(
         self,
         frame_id: str,
@@ -321,33 +368,6 @@ class SensorPipeline:
         _raise_for(code, what)
         return True
 
-    def _acceleration(
-        self,
-        sensor: SensorConfig,
-        frame: str,
-        msg: ImuMsg,
-        uv: BoolArray,
-        world_from_imu: Callable[[], FloatArray] | None,
-    ) -> bool:
-        base_from_imu = self._lookup(self.base_link_frame, frame, msg.stamp_ns * 1e-9)
-        R = base_from_imu.rotation
-        gravity_base = _ZERO3
-        if sensor.remove_gravitational_acceleration:
-            g_world = self._gravity_world
-            if world_from_imu is not None and not sensor.relative:
-                gravity_base = R @ (world_from_imu().T @ g_world)
-            else:
-                state = self._state()
-                world_from_base = matrix_from_rpy(float(state[3]), float(state[4]), float(state[5]))
-                gravity_base = world_from_base.T @ g_world
-        b = self._buf.clear()
-        code = _prep.accel_part(
-            R, base_from_imu.translation, self._state(), msg.linear_acceleration,
-            msg.linear_acceleration_covariance, uv[12:15], gravity_base, b.z, b.R, b.mask,
-        )  # fmt: skip
-        _raise_for(code, "linear acceleration")
-        return True
-
     def _pose(
         self,
         sensor: SensorConfig,
@@ -364,7 +384,8 @@ class SensorPipeline:
             rotation = _rotation_of(pose.q_xyzw, "pose orientation")
         else:
             rotation = np.eye(3)  # an all-zero quaternion is tolerated when orientation is unused
-        measured = Transform(rotation, np.array(pose.position, dtype=np.float64))
+        position = np.where(used6[:3] | np.isfinite(pose.position), pose.position, 0.0)
+        measured = Transform(rotation, position)
         if sensor.differential:
             return self._differential(sensor, child_frame_id, measured, pose.covariance, uv, stamp)
         frame = normalize_frame_id(frame_id) or self.world_frame

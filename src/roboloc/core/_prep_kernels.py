@@ -70,6 +70,32 @@ def check_block(
 
 
 @njit(cache=True, error_model="numpy")
+def _finite_or_zero(values: np.ndarray, used: np.ndarray) -> np.ndarray:  # pragma: no cover
+    """A copy of ``values`` with non-finite entries of *unused* variables set to 0.
+
+    A NaN in a variable the sensor does not fuse must not leak into the fused ones through a
+    rotation (``0 * NaN`` is NaN); the used entries are checked by :func:`check_block`.
+    """
+    out = values.copy()
+    for i in range(out.shape[0]):
+        if not used[i] and not math.isfinite(out[i]):
+            out[i] = 0.0
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _finite_or_zero_cov(cov: np.ndarray, used: np.ndarray) -> np.ndarray:  # pragma: no cover
+    """A copy of ``cov`` with non-finite entries in rows or columns of unused variables zeroed."""
+    out = cov.copy()
+    n = out.shape[0]
+    for i in range(n):
+        for j in range(n):
+            if not (used[i] and used[j]) and not math.isfinite(out[i, j]):
+                out[i, j] = 0.0
+    return out
+
+
+@njit(cache=True, error_model="numpy")
 def rotate_block(
     R: np.ndarray,
     cov: np.ndarray,
@@ -83,6 +109,7 @@ def rotate_block(
     Writes ``Rm[offset:offset+n, offset:offset+n] = B cov B'`` with ``B = blockdiag(R, ...)``
     and the rotated mask into ``mask[offset:offset+n]``.
     """
+    cov = _finite_or_zero_cov(cov, used)
     n = cov.shape[0]
     tmp = np.zeros((n, n))
     for i in range(n):
@@ -132,6 +159,7 @@ def twist_part(
     code = check_block(values, cov, used)
     if code != OK:
         return code
+    values = _finite_or_zero(values, used)
     omega = x[9:12]
     lever = np.array(
         [
@@ -174,6 +202,7 @@ def accel_part(
     code = check_block(values, cov, used)
     if code != OK:
         return code
+    values = _finite_or_zero(values, used)
     omega = x[9:12]
     wr0 = omega[1] * r[2] - omega[2] * r[1]
     wr1 = omega[2] * r[0] - omega[0] * r[2]
