@@ -20,6 +20,7 @@ from roboloc.core.filter_base import KalmanFilter
 from roboloc.core.fusion import AnyMeasurement, FusionLoop, FusionSettings, FusionStats
 from roboloc.core.measurement import Outcome
 from roboloc.core.state import Gaussian
+from roboloc.core.ukf import Ukf
 from roboloc.diagnostics import Diagnostics, TopicStats
 from roboloc.errors import ConfigError, DataError
 from roboloc.frames import Transform, TransformTree
@@ -34,11 +35,21 @@ _SENSOR_TYPES = (OdometryMsg, ImuMsg, PoseMsg, TwistMsg)
 
 
 def build_filter(config: FilterConfig) -> KalmanFilter:
-    """The filter a configuration asks for."""
+    """The filter a configuration asks for: the EKF, or the UKF with its alpha, kappa, beta."""
+    if config.filter_type == "ukf":
+        return Ukf(
+            process_noise=config.process_noise_covariance,
+            initial_covariance=config.initial_estimate_covariance,
+            initial_state=config.initial_state,
+            dynamic_process_noise=config.dynamic_process_noise_covariance,
+            alpha=config.alpha,
+            kappa=config.kappa,
+            beta=config.beta,
+        )
     if config.filter_type != "ekf":
         raise ConfigError(
-            f"filter_type {config.filter_type!r} ({config.source}) is not available yet; "
-            "roboloc currently provides the EKF ('ekf')."
+            f"filter_type {config.filter_type!r} ({config.source}) is not available; "
+            "roboloc provides 'ekf' and 'ukf'."
         )
     return Ekf(
         process_noise=config.process_noise_covariance,

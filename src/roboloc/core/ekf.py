@@ -12,7 +12,7 @@ import numpy.typing as npt
 from roboloc.core import _kernels
 from roboloc.core.filter_base import KalmanFilter
 from roboloc.core.measurement import Measurement, Outcome
-from roboloc.core.models import ModelMeasurement
+from roboloc.core.models import ModelMeasurement, huber_noise_scale
 from roboloc.core.state import ANGLES, STATE_SIZE, wrap_angle
 
 __all__ = ["Ekf", "ekf_correct", "ekf_predict"]
@@ -112,11 +112,20 @@ def _correct_model(x: FloatArray, P: FloatArray, m: ModelMeasurement) -> Outcome
         return Outcome("failed")
     if nis >= m.threshold * m.threshold:
         return Outcome("rejected", nis)
+    R = m.R
+    scale = huber_noise_scale(nis, m.robust_threshold)
+    if scale > 1.0:  # robust update: fuse an outlier with inflated noise
+        R = m.R * scale
+        S = H @ P @ H.T + R
+        try:
+            L = np.linalg.cholesky(0.5 * (S + S.T))
+        except np.linalg.LinAlgError:
+            return Outcome("failed", nis)
     PHt = P @ H.T
     K = np.linalg.solve(L.T, np.linalg.solve(L, PHt.T)).T
     x_new = x + K @ y
     IKH = np.eye(STATE_SIZE) - K @ H
-    P_new = IKH @ P @ IKH.T + K @ m.R @ K.T
+    P_new = IKH @ P @ IKH.T + K @ R @ K.T
     if not (np.all(np.isfinite(x_new)) and np.all(np.isfinite(P_new))):
         return Outcome("failed", nis)
     for i in ANGLES:

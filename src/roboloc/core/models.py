@@ -30,10 +30,24 @@ __all__ = [
     "Position",
     "RangeBearingToLandmark",
     "RangeToBeacon",
+    "huber_noise_scale",
     "numerical_jacobian",
 ]
 
 FloatArray = npt.NDArray[np.float64]
+
+
+def huber_noise_scale(nis: float, robust_threshold: float) -> float:
+    """The factor on ``R`` of a robust (Huber) update for a squared Mahalanobis distance ``nis``.
+
+    1 while ``d = sqrt(nis) <= k`` (``k = robust_threshold``), else ``d / k``: one reweighting
+    step of a Huber M-estimator, whose weight on the normalised innovation is ``k / d``.  An
+    outlier then moves the state by a bounded amount instead of in proportion to its error, and
+    no reading is thrown away.
+    """
+    if not (nis > robust_threshold * robust_threshold):
+        return 1.0
+    return math.sqrt(nis) / robust_threshold
 
 
 def numerical_jacobian(model: MeasurementModel, x: FloatArray, *, step: float = 1e-6) -> FloatArray:
@@ -234,6 +248,9 @@ class ModelMeasurement:
 
     Attributes mirror :class:`~roboloc.core.measurement.Measurement`: ``source`` (sensor and
     part), ``topic``, ``stamp`` (seconds), ``threshold`` (Mahalanobis gate in sigmas).
+    ``robust_threshold`` (sigmas, ``inf``: off) makes the update robust: a reading whose
+    Mahalanobis distance ``d`` exceeds it is fused with ``R`` scaled by
+    :func:`huber_noise_scale` instead of at full weight (the gate still applies first).
     """
 
     source: str
@@ -243,6 +260,7 @@ class ModelMeasurement:
     z: FloatArray
     R: FloatArray
     threshold: float = math.inf
+    robust_threshold: float = math.inf
 
     def __post_init__(self) -> None:
         m = self.model.size

@@ -1,0 +1,422 @@
+"""Compiled (numba, cached) kernels of the unscented Kalman filter, in place, allocation-free.
+
+Notation: ``n = 15`` state variables, ``c = alpha^2 (n + kappa)`` (``= n + lambda``), sigma points
+``x +- sqrt(c) L[:, j]`` with ``P = L L'``, the weight ``w = 1 / (2 c)`` of each of the ``2n`` outer
+points and ``Wm0 = 1 - 2n w``, ``Wc0 = Wm0 + 1 - alpha^2 + beta`` of the central one.
+
+Everything is computed from *deviations from the central sigma point* ``d_i = f(x_i) - f(x)``,
+never from absolute sigma points.  With the peer's default ``alpha = 0.001`` the central weight is
+about ``-1e6``; summing absolute values with such weights cancels away most significant digits and
+makes the predicted covariance indefinite (the peer's NaN).  With deviations the same sums are
+exact algebraic rearrangements that need no large weight:
+
+* mean: ``x' = f(x) + s`` with ``s = w sum_i d_i`` (``sum_i Wm_i d_i``, since ``d_0 = 0``);
+* covariance: ``P' = w sum_i d_i d_i' + (beta - alpha^2) s s' + dt Q``, a sum of positive
+  semidefinite terms for ``beta >= alpha^2`` (the default ``beta = 2``);
+* angles: ``d_i`` is computed as ``delta_i + g(x_i) - g(x)`` where ``f(x) = x + g(x)`` before
+  wrapping, so an angle deviation never jumps by ``2 pi``; the mean of roll, pitch and yaw is the
+  circular mean ``atan2(sum W sin d, sum W cos d)`` of the deviations, with
+  ``sum W cos d = 1 - w sum 2 sin^2(d / 2)`` (no cancellation).  The covariance uses the linear
+  mean ``s`` of the deviations, which differs from the circular one only at third order in the
+  spread and keeps the sum above positive semidefinite by construction.
+
+The kernels take their scratch arrays packed into a few arrays (see :data:`MATS`, :data:`VECS`),
+because each array argument costs a noticeable fraction of a microsecond to pass into numba.
+Every kernel computes into scratch arrays and writes ``x`` and ``P`` only when the result is
+finite, so a failure leaves the caller's state as it was.  The Cholesky factor of ``P`` is kept
+with a copy of the ``P`` it factors; a step refactors only when ``P`` was changed from outside.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from roboloc.core._kernels import _symmetrize_and_flush, _wrap
+
+__all__ = [
+    "ACCEPTED",
+    "ACCEPTED_NEEDS_REPAIR",
+    "ANGLE_VARIANCE_CAP",
+    "MATS",
+    "NEEDS_REPAIR",
+    "NON_FINITE",
+    "NOT_POSITIVE_DEFINITE",
+    "N_SIGMA",
+    "REJECTED",
+    "VECS",
+    "cholesky",
+    "correct_inplace",
+    "increment",
+    "predict_inplace",
+]
+
+ACCEPTED = 0  # predict: done; correct: fused
+REJECTED = 1  # correct only: NIS >= threshold^2, state untouched
+NOT_POSITIVE_DEFINITE = 2  # correct only: innovation covariance not positive definite
+NON_FINITE = 3  # the result was not finite; state untouched
+NEEDS_REPAIR = 4  # P could not be factored on entry; nothing done
+ACCEPTED_NEEDS_REPAIR = 5  # done, but the new P could not be factored
+
+#: Largest variance kept for roll, pitch and yaw (rad^2): a standard deviation of pi already
+#: means "no idea"; beyond it sigma points would wrap around the circle.  The row and column of
+#: the angle are scaled down together (a congruence, so P stays positive semidefinite).
+ANGLE_VARIANCE_CAP = math.pi * math.pi
+
+_N = 15
+N_SIGMA = 2 * _N
+
+#: Number of (15, 15) scratch matrices: L, Pf (the matrix L factors), Pn, R, S, Ls, Bt.
+MATS = 7
+_L, _PF, _PN, _R, _S, _LS, _BT = range(MATS)
+#: Number of (15,) scratch vectors: g0, sig, gi, sx, xn, y, v, trig, out.
+VECS = 9
+_G0, _SIG, _GI, _SX, _XN, _Y, _V, _TRIG, _OUT = range(VECS)
+
+
+@njit(cache=True, error_model="numpy")
+def _trig(s: np.ndarray, t: np.ndarray) -> None:  # pragma: no cover - compiled
+    """cos and sin of roll, pitch, yaw of ``s``, then tan(pitch) and 1/cos(pitch), into ``t``."""
+    t[0] = math.cos(s[3])
+    t[1] = math.sin(s[3])
+    t[2] = math.cos(s[4])
+    t[3] = math.sin(s[4])
+    t[4] = math.cos(s[5])
+    t[5] = math.sin(s[5])
+    t[6] = t[3] / t[2]
+    t[7] = 1.0 / t[2]
+
+
+@njit(cache=True, error_model="numpy")
+def _increment_trig(
+    s: np.ndarray, t: np.ndarray, dt: float, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """:func:`increment` with the trigonometry of ``s``'s angles given in ``t`` (see _trig)."""
+    cr = t[0]
+    sr = t[1]
+    cp = t[2]
+    sp = t[3]
+    cy = t[4]
+    sy = t[5]
+    tp = t[6]
+    cpi = t[7]
+    half_dt2 = 0.5 * dt * dt
+    dx = s[6] * dt + s[12] * half_dt2
+    dy = s[7] * dt + s[13] * half_dt2
+    dz = s[8] * dt + s[14] * half_dt2
+    wr = s[9]
+    wp = s[10]
+    wy = s[11]
+    out[0] = cy * cp * dx + (cy * sp * sr - sy * cr) * dy + (cy * sp * cr + sy * sr) * dz
+    out[1] = sy * cp * dx + (sy * sp * sr + cy * cr) * dy + (sy * sp * cr - cy * sr) * dz
+    out[2] = -sp * dx + cp * sr * dy + cp * cr * dz
+    out[3] = (wr + sr * tp * wp + cr * tp * wy) * dt
+    out[4] = (cr * wp - sr * wy) * dt
+    out[5] = (sr * cpi * wp + cr * cpi * wy) * dt
+    out[6] = s[12] * dt
+    out[7] = s[13] * dt
+    out[8] = s[14] * dt
+    for i in range(9, _N):
+        out[i] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def increment(s: np.ndarray, dt: float, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``out = g(s)``: the motion model's change of state ``s`` over ``dt``, angles unwrapped.
+
+    The motion model is ``transition(s, dt) = wrap(s + g(s))`` (:mod:`roboloc.core.motion`); the
+    tests check this kernel against that reference and against the EKF's kernel.
+    """
+    t = np.empty(8)
+    _trig(s, t)
+    _increment_trig(s, t, dt, out)
+
+
+@njit(cache=True, error_model="numpy")
+def cholesky(A: np.ndarray, m: int, L: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """Lower Cholesky factor of the leading ``m x m`` block of ``A`` (lower triangle read).
+
+    Returns False on a pivot that is not positive and finite (``L`` is then garbage).
+    """
+    for j in range(m):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0 or not math.isfinite(s):
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, m):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / d
+        for i in range(j):
+            L[i, j] = 0.0
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _ensure_factor(P: np.ndarray, L: np.ndarray, Pf: np.ndarray) -> bool:  # pragma: no cover
+    """Make ``L`` the factor of ``P`` (``Pf`` is the matrix ``L`` currently factors)."""
+    same = True
+    for i in range(_N):
+        for j in range(_N):
+            if P[i, j] != Pf[i, j]:
+                same = False
+                break
+        if not same:
+            break
+    if same:
+        return True
+    if not cholesky(P, _N, L):
+        Pf[0, 0] = math.nan  # never equal: the next step tries again
+        return False
+    for i in range(_N):
+        for j in range(_N):
+            Pf[i, j] = P[i, j]
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _commit(
+    x: np.ndarray, P: np.ndarray, xn: np.ndarray, Pn: np.ndarray, L: np.ndarray, Pf: np.ndarray
+) -> int:  # pragma: no cover - compiled
+    """Write ``xn, Pn`` into ``x, P`` if finite; refactor. Returns a status code."""
+    for i in range(_N):
+        if not math.isfinite(xn[i]):
+            return NON_FINITE
+        for j in range(_N):
+            if not math.isfinite(Pn[i, j]):
+                return NON_FINITE
+    for i in range(_N):
+        x[i] = xn[i]
+        for j in range(_N):
+            P[i, j] = Pn[i, j]
+    if cholesky(P, _N, L):
+        for i in range(_N):
+            for j in range(_N):
+                Pf[i, j] = P[i, j]
+        return ACCEPTED
+    Pf[0, 0] = math.nan
+    return ACCEPTED_NEEDS_REPAIR
+
+
+@njit(cache=True, error_model="numpy")
+def _circular_offset(d: np.ndarray, w: float) -> float:  # pragma: no cover - compiled
+    """Circular weighted mean of the angle deviations ``d`` (30,) (the central one is 0)."""
+    s = 0.0
+    c = 0.0
+    for k in range(N_SIGMA):
+        a = d[k]
+        s += math.sin(a)
+        h = math.sin(0.5 * a)
+        c += 2.0 * h * h
+    return math.atan2(w * s, 1.0 - w * c)
+
+
+@njit(cache=True, error_model="numpy")
+def _weighted_sum(d: np.ndarray, w: float) -> float:  # pragma: no cover - compiled
+    acc = 0.0
+    for k in range(N_SIGMA):
+        acc += d[k]
+    return w * acc
+
+
+@njit(cache=True, error_model="numpy")
+def predict_inplace(
+    x: np.ndarray,
+    P: np.ndarray,
+    dt: float,
+    Q: np.ndarray,
+    dynamic_noise: bool,
+    gamma: float,
+    w: float,
+    beta_term: float,
+    mats: np.ndarray,
+    Dt: np.ndarray,
+    vecs: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """Unscented prediction of ``x, P`` over ``dt`` through the motion model, plus ``dt Q``.
+
+    ``gamma = sqrt(c)``, ``w = 1 / (2c)``, ``beta_term = beta - alpha^2``.  Workspaces: ``mats``
+    (MATS, 15, 15), ``Dt`` (1, 15, 30), ``vecs`` (VECS, 15); ``vecs[OUT, 0]`` returns the number
+    of angle variances capped at :data:`ANGLE_VARIANCE_CAP`.  Returns ACCEPTED,
+    ACCEPTED_NEEDS_REPAIR, NON_FINITE or NEEDS_REPAIR.
+    """
+    L = mats[_L]
+    Pf = mats[_PF]
+    Pn = mats[_PN]
+    D = Dt[0]  # D[i, k]: state variable i of the deviation of sigma point k
+    g0 = vecs[_G0]
+    sig = vecs[_SIG]
+    gi = vecs[_GI]
+    sx = vecs[_SX]
+    xn = vecs[_XN]
+    t0 = vecs[_TRIG]
+    ti = vecs[_Y]
+    vecs[_OUT, 0] = 0.0
+    if not _ensure_factor(P, L, Pf):
+        return NEEDS_REPAIR
+    _trig(x, t0)
+    _increment_trig(x, t0, dt, g0)
+    for j in range(_N):
+        for h in range(2):
+            sign = gamma if h == 0 else -gamma
+            k = 2 * j + h
+            for i in range(_N):
+                sig[i] = x[i] + sign * L[i, j]
+            if j < 6:
+                _trig(sig, ti)
+                _increment_trig(sig, ti, dt, gi)
+            else:  # L is lower triangular: these sigma points share the angles of x
+                _increment_trig(sig, t0, dt, gi)
+            for i in range(_N):
+                D[i, k] = sign * L[i, j] + (gi[i] - g0[i])
+    for i in range(_N):
+        sx[i] = _weighted_sum(D[i], w)
+        xn[i] = x[i] + g0[i] + sx[i]
+    for a in range(3, 6):
+        xn[a] = _wrap(x[a] + g0[a] + _circular_offset(D[a], w))
+    # P' = w sum d d' + (beta - alpha^2) s s' + dt Q (upper triangle, then mirrored)
+    noise_scale = 1.0
+    if dynamic_noise:
+        noise_scale = 0.0
+        for i in range(6, 12):
+            noise_scale += x[i] * x[i]
+    for i in range(_N):
+        for j in range(i, _N):
+            q = Q[i, j] * dt
+            if dynamic_noise and i < 6 and j < 6:
+                q *= noise_scale
+            acc = 0.0
+            for k in range(N_SIGMA):
+                acc += D[i, k] * D[j, k]
+            Pn[i, j] = w * acc + beta_term * sx[i] * sx[j] + q
+            Pn[j, i] = Pn[i, j]
+    for a in range(3, 6):
+        v = Pn[a, a]
+        if v > ANGLE_VARIANCE_CAP:
+            f = math.sqrt(ANGLE_VARIANCE_CAP / v)
+            for j in range(_N):
+                Pn[a, j] *= f
+                Pn[j, a] *= f
+            Pn[a, a] = ANGLE_VARIANCE_CAP
+            vecs[_OUT, 0] += 1.0
+    _symmetrize_and_flush(Pn)
+    return _commit(x, P, xn, Pn, L, Pf)
+
+
+@njit(cache=True, error_model="numpy")
+def _gain_update(
+    x: np.ndarray,
+    P: np.ndarray,
+    m: int,
+    threshold: float,
+    mats: np.ndarray,
+    vecs: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """The Kalman update from the innovation ``y``, ``S`` and ``Bt = Pxz'`` already in place.
+
+    With ``S = Ls Ls'``, ``v = Ls^-1 y`` and ``Bt <- Ls^-1 Pxz'``: NIS ``= |v|^2``,
+    ``x += Bt' v`` (``K y``) and ``P -= Bt' Bt`` (``K S K'``, symmetric by construction).
+    """
+    L = mats[_L]
+    Pf = mats[_PF]
+    Pn = mats[_PN]
+    S = mats[_S]
+    Ls = mats[_LS]
+    Bt = mats[_BT]
+    xn = vecs[_XN]
+    y = vecs[_Y]
+    v = vecs[_V]
+    if not cholesky(S, m, Ls):
+        return NOT_POSITIVE_DEFINITE
+    nis = 0.0
+    for a in range(m):
+        t = y[a]
+        for b in range(a):
+            t -= Ls[a, b] * v[b]
+        t /= Ls[a, a]
+        v[a] = t
+        nis += t * t
+    vecs[_OUT, 0] = nis
+    if not nis < threshold * threshold:
+        return NON_FINITE if math.isnan(nis) else REJECTED
+    for a in range(m):
+        for b in range(a):
+            lab = Ls[a, b]
+            for i in range(_N):
+                Bt[a, i] -= lab * Bt[b, i]
+        d = 1.0 / Ls[a, a]
+        for i in range(_N):
+            Bt[a, i] *= d
+    for i in range(_N):
+        acc = 0.0
+        for a in range(m):
+            acc += Bt[a, i] * v[a]
+        xn[i] = x[i] + acc
+    for a in range(3, 6):
+        xn[a] = _wrap(xn[a])
+    for i in range(_N):
+        for j in range(i, _N):
+            acc = 0.0
+            for a in range(m):
+                acc += Bt[a, i] * Bt[a, j]
+            Pn[i, j] = P[i, j] - acc
+            Pn[j, i] = Pn[i, j]
+    _symmetrize_and_flush(Pn)
+    return _commit(x, P, xn, Pn, L, Pf)
+
+
+@njit(cache=True, error_model="numpy")
+def correct_inplace(
+    x: np.ndarray,
+    P: np.ndarray,
+    packed: np.ndarray,
+    threshold: float,
+    mats: np.ndarray,
+    vecs: np.ndarray,
+    idx: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """Unscented update with one packed measurement ``[m, indices, z, R]`` of state variables.
+
+    The measurement function selects state variables, so it is linear, and the unscented
+    transform of a linear function is exact: the symmetric sigma points ``x +- gamma L[:, j]``
+    give the predicted measurement ``x[idx]`` (also as a circular mean: the angle deviations
+    cancel in pairs), ``Pzz = P[idx, idx]`` and ``Pxz = P[:, idx]``.  The kernel takes these
+    closed forms instead of summing 30 sigma points to the same values with more rounding.
+    The squared Mahalanobis distance goes to ``vecs[OUT, 0]``.  Returns ACCEPTED,
+    ACCEPTED_NEEDS_REPAIR, REJECTED (NIS >= threshold^2), NOT_POSITIVE_DEFINITE, NON_FINITE or
+    NEEDS_REPAIR; in all but the first two the state is untouched.
+    """
+    L = mats[_L]
+    Pf = mats[_PF]
+    R = mats[_R]
+    S = mats[_S]
+    Bt = mats[_BT]
+    y = vecs[_Y]
+    vecs[_OUT, 0] = math.nan
+    if not _ensure_factor(P, L, Pf):
+        return NEEDS_REPAIR
+    m = int(packed[0])
+    z_at = 1 + m
+    r_at = 1 + 2 * m
+    for a in range(m):
+        idx[a] = int(packed[1 + a])
+    for a in range(m):
+        for b in range(m):
+            R[a, b] = packed[r_at + a * m + b]
+    for a in range(m):
+        i = idx[a]
+        r = packed[z_at + a] - x[i]
+        y[a] = _wrap(r) if 3 <= i <= 5 else r
+        for j in range(_N):
+            Bt[a, j] = P[i, j]
+    for a in range(m):
+        for b in range(a, m):
+            S[a, b] = 0.5 * (P[idx[a], idx[b]] + P[idx[b], idx[a]]) + 0.5 * (R[a, b] + R[b, a])
+            S[b, a] = S[a, b]
+    return _gain_update(x, P, m, threshold, mats, vecs)

@@ -1,0 +1,420 @@
+"""The unscented Kalman filter over robot_localization's 15-variable state, kept finite and SPD.
+
+Same state, motion model (:mod:`roboloc.core.motion`, compiled in
+:mod:`roboloc.core._ukf_kernels`), measurement records, time logic and fusion loop as the EKF;
+the peer's ``ukf_localization_node`` parameters ``alpha``, ``kappa`` and ``beta`` set the sigma
+points.  Where the peer's UKF turns NaN, this one does not (docs/ukf.md):
+
+* sums over sigma points are taken over deviations from the central point, so the huge negative
+  central weight of small ``alpha`` cancels nothing; roll, pitch and yaw are averaged on the
+  circle and their residuals wrapped;
+* the covariance is symmetrised after every step and checked by a Cholesky factorisation; when
+  that fails it is repaired (:func:`nearest_positive_definite`: eigenvalue clipping of the
+  correlation matrix, then diagonal jitter if needed), and the repair is counted in
+  :attr:`Ukf.stats`;
+* the variance of an angle is capped at pi^2 (one turn of uncertainty says everything);
+* a step whose result is not finite is not applied: the state stays as it was before the step
+  and the measurement's outcome is "failed".
+
+:func:`ukf_predict` and :func:`ukf_correct` are the same steps as pure functions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from roboloc.core import _ukf_kernels as _k
+from roboloc.core.filter_base import KalmanFilter
+from roboloc.core.measurement import Measurement, Outcome
+from roboloc.core.models import ModelMeasurement, huber_noise_scale
+from roboloc.core.state import ANGLES, STATE_SIZE, wrap_angle
+from roboloc.errors import ConfigError, NumericalError
+
+__all__ = [
+    "EIGENVALUE_FLOOR",
+    "SigmaWeights",
+    "Ukf",
+    "UkfStats",
+    "nearest_positive_definite",
+    "ukf_correct",
+    "ukf_predict",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Smallest eigenvalue kept when repairing a covariance, relative to the variances (the repair
+#: works on the correlation matrix, whose diagonal is 1).
+EIGENVALUE_FLOOR = 1e-10
+
+
+@dataclass(frozen=True)
+class SigmaWeights:
+    """Scaled unscented-transform weights for ``n = 15`` (``c = n + lambda = alpha^2 (n + kappa)``).
+
+    Attributes:
+        alpha, kappa, beta: the peer's parameters.
+        gamma: ``sqrt(c)``; sigma points are ``x +- gamma * L[:, j]`` with ``P = L L'``.
+        w: weight of each of the ``2n`` outer points, ``1 / (2c)``, for mean and covariance.
+        wm0, wc0: mean and covariance weights of the central point.
+    """
+
+    alpha: float
+    kappa: float
+    beta: float
+    gamma: float
+    w: float
+    wm0: float
+    wc0: float
+
+    @staticmethod
+    def create(alpha: float, kappa: float, beta: float) -> SigmaWeights:
+        """Validated weights.
+
+        Raises:
+            ConfigError: if a parameter is not finite, ``alpha`` is not positive, or
+                ``alpha^2 (15 + kappa)`` is not positive (no sigma-point spread).
+        """
+        for name, value in (("alpha", alpha), ("kappa", kappa), ("beta", beta)):
+            if not math.isfinite(value):
+                raise ConfigError(f"The UKF parameter {name!r} must be finite. Got {value!r}.")
+        if not alpha > 0.0:
+            raise ConfigError(f"The UKF parameter 'alpha' must be positive. Got {alpha!r}.")
+        n = STATE_SIZE
+        c = alpha * alpha * (n + kappa)
+        if not c > 0.0 or not math.isfinite(1.0 / (2.0 * c)):
+            raise ConfigError(
+                "The UKF parameters must give a positive sigma-point spread "
+                f"alpha^2 * (15 + kappa). Got alpha={alpha!r}, kappa={kappa!r}: {c!r}."
+            )
+        w = 1.0 / (2.0 * c)
+        wm0 = (c - n) / c
+        return SigmaWeights(alpha, kappa, beta, math.sqrt(c), w, wm0, wm0 + 1.0 - alpha**2 + beta)
+
+    @property
+    def beta_term(self) -> float:
+        """``beta - alpha^2``: the weight of the mean-offset term in the covariance."""
+        return self.beta - self.alpha * self.alpha
+
+
+@dataclass
+class UkfStats:
+    """What the numerical safeguards did (counts since construction)."""
+
+    repairs: int = 0
+    """Covariances repaired because their Cholesky factorisation failed."""
+    angle_caps: int = 0
+    """Angle variances capped at pi^2 by a prediction."""
+    non_finite: int = 0
+    """Steps not applied because their result was not finite."""
+    failed_predictions: int = 0
+    """Predictions not applied (non-finite or unrepairable covariance)."""
+
+
+def nearest_positive_definite(P: FloatArray) -> FloatArray | None:
+    """A symmetric positive definite matrix close to ``P``, or None if ``P`` is not finite.
+
+    ``P`` is symmetrised and scaled to its correlation matrix (variables with no positive
+    variance keep unit scale), whose eigenvalues are clipped at :data:`EIGENVALUE_FLOOR`; the
+    result is scaled back.  If rounding still defeats the Cholesky factorisation, a growing
+    multiple of the diagonal is added until it succeeds.
+    """
+    if not np.all(np.isfinite(P)):
+        return None
+    S = 0.5 * (P + P.T)
+    diag = np.diag(S)
+    d = np.sqrt(np.where(diag > 0.0, diag, 1.0))
+    scale = np.outer(d, d)
+    eigenvalues, V = np.linalg.eigh(S / scale)
+    C = (V * np.maximum(eigenvalues, EIGENVALUE_FLOOR)) @ V.T
+    out: FloatArray = 0.5 * (C + C.T) * scale
+    jitter = EIGENVALUE_FLOOR
+    for _ in range(64):
+        try:
+            np.linalg.cholesky(out)
+        except np.linalg.LinAlgError:
+            out[np.diag_indices(STATE_SIZE)] += jitter * d * d
+            jitter *= 4.0
+            continue
+        return out
+    return None  # pragma: no cover - the jitter reaches any finite scale long before
+
+
+class _Workspace:
+    """Preallocated scratch arrays (packed, see :mod:`roboloc.core._ukf_kernels`)."""
+
+    def __init__(self) -> None:
+        n = STATE_SIZE
+        self.mats = np.zeros((_k.MATS, n, n))
+        self.mats[1] = math.nan  # Pf, the matrix the cached factor belongs to: none yet
+        self.Dt = np.zeros((1, n, _k.N_SIGMA))
+        self.vecs = np.zeros((_k.VECS, n))
+        self.idx = np.zeros(n, dtype=np.int64)
+
+    @property
+    def out(self) -> float:
+        return float(self.vecs[-1, 0])
+
+
+def _repair(P: FloatArray, stats: UkfStats) -> bool:
+    fixed = nearest_positive_definite(P)
+    if fixed is None:
+        return False
+    P[:] = fixed
+    stats.repairs += 1
+    return True
+
+
+def _predict(
+    x: FloatArray,
+    P: FloatArray,
+    dt: float,
+    Q: FloatArray,
+    dyn: bool,
+    sw: SigmaWeights,
+    ws: _Workspace,
+    stats: UkfStats,
+) -> bool:
+    """One prediction in place; False (state untouched) if it could not be done."""
+    for _ in range(2):
+        status = _k.predict_inplace(
+            x, P, dt, Q, dyn, sw.gamma, sw.w, sw.beta_term, ws.mats, ws.Dt, ws.vecs
+        )
+        stats.angle_caps += int(ws.out)
+        if status == _k.ACCEPTED:
+            return True
+        if status == _k.ACCEPTED_NEEDS_REPAIR:
+            _repair(P, stats)  # P is finite here, so the repair succeeds
+            return True
+        if status == _k.NEEDS_REPAIR and _repair(P, stats):
+            continue
+        break
+    if status == _k.NON_FINITE:
+        stats.non_finite += 1
+    stats.failed_predictions += 1
+    return False
+
+
+def _correct(
+    x: FloatArray, P: FloatArray, m: Measurement, ws: _Workspace, stats: UkfStats
+) -> Outcome:
+    for _ in range(2):
+        status = _k.correct_inplace(x, P, m.packed, m.threshold, ws.mats, ws.vecs, ws.idx)
+        nis = ws.out
+        if status == _k.ACCEPTED:
+            return Outcome("fused", nis)
+        if status == _k.ACCEPTED_NEEDS_REPAIR:
+            _repair(P, stats)
+            return Outcome("fused", nis)
+        if status == _k.REJECTED:
+            return Outcome("rejected", nis)
+        if status == _k.NEEDS_REPAIR and _repair(P, stats):
+            continue
+        break
+    if status == _k.NON_FINITE:
+        stats.non_finite += 1
+    return Outcome("failed", nis)
+
+
+def _factor(P: FloatArray, stats: UkfStats) -> FloatArray | None:
+    """Cholesky factor of ``P``, repairing ``P`` first if needed (None: not repairable)."""
+    try:
+        L = np.asarray(np.linalg.cholesky(P), dtype=np.float64)
+    except np.linalg.LinAlgError:
+        if not _repair(P, stats):
+            return None
+        L = np.asarray(np.linalg.cholesky(P), dtype=np.float64)
+    return L
+
+
+def _correct_model(
+    x: FloatArray, P: FloatArray, m: ModelMeasurement, sw: SigmaWeights, stats: UkfStats
+) -> Outcome:
+    """Sigma-point update through a measurement model's ``h`` (and its residual), in place.
+
+    Deviations from the central point again: ``dz_k = residual(h(x + d_k), h(x))``; the predicted
+    reading is ``h(x)`` plus their weighted (circular, for angular outputs) mean; ``Pzz``, ``Pxz``
+    as in the prediction; the gate and the robust (Huber) noise scaling are the EKF's.
+    """
+    if not np.all(np.isfinite(P)):
+        stats.non_finite += 1
+        return Outcome("failed")
+    L = _factor(P, stats)
+    if L is None:
+        return Outcome("failed")
+    model = m.model
+    Dx = np.concatenate([sw.gamma * L, -sw.gamma * L], axis=1)  # (15, 30)
+    h0 = np.asarray(model.h(x), dtype=np.float64)
+    Dz = np.empty((model.size, Dx.shape[1]))
+    for k in range(Dx.shape[1]):
+        Dz[:, k] = model.residual(model.h(x + Dx[:, k]), h0)
+    sx = sw.w * Dx.sum(axis=1)
+    sz = sw.w * Dz.sum(axis=1)
+    offset = sz.copy()
+    for a, angular in enumerate(model.angular):
+        if angular:
+            c = 1.0 - sw.w * float(np.sum(2.0 * np.sin(0.5 * Dz[a]) ** 2))
+            offset[a] = math.atan2(sw.w * float(np.sum(np.sin(Dz[a]))), c)
+    y = model.residual(m.z, h0 + offset)
+    Pzz = sw.w * Dz @ Dz.T + sw.beta_term * np.outer(sz, sz)
+    Pxz = sw.w * Dx @ Dz.T + sw.beta_term * np.outer(sx, sz)
+    R = m.R
+    reported = math.nan
+    for attempt in range(2):
+        S = Pzz + 0.5 * (R + R.T)
+        try:
+            Ls = np.linalg.cholesky(0.5 * (S + S.T))
+        except np.linalg.LinAlgError:
+            return Outcome("failed")
+        v = np.linalg.solve(Ls, y)
+        nis = float(v @ v)
+        if not math.isfinite(nis):
+            stats.non_finite += 1
+            return Outcome("failed")
+        if attempt == 0:
+            reported = nis
+            if nis >= m.threshold * m.threshold:
+                return Outcome("rejected", nis)
+            scale = huber_noise_scale(nis, m.robust_threshold)
+            if scale <= 1.0:
+                break
+            R = m.R * scale  # robust update: fuse an outlier with inflated noise
+    Bt = np.linalg.solve(Ls, Pxz.T)  # Ls^-1 Pxz'
+    x_new = x + Bt.T @ np.linalg.solve(Ls, y)
+    P_new = P - Bt.T @ Bt
+    P_new = 0.5 * (P_new + P_new.T)
+    if not (np.all(np.isfinite(x_new)) and np.all(np.isfinite(P_new))):
+        stats.non_finite += 1
+        return Outcome("failed", reported)
+    for i in ANGLES:
+        x_new[i] = wrap_angle(float(x_new[i]))
+    x[:] = x_new
+    P[:] = P_new
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        _repair(P, stats)
+    return Outcome("fused", reported)
+
+
+class Ukf(KalmanFilter):
+    """Unscented Kalman filter over the 15-variable state (the peer's ``ukf_localization_node``).
+
+    Args (keyword-only):
+        process_noise: Q (15, 15) per second; a step of ``dt`` adds ``dt * Q``.
+        initial_covariance: P before the first measurement.
+        initial_state: x before the first measurement (default zeros).
+        dynamic_process_noise: scale the pose block of Q by |twist|^2.
+        alpha: sigma-point spread (``0 < alpha``, the peer's default 0.001).
+        kappa: secondary scaling (default 0); ``alpha^2 (15 + kappa)`` must be positive.
+        beta: prior-distribution term in the central covariance weight (2 is optimal for
+            Gaussians).
+
+    Raises:
+        ConfigError: on bad matrices, a bad initial state or bad sigma-point parameters.
+    """
+
+    def __init__(
+        self,
+        *,
+        process_noise: npt.ArrayLike,
+        initial_covariance: npt.ArrayLike,
+        initial_state: npt.ArrayLike | None = None,
+        dynamic_process_noise: bool = False,
+        alpha: float = 0.001,
+        kappa: float = 0.0,
+        beta: float = 2.0,
+    ) -> None:
+        self.weights = SigmaWeights.create(alpha, kappa, beta)
+        super().__init__(
+            process_noise=process_noise,
+            initial_covariance=initial_covariance,
+            initial_state=initial_state,
+            dynamic_process_noise=dynamic_process_noise,
+        )
+        self.stats = UkfStats()
+        self._ws = _Workspace()
+        self._predict_failed = False
+
+    def predict(self, dt: float) -> None:
+        """Advance by ``dt`` seconds; if that fails the state is left as it was.
+
+        A failed prediction makes the next :meth:`correct` report "failed" (and, inside
+        :meth:`process` or :meth:`predict_to`, the filter's time stays where it was).
+        """
+        ok = _predict(
+            self.x, self.P, dt, self.Q, self.dynamic_process_noise, self.weights, self._ws,
+            self.stats,
+        )  # fmt: skip
+        self._predict_failed = not ok
+
+    def correct(self, measurement: Measurement | ModelMeasurement) -> Outcome:
+        if self._predict_failed:
+            self._predict_failed = False
+            return Outcome("failed")
+        if isinstance(measurement, Measurement):
+            return _correct(self.x, self.P, measurement, self._ws, self.stats)
+        return _correct_model(self.x, self.P, measurement, self.weights, self.stats)
+
+    def process(self, measurement: Measurement | ModelMeasurement) -> Outcome:
+        self._predict_failed = False
+        before = self.last_measurement_time
+        failures = self.stats.failed_predictions
+        outcome = super().process(measurement)
+        if self.stats.failed_predictions != failures:
+            self.last_measurement_time = before  # a failed prediction does not advance time
+        return outcome
+
+    def predict_to(self, stamp: float) -> None:
+        before = self.last_measurement_time
+        self._predict_failed = False
+        super().predict_to(stamp)
+        if self._predict_failed:
+            self._predict_failed = False
+            self.last_measurement_time = before
+
+
+def _weights(alpha: float, kappa: float, beta: float) -> SigmaWeights:
+    return SigmaWeights.create(alpha, kappa, beta)
+
+
+def ukf_predict(
+    x: FloatArray,
+    P: FloatArray,
+    dt: float,
+    Q: FloatArray,
+    *,
+    dynamic_process_noise: bool = False,
+    alpha: float = 0.001,
+    kappa: float = 0.0,
+    beta: float = 2.0,
+) -> tuple[FloatArray, FloatArray]:
+    """Pure UKF prediction: returns new ``(x, P)``, inputs untouched.
+
+    Raises:
+        NumericalError: if the prediction is not finite (or ``P`` cannot be repaired).
+    """
+    x2, P2 = np.array(x, dtype=np.float64), np.array(P, dtype=np.float64)
+    ok = _predict(
+        x2, P2, dt, np.asarray(Q, dtype=np.float64), dynamic_process_noise,
+        _weights(alpha, kappa, beta), _Workspace(), UkfStats(),
+    )  # fmt: skip
+    if not ok:
+        raise NumericalError(f"The UKF prediction over {dt!r} s did not give a finite state.")
+    return x2, P2
+
+
+def ukf_correct(
+    x: FloatArray, P: FloatArray, measurement: Measurement
+) -> tuple[FloatArray, FloatArray, Outcome]:
+    """Pure UKF correction: returns new ``(x, P, outcome)``, inputs untouched.
+
+    The update of a measurement of state variables does not depend on ``alpha``, ``kappa`` or
+    ``beta`` (the unscented transform of a linear function is exact for any sigma points).
+    """
+    x2, P2 = np.array(x, dtype=np.float64), np.array(P, dtype=np.float64)
+    outcome = _correct(x2, P2, measurement, _Workspace(), UkfStats())
+    return x2, P2, outcome
