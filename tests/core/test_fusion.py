@@ -140,3 +140,31 @@ def test_reset_clears_everything() -> None:
     loop.update(10.0)
     loop.reset()
     assert not loop.filter.initialized and len(loop) == 0
+
+
+def test_every_measurement_reported_once_with_smoothing_over_a_long_stream() -> None:
+    # measurements leave the history and are freed (Python may reuse their ids); each must
+    # still be reported exactly once, so none are kept alive here
+    statuses: list[str] = []
+    loop = FusionLoop(
+        _ekf(),
+        FusionSettings(smooth_lagged_data=True, history_length=0.2),
+        lambda m, o: statuses.append(o.status),
+    )
+    held: Measurement | None = None
+    n = 3000
+    for k in range(n):
+        m = _stream(1, seed=k)[0]
+        m = Measurement(m.source, m.topic, 1.0 + 0.02 * k, m.packed, m.threshold)
+        if k % 37 == 20:
+            held = m  # delivered three steps late
+            continue
+        loop.add(m)
+        if held is not None and k % 37 == 23:
+            loop.add(held)
+            held = None
+        loop.update(m.stamp)
+    loop.drain()
+    assert loop.stats.lagged_replayed > 0
+    assert len(statuses) == n
+    assert statuses.count("fused") + statuses.count("initialized") == n

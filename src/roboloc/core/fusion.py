@@ -77,9 +77,9 @@ class FusionLoop:
         self.settings = settings
         self.stats = FusionStats()
         self._on_outcome = on_outcome
-        self._queue: list[tuple[float, int, AnyMeasurement]] = []
+        # (stamp, sequence, measurement, replayed): a replayed one was reported when first fused
+        self._queue: list[tuple[float, int, AnyMeasurement, bool]] = []
         self._seq = itertools.count()
-        self._seen: set[int] = set()
         self._history: deque[_Entry] = deque()
         self._base = filter.snapshot()
         self.last_update_time: float | None = None
@@ -89,13 +89,12 @@ class FusionLoop:
 
     def add(self, measurement: AnyMeasurement) -> None:
         """Queue a measurement; it is fused at the first tick at or after its stamp."""
-        heapq.heappush(self._queue, (measurement.stamp, next(self._seq), measurement))
+        heapq.heappush(self._queue, (measurement.stamp, next(self._seq), measurement, False))
 
     def reset(self) -> None:
         """Empty the queue and history and reset the filter (the peer's ``reset`` service)."""
         self._queue.clear()
         self._history.clear()
-        self._seen.clear()
         self.filter.reset()
         self._base = self.filter.snapshot()
         self.last_update_time = None
@@ -120,51 +119,39 @@ class FusionLoop:
     def drain(self) -> Gaussian | None:
         """Fuse everything still queued, whatever its stamp (end of a log)."""
         if self._queue:
-            self._integrate(max(stamp for stamp, _, _ in self._queue))
+            self._integrate(max(item[0] for item in self._queue))
         return self.filter.estimate() if self.filter.initialized else None
 
     # -- internals --------------------------------------------------------------------------------
-    def _report(self, measurement: AnyMeasurement, outcome: Outcome) -> None:
-        if self.settings.smooth_lagged_data:
-            key = id(measurement)
-            if key in self._seen:
-                return
-            self._seen.add(key)
-        if self._on_outcome is not None:
-            self._on_outcome(measurement, outcome)
-
     def _integrate(self, now: float) -> None:
         smooth = self.settings.smooth_lagged_data
+        report = self._on_outcome
         while self._queue and self._queue[0][0] <= now:
-            stamp, _, measurement = heapq.heappop(self._queue)
+            stamp, _, measurement, replayed = heapq.heappop(self._queue)
             if self.filter.initialized and stamp < self.filter.last_measurement_time:
                 if not (smooth and self._revert_to(stamp)):
                     self.stats.lagged_dropped += 1
-                    self._report(measurement, Outcome("lagged"))
+                    if report is not None:
+                        report(measurement, Outcome("lagged"))
                     continue
                 self.stats.lagged_replayed += 1
             outcome = self.filter.process(measurement)
             self.stats.processed += 1
-            self._report(measurement, outcome)
+            if report is not None and not replayed:
+                report(measurement, outcome)
             if smooth:
                 self._history.append(_Entry(measurement, self.filter.snapshot()))
         if smooth:
             self._trim_history()
-        # the measurement ids only matter while they can still be replayed
-        if smooth and len(self._seen) > 4 * len(self._history) + 1024:
-            alive = {id(e.measurement) for e in self._history}
-            alive.update(id(m) for _, _, m in self._queue)
-            self._seen &= alive
 
     def _revert_to(self, stamp: float) -> bool:
         """Put the filter back to its state before ``stamp``; re-queue what came after."""
         if stamp < self._base.last_measurement_time and self._base.initialized:
             return False
-        requeued = 0
         while self._history and self._history[-1].measurement.stamp > stamp:
             entry = self._history.pop()
-            self.add(entry.measurement)
-            requeued += 1
+            m = entry.measurement
+            heapq.heappush(self._queue, (m.stamp, next(self._seq), m, True))
         snapshot = self._history[-1].after if self._history else self._base
         self.filter.restore(snapshot)
         self.stats.replays += 1
