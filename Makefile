@@ -16,9 +16,7 @@ $(BIN)/roboloc: pyproject.toml
 setup: $(BIN)/roboloc
 
 demo: setup
-	mkdir -p $(OUT)
-	$(BIN)/roboloc run $(SHARED)/config/noetic_test_ekf_localization_node_bag1.test \
-	    --bag $(SHARED)/test1.bag --output $(OUT)/test1.tum
+	$(BIN)/roboloc demo --scenario all --out $(OUT)/demo
 
 lint: setup
 	$(BIN)/ruff check src tests benchmarks

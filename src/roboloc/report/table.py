@@ -1,0 +1,101 @@
+"""Plain-text tables for the terminal: the demo's per-scenario figures and one evaluation."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+__all__ = ["demo_table", "evaluation_table", "format_table"]
+
+
+def format_table(rows: Sequence[Sequence[str]], *, right: Sequence[bool] | None = None) -> str:
+    """Columns padded to their widest cell; ``right[i]`` right-aligns column ``i``."""
+    if not rows:
+        return ""
+    columns = len(rows[0])
+    widths = [max(len(row[i]) for row in rows) for i in range(columns)]
+    align = list(right) if right is not None else [i > 0 for i in range(columns)]
+    lines = []
+    for k, row in enumerate(rows):
+        cells = [
+            row[i].rjust(widths[i]) if align[i] else row[i].ljust(widths[i]) for i in range(columns)
+        ]
+        lines.append("  ".join(cells).rstrip())
+        if k == 0:
+            lines.append("  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def _number(value: Any, digits: int = 3) -> str:
+    if value is None:
+        return "-"
+    return f"{float(value):.{digits}f}"
+
+
+def demo_table(summaries: Sequence[dict[str, Any]]) -> str:
+    """The demo's summary, one row per scenario (from ``ScenarioReport.to_dict``)."""
+    rows = [
+        [
+            "scenario",
+            "ATE fused [m]",
+            "ATE odom [m]",
+            "final [m]",
+            "heading [deg]",
+            "NEES pos",
+            "95% bounds",
+            "kidnap recovery [s]",
+            "checks",
+        ]
+    ]
+    for s in summaries:
+        bounds = s["nees_position_bounds"]
+        kidnap = s["kidnap"]
+        checks = s["checks"]
+        failed = [name for name, ok in checks.items() if not ok]
+        rows.append(
+            [
+                s["name"],
+                _number(s["ate_rmse_fused_m"]),
+                _number(s["ate_rmse_odometry_m"]),
+                _number(s["final_error_m"]),
+                _number(s["heading_rmse_fused_deg"], 2),
+                _number(s["nees_position_mean"], 2),
+                "-" if bounds is None else f"[{bounds[0]:.2f}, {bounds[1]:.2f}]",
+                "-" if kidnap is None else _number(kidnap["recovery_time_s"], 2),
+                f"{len(checks) - len(failed)}/{len(checks)} pass"
+                + ("" if not failed else " (FAILED: " + ", ".join(failed) + ")"),
+            ]
+        )
+    return format_table(rows, right=[False, *([True] * 7), False])
+
+
+def evaluation_table(result: dict[str, Any]) -> str:
+    """One evaluation (``Evaluation.to_dict``) as name / value lines."""
+    rows = [
+        ["metric", "value"],
+        ["pairs", str(result["pairs"])],
+        ["alignment", result["align"]],
+        ["ATE RMSE [m]", _number(result["ate_rmse_m"], 6)],
+        ["ATE mean / median / max [m]",
+         " / ".join(_number(result[k], 4) for k in ("ate_mean_m", "ate_median_m", "ate_max_m"))],
+        ["final position error [m]", _number(result["final_error_m"], 4)],
+        ["heading RMSE [deg]", _number(result["heading_rmse_deg"], 3)],
+    ]  # fmt: skip
+    for r in result["rpe"]:
+        rows.append(
+            [
+                f"RPE per {r['delta']:g} {r['unit']} (trans RMSE [m] / rot RMSE [deg])",
+                f"{r['translation_rmse_m']:.4f} / {r['rotation_rmse_deg']:.3f}",
+            ]
+        )
+    for key, label in (("nees_position", "position NEES"), ("nees_pose", "pose NEES")):
+        test = result[key]
+        if test is not None:
+            lo, hi = test["bounds"]
+            rows.append(
+                [
+                    f"{label} mean (dof {test['dof']}, N_eff {test['effective_samples']:.0f})",
+                    f"{test['mean']:.3f} in [{lo:.3f}, {hi:.3f}]? {test['verdict']}",
+                ]
+            )
+    return format_table(rows, right=[False, False])

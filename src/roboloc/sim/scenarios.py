@@ -1,0 +1,293 @@
+"""The shipped scenarios and the simulation of one into a ROS log.
+
+A :class:`Scenario` is a truth generator (scripted segments or a random walk) plus the sensors
+on the robot.  :func:`simulate` draws everything from one ``np.random.Generator``;
+:func:`write_log` writes the result through :func:`roboloc.io.write_test_log`, the writer of the
+runner, so that ``roboloc run`` reads simulated and recorded logs alike.  Each scenario has a
+matching roboloc configuration ``examples/sim/<name>.yaml``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+import numpy as np
+
+from roboloc.errors import ConfigError
+from roboloc.io import write_test_log
+from roboloc.sim.sensors import (
+    GroundTruth,
+    Imu,
+    Item,
+    PositionFix,
+    SlipWindow,
+    WheelOdometry,
+    stamp_ns,
+)
+from roboloc.sim.trajectory import (
+    Base,
+    Kidnap,
+    KidnapEvent,
+    Segment,
+    Truth,
+    arc,
+    random_walk_truth,
+    scripted_truth,
+    stop,
+    strafe,
+    straight,
+    turn_in_place,
+)
+
+__all__ = [
+    "DEFAULT_START_NS",
+    "SCENARIOS",
+    "RandomWalk",
+    "Scenario",
+    "SimulatedRun",
+    "get_scenario",
+    "simulate",
+    "write_log",
+]
+
+#: Log time of the first message (ROS time 1000 s; a log cannot start at 0).
+DEFAULT_START_NS = 1_000_000_000_000
+
+
+@dataclass(frozen=True, kw_only=True)
+class RandomWalk:
+    """Truth from :func:`~roboloc.sim.trajectory.random_walk_truth`."""
+
+    duration_s: float
+    vx0_mps: float
+    q_vx: float
+    q_wz: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scenario:
+    """A robot, its motion and its sensors.  ``imu`` and ``fix`` may be absent.
+
+    ``noise_matches_filter`` marks the scenario whose shipped configuration uses the
+    simulator's true noise values, so its NEES must be consistent.
+    """
+
+    name: str
+    description: str
+    motion: tuple[Segment, ...] | RandomWalk
+    base: Base = "diff_drive"
+    truth_dt_s: float = 0.01
+    odometry: WheelOdometry = field(default_factory=WheelOdometry)
+    imu: Imu | None = field(default_factory=Imu)
+    fix: PositionFix | None = field(default_factory=PositionFix)
+    ground_truth: GroundTruth = field(default_factory=GroundTruth)
+    #: whether the shipped config's noise parameters are the simulator's true values
+    noise_matches_filter: bool = False
+
+    def truth(self, rng: np.random.Generator) -> Truth:
+        if isinstance(self.motion, RandomWalk):
+            walk = self.motion
+            return random_walk_truth(
+                rng,
+                duration_s=walk.duration_s,
+                dt_s=self.truth_dt_s,
+                vx0_mps=walk.vx0_mps,
+                q_vx=walk.q_vx,
+                q_wz=walk.q_wz,
+            )
+        return scripted_truth(self.motion, dt_s=self.truth_dt_s, base=self.base)
+
+
+@dataclass(frozen=True, eq=False)
+class SimulatedRun:
+    """A simulated log: its messages sorted by receive time, the truth, and the start time."""
+
+    scenario: Scenario
+    truth: Truth
+    items: tuple[Item, ...]
+    start_ns: int
+
+    @property
+    def kidnaps(self) -> tuple[KidnapEvent, ...]:
+        return self.truth.kidnaps
+
+    def stamp_s(self, t_s: float) -> float:
+        """Absolute time (seconds, as in the log) of ``t_s`` seconds after the start."""
+        return stamp_ns(self.start_ns, t_s) * 1e-9
+
+
+def simulate(
+    scenario: Scenario, rng: np.random.Generator, *, start_ns: int = DEFAULT_START_NS
+) -> SimulatedRun:
+    """Simulate the truth and every sensor of ``scenario``, drawing from ``rng`` only.
+
+    The same scenario, generator seed and start time give the same messages, bit for bit.
+    """
+    if start_ns <= 0:
+        raise ConfigError(f"The start time must be > 0 ns (a ROS log). Got {start_ns}.")
+    truth = scenario.truth(rng)
+    items: list[Item] = []
+    if scenario.imu is not None:
+        items.append(("/tf_static", start_ns, [scenario.imu.static_transform(start_ns)]))
+    items.extend(scenario.ground_truth.simulate(truth, rng, start_ns))
+    items.extend(scenario.odometry.simulate(truth, rng, start_ns))
+    if scenario.imu is not None:
+        items.extend(scenario.imu.simulate(truth, rng, start_ns))
+    if scenario.fix is not None:
+        items.extend(scenario.fix.simulate(truth, rng, start_ns))
+    # stable sort: receive order, ties in the order above (/tf_static first)
+    items.sort(key=lambda item: item[1])
+    return SimulatedRun(scenario, truth, tuple(items), start_ns)
+
+
+def write_log(path: str | os.PathLike[str], run: SimulatedRun) -> None:
+    """Write a simulated run as a ROS log (``.bag``, ``.mcap``, ``.db3`` or a bag directory).
+
+    Raises:
+        DataError: as :func:`roboloc.io.write_test_log` does (bad path or extension).
+    """
+    write_test_log(path, list(run.items))
+
+
+# -- the shipped scenarios ------------------------------------------------------------------------
+_ODOMETRY = WheelOdometry(scale_vx=1.02, scale_wz=0.97)
+_FIX = PositionFix(sigma_xy_m=0.5, multipath_rate_hz=1.0 / 60.0, multipath_offset_m=8.0)
+
+
+def _square(sides: int, side_s: float, speed: float) -> tuple[Segment, ...]:
+    one = (straight(side_s, speed), stop(1.5), turn_in_place(math.pi / 2.0, 0.8), stop(0.5))
+    return tuple(segment for _ in range(sides) for segment in one)
+
+
+def _figure_eight(laps: int) -> tuple[Segment, ...]:
+    rate = 0.2
+    circle_s = 2.0 * math.pi / rate
+    lap = (strafe(circle_s, 1.0, 0.3, rate), strafe(circle_s, 1.0, 0.3, -rate))
+    return (straight(3.0, 1.0), *(segment for _ in range(laps) for segment in lap), stop(2.0))
+
+
+#: Truth process of the consistency scenario; examples/sim/consistency.yaml uses these values.
+CONSISTENCY_Q_VX = 0.004
+CONSISTENCY_Q_WZ = 0.0004
+
+_SCENARIO_LIST = (
+    Scenario(
+        name="straight_sharp_turns",
+        description="Straight driving with sharp 90-degree turns in place (a square, 5 sides).",
+        motion=_square(5, 12.0, 1.0),
+        odometry=_ODOMETRY,
+        fix=_FIX,
+    ),
+    Scenario(
+        name="gradual_turns",
+        description="Gradual left and right turns while driving forward.",
+        motion=(
+            straight(3.0, 1.0),
+            arc(20.0, 1.0, 0.15),
+            arc(20.0, 1.0, -0.25),
+            arc(25.0, 1.2, 0.1),
+            arc(20.0, 1.0, -0.15),
+            straight(5.0, 1.0),
+            stop(2.0),
+        ),
+        odometry=_ODOMETRY,
+        fix=_FIX,
+    ),
+    Scenario(
+        name="kidnap",
+        description=(
+            "Driving, then carried 10.8 m away and turned by 115 degrees while the wheel "
+            "odometry keeps reporting motion; the position fixes pull the estimate back."
+        ),
+        motion=(
+            straight(10.0, 1.0),
+            arc(15.0, 1.0, 0.2),
+            straight(10.0, 1.0),
+            Kidnap(dx_m=6.0, dy_m=-9.0, dyaw_rad=2.0),
+            straight(10.0, 1.0),
+            arc(15.0, 1.0, -0.2),
+            straight(10.0, 1.0),
+            stop(2.0),
+        ),
+        odometry=_ODOMETRY,
+        fix=PositionFix(sigma_xy_m=0.5),
+    ),
+    Scenario(
+        name="figure_eight",
+        description="An omnidirectional base drives two figure eights with a sideways velocity.",
+        motion=_figure_eight(2),
+        base="omni",
+        odometry=WheelOdometry(scale_vx=1.02, scale_vy=0.96, scale_wz=0.97, sigma_vy_mps=0.02),
+        fix=_FIX,
+    ),
+    Scenario(
+        name="gps_outage",
+        description="The position fixes drop out for 40 s; odometry and IMU carry the estimate.",
+        motion=(
+            straight(10.0, 1.0),
+            arc(15.0, 1.0, 0.15),
+            straight(20.0, 1.0),
+            arc(15.0, 1.0, -0.2),
+            straight(25.0, 1.0),
+            arc(10.0, 1.0, 0.1),
+            stop(2.0),
+        ),
+        odometry=_ODOMETRY,
+        fix=PositionFix(sigma_xy_m=0.5, outages=((30.0, 70.0),)),
+    ),
+    Scenario(
+        name="wheel_slip",
+        description="Three slippery patches where the wheels report twice the ground speed.",
+        motion=(
+            straight(15.0, 1.0),
+            arc(15.0, 1.0, 0.2),
+            straight(20.0, 1.0),
+            arc(15.0, 1.0, -0.2),
+            straight(15.0, 1.0),
+            stop(2.0),
+        ),
+        odometry=WheelOdometry(
+            scale_vx=1.02,
+            scale_wz=0.97,
+            slip=(
+                SlipWindow(start_s=10.0, end_s=14.0, ratio=0.5),
+                SlipWindow(start_s=35.0, end_s=40.0, ratio=0.5),
+                SlipWindow(start_s=60.0, end_s=64.0, ratio=0.6),
+            ),
+        ),
+        fix=_FIX,
+    ),
+    Scenario(
+        name="consistency",
+        description=(
+            "A random-acceleration walk with white-noise sensors whose covariances, and the "
+            "filter's process noise, are the simulator's true values: the NEES check."
+        ),
+        motion=RandomWalk(
+            duration_s=300.0, vx0_mps=1.0, q_vx=CONSISTENCY_Q_VX, q_wz=CONSISTENCY_Q_WZ
+        ),
+        odometry=WheelOdometry(sigma_vx_mps=0.1, sigma_vy_mps=0.02, sigma_wz_radps=0.05),
+        imu=None,
+        fix=PositionFix(rate_hz=5.0, sigma_xy_m=0.5),
+        noise_matches_filter=True,
+    ),
+)
+
+#: Every shipped scenario by name.
+SCENARIOS: Mapping[str, Scenario] = MappingProxyType({s.name: s for s in _SCENARIO_LIST})
+
+
+def get_scenario(name: str) -> Scenario:
+    """The shipped scenario ``name``.
+
+    Raises:
+        ConfigError: naming the known scenarios when ``name`` is not one.
+    """
+    scenario = SCENARIOS.get(name)
+    if scenario is None:
+        raise ConfigError(f"Unknown scenario {name!r}; the scenarios are: {', '.join(SCENARIOS)}.")
+    return scenario

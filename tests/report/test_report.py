@@ -1,0 +1,119 @@
+"""The demo command end to end (one scenario), the HTML report, tables and `roboloc eval`."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from roboloc.cli import EXIT_CONFIG, EXIT_DATA, main
+from roboloc.report.table import format_table
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def demo_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("demo")
+    assert main(["demo", "--scenario", "kidnap", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_demo_writes_summary_report_and_plots(demo_dir: Path) -> None:
+    summary = json.loads((demo_dir / "summary.json").read_text())
+    assert isinstance(summary, list) and len(summary) == 1
+    (kidnap,) = summary
+    for key in ("name", "ate_rmse_fused_m", "ate_rmse_odometry_m", "final_error_m",
+                "nees_position_mean"):  # fmt: skip
+        assert kidnap[key] is not None
+    assert kidnap["name"] == "kidnap"
+    assert kidnap["ate_rmse_fused_m"] < kidnap["ate_rmse_odometry_m"]
+    assert kidnap["kidnap"]["first_fix_after_s"] >= kidnap["kidnap"]["time_s"]
+    assert set(kidnap["checks"]) == {"fused_ate_at_most_half_odometry",
+                                     "kidnap_recovered_within_10s"}  # fmt: skip
+    assert kidnap["measurements"]["/gps/pose"]["messages"] > 300
+    for name in ("trajectory.png", "errors.png", "nees.png", "kidnap.bag", "fused.bag",
+                 "fused.tum"):  # fmt: skip
+        assert (demo_dir / "kidnap" / name).stat().st_size > 1000
+    for name in ("trajectory.png", "errors.png", "nees.png"):
+        assert (demo_dir / "kidnap" / name).read_bytes()[:8] == PNG_SIGNATURE
+
+
+def test_html_report_is_self_contained(demo_dir: Path) -> None:
+    text = (demo_dir / "report.html").read_text()
+    images = re.findall(r'<img alt="[^"]*" src="data:image/png;base64,', text)
+    assert len(images) == 3
+    # nothing is loaded from elsewhere
+    assert not re.search(r'(src|href)="(https?:|file:|/)', text)
+    assert "<script" not in text
+    assert "kidnap" in text and "PASS" in text
+
+
+def test_demo_does_not_import_pyplot_before_drawing() -> None:
+    code = (
+        "import sys, roboloc.report.demo, roboloc.eval, roboloc.commands.demo;"
+        "print('matplotlib' in sys.modules)"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            check=True)  # fmt: skip
+    assert result.stdout.strip() == "False"
+
+
+def test_eval_core_does_not_import_plotting_or_evo() -> None:
+    code = (
+        "import sys, roboloc.eval;"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('matplotlib', 'evo')))"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            check=True)  # fmt: skip
+    assert result.stdout.strip() == "[]"
+
+
+def test_no_roboloc_module_imports_evo() -> None:
+    src = Path(__file__).resolve().parents[2] / "src" / "roboloc"
+    offenders = [
+        p for p in src.rglob("*.py") if re.search(r"^\s*(import|from)\s+evo\b", p.read_text(), re.M)
+    ]
+    assert offenders == []
+
+
+def test_demo_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["demo", "--scenario", "nope", "--out", str(tmp_path)]) == EXIT_CONFIG
+    assert "Unknown scenario 'nope'" in capsys.readouterr().err
+    empty = tmp_path / "configs"
+    empty.mkdir()
+    code = main(["demo", "--scenario", "kidnap", "--out", str(tmp_path), "--config-dir",
+                 str(empty)])  # fmt: skip
+    assert code == EXIT_CONFIG
+    assert "kidnap.yaml" in capsys.readouterr().err
+
+
+def test_eval_command_table_and_errors(demo_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    est = demo_dir / "kidnap" / "fused.bag"
+    ref = demo_dir / "kidnap" / "kidnap.bag"
+    args = ["eval", "--estimate", str(est), "--estimate-topic", "/odometry/filtered",
+            "--reference", str(ref), "--reference-topic", "/ground_truth/odom",
+            "--max-dt", "0.005"]  # fmt: skip
+    assert main(args) == 0
+    table = capsys.readouterr().out
+    assert "ATE RMSE [m]" in table and "position NEES" in table
+    summary = json.loads((demo_dir / "summary.json").read_text())[0]
+    shown = float(re.search(r"ATE RMSE \[m\]\s+([0-9.]+)", table).group(1))  # type: ignore[union-attr]
+    assert shown == pytest.approx(summary["ate_rmse_fused_m"], abs=1e-6)
+    assert main(["eval", "--estimate", str(demo_dir / "x.tum"), "--reference", str(ref)]) == (
+        EXIT_DATA
+    )
+    assert "does not exist" in capsys.readouterr().err
+    # a log with several pose topics needs the topic named
+    assert main(["eval", "--estimate", str(est), "--reference", str(ref)]) == EXIT_DATA
+    assert "name the topic" in capsys.readouterr().err
+
+
+def test_format_table() -> None:
+    text = format_table([["a", "bb"], ["ccc", "1"]])
+    assert text.splitlines() == ["a    bb", "---  --", "ccc   1"]
+    assert format_table([]) == ""
