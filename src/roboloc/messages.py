@@ -15,14 +15,21 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "MODEL_SENSOR_TYPES",
+    "NAVSAT_COVARIANCE_TYPES",
+    "NAVSAT_STATUS_NO_FIX",
     "ImuMsg",
+    "LandmarkObservationMsg",
+    "NavSatFixMsg",
     "OdometryMsg",
     "PoseMsg",
     "PoseWithCovariance",
+    "RangeObservationMsg",
     "SensorMsg",
     "TransformMsg",
     "TwistMsg",
     "TwistWithCovariance",
+    "WheelSpeedsMsg",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -99,6 +106,72 @@ class TransformMsg:
     translation: FloatArray
     q_xyzw: FloatArray
     static: bool
+
+
+@dataclass(frozen=True, slots=True)
+class RangeObservationMsg:
+    """roboloc_msgs/RangeObservation: a distance (m) to the beacon ``id``, with its variance."""
+
+    stamp_ns: int
+    frame_id: str
+    id: str
+    range: float
+    variance: float
+
+
+@dataclass(frozen=True, slots=True)
+class LandmarkObservationMsg:
+    """roboloc_msgs/LandmarkObservation: range (m) and bearing (rad, counter-clockwise from the
+    sensor's x axis) to the landmark ``id``, with their variances."""
+
+    stamp_ns: int
+    frame_id: str
+    id: str
+    range: float
+    bearing: float
+    range_variance: float
+    bearing_variance: float
+
+
+@dataclass(frozen=True, slots=True)
+class WheelSpeedsMsg:
+    """roboloc_msgs/WheelSpeeds: ground speeds (m/s) of the left and right wheels, variances."""
+
+    stamp_ns: int
+    frame_id: str
+    left: float
+    right: float
+    left_variance: float
+    right_variance: float
+
+
+#: Records that measurement models consume (range, range-bearing, wheel speeds).
+MODEL_SENSOR_TYPES = (RangeObservationMsg, LandmarkObservationMsg, WheelSpeedsMsg)
+
+#: sensor_msgs/NavSatStatus: no fix (the fix fields are meaningless).
+NAVSAT_STATUS_NO_FIX = -1
+#: sensor_msgs/NavSatFix position_covariance_type: unknown, approximated, diagonal known, known.
+NAVSAT_COVARIANCE_TYPES = (0, 1, 2, 3)
+
+
+@dataclass(frozen=True, slots=True)
+class NavSatFixMsg:
+    """sensor_msgs/NavSatFix: a WGS 84 position (degrees, ellipsoidal altitude in metres).
+
+    ``status`` is the NavSatStatus code (-1 no fix, 0 fix, 1 SBAS, 2 GBAS); the covariance
+    (3, 3) is in the East-North-Up frame at the fix, in m^2; ``covariance_type`` is 0 unknown,
+    1 approximated, 2 diagonal known, 3 known.
+    """
+
+    stamp_ns: int
+    frame_id: str
+    status: int
+    latitude_deg: float
+    longitude_deg: float
+    altitude_m: float
+    position_covariance: FloatArray
+    covariance_type: int
+    service: int = 1
 
 
 SensorMsg = OdometryMsg | ImuMsg | PoseMsg | TwistMsg

@@ -24,6 +24,7 @@ from roboloc.io import LogReader, TopicInfo, open_log, to_record, write_test_log
 from roboloc.io._ros1fast import ROS1_DECODERS
 from roboloc.messages import (
     ImuMsg,
+    NavSatFixMsg,
     OdometryMsg,
     PoseMsg,
     PoseWithCovariance,
@@ -235,11 +236,11 @@ def test_test1_messages() -> None:
     assert odom.pose.covariance.shape == (6, 6) and odom.twist.covariance.shape == (6, 6)
     assert all(np.isfinite(a).all() for a in _arrays(odom))
     assert abs(odom.stamp_ns - start_ns) < 10**9
-    # other types stay rosbags objects, frame ids as recorded
-    fix_any: Any = fix
-    assert fix_any.header.frame_id == "/gps"
-    assert fix_any.latitude == pytest.approx(42.3758, abs=1e-3)
-    assert fix_any.longitude == pytest.approx(-71.1474, abs=1e-3)
+    # NavSatFix becomes a record too (issue 4), its frame id as recorded
+    assert isinstance(fix, NavSatFixMsg)
+    assert fix.frame_id == "/gps"
+    assert fix.latitude_deg == pytest.approx(42.3758, abs=1e-3)
+    assert fix.longitude_deg == pytest.approx(-71.1474, abs=1e-3)
 
 
 @pytest.mark.integration
@@ -432,8 +433,8 @@ def test_to_record_tf_and_static_flag() -> None:
 
 
 def test_to_record_leaves_other_types_alone() -> None:
-    msg = _ns(latitude=1.0)
-    assert to_record(msg, "sensor_msgs/msg/NavSatFix", topic="/fix") is msg
+    msg = _ns(magnetic_field=1.0)  # NavSatFix is converted since issue 4
+    assert to_record(msg, "sensor_msgs/msg/MagneticField", topic="/mag") is msg
 
 
 def test_to_record_missing_field() -> None:

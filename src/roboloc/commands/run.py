@@ -9,10 +9,11 @@ from pathlib import Path
 from typing import TextIO
 
 from roboloc.config import load_filter_config
+from roboloc.config.navsat import is_chain_file
 from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import parse_static_transform_args
 from roboloc.io import write_estimates
-from roboloc.runner import RunResult, run_log
+from roboloc.runner import RunResult, StaticTf, run_log
 
 __all__ = ["add_arguments", "format_summary", "run"]
 
@@ -82,8 +83,42 @@ def format_summary(result: RunResult) -> str:
     return "\n".join(lines)
 
 
-def run(args: argparse.Namespace) -> int:
-    config = load_filter_config(args.config, node=args.node)
+def _run_chain(args: argparse.Namespace, static: list[StaticTf]) -> int:
+    """A file with filters and a navsat transform (the peer's dual-EKF GPS setup)."""
+    from roboloc.chain import format_navsat_summary, run_chain
+    from roboloc.config import load_chain_config
+
+    chain = load_chain_config(args.config)
+    progress = None if args.quiet else _Progress(sys.stderr)
+    result = run_chain(chain, args.bag, static_transforms=static, progress=progress)
+    main = result.filters[result.output_filter]
+    if main.final is None:
+        raise DataError(
+            f"No measurement of {args.bag} could be fused by {result.output_filter}, so there is "
+            "no estimate (see the warnings above)."
+        )
+    config = chain.filter(result.output_filter)
+    if args.output:
+        write_estimates(
+            args.output,
+            main.estimates,
+            world_frame=config.world_frame,
+            base_link_frame=config.base_link_frame_output,
+        )
+    if not args.quiet:
+        for name, node_result in result.filters.items():
+            print(f"== {name}")
+            print(format_summary(node_result))
+        print(format_navsat_summary(result))
+        if args.output:
+            print(
+                f"wrote {len(main.estimates)} estimates of {result.output_filter} to {args.output}"
+            )
+    return 0 if all(math.isfinite(v) for v in main.final.x) else 1
+
+
+def _check_arguments(args: argparse.Namespace) -> list[StaticTf]:
+    """The --static-tf transforms; and the output folder must exist before hours of work."""
     try:
         static = [parse_static_transform_args(text) for text in args.static_tf]
     except FrameError as err:
@@ -92,6 +127,14 @@ def run(args: argparse.Namespace) -> int:
         out_dir = Path(args.output).resolve().parent
         if not out_dir.is_dir():
             raise DataError(f"The output folder {out_dir} does not exist.")
+    return static
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.node is None and is_chain_file(args.config):
+        return _run_chain(args, _check_arguments(args))
+    config = load_filter_config(args.config, node=args.node)
+    static = _check_arguments(args)
     progress = None if args.quiet else _Progress(sys.stderr)
     result = run_log(config, args.bag, static_transforms=static, progress=progress)
     if result.final is None:

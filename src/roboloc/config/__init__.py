@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from ._parse import parse_filter_params
 from .loaders import load_filter_config
+from .navsat import ChainConfig, Datum, NavSatConfig, load_chain_config, parse_navsat_params
 from .schema import (
     LIVE_ONLY_KEYS,
     FilterConfig,
@@ -21,11 +22,16 @@ from .schema import (
 
 __all__ = [
     "LIVE_ONLY_KEYS",
+    "ChainConfig",
+    "Datum",
     "FilterConfig",
     "FilterType",
+    "NavSatConfig",
     "SensorConfig",
     "SensorKind",
     "StaticTransformSpec",
+    "load_chain_config",
     "load_filter_config",
     "parse_filter_params",
+    "parse_navsat_params",
 ]

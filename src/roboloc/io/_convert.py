@@ -17,12 +17,16 @@ from roboloc.errors import DataError
 from roboloc.messages import (
     FloatArray,
     ImuMsg,
+    LandmarkObservationMsg,
+    NavSatFixMsg,
     OdometryMsg,
     PoseMsg,
     PoseWithCovariance,
+    RangeObservationMsg,
     TransformMsg,
     TwistMsg,
     TwistWithCovariance,
+    WheelSpeedsMsg,
 )
 
 __all__ = ["CONVERTED_TYPES", "TF_TYPES", "converter_for", "to_record"]
@@ -135,14 +139,70 @@ def _tf(msg: Any, static_tf: bool) -> list[TransformMsg]:
     return records
 
 
+def _range_observation(msg: Any, static_tf: bool) -> RangeObservationMsg:
+    header = msg.header
+    return RangeObservationMsg(
+        stamp_ns=_stamp_ns(header.stamp),
+        frame_id=str(header.frame_id),
+        id=str(msg.id),
+        range=float(msg.range),
+        variance=float(msg.variance),
+    )
+
+
+def _landmark_observation(msg: Any, static_tf: bool) -> LandmarkObservationMsg:
+    header = msg.header
+    return LandmarkObservationMsg(
+        stamp_ns=_stamp_ns(header.stamp),
+        frame_id=str(header.frame_id),
+        id=str(msg.id),
+        range=float(msg.range),
+        bearing=float(msg.bearing),
+        range_variance=float(msg.range_variance),
+        bearing_variance=float(msg.bearing_variance),
+    )
+
+
+def _wheel_speeds(msg: Any, static_tf: bool) -> WheelSpeedsMsg:
+    header = msg.header
+    return WheelSpeedsMsg(
+        stamp_ns=_stamp_ns(header.stamp),
+        frame_id=str(header.frame_id),
+        left=float(msg.left),
+        right=float(msg.right),
+        left_variance=float(msg.left_variance),
+        right_variance=float(msg.right_variance),
+    )
+
+
+def _navsat_fix(msg: Any, static_tf: bool) -> NavSatFixMsg:
+    header = msg.header
+    return NavSatFixMsg(
+        stamp_ns=_stamp_ns(header.stamp),
+        frame_id=str(header.frame_id),
+        status=int(msg.status.status),
+        service=int(msg.status.service),
+        latitude_deg=float(msg.latitude),
+        longitude_deg=float(msg.longitude),
+        altitude_m=float(msg.altitude),
+        position_covariance=_covariance(msg.position_covariance, 3),
+        covariance_type=int(msg.position_covariance_type),
+    )
+
+
 _BY_TYPE: dict[str, Converter] = {
     "nav_msgs/msg/Odometry": _odometry,
     "sensor_msgs/msg/Imu": _imu,
+    "sensor_msgs/msg/NavSatFix": _navsat_fix,
     "geometry_msgs/msg/PoseWithCovarianceStamped": _pose,
     "geometry_msgs/msg/TwistWithCovarianceStamped": _twist,
     "tf2_msgs/msg/TFMessage": _tf,
     # the transform message of ROS 1's deprecated tf package has the same layout
     "tf/msg/tfMessage": _tf,
+    # roboloc's own observation types (roboloc.msg)
+    "roboloc_msgs/msg/RangeObservation": _range_observation,
+    "roboloc_msgs/msg/LandmarkObservation": _landmark_observation,
+    "roboloc_msgs/msg/WheelSpeeds": _wheel_speeds,
 }
 
 #: Message types (ROS 2 spelling) that :func:`to_record` turns into records.

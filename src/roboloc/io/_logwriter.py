@@ -45,13 +45,18 @@ from rosbags.typesys.store import Typestore
 from roboloc.errors import DataError
 from roboloc.messages import (
     ImuMsg,
+    LandmarkObservationMsg,
+    NavSatFixMsg,
     OdometryMsg,
     PoseMsg,
     PoseWithCovariance,
+    RangeObservationMsg,
     TransformMsg,
     TwistMsg,
     TwistWithCovariance,
+    WheelSpeedsMsg,
 )
+from roboloc.msg import LANDMARK_OBSERVATION, RANGE_OBSERVATION, WHEEL_SPEEDS, register_types
 
 __all__ = ["LOG_SUFFIXES", "staged_output", "write_test_log"]
 
@@ -63,6 +68,7 @@ _ROS1_MAX_NS = (2**32) * _NS_PER_S - 1  # ROS 1 time is uint32 seconds
 _ROS2_MAX_NS = (2**31) * _NS_PER_S - 1  # ROS 2 time is int32 seconds
 _ODOMETRY = "nav_msgs/msg/Odometry"
 _IMU = "sensor_msgs/msg/Imu"
+_NAVSAT_FIX = "sensor_msgs/msg/NavSatFix"
 _POSE = "geometry_msgs/msg/PoseWithCovarianceStamped"
 _TWIST = "geometry_msgs/msg/TwistWithCovarianceStamped"
 _TF = "tf2_msgs/msg/TFMessage"
@@ -90,10 +96,13 @@ _STATIC_QOS = Qos(
 @functools.cache
 def _typestore(ros1: bool) -> Typestore:
     if not ros1:
-        return get_typestore(Stores.ROS2_HUMBLE)
+        store = get_typestore(Stores.ROS2_HUMBLE)
+        register_types(store)
+        return store
     store = get_typestore(Stores.ROS1_NOETIC)
     # rosbags' Noetic store lacks tf2_msgs; its definition is one line
     store.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", _TF))
+    register_types(store)
     return store
 
 
@@ -187,6 +196,10 @@ class _MessageFactory:
                 header=self._stamped_header(record.stamp_ns, record.frame_id, topic),
                 twist=self._twist_with_covariance(record.twist),
             )
+        if isinstance(record, NavSatFixMsg):
+            return _NAVSAT_FIX, self._navsat_fix(record, topic)
+        if isinstance(record, RangeObservationMsg | LandmarkObservationMsg | WheelSpeedsMsg):
+            return self._observation(record, topic)
         if isinstance(record, list | tuple) and all(isinstance(t, TransformMsg) for t in record):
             transforms = [
                 self._transform_stamped(
@@ -201,7 +214,52 @@ class _MessageFactory:
             return _TF, self._types[_TF](transforms=transforms)
         raise TypeError(
             f"{type(record).__name__} is not a record roboloc can write; expected OdometryMsg, "
-            "ImuMsg, PoseMsg, TwistMsg or a list of TransformMsg"
+            "ImuMsg, PoseMsg, TwistMsg, NavSatFixMsg, RangeObservationMsg, "
+            "LandmarkObservationMsg, WheelSpeedsMsg or a list of TransformMsg"
+        )
+
+    def _navsat_fix(self, record: NavSatFixMsg, topic: str) -> object:
+        """sensor_msgs/NavSatFix with its NavSatStatus."""
+        status = self._types["sensor_msgs/msg/NavSatStatus"](
+            status=int(record.status), service=int(record.service)
+        )
+        return self._types[_NAVSAT_FIX](
+            header=self._stamped_header(record.stamp_ns, record.frame_id, topic),
+            status=status,
+            latitude=float(record.latitude_deg),
+            longitude=float(record.longitude_deg),
+            altitude=float(record.altitude_m),
+            position_covariance=self._flat(record.position_covariance, 3),
+            position_covariance_type=int(record.covariance_type),
+        )
+
+    def _observation(
+        self, record: RangeObservationMsg | LandmarkObservationMsg | WheelSpeedsMsg, topic: str
+    ) -> tuple[str, object]:
+        """roboloc_msgs messages (see :mod:`roboloc.msg`)."""
+        header = self._stamped_header(record.stamp_ns, record.frame_id, topic)
+        if isinstance(record, RangeObservationMsg):
+            return RANGE_OBSERVATION, self._types[RANGE_OBSERVATION](
+                header=header,
+                id=str(record.id),
+                range=float(record.range),
+                variance=float(record.variance),
+            )
+        if isinstance(record, LandmarkObservationMsg):
+            return LANDMARK_OBSERVATION, self._types[LANDMARK_OBSERVATION](
+                header=header,
+                id=str(record.id),
+                range=float(record.range),
+                bearing=float(record.bearing),
+                range_variance=float(record.range_variance),
+                bearing_variance=float(record.bearing_variance),
+            )
+        return WHEEL_SPEEDS, self._types[WHEEL_SPEEDS](
+            header=header,
+            left=float(record.left),
+            right=float(record.right),
+            left_variance=float(record.left_variance),
+            right_variance=float(record.right_variance),
         )
 
 
