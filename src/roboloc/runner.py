@@ -25,7 +25,14 @@ from roboloc.diagnostics import Diagnostics, TopicStats
 from roboloc.errors import ConfigError, DataError
 from roboloc.frames import Transform, TransformTree
 from roboloc.io import open_log
-from roboloc.messages import ImuMsg, OdometryMsg, PoseMsg, TransformMsg, TwistMsg
+from roboloc.messages import (
+    MODEL_SENSOR_TYPES,
+    ImuMsg,
+    OdometryMsg,
+    PoseMsg,
+    TransformMsg,
+    TwistMsg,
+)
 from roboloc.sensors import SensorPipeline
 
 __all__ = ["Localizer", "RunResult", "build_filter", "run_log"]
@@ -145,10 +152,14 @@ class Localizer:
         """Convert a message into measurements and queue them; returns how many were queued."""
         stats = self.diagnostics.stats(topic)
         stats.read += 1
-        if not isinstance(record, _SENSOR_TYPES):
+        measurements: Sequence[AnyMeasurement]
+        if isinstance(record, MODEL_SENSOR_TYPES):
+            measurements = self.pipeline.convert_model(topic, record)
+        elif not isinstance(record, _SENSOR_TYPES):
             self.diagnostics.drop(topic, "unsupported type", f"{type(record).__name__} messages")
             return 0
-        measurements = self.pipeline.convert(topic, record)
+        else:
+            measurements = self.pipeline.convert(topic, record)
         add = self.loop.add
         for m in measurements:
             add(m)

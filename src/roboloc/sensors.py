@@ -25,9 +25,11 @@ from collections.abc import Callable
 import numpy as np
 import numpy.typing as npt
 
+from roboloc._model_sensors import EXPECTED_MODEL_TYPES, ModelSensors
 from roboloc.config import FilterConfig, SensorConfig
 from roboloc.core import _prep_kernels as _prep
 from roboloc.core.measurement import Measurement
+from roboloc.core.models import ModelMeasurement
 from roboloc.core.state import STATE_SIZE, StateIndex
 from roboloc.diagnostics import Diagnostics
 from roboloc.errors import FrameError
@@ -153,6 +155,7 @@ class SensorPipeline:
         self._last_stamp: dict[str, int] = {}
         self._initial_pose: dict[str, Transform] = {}
         self._previous_pose: dict[str, tuple[Transform, FloatArray, float]] = {}
+        self._model_sensors = ModelSensors(diagnostics, state, MIN_VARIANCE)
 
     @property
     def topics(self) -> list[str]:
@@ -163,6 +166,27 @@ class SensorPipeline:
         self._last_stamp.clear()
         self._initial_pose.clear()
         self._previous_pose.clear()
+        self._model_sensors.reset()
+
+    def convert_model(self, topic: str, msg: object) -> list[ModelMeasurement]:
+        """Model measurements from a range, landmark or wheel-speed observation.
+
+        Every sensor on ``topic`` gets one measurement (or a counted drop: a sensor of another
+        kind on the topic drops the message as "wrong message type").
+        """
+        out: list[ModelMeasurement] = []
+        for sensor in self.by_topic.get(topic, ()):
+            if sensor.kind in EXPECTED_MODEL_TYPES:
+                self._model_sensors.convert(sensor, topic, msg, out)
+            else:
+                expected = _EXPECTED[sensor.kind]
+                self.diagnostics.drop(
+                    topic,
+                    "wrong message type",
+                    f"{sensor.name}: expected {expected.__name__} for a {sensor.kind} sensor, "
+                    f"got {type(msg).__name__}",
+                )
+        return out
 
     # -- entry point ----------------------------------------------------------------------------
     def convert(self, topic: str, msg: SensorMsg) -> list[Measurement]:
@@ -452,6 +476,7 @@ _EXPECTED: dict[str, type] = {
     "imu": ImuMsg,
     "pose": PoseMsg,
     "twist": TwistMsg,
+    **EXPECTED_MODEL_TYPES,
 }
 _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)

@@ -16,4 +16,5 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("simulate", "simulate", "simulate a robot's sensors into a ROS log"),
     ("eval", "eval", "evaluate an estimated trajectory against ground truth"),
     ("demo", "demo", "simulate, fuse, evaluate and report the shipped scenarios"),
+    ("dataset", "dataset", "convert a public dataset (MRCLAM, Labyrinth, CMU Plaza) into a log"),
 )

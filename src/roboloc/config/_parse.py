@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import difflib
+import math
 import re
 from collections.abc import Iterable, Mapping
+from pathlib import Path
 from typing import cast
 
 from roboloc.errors import ConfigError
@@ -12,12 +14,14 @@ from roboloc.frames import normalize_frame_id
 
 from . import _values as v
 from ._values import STATE_SIZE, Where
+from .maps import load_landmark_map
 from .schema import (
     CONTROL_KEYS,
     DEFAULT_INITIAL_ESTIMATE_COVARIANCE,
     DEFAULT_PROCESS_NOISE_COVARIANCE,
     FILTER_KEYS,
     LIVE_ONLY_KEYS,
+    MODEL_SENSOR_KINDS,
     SENSOR_KINDS,
     SENSOR_SUFFIXES,
     FilterConfig,
@@ -29,7 +33,7 @@ from .schema import (
 
 __all__ = ["parse_filter_params"]
 
-_SENSOR_KEY = re.compile(r"^(odom|imu|pose|twist)(\d+)(?:_(.+))?$")
+_SENSOR_KEY = re.compile(r"^(odom|imu|pose|twist|range|landmark|wheels)(\d+)(?:_(.+))?$")
 _LIVE_PREFIXES = ("qos_overrides.",)
 _CONTROL_SIZE = 6  # vx, vy, vz, vroll, vpitch, vyaw
 # Names seen in the wild (the first even in the peer's documentation) that the peer never reads.
@@ -332,6 +336,8 @@ def _sensor(
         key = f"{name}_{suffix}"
         return v.number(where, key, params.get(key, float("inf")), minimum=0.0, allow_inf=True)
 
+    if kind in MODEL_SENSOR_KINDS:
+        return _model_sensor(where, params, kind, name)
     topic = v.text(where, name, params[name], what="a topic name (a string)")
     update_vector = (
         v.bool_vector(where, f"{name}_config", params[f"{name}_config"], STATE_SIZE)
@@ -363,4 +369,74 @@ def _sensor(
         pose_use_child_frame=flag("pose_use_child_frame") if kind in ("odom", "pose") else False,
         queue_size=v.integer(where, f"{name}_queue_size", get("queue_size", 1)),
         nodelay=flag("nodelay"),
+    )
+
+
+def _map_path(where: Where, key: str, value: object) -> Path:
+    """A map file named relative to the parameter file (or the working folder)."""
+    path = Path(v.text(where, key, value, what="the path of a landmark map file"))
+    if not path.is_absolute():
+        origin = Path(where.source)
+        if origin.is_file():
+            path = origin.parent / path
+    return path
+
+
+def _model_sensor(
+    where: Where, params: Mapping[str, object], kind: SensorKind, name: str
+) -> SensorConfig:
+    """A range, landmark or wheels sensor (roboloc's extensions; see docs/config.md)."""
+
+    def key(suffix: str) -> str:
+        return f"{name}_{suffix}"
+
+    def threshold(suffix: str) -> float:
+        value = params.get(key(suffix), math.inf)
+        return v.number(where, key(suffix), value, positive=True, allow_inf=True)
+
+    topic = v.text(where, name, params[name], what="a topic name (a string)")
+    landmark_map = None
+    lever_arm = (0.0, 0.0, 0.0)
+    track = 0.0
+    if kind in ("range", "landmark"):
+        if key("map") not in params:
+            raise where.error(
+                f"The sensor '{name}' needs a '{key('map')}' parameter: the file of the "
+                "landmark or beacon positions."
+            )
+        try:
+            landmark_map = load_landmark_map(_map_path(where, key("map"), params[key("map")]))
+        except ConfigError as err:
+            raise where.error(f"The '{key('map')}' parameter: {err}") from err
+        if key("lever_arm") in params:
+            arm = v.number_vector(
+                where, key("lever_arm"), params[key("lever_arm")], (3,), "a list of 3 numbers"
+            )
+            lever_arm = (float(arm[0]), float(arm[1]), float(arm[2]))
+    else:
+        if key("track") not in params:
+            raise where.error(
+                f"The sensor '{name}' needs a '{key('track')}' parameter: the distance between "
+                "the wheels in metres."
+            )
+        track = v.number(where, key("track"), params[key("track")], positive=True)
+    gate = threshold("rejection_threshold")
+    return SensorConfig(
+        name=name,
+        kind=kind,
+        topic=topic,
+        pose_rejection_threshold=gate if kind != "wheels" else math.inf,
+        twist_rejection_threshold=gate if kind == "wheels" else math.inf,
+        queue_size=v.integer(where, key("queue_size"), params.get(key("queue_size"), 1)),
+        nodelay=v.flag(where, key("nodelay"), params.get(key("nodelay"), False)),
+        landmark_map=landmark_map,
+        robust_threshold=threshold("robust_threshold"),
+        lever_arm=lever_arm,
+        bias=v.number(where, key("bias"), params.get(key("bias"), 0.0)) if kind == "range" else 0.0,
+        planar=(
+            v.flag(where, key("planar"), params.get(key("planar"), False))
+            if kind == "range"
+            else False
+        ),
+        track=track,
     )

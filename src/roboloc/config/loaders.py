@@ -35,7 +35,7 @@ __all__ = ["load_filter_config"]
 
 _XML_SUFFIXES = frozenset({".launch", ".test", ".xml"})
 _YAML_SUFFIXES = frozenset({".yaml", ".yml"})
-_SENSOR_TOPIC = re.compile(r"^(odom|imu|pose|twist)\d+$")
+_SENSOR_TOPIC = re.compile(r"^(odom|imu|pose|twist|range|landmark|wheels)\d+$")
 _FILTER_MARKERS = frozenset(
     {
         "frequency",

@@ -20,6 +20,7 @@ from roboloc.errors import ConfigError
 from roboloc.frames import Transform
 
 from ._values import STATE_SIZE
+from .maps import LandmarkMap
 
 __all__ = [
     "CONTROL_KEYS",
@@ -27,6 +28,7 @@ __all__ = [
     "DEFAULT_PROCESS_NOISE_COVARIANCE",
     "FILTER_KEYS",
     "LIVE_ONLY_KEYS",
+    "MODEL_SENSOR_KINDS",
     "SENSOR_KINDS",
     "SENSOR_SUFFIXES",
     "FilterConfig",
@@ -37,11 +39,24 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
-SensorKind = Literal["odom", "imu", "pose", "twist"]
+SensorKind = Literal["odom", "imu", "pose", "twist", "range", "landmark", "wheels"]
 FilterType = Literal["ekf", "ukf"]
 
-SENSOR_KINDS: tuple[SensorKind, ...] = ("odom", "imu", "pose", "twist")
+SENSOR_KINDS: tuple[SensorKind, ...] = (
+    "odom",
+    "imu",
+    "pose",
+    "twist",
+    "range",
+    "landmark",
+    "wheels",
+)
 """Sensor kinds in the order :attr:`FilterConfig.sensors` lists them."""
+
+MODEL_SENSOR_KINDS: frozenset[SensorKind] = frozenset({"range", "landmark", "wheels"})
+"""roboloc's extensions (the peer has none of them): sensors fused through a measurement model
+of :mod:`roboloc.core.models` -- ranges to beacons, range and bearing to landmarks, wheel speeds.
+"""
 
 SENSOR_SUFFIXES: Mapping[SensorKind, frozenset[str]] = MappingProxyType(
     {
@@ -82,6 +97,31 @@ SENSOR_SUFFIXES: Mapping[SensorKind, frozenset[str]] = MappingProxyType(
             }
         ),
         "twist": frozenset({"config", "rejection_threshold", "queue_size", "nodelay"}),
+        "range": frozenset(
+            {
+                "map",
+                "rejection_threshold",
+                "robust_threshold",
+                "lever_arm",
+                "bias",
+                "planar",
+                "queue_size",
+                "nodelay",
+            }
+        ),
+        "landmark": frozenset(
+            {
+                "map",
+                "rejection_threshold",
+                "robust_threshold",
+                "lever_arm",
+                "queue_size",
+                "nodelay",
+            }
+        ),
+        "wheels": frozenset(
+            {"track", "rejection_threshold", "robust_threshold", "queue_size", "nodelay"}
+        ),
     }
 )
 """For each sensor kind, the suffixes ``<kind><N>_<suffix>`` the peer reads."""
@@ -200,6 +240,14 @@ class SensorConfig:
     pose_use_child_frame: bool = False
     queue_size: int = 1
     nodelay: bool = False
+    # roboloc's model sensors (range, landmark, wheels); the gate of range and landmark sensors
+    # is pose_rejection_threshold, that of wheels twist_rejection_threshold
+    landmark_map: LandmarkMap | None = None
+    robust_threshold: float = math.inf
+    lever_arm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    bias: float = 0.0
+    planar: bool = False
+    track: float = 0.0
 
     def __post_init__(self) -> None:
         if len(self.update_vector) != STATE_SIZE:

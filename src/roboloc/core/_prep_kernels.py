@@ -76,6 +76,11 @@ def _finite_or_zero(values: np.ndarray, used: np.ndarray) -> np.ndarray:  # prag
     A NaN in a variable the sensor does not fuse must not leak into the fused ones through a
     rotation (``0 * NaN`` is NaN); the used entries are checked by :func:`check_block`.
     """
+    for i in range(values.shape[0]):
+        if not used[i] and not math.isfinite(values[i]):
+            break
+    else:
+        return values  # the common case: nothing to clean, no copy
     out = values.copy()
     for i in range(out.shape[0]):
         if not used[i] and not math.isfinite(out[i]):
@@ -86,8 +91,15 @@ def _finite_or_zero(values: np.ndarray, used: np.ndarray) -> np.ndarray:  # prag
 @njit(cache=True, error_model="numpy")
 def _finite_or_zero_cov(cov: np.ndarray, used: np.ndarray) -> np.ndarray:  # pragma: no cover
     """A copy of ``cov`` with non-finite entries in rows or columns of unused variables zeroed."""
+    n = cov.shape[0]
+    clean = True
+    for i in range(n):
+        for j in range(n):
+            if not math.isfinite(cov[i, j]):
+                clean = False
+    if clean:
+        return cov  # the common case: nothing to clean, no copy
     out = cov.copy()
-    n = out.shape[0]
     for i in range(n):
         for j in range(n):
             if not (used[i] and used[j]) and not math.isfinite(out[i, j]):

@@ -1,0 +1,193 @@
+"""Observations of range, landmark and wheels sensors -> model measurements.
+
+The sensor kinds fused through :mod:`roboloc.core.models` (roboloc's extensions; the peer has
+none of them).  :class:`~roboloc.sensors.SensorPipeline` owns one :class:`ModelSensors` and
+calls it for :data:`~roboloc.messages.MODEL_SENSOR_TYPES` records.
+
+Checks, each a drop counted with its reason: the message type must fit the sensor kind; the stamp
+must be positive and newer than the previous one of the same sensor *and id* (one camera frame
+may see several landmarks at one stamp); values and variances must be finite, variances not
+negative (0 is raised to :data:`~roboloc.sensors.MIN_VARIANCE`), a range not negative; the id
+must be in the sensor's map ("unknown landmark id").
+
+The map's position uncertainty is added to the observation noise, propagated through the
+model's Jacobian with respect to the landmark at the current state estimate.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+import numpy.typing as npt
+
+from roboloc.config import SensorConfig
+from roboloc.config.maps import Landmark
+from roboloc.core.models import (
+    DiffDriveWheelSpeeds,
+    MeasurementModel,
+    ModelMeasurement,
+    RangeBearingToLandmark,
+    RangeToBeacon,
+)
+from roboloc.core.state import wrap_angle
+from roboloc.diagnostics import Diagnostics
+from roboloc.messages import LandmarkObservationMsg, RangeObservationMsg, WheelSpeedsMsg
+
+__all__ = ["EXPECTED_MODEL_TYPES", "ModelSensors"]
+
+FloatArray = npt.NDArray[np.float64]
+
+#: The record each model sensor kind reads.
+EXPECTED_MODEL_TYPES: dict[str, type] = {
+    "range": RangeObservationMsg,
+    "landmark": LandmarkObservationMsg,
+    "wheels": WheelSpeedsMsg,
+}
+
+
+class _DropError(Exception):
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+        self.message = message
+
+
+def _check_values(values: tuple[float, ...], variances: tuple[float, ...]) -> None:
+    if not all(math.isfinite(x) for x in values):
+        raise _DropError("non-finite value", "the reading has a NaN or infinite value")
+    if not all(math.isfinite(x) for x in variances):
+        raise _DropError("non-finite covariance", "a variance is NaN or infinite")
+    if any(x < 0.0 for x in variances):
+        raise _DropError("negative variance", f"a variance is negative ({min(variances):g})")
+
+
+class ModelSensors:
+    """Builds :class:`ModelMeasurement` records for the model sensors of one configuration.
+
+    Args:
+        diagnostics: where drops are counted.
+        state: the filter's current state (for the map-uncertainty term).
+        min_variance: the smallest variance a reading may have.
+    """
+
+    def __init__(
+        self, diagnostics: Diagnostics, state: Callable[[], FloatArray], min_variance: float
+    ) -> None:
+        self.diagnostics = diagnostics
+        self._state = state
+        self._min_variance = min_variance
+        self._last_stamp: dict[tuple[str, str], int] = {}
+        self._models: dict[tuple[str, str], MeasurementModel] = {}
+
+    def reset(self) -> None:
+        self._last_stamp.clear()
+
+    def convert(
+        self, sensor: SensorConfig, topic: str, msg: object, out: list[ModelMeasurement]
+    ) -> None:
+        """Append the measurement of ``msg`` for ``sensor`` to ``out``, or count a drop."""
+        try:
+            out.append(self._build(sensor, topic, msg))
+        except _DropError as drop:
+            self.diagnostics.drop(topic, drop.reason, f"{sensor.name}: {drop.message}")
+
+    # -- internals --------------------------------------------------------------------------------
+    def _check_stamp(self, sensor: SensorConfig, key: str, stamp_ns: int) -> None:
+        if stamp_ns <= 0:
+            raise _DropError("zero timestamp", "the message has a zero or negative timestamp")
+        last = self._last_stamp.get((sensor.name, key))
+        if last is not None and stamp_ns <= last:
+            kind = "repeated timestamp" if stamp_ns == last else "timestamp went back"
+            what = f" for id {key!r}" if key else ""
+            raise _DropError(
+                kind,
+                f"stamp {stamp_ns * 1e-9:.9f} s{what} is not after the previous "
+                f"{last * 1e-9:.9f} s",
+            )
+        self._last_stamp[(sensor.name, key)] = stamp_ns
+
+    def _landmark(self, sensor: SensorConfig, lid: str) -> Landmark:
+        landmarks = sensor.landmark_map
+        if landmarks is None or lid not in landmarks:
+            source = landmarks.source if landmarks is not None else "no map"
+            raise _DropError("unknown landmark id", f"id {lid!r} is not in the map {source}")
+        return landmarks[lid]
+
+    def _build(self, sensor: SensorConfig, topic: str, msg: object) -> ModelMeasurement:
+        expected = EXPECTED_MODEL_TYPES[sensor.kind]
+        floor = self._min_variance
+        if not isinstance(msg, expected):
+            raise _DropError(
+                "wrong message type",
+                f"expected {expected.__name__} for a {sensor.kind} sensor, "
+                f"got {type(msg).__name__}",
+            )
+        model: MeasurementModel
+        if isinstance(msg, WheelSpeedsMsg):
+            _check_values((msg.left, msg.right), (msg.left_variance, msg.right_variance))
+            self._check_stamp(sensor, "", msg.stamp_ns)
+            model = self._models.get((sensor.name, "")) or DiffDriveWheelSpeeds(sensor.track)
+            self._models[(sensor.name, "")] = model
+            z = np.array([msg.left, msg.right])
+            R = np.diag([max(msg.left_variance, floor), max(msg.right_variance, floor)])
+            gate = sensor.twist_rejection_threshold
+        elif isinstance(msg, RangeObservationMsg):
+            _check_values((msg.range,), (msg.variance,))
+            _check_range(msg.range)
+            landmark = self._landmark(sensor, msg.id)
+            self._check_stamp(sensor, msg.id, msg.stamp_ns)
+            model = self._model(sensor, landmark)
+            z = np.array([msg.range])
+            R = np.array([[max(msg.variance, floor)]]) + self._map_noise(model, landmark)
+            gate = sensor.pose_rejection_threshold
+        elif isinstance(msg, LandmarkObservationMsg):
+            _check_values((msg.range, msg.bearing), (msg.range_variance, msg.bearing_variance))
+            _check_range(msg.range)
+            landmark = self._landmark(sensor, msg.id)
+            self._check_stamp(sensor, msg.id, msg.stamp_ns)
+            model = self._model(sensor, landmark)
+            z = np.array([msg.range, wrap_angle(msg.bearing)])
+            R = np.diag([max(msg.range_variance, floor), max(msg.bearing_variance, floor)])
+            R = R + self._map_noise(model, landmark)
+            gate = sensor.pose_rejection_threshold
+        else:  # pragma: no cover - EXPECTED_MODEL_TYPES holds only the three records
+            raise _DropError("unsupported type", f"{type(msg).__name__} messages")
+        return ModelMeasurement(
+            source=sensor.name,
+            topic=topic,
+            stamp=msg.stamp_ns * 1e-9,
+            model=model,
+            z=z,
+            R=R,
+            threshold=gate,
+            robust_threshold=sensor.robust_threshold,
+        )
+
+    def _model(self, sensor: SensorConfig, landmark: Landmark) -> MeasurementModel:
+        key = (sensor.name, landmark.id)
+        model = self._models.get(key)
+        if model is None:
+            position = np.array(landmark.position, dtype=np.float64)
+            lever = np.array(sensor.lever_arm, dtype=np.float64)
+            if sensor.kind == "range":
+                model = RangeToBeacon(position, lever=lever, bias=sensor.bias, planar=sensor.planar)
+            else:
+                model = RangeBearingToLandmark(position, lever=lever)
+            self._models[key] = model
+        return model
+
+    def _map_noise(self, model: MeasurementModel, landmark: Landmark) -> FloatArray:
+        """``J_l Sigma_l J_l^T``: the map's uncertainty seen in the reading."""
+        std = np.array(landmark.std, dtype=np.float64)
+        if not np.any(std > 0.0):
+            return np.zeros((model.size, model.size))
+        # h depends on the landmark only through (landmark - robot position)
+        J_l = -np.asarray(model.jacobian(self._state()), dtype=np.float64)[:, 0:3]
+        return (J_l * std**2) @ J_l.T
+
+
+def _check_range(value: float) -> None:
+    if value < 0.0:
+        raise _DropError("negative range", f"the range {value:g} m is negative")
