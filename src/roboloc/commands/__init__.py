@@ -16,5 +16,6 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("simulate", "simulate", "simulate a robot's sensors into a ROS log"),
     ("eval", "eval", "evaluate an estimated trajectory against ground truth"),
     ("demo", "demo", "simulate, fuse, evaluate and report the shipped scenarios"),
+    ("ros1", "ros1", "run the filter live as a ROS 1 node (drop-in for ekf_localization_node)"),
     ("dataset", "dataset", "convert a public dataset (MRCLAM, Labyrinth, CMU Plaza) into a log"),
 )

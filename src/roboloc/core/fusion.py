@@ -7,10 +7,16 @@ log's clock offline, the ROS clock live):
   ``frequency`` Hz) fuses every queued measurement stamped at or before the tick, in stamp order;
 * with no measurement for ``sensor_timeout`` seconds the state is predicted to the tick;
   ``predict_to_current_time`` predicts to every tick;
-* a measurement older than the last fused one is *lagged*: with ``smooth_lagged_data`` and within
-  ``history_length`` the filter is put back to its state before the measurement and everything
-  after it is fused again in order (the result equals in-order fusion); otherwise it is dropped
-  and counted.
+* a measurement older than the last fused one is *lagged*.  Within the replay window
+  (``history_length`` with ``smooth_lagged_data``, else ``reorder_window``) the filter is put
+  back to its state before the measurement and everything after it is fused again in order (the
+  result equals in-order fusion).  An older one is dropped and counted, or, with
+  ``late_without_prediction`` (the peer's behaviour when it does not smooth), corrected into the
+  current state without predicting, and counted.
+
+A live node needs a small ``reorder_window`` even without smoothing: its topics arrive with
+different transport delays, so messages come slightly out of stamp order; a log replayed offline
+is already in order.
 """
 
 from __future__ import annotations
@@ -41,6 +47,13 @@ class FusionSettings:
     smooth_lagged_data: bool = False
     history_length: float = 0.0
     predict_to_current_time: bool = False
+    reorder_window: float = 0.0
+    late_without_prediction: bool = False
+
+    @property
+    def replay_window(self) -> float:
+        """How far back a lagged measurement is replayed in order (0: never)."""
+        return self.history_length if self.smooth_lagged_data else self.reorder_window
 
 
 @dataclass
@@ -52,6 +65,7 @@ class FusionStats:
     lagged_dropped: int = 0
     replays: int = 0
     timeout_predictions: int = 0
+    late_corrected: int = 0
 
 
 @dataclass
@@ -124,12 +138,19 @@ class FusionLoop:
 
     # -- internals --------------------------------------------------------------------------------
     def _integrate(self, now: float) -> None:
-        smooth = self.settings.smooth_lagged_data
+        keep_history = self.settings.replay_window > 0.0 or self.settings.smooth_lagged_data
         report = self._on_outcome
         while self._queue and self._queue[0][0] <= now:
             stamp, _, measurement, replayed = heapq.heappop(self._queue)
             if self.filter.initialized and stamp < self.filter.last_measurement_time:
-                if not (smooth and self._revert_to(stamp)):
+                if not (keep_history and self._revert_to(stamp)):
+                    if self.settings.late_without_prediction:
+                        outcome = self.filter.process(measurement)  # correct only: it is older
+                        self.stats.processed += 1
+                        self.stats.late_corrected += 1
+                        if report is not None and not replayed:
+                            report(measurement, outcome)
+                        continue
                     self.stats.lagged_dropped += 1
                     if report is not None:
                         report(measurement, Outcome("lagged"))
@@ -139,9 +160,9 @@ class FusionLoop:
             self.stats.processed += 1
             if report is not None and not replayed:
                 report(measurement, outcome)
-            if smooth:
+            if keep_history:
                 self._history.append(_Entry(measurement, self.filter.snapshot()))
-        if smooth:
+        if keep_history:
             self._trim_history()
 
     def _revert_to(self, stamp: float) -> bool:
@@ -158,6 +179,6 @@ class FusionLoop:
         return True
 
     def _trim_history(self) -> None:
-        cutoff = self.filter.last_measurement_time - self.settings.history_length
+        cutoff = self.filter.last_measurement_time - self.settings.replay_window
         while self._history and self._history[0].measurement.stamp < cutoff:
             self._base = self._history.popleft().after

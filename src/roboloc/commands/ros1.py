@@ -1,0 +1,77 @@
+"""``roboloc ros1 [CONFIG] [name:=value ...]``: the live ROS 1 node (see docs/ros1.md)."""
+
+from __future__ import annotations
+
+import argparse
+
+from roboloc.errors import ConfigError, FrameError
+from roboloc.frames import parse_static_transform_args
+
+__all__ = ["add_arguments", "run", "split_ros_args"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = (
+        "Run the filter live as a ROS 1 node, a drop-in for robot_localization's "
+        "ekf_localization_node. Without CONFIG the parameters are the node's private ones on "
+        "the parameter server; ROS remappings (__name:=ekf, odometry/filtered:=odom) may follow."
+    )
+    parser.add_argument(
+        "args",
+        nargs="*",
+        metavar="[CONFIG] [name:=value ...]",
+        help="a parameter file (ROS 2 YAML, ROS 1 YAML or launch XML), then ROS remappings",
+    )
+    parser.add_argument("--node", help="which node of a multi-node parameter file to run")
+    parser.add_argument(
+        "--reorder-window",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="a message up to this late is fused in stamp order by rewinding (default 0.25); "
+        "0 fuses late messages as the peer does, without prediction",
+    )
+    parser.add_argument(
+        "--static-tf",
+        action="append",
+        default=[],
+        metavar='"x y z yaw pitch roll parent child"',
+        help="a static transform, in static_transform_publisher's argument order (repeatable)",
+    )
+
+
+def split_ros_args(args: list[str]) -> tuple[str | None, list[str]]:
+    """``(CONFIG or None, ROS remapping arguments)`` of the positional arguments.
+
+    Raises:
+        ConfigError: more than one argument is not a remapping (``name:=value``).
+    """
+    remaps = [a for a in args if ":=" in a]
+    others = [a for a in args if ":=" not in a]
+    if len(others) > 1:
+        raise ConfigError(
+            f"roboloc ros1 takes at most one CONFIG file, then ROS remappings (name:=value). "
+            f"Got {len(others)} other arguments: {' '.join(others)}."
+        )
+    return (others[0] if others else None), remaps
+
+
+def run(args: argparse.Namespace) -> int:
+    config_path, remaps = split_ros_args(list(args.args))
+    if args.node and config_path is None:
+        raise ConfigError("--node picks a node of a CONFIG file; no CONFIG was given.")
+    try:
+        static = [parse_static_transform_args(text) for text in args.static_tf]
+    except FrameError as err:
+        raise ConfigError(f"--static-tf: {err}") from err
+    from roboloc.live import DEFAULT_REORDER_WINDOW
+    from roboloc.ros1 import run_node
+
+    window = DEFAULT_REORDER_WINDOW if args.reorder_window is None else args.reorder_window
+    return run_node(
+        config_path=config_path,
+        node=args.node,
+        static_transforms=static,
+        ros_args=remaps,
+        reorder_window=window,
+    )

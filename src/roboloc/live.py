@@ -1,0 +1,290 @@
+"""What a live node needs beyond the offline runner: enable/toggle, reset, set_pose, TF outputs.
+
+:class:`LiveLocalizer` is a :class:`~roboloc.runner.Localizer` (the same configuration, sensor
+pipeline, fusion loop and filter) with the state a running node keeps, following the peer's
+``RosFilter``:
+
+* ``disabled_at_startup``: until :meth:`LiveLocalizer.enable`, ticks do nothing and incoming
+  messages are dropped (counted as "filter disabled");
+* :meth:`LiveLocalizer.toggle` (the peer's ``toggle`` service): while off, messages are dropped
+  and the state is held (its time follows the clock, so switching back on does not predict
+  across the pause);
+* :meth:`LiveLocalizer.reset` (``reset``): queue, history, sensor references and filter back to
+  the start, uninitialised;
+* :meth:`LiveLocalizer.set_pose` (``set_pose``): the state becomes the given pose (transformed
+  into the world frame) with zero twist and acceleration, the covariance ``1e-6`` except the pose
+  block, which is the message's; queued measurements and history are forgotten and messages
+  stamped at or before the new pose are ignored.
+
+Messages that arrive late (after a newer one was fused) are put back in stamp order within a
+reorder window, and fused the peer's way, without prediction, beyond it (see :class:`_LiveLoop`).
+
+It does no ROS I/O; the ROS 1 node (:mod:`roboloc.ros1`) converts messages and drives it.  The
+transform outputs of REP-105 are :func:`world_from_base` (world_frame = odom: the odom->base_link
+transform) and :func:`map_from_odom` (world_frame = map, from the current odom->base_link).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable
+
+import numpy as np
+
+from roboloc.config import FilterConfig
+from roboloc.core import _prep_kernels as _prep
+from roboloc.core.fusion import FusionLoop
+from roboloc.core.state import ORIENTATION, POSITION, STATE_SIZE, Gaussian
+from roboloc.diagnostics import Diagnostics
+from roboloc.errors import ConfigError, DataError, FrameError
+from roboloc.frames import Transform, TransformTree, matrix_from_rpy, rpy_from_matrix
+from roboloc.messages import (
+    ImuMsg,
+    OdometryMsg,
+    PoseMsg,
+    PoseWithCovariance,
+    TwistMsg,
+    TwistWithCovariance,
+)
+from roboloc.runner import Localizer, StaticTf, settings_from
+
+__all__ = [
+    "DEFAULT_REORDER_WINDOW",
+    "SET_POSE_VARIANCE",
+    "LiveLocalizer",
+    "map_from_odom",
+    "warm_up",
+    "world_from_base",
+]
+
+#: Seconds within which a late message is fused in stamp order (see :class:`LiveLocalizer`).
+DEFAULT_REORDER_WINDOW = 0.25
+#: The variance set_pose gives every state variable outside the pose block (the peer's 1e-6).
+SET_POSE_VARIANCE = 1e-6
+
+_BAD_POSE = {
+    _prep.BAD_VALUE: "has a NaN or infinite position",
+    _prep.BAD_COVARIANCE: "has a NaN or infinite covariance entry",
+    _prep.BAD_NEGATIVE: "has a negative variance",
+    _prep.BAD_ASYMMETRIC: "has a covariance that is not symmetric",
+}
+
+
+def world_from_base(estimate: Gaussian) -> Transform:
+    """The estimated pose as the transform ``world_from_base`` (world_frame -> base_link)."""
+    x = estimate.x
+    return Transform(
+        matrix_from_rpy(float(x[3]), float(x[4]), float(x[5])), np.array(x[POSITION], dtype=float)
+    )
+
+
+def map_from_odom(estimate: Gaussian, odom_from_base: Transform) -> Transform:
+    """REP-105's map->odom: ``map_from_base @ base_from_odom`` for a filter in the map frame.
+
+    Args:
+        estimate: the filter's estimate, its pose in the map frame.
+        odom_from_base: the odom->base_link transform at the estimate's time (from the
+            odometry source, e.g. another filter with world_frame = odom).
+    """
+    return world_from_base(estimate) @ odom_from_base.inverse()
+
+
+def warm_up(config: FilterConfig) -> None:
+    """Run every compiled kernel a configuration uses once, on a throwaway copy of the filter.
+
+    The kernels are compiled (or loaded from numba's cache) on first use, which takes from a
+    fraction of a second to seconds; a live node calls this before it subscribes, so that its
+    first messages are not held up (and dropped from full subscriber queues) meanwhile.
+    """
+    probe = Localizer(config)
+    world, base = config.world_frame, config.base_link_frame
+    zero3, eye3, eye6 = np.zeros(3), np.eye(3) * 0.01, np.eye(6) * 0.01
+    unit_q = np.array([0.0, 0.0, 0.0, 1.0])
+    pose = PoseWithCovariance(zero3, unit_q, eye6)
+    twist = TwistWithCovariance(zero3, zero3, eye6)
+    for k in range(3):
+        stamp_ns = (k + 1) * 10_000_000
+        records: dict[str, object] = {
+            "odom": OdometryMsg(stamp_ns, world, base, pose, twist),
+            "imu": ImuMsg(stamp_ns, base, unit_q, eye3, zero3, eye3, zero3, eye3),
+            "pose": PoseMsg(stamp_ns, world, pose),
+            "twist": TwistMsg(stamp_ns, base, twist),
+        }
+        for sensor in config.sensors:
+            record = records.get(sensor.kind)
+            if record is not None:
+                probe.handle(sensor.topic, record)
+        probe.tick(stamp_ns * 1e-9)
+    probe.filter.predict_to(1.0)
+
+
+class LiveLocalizer(Localizer):
+    """A :class:`~roboloc.runner.Localizer` with the peer's live services.
+
+    Args:
+        config: the validated filter configuration.
+        tree: where frames are looked up; a live node passes one backed by tf2 (its single
+            source of truth for frames).  The configuration's static transforms are added to
+            it.  Default: a plain :class:`~roboloc.frames.TransformTree`.
+        static_transforms: more fixed transforms ``(parent, child, parent_from_child)``.
+        diagnostics: where counts and warnings go.
+        reorder_window: seconds within which a late message is fused in stamp order (by
+            rewinding); 0 fuses every late message the peer's way, without prediction.
+    """
+
+    def __init__(
+        self,
+        config: FilterConfig,
+        *,
+        tree: TransformTree | None = None,
+        static_transforms: Iterable[StaticTf] = (),
+        diagnostics: Diagnostics | None = None,
+        reorder_window: float = DEFAULT_REORDER_WINDOW,
+    ) -> None:
+        if not (math.isfinite(reorder_window) and reorder_window >= 0.0):
+            raise ConfigError(
+                f"The reorder window must be a finite number of seconds >= 0. Got {reorder_window}."
+            )
+        self.reorder_window = reorder_window
+        static = list(static_transforms)
+        super().__init__(config, static_transforms=static, diagnostics=diagnostics)
+        if tree is not None:
+            for spec in config.static_transforms:
+                tree.add_static(spec.parent, spec.child, spec.transform)
+            for parent, child, transform in static:
+                tree.add_static(parent, child, transform)
+            self.tree = tree
+            self.pipeline.tree = tree
+        self._restart_loop()
+        self.enabled = not config.disabled_at_startup
+        self.processing = True
+        self.set_pose_time = -math.inf
+        self.last_tick: float | None = None
+        self.latest: Gaussian | None = None
+
+    # -- the peer's services ---------------------------------------------------------------------
+    def enable(self) -> bool:
+        """Start filtering (after ``disabled_at_startup``); False if it was already enabled."""
+        was = self.enabled
+        self.enabled = True
+        return not was
+
+    def toggle(self, on: bool) -> bool:
+        """Switch measurement processing on or off; False if it already was as requested."""
+        if on == self.processing:
+            return False
+        self.processing = on
+        return True
+
+    def reset(self) -> None:
+        """Forget everything: queue, history, sensor references, filter (uninitialised)."""
+        self.pipeline.reset()
+        self.filter.reset()
+        self._restart_loop()
+        self.set_pose_time = -math.inf
+        self.latest = None
+
+    def set_pose(self, pose: PoseMsg, *, now: float | None = None) -> Gaussian:
+        """Put the filter at ``pose`` (any frame that transforms into the world frame).
+
+        The state's time is the message stamp, or ``now`` when the message has none.
+
+        Raises:
+            DataError: the pose has non-finite values, a bad covariance or an invalid
+                quaternion, or it has no time at all.
+            FrameError: its frame cannot be transformed into the world frame.
+        """
+        stamp = pose.stamp_ns * 1e-9 if pose.stamp_ns > 0 else now
+        if stamp is None or not math.isfinite(stamp):
+            raise DataError("A set_pose message needs a stamp (or a current time).")
+        values = np.concatenate((pose.pose.position, np.zeros(3)))
+        used = np.ones(6, dtype=np.bool_)
+        code = _prep.check_block(values, pose.pose.covariance, used)
+        if code != _prep.OK:
+            raise DataError(f"The set_pose pose {_BAD_POSE[code]}; it was ignored.")
+        try:
+            measured = Transform.from_xyz_quaternion(pose.pose.position, pose.pose.q_xyzw)
+        except FrameError as err:
+            raise DataError(f"The set_pose pose has an invalid orientation: {err}") from err
+        frame = pose.frame_id or self.config.world_frame
+        world_from_frame = self.tree.lookup(self.config.world_frame, frame, stamp)
+        in_world = world_from_frame @ measured
+        x = np.zeros(STATE_SIZE)
+        x[POSITION] = in_world.translation
+        x[ORIENTATION] = rpy_from_matrix(in_world.rotation)
+        P = np.eye(STATE_SIZE) * SET_POSE_VARIANCE
+        mask = np.zeros(STATE_SIZE, dtype=np.bool_)
+        _prep.rotate_block(world_from_frame.rotation, pose.pose.covariance, used, 0, P, mask)
+        self.pipeline.reset()
+        self.filter.reset()
+        self.filter.x[:] = x
+        self.filter.P[:] = P
+        self.filter.initialized = True
+        self.filter.last_measurement_time = stamp
+        self._restart_loop()
+        self.set_pose_time = stamp
+        self.latest = self.filter.estimate()
+        return self.latest
+
+    # -- driven by the node ----------------------------------------------------------------------
+    def handle(self, topic: str, record: object) -> int:
+        """Queue a message's measurements, unless disabled, toggled off or older than set_pose."""
+        if not (self.enabled and self.processing):
+            stats = self.diagnostics.stats(topic)
+            stats.read += 1
+            reason = "filter disabled" if not self.enabled else "processing toggled off"
+            stats.dropped[reason] += 1
+            return 0
+        stamp_ns = getattr(record, "stamp_ns", None)
+        if isinstance(stamp_ns, int) and 0 < stamp_ns * 1e-9 <= self.set_pose_time:
+            stats = self.diagnostics.stats(topic)
+            stats.read += 1
+            self.diagnostics.drop(
+                topic,
+                "before set_pose",
+                f"stamp {stamp_ns * 1e-9:.3f} s is not after the pose set at "
+                f"{self.set_pose_time:.3f} s",
+            )
+            return 0
+        return super().handle(topic, record)
+
+    def tick(self, now: float) -> Gaussian | None:
+        """One timer tick; returns the estimate to publish (None while disabled/uninitialised)."""
+        if not self.enabled:
+            return None
+        self.last_tick = now
+        if not self.processing:
+            if self.filter.initialized and now > self.filter.last_measurement_time:
+                # the peer holds the state and moves its time along, so that switching back
+                # on does not predict across the pause
+                self.filter.last_measurement_time = now
+            self.latest = self.filter.estimate() if self.filter.initialized else None
+            return self.latest
+        estimate = super().tick(now)
+        if estimate is not None:
+            self.latest = estimate
+        return estimate
+
+    def _restart_loop(self) -> None:
+        """A fresh fusion loop from the filter's current state (keeping the counts).
+
+        Live, topics arrive with different transport delays (in test2.bag the odometry is
+        logged up to 32 ms after its stamp, the IMU on time), so without smoothing a message up
+        to ``reorder_window`` late is fused in stamp order by rewinding, and a later one the
+        peer's way: at once, correcting without predicting (counted in :attr:`late_corrected`).
+        With ``smooth_lagged_data`` the configured history applies, as offline.
+        """
+        old = self.loop
+        settings = settings_from(self.config)
+        if not self.config.smooth_lagged_data:
+            settings = dataclasses.replace(
+                settings, reorder_window=self.reorder_window, late_without_prediction=True
+            )
+        self.loop = FusionLoop(self.filter, settings, self._count)
+        self.loop.stats = old.stats
+
+    @property
+    def late_corrected(self) -> int:
+        """Messages later than the reorder window, fused without prediction (the peer's way)."""
+        return self.loop.stats.late_corrected

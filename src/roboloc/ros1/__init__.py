@@ -1,0 +1,49 @@
+"""The live ROS 1 node (rospy): ``roboloc ros1 [CONFIG]``, a drop-in for ekf_localization_node.
+
+Glue only: rospy messages become roboloc records (:func:`roboloc.io.to_record`), a
+:class:`roboloc.live.LiveLocalizer` (the offline runner's Localizer with the peer's services)
+fuses them, and the estimates go out as nav_msgs/Odometry and TF.  Importing this package needs
+nothing; :func:`run_node` imports rospy, tf2_ros and the message packages (Debian's
+``python3-rospy`` and friends, see docs/ros1.md).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from roboloc.errors import ConfigError
+from roboloc.live import DEFAULT_REORDER_WINDOW
+from roboloc.runner import StaticTf
+
+__all__ = ["run_node"]
+
+
+def run_node(
+    *,
+    config_path: str | None = None,
+    node: str | None = None,
+    static_transforms: Sequence[StaticTf] = (),
+    ros_args: Sequence[str] = (),
+    reorder_window: float = DEFAULT_REORDER_WINDOW,
+) -> int:
+    """Run the live node until ROS shuts it down (see :func:`roboloc.ros1.node.run_node`).
+
+    Raises:
+        ConfigError: rospy or a message package is not installed, or a parameter is invalid.
+    """
+    try:
+        from roboloc.ros1.node import run_node as run
+    except ImportError as err:
+        raise ConfigError(
+            f"The ROS 1 node needs rospy, tf2_ros and the ROS message packages ({err}). On "
+            "Debian: apt-get install python3-rospy python3-tf2-ros python3-nav-msgs "
+            "python3-sensor-msgs python3-geometry-msgs python3-diagnostic-msgs python3-std-srvs, "
+            "and make the virtual environment with --system-site-packages (docs/ros1.md)."
+        ) from err
+    return run(
+        config_path=config_path,
+        node=node,
+        static_transforms=static_transforms,
+        ros_args=ros_args,
+        reorder_window=reorder_window,
+    )

@@ -1,0 +1,148 @@
+"""roboloc records and estimates to and from rospy message objects.
+
+Incoming messages go through :func:`roboloc.io.to_record` (it reads rospy's ``secs``/``nsecs``
+stamps and ``_type`` names); this module holds the other direction: the filtered odometry,
+acceleration, transforms and diagnostics the node publishes, and the message classes of each
+sensor kind.  Importing it needs Debian's rospy message packages.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import rospy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import (
+    AccelWithCovarianceStamped,
+    PoseWithCovarianceStamped,
+    TransformStamped,
+    TwistWithCovarianceStamped,
+)
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import Imu
+
+from roboloc.core.state import ACCELERATION, ORIENTATION, POSE, POSITION, TWIST, Gaussian
+from roboloc.diagnostics import TopicStats
+from roboloc.frames import Transform, quaternion_from_rpy
+
+__all__ = [
+    "MESSAGE_CLASSES",
+    "accel_message",
+    "diagnostics_message",
+    "odometry_message",
+    "ros_time",
+    "transform_message",
+]
+
+#: The message class a sensor of each kind subscribes with.
+MESSAGE_CLASSES: Mapping[str, Any] = {
+    "odom": Odometry,
+    "imu": Imu,
+    "pose": PoseWithCovarianceStamped,
+    "twist": TwistWithCovarianceStamped,
+}
+
+
+def ros_time(seconds: float) -> Any:
+    """A rospy.Time of ``seconds`` (rounded to the nanosecond)."""
+    return rospy.Time.from_sec(seconds)
+
+
+def odometry_message(estimate: Gaussian, *, world_frame: str, child_frame: str) -> Any:
+    """nav_msgs/Odometry of an estimate: pose in ``world_frame``, twist in ``child_frame``.
+
+    The pose and twist covariances are the filter's 6x6 blocks, row-major, as the peer fills them.
+    """
+    x, P = estimate.x, estimate.P
+    msg = Odometry()
+    msg.header.stamp = ros_time(estimate.stamp)
+    msg.header.frame_id = world_frame
+    msg.child_frame_id = child_frame
+    position = msg.pose.pose.position
+    position.x, position.y, position.z = (float(v) for v in x[POSITION])
+    q = quaternion_from_rpy(*(float(v) for v in x[ORIENTATION]))
+    orientation = msg.pose.pose.orientation
+    orientation.x, orientation.y, orientation.z, orientation.w = (float(v) for v in q)
+    msg.pose.covariance = [float(v) for v in P[POSE, POSE].ravel()]
+    linear, angular = msg.twist.twist.linear, msg.twist.twist.angular
+    linear.x, linear.y, linear.z = (float(v) for v in x[6:9])
+    angular.x, angular.y, angular.z = (float(v) for v in x[9:12])
+    msg.twist.covariance = [float(v) for v in P[TWIST, TWIST].ravel()]
+    return msg
+
+
+def accel_message(estimate: Gaussian, *, frame: str) -> Any:
+    """geometry_msgs/AccelWithCovarianceStamped: the linear acceleration (body frame).
+
+    The angular acceleration is not estimated: its values are 0 and its covariance block is 0,
+    as the peer publishes it.
+    """
+    msg = AccelWithCovarianceStamped()
+    msg.header.stamp = ros_time(estimate.stamp)
+    msg.header.frame_id = frame
+    linear = msg.accel.accel.linear
+    linear.x, linear.y, linear.z = (float(v) for v in estimate.x[ACCELERATION])
+    covariance = np.zeros((6, 6))
+    covariance[:3, :3] = estimate.P[ACCELERATION, ACCELERATION]
+    msg.accel.covariance = [float(v) for v in covariance.ravel()]
+    return msg
+
+
+def transform_message(
+    parent_from_child: Transform, *, parent: str, child: str, stamp: float
+) -> Any:
+    """geometry_msgs/TransformStamped of ``parent_from_child``."""
+    msg = TransformStamped()
+    msg.header.stamp = ros_time(stamp)
+    msg.header.frame_id = parent
+    msg.child_frame_id = child
+    t = msg.transform.translation
+    t.x, t.y, t.z = (float(v) for v in parent_from_child.translation)
+    r = msg.transform.rotation
+    r.x, r.y, r.z, r.w = (float(v) for v in parent_from_child.q_xyzw)
+    return msg
+
+
+def diagnostics_message(
+    *,
+    node_name: str,
+    stamp: float,
+    topics: Mapping[str, TopicStats],
+    state: Mapping[str, object],
+    warnings: list[str],
+) -> Any:
+    """diagnostic_msgs/DiagnosticArray: one status for the filter, one per input topic.
+
+    A topic's level is WARN when ``warnings`` names it (something was rejected or dropped since
+    the last report), else OK.
+    """
+    array = DiagnosticArray()
+    array.header.stamp = ros_time(stamp)
+    filter_status = DiagnosticStatus()
+    filter_status.name = f"{node_name.lstrip('/')}: filter"
+    filter_status.hardware_id = "roboloc"
+    filter_status.level = DiagnosticStatus.WARN if warnings else DiagnosticStatus.OK
+    filter_status.message = "; ".join(warnings) if warnings else "OK"
+    filter_status.values = [KeyValue(key=k, value=str(v)) for k, v in state.items()]
+    array.status.append(filter_status)
+    for topic, stats in sorted(topics.items()):
+        status = DiagnosticStatus()
+        status.name = f"{node_name.lstrip('/')}: {topic}"
+        status.hardware_id = "roboloc"
+        warned = any(w.startswith(topic + ":") for w in warnings)
+        status.level = DiagnosticStatus.WARN if warned else DiagnosticStatus.OK
+        status.message = "rejected or dropped input" if warned else "OK"
+        values = {
+            "read": stats.read,
+            "measurements": stats.measurements,
+            "fused": stats.fused,
+            "rejected": stats.rejected,
+            "failed": stats.failed,
+            "dropped": stats.dropped_total,
+        }
+        values.update({f"dropped: {reason}": n for reason, n in stats.dropped.items()})
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        array.status.append(status)
+    return array
