@@ -2,7 +2,6 @@
 PY ?= $(shell test -x /usr/bin/python3 && echo /usr/bin/python3 || echo python3)
 VENV := .venv
 BIN := $(VENV)/bin
-SHARED ?= ../shared/data/robot_localization
 OUT ?= out
 
 .PHONY: demo test lint setup clean bench
