@@ -234,6 +234,27 @@ def predict_inplace(
 
 
 @njit(cache=True, error_model="numpy")
+def unpack_innovation(
+    packed: np.ndarray, x: np.ndarray, idx: np.ndarray, R: np.ndarray, y: np.ndarray
+) -> int:  # pragma: no cover - compiled
+    """Unpack ``[m, indices, z, R]`` into ``idx`` and ``R`` and the innovation ``y = z - x[idx]``
+    (angles wrapped); returns ``m``.  Shared by the EKF and UKF kernels."""
+    m = int(packed[0])
+    z_at = 1 + m
+    r_at = 1 + 2 * m
+    for k in range(m):
+        idx[k] = int(packed[1 + k])
+    for a in range(m):
+        for b in range(m):
+            R[a, b] = packed[r_at + a * m + b]
+    for k in range(m):
+        i = idx[k]
+        v = packed[z_at + k] - x[i]
+        y[k] = _wrap(v) if 3 <= i <= 5 else v
+    return m
+
+
+@njit(cache=True, error_model="numpy")
 def correct_inplace(
     x: np.ndarray,
     P: np.ndarray,
@@ -254,20 +275,7 @@ def correct_inplace(
     The squared Mahalanobis distance (NIS) is written to ``out_nis[0]``.  Returns ACCEPTED,
     REJECTED (NIS >= threshold^2; state untouched) or NOT_POSITIVE_DEFINITE (state untouched).
     """
-    m = int(packed[0])
-    z_at = 1 + m
-    r_at = 1 + 2 * m
-    for k in range(m):
-        idx[k] = int(packed[1 + k])
-    for a in range(m):
-        for b in range(m):
-            R[a, b] = packed[r_at + a * m + b]
-    # innovation, angles wrapped
-    for k in range(m):
-        v = packed[z_at + k] - x[idx[k]]
-        if 3 <= idx[k] <= 5:
-            v = _wrap(v)
-        y[k] = v
+    m = unpack_innovation(packed, x, idx, R, y)
     # rows = P[idx, :]
     for k in range(m):
         for j in range(_N):

@@ -34,7 +34,7 @@ import math
 import numpy as np
 from numba import njit
 
-from roboloc.core._kernels import _symmetrize_and_flush, _wrap
+from roboloc.core._kernels import _symmetrize_and_flush, _wrap, unpack_innovation
 
 __all__ = [
     "ACCEPTED",
@@ -401,18 +401,9 @@ def correct_inplace(
     vecs[_OUT, 0] = math.nan
     if not _ensure_factor(P, L, Pf):
         return NEEDS_REPAIR
-    m = int(packed[0])
-    z_at = 1 + m
-    r_at = 1 + 2 * m
-    for a in range(m):
-        idx[a] = int(packed[1 + a])
-    for a in range(m):
-        for b in range(m):
-            R[a, b] = packed[r_at + a * m + b]
+    m = unpack_innovation(packed, x, idx, R, y)
     for a in range(m):
         i = idx[a]
-        r = packed[z_at + a] - x[i]
-        y[a] = _wrap(r) if 3 <= i <= 5 else r
         for j in range(_N):
             Bt[a, j] = P[i, j]
     for a in range(m):
