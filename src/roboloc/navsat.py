@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from roboloc.config import NavSatConfig
+from roboloc.config import Datum, NavSatConfig
 from roboloc.core.state import Gaussian, wrap_angle
 from roboloc.diagnostics import Diagnostics
 from roboloc.errors import DataError, FrameError
@@ -268,14 +268,38 @@ class NavSatTransform:
         c = self.config
         return CartesianGrid(lat, lon, alt, local=c.use_local_cartesian, zone=c.utm_zone)
 
-    def _set_datum_transform(self) -> None:
-        datum = self.config.datum
+    def _set_datum_transform(self, datum: Datum | None = None, altitude_m: float = 0.0) -> None:
+        datum = self.config.datum if datum is None else datum
         assert datum is not None
-        self.grid = self._make_grid(datum.lat_deg, datum.lon_deg, 0.0)
-        cart, _ = self.grid.from_geodetic(datum.lat_deg, datum.lon_deg, 0.0)
+        self.grid = self._make_grid(datum.lat_deg, datum.lon_deg, altitude_m)
+        cart, _ = self.grid.from_geodetic(datum.lat_deg, datum.lon_deg, altitude_m)
         heading = datum.yaw_rad + self._heading_corrections(datum.lat_deg, datum.lon_deg)
-        where = (datum.lat_deg, datum.lon_deg, 0.0)
+        where = (datum.lat_deg, datum.lon_deg, altitude_m)
         self._fix_transform("datum", 0.0, cart, heading, np.zeros(3), 0.0, where)
+
+    def set_datum(self, datum: Datum, *, altitude_m: float = 0.0) -> GeoTransform:
+        """Fix the transform from a datum now (the peer's SetDatum service): the robot stood at
+        the world origin with ENU heading ``datum.yaw_rad`` (plus the configured declination,
+        yaw offset and, on UTM, convergence), as with ``wait_for_datum`` and ``datum``.
+
+        Raises:
+            DataError: the latitude, longitude, yaw or altitude is not finite or out of range.
+        """
+        values = (datum.lat_deg, datum.lon_deg, datum.yaw_rad, altitude_m)
+        if not all(math.isfinite(x) for x in values):
+            raise DataError(
+                f"set_datum: latitude, longitude, yaw and altitude {values} must be finite."
+            )
+        if not (-90.0 <= datum.lat_deg <= 90.0 and -180.0 <= datum.lon_deg <= 360.0):
+            raise DataError(
+                f"set_datum: latitude/longitude ({datum.lat_deg}, {datum.lon_deg}) out of range."
+            )
+        self._pairs.clear()
+        self._course_datum = None
+        self._last_accepted = None
+        self._set_datum_transform(datum, altitude_m)
+        assert self.transform is not None
+        return self.transform
 
     def _fix_transform(
         self,
@@ -342,6 +366,8 @@ class NavSatTransform:
         if self._odometry is None:
             return "waiting for the filter's odometry"
         source = c.heading_source
+        if source == "datum":  # wait_for_datum without a datum: only set_datum fixes it
+            return "waiting for a datum (the datum service)"
         lat, lon, alt = msg.latitude_deg, msg.longitude_deg, msg.altitude_m
         odom = self._odometry.x
         robot_world = np.array(odom[0:3], dtype=np.float64)

@@ -1,4 +1,8 @@
-"""``roboloc ros1 [CONFIG] [name:=value ...]``: the live ROS 1 node (see docs/ros1.md)."""
+"""``roboloc ros1 [navsat] [CONFIG] [name:=value ...]``: the live ROS 1 nodes (docs/ros1.md).
+
+``roboloc ros1 ...`` runs a filter (ekf_localization_node); ``roboloc ros1 navsat ...`` the navsat
+transform (navsat_transform_node).  A CONFIG file called ``navsat`` is given as ``./navsat``.
+"""
 
 from __future__ import annotations
 
@@ -7,20 +11,25 @@ import argparse
 from roboloc.errors import ConfigError, FrameError
 from roboloc.frames import parse_static_transform_args
 
-__all__ = ["add_arguments", "run", "split_ros_args"]
+__all__ = ["NAVSAT_MODE", "add_arguments", "run", "split_mode", "split_ros_args"]
+
+NAVSAT_MODE = "navsat"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = (
         "Run the filter live as a ROS 1 node, a drop-in for robot_localization's "
         "ekf_localization_node. Without CONFIG the parameters are the node's private ones on "
-        "the parameter server; ROS remappings (__name:=ekf, odometry/filtered:=odom) may follow."
+        "the parameter server; ROS remappings (__name:=ekf, odometry/filtered:=odom) may follow. "
+        "'roboloc ros1 navsat [CONFIG]' runs the navsat transform instead, a drop-in for "
+        "navsat_transform_node."
     )
     parser.add_argument(
         "args",
         nargs="*",
-        metavar="[CONFIG] [name:=value ...]",
-        help="a parameter file (ROS 2 YAML, ROS 1 YAML or launch XML), then ROS remappings",
+        metavar="[navsat] [CONFIG] [name:=value ...]",
+        help="'navsat' for the navsat transform node; a parameter file (ROS 2 YAML, ROS 1 YAML "
+        "or launch XML); then ROS remappings",
     )
     parser.add_argument("--node", help="which node of a multi-node parameter file to run")
     parser.add_argument(
@@ -56,14 +65,38 @@ def split_ros_args(args: list[str]) -> tuple[str | None, list[str]]:
     return (others[0] if others else None), remaps
 
 
+def split_mode(args: list[str]) -> tuple[bool, list[str]]:
+    """``(navsat?, the remaining arguments)``: ``navsat`` first selects the navsat node."""
+    if args and args[0] == NAVSAT_MODE:
+        return True, args[1:]
+    return False, args
+
+
 def run(args: argparse.Namespace) -> int:
-    config_path, remaps = split_ros_args(list(args.args))
+    navsat, rest = split_mode(list(args.args))
+    config_path, remaps = split_ros_args(rest)
     if args.node and config_path is None:
         raise ConfigError("--node picks a node of a CONFIG file; no CONFIG was given.")
     try:
         static = [parse_static_transform_args(text) for text in args.static_tf]
     except FrameError as err:
         raise ConfigError(f"--static-tf: {err}") from err
+    if navsat:
+        if args.reorder_window is not None:
+            raise ConfigError(
+                "--reorder-window is an option of the filter node; the navsat node "
+                "(roboloc ros1 navsat) has no measurement queue to reorder."
+            )
+        if config_path is not None:
+            # check the file before ROS is touched, so that a bad one fails at once
+            from roboloc.ros1._navsat_params import load_navsat_file
+
+            load_navsat_file(config_path, node=args.node)
+        from roboloc.ros1 import run_navsat_node
+
+        return run_navsat_node(
+            config_path=config_path, node=args.node, static_transforms=static, ros_args=remaps
+        )
     from roboloc.live import DEFAULT_REORDER_WINDOW
     from roboloc.ros1 import run_node
 
