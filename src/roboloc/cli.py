@@ -47,7 +47,13 @@ def _module(module: str) -> object:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        # ROS remappings (name:=value) may stand anywhere on a ROS command line
+        take = getattr(_module(args.module), "take_extra_arguments", None)
+        if take is None or not take(args, extra):
+            parser.error(f"unrecognized arguments: {' '.join(extra)}")
     logging.basicConfig(
         level=logging.DEBUG if args.debug else logging.WARNING,
         format="roboloc: %(levelname)s: %(message)s",

@@ -42,3 +42,20 @@ def test_node_needs_a_config(capsys: pytest.CaptureFixture[str]) -> None:
 def test_bad_static_tf(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["ros1", "--static-tf", "1 2 3"]) == EXIT_CONFIG
     assert "--static-tf" in capsys.readouterr().err
+
+
+def test_remappings_may_follow_an_option(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "ekf.yaml"
+    path.write_text("frequency: 30\nodom0: /odom\nodom0_confg: [true]\n")
+    # the remapping after --static-tf is taken as a remapping; the bad key is then reported
+    code = main(["ros1", str(path), "--static-tf", "0 0 0 0 0 0 a b", "__name:=ekf"])
+    assert code == EXIT_CONFIG
+    assert "Unknown parameter 'odom0_confg'" in capsys.readouterr().err
+
+
+def test_other_stray_arguments_are_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["run", "cfg.yaml", "--bag", "x.bag", "stray"])
+    assert "unrecognized arguments: stray" in capsys.readouterr().err

@@ -11,7 +11,14 @@ import argparse
 from roboloc.errors import ConfigError, FrameError
 from roboloc.frames import parse_static_transform_args
 
-__all__ = ["NAVSAT_MODE", "add_arguments", "run", "split_mode", "split_ros_args"]
+__all__ = [
+    "NAVSAT_MODE",
+    "add_arguments",
+    "run",
+    "split_mode",
+    "split_ros_args",
+    "take_extra_arguments",
+]
 
 NAVSAT_MODE = "navsat"
 
@@ -47,6 +54,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar='"x y z yaw pitch roll parent child"',
         help="a static transform, in static_transform_publisher's argument order (repeatable)",
     )
+
+
+def take_extra_arguments(args: argparse.Namespace, extra: list[str]) -> bool:
+    """Accept ROS remappings (``name:=value``) that came after an option; False for others."""
+    if not all(":=" in a for a in extra):
+        return False
+    args.args = [*args.args, *extra]
+    return True
 
 
 def split_ros_args(args: list[str]) -> tuple[str | None, list[str]]:
