@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from roboloc.config import ChainConfig, FilterConfig, SensorConfig
-from roboloc.core.fusion import AnyMeasurement
+from roboloc.core.fusion import AnyMeasurement, OutcomeCallback
 from roboloc.core.measurement import Outcome
 from roboloc.core.state import Gaussian
 from roboloc.diagnostics import TopicStats
@@ -104,8 +104,14 @@ class ChainResult:
 class _Node(Localizer):
     """A Localizer that also keeps the outcome of every measurement of some topics."""
 
-    def __init__(self, config: FilterConfig, *, static_transforms: Iterable[StaticTf]) -> None:
-        super().__init__(config, static_transforms=static_transforms)
+    def __init__(
+        self,
+        config: FilterConfig,
+        *,
+        static_transforms: Iterable[StaticTf],
+        on_outcome: OutcomeCallback | None = None,
+    ) -> None:
+        super().__init__(config, static_transforms=static_transforms, on_outcome=on_outcome)
         self.watched: set[str] = set()
         self.outcomes: list[tuple[float, str, float]] = []
         self.estimates: list[Gaussian] = []
@@ -189,8 +195,12 @@ def run_chain(
     *,
     static_transforms: Sequence[StaticTf] = (),
     progress: Callable[[int, int], None] | None = None,
+    on_outcome: Callable[[str], OutcomeCallback | None] | None = None,
 ) -> ChainResult:
     """Run the filters and navsat transform of ``chain`` over a log (see the module doc).
+
+    ``on_outcome(node_name)``, if given, returns the per-measurement outcome callback for that
+    filter (or None), as :func:`roboloc.runner.run_log` takes one.
 
     Raises:
         ConfigError: when the navsat output is not fused by exactly one suitable filter.
@@ -199,7 +209,14 @@ def run_chain(
     started = time.perf_counter()
     statics: list[StaticTf] = [(s.parent, s.child, s.transform) for s in chain.static_transforms]
     statics.extend(static_transforms)
-    nodes = [_Node(config, static_transforms=statics) for config in chain.filters]
+    nodes = [
+        _Node(
+            config,
+            static_transforms=statics,
+            on_outcome=None if on_outcome is None else on_outcome(config.node_name),
+        )
+        for config in chain.filters
+    ]
     navsat: NavSatTransform | None = None
     target_index: int | None = None
     gps_input = ""

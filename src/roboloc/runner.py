@@ -17,7 +17,13 @@ from dataclasses import dataclass, field
 from roboloc.config import FilterConfig
 from roboloc.core.ekf import Ekf
 from roboloc.core.filter_base import KalmanFilter
-from roboloc.core.fusion import AnyMeasurement, FusionLoop, FusionSettings, FusionStats
+from roboloc.core.fusion import (
+    AnyMeasurement,
+    FusionLoop,
+    FusionSettings,
+    FusionStats,
+    OutcomeCallback,
+)
 from roboloc.core.measurement import Outcome
 from roboloc.core.state import Gaussian
 from roboloc.core.ukf import Ukf
@@ -80,7 +86,9 @@ class Localizer:
     """One filter with its sensor pipeline, fusion loop and transform tree.
 
     The glue both the offline runner and the live node drive: feed it messages with
-    :meth:`handle` and time with :meth:`tick`.
+    :meth:`handle` and time with :meth:`tick`.  ``on_outcome(measurement, outcome)``, if given,
+    is called once per measurement after it is counted (fused, rejected, failed or dropped as
+    lagged), with the outcome's NIS: what an evaluation needs for NIS per sensor.
     """
 
     def __init__(
@@ -89,8 +97,10 @@ class Localizer:
         *,
         static_transforms: Iterable[StaticTf] = (),
         diagnostics: Diagnostics | None = None,
+        on_outcome: OutcomeCallback | None = None,
     ) -> None:
         self.config = config
+        self.on_outcome = on_outcome
         self.diagnostics = diagnostics if diagnostics is not None else Diagnostics()
         self.tree = TransformTree()
         for spec in config.static_transforms:
@@ -135,6 +145,8 @@ class Localizer:
                 "last fused measurement"
                 + ("" if self.config.smooth_lagged_data else " (smooth_lagged_data is off)"),
             )
+        if self.on_outcome is not None:
+            self.on_outcome(measurement, outcome)
 
     @property
     def topics(self) -> list[str]:
@@ -198,15 +210,19 @@ def run_log(
     *,
     static_transforms: Iterable[StaticTf] = (),
     progress: Callable[[int, int], None] | None = None,
+    on_outcome: OutcomeCallback | None = None,
 ) -> RunResult:
     """Fuse the configured sensor topics of a log; return every tick's estimate and the last.
+
+    ``on_outcome(measurement, outcome)`` is called once per measurement with what the filter did
+    with it (see :class:`Localizer`); :class:`roboloc.eval.nis.OutcomeCollector` collects them.
 
     Raises:
         DataError: the log cannot be read, or a configured topic is not in it.
         ConfigError: the configuration cannot be run (e.g. an unavailable filter type).
     """
     started = time.perf_counter()
-    localizer = Localizer(config, static_transforms=static_transforms)
+    localizer = Localizer(config, static_transforms=static_transforms, on_outcome=on_outcome)
     period = 1.0 / config.frequency
     estimates: list[Gaussian] = []
     first_stamp: float | None = None

@@ -36,6 +36,13 @@ def test_demo_writes_summary_report_and_plots(demo_dir: Path) -> None:
     assert set(kidnap["checks"]) == {"fused_ate_at_most_half_odometry",
                                      "kidnap_recovered_within_10s"}  # fmt: skip
     assert kidnap["measurements"]["/gps/pose"]["messages"] > 300
+    # NIS per sensor: position fixes in two_d_mode have 2 degrees of freedom, wheel odometry 3
+    (gps_nis,) = kidnap["measurements"]["/gps/pose"]["nis"]
+    (odom_nis,) = kidnap["measurements"]["/wheel/odom"]["nis"]
+    assert (gps_nis["dof"], odom_nis["dof"]) == (2, 3)
+    lower, upper = gps_nis["bounds"]
+    assert lower < 2.0 < upper and gps_nis["samples"] > 300 and gps_nis["mean"] > 0.0
+    assert gps_nis["verdict"] in ("consistent", "overconfident", "underconfident")
     for name in ("trajectory.png", "errors.png", "nees.png", "kidnap.bag", "fused.bag",
                  "fused.tum"):  # fmt: skip
         assert (demo_dir / "kidnap" / name).stat().st_size > 1000
@@ -47,6 +54,7 @@ def test_html_report_is_self_contained(demo_dir: Path) -> None:
     text = (demo_dir / "report.html").read_text()
     images = re.findall(r'<img alt="[^"]*" src="data:image/png;base64,', text)
     assert len(images) == 3
+    assert "mean NIS of fused (dof)" in text and "(dof 2) in [" in text
     # nothing is loaded from elsewhere
     assert not re.search(r'(src|href)="(https?:|file:|/)', text)
     assert "<script" not in text

@@ -16,8 +16,11 @@ from pathlib import Path
 
 import pytest
 
+from roboloc.cli import main
 from roboloc.report.demo import evaluate_scenario
 from roboloc.sim import SCENARIOS
+
+CONFIGS = Path(__file__).resolve().parents[2] / "examples" / "sim"
 
 
 @pytest.mark.parametrize("name", list(SCENARIOS))
@@ -39,3 +42,49 @@ def test_scenario_checks(name: str, tmp_path: Path) -> None:
     for key in ("name", "ate_rmse_fused_m", "ate_rmse_odometry_m", "final_error_m",
                 "nees_position_mean"):  # fmt: skip
         assert summary[key] is not None
+    # every measurement the runner counted reached the outcome hook exactly once, with the
+    # same verdict: the rejected percentage is the runner's own count
+    for topic, stats in report.result.topics.items():
+        outcomes = report.outcomes[topic]
+        lagged = outcomes.counts.get("lagged", 0)
+        assert outcomes.total == stats.measurements, topic
+        assert outcomes.counts.get("rejected", 0) == stats.rejected, topic
+        assert outcomes.counts.get("fused", 0) + outcomes.counts.get("initialized", 0) == (
+            stats.fused
+        )
+        assert lagged == sum(n for why, n in stats.dropped.items() if "history" in why or
+                             "lagged" in why)  # fmt: skip
+        entry = summary["measurements"][topic]
+        expected = 100.0 * stats.rejected / stats.measurements if stats.measurements else 0.0
+        assert entry["rejected_percent"] == pytest.approx(expected)
+        assert entry["nis"], topic  # every topic fused something with a NIS
+    if name == "consistency":
+        # the filter's noise is the simulator's: the innovations are consistent too
+        for topic in ("/wheel/odom", "/gps/pose"):
+            (group,) = report.outcomes[topic].nis
+            assert group.dof == {"/wheel/odom": 3, "/gps/pose": 2}[topic]
+            assert group.test is not None and group.test.within, (topic, group.test)
+
+
+def test_gps_navsat_through_the_chain(tmp_path: Path) -> None:
+    """issue 4: map-frame ATE at most the GPS sigma; the 30 m multipath jumps rejected; the
+    demo's estimate is what `roboloc run` writes for the same log and file."""
+    report = evaluate_scenario("gps_navsat", tmp_path, seed=1, plots=False)
+    gps = report.gps
+    assert gps is not None and report.chain is not None
+    assert report.fused.ate.rmse <= gps["sigma_xy_m"], report.fused.ate.rmse
+    assert gps["multipath_offset_m"] == 30.0
+    assert gps["multipath_fixes"] == 20  # two windows of 2 s at 5 Hz
+    assert gps["multipath_fixes_fused"] == 0
+    assert (gps["multipath_fixes_rejected_as_jumps"] + gps["multipath_fixes_rejected_by_gate"]
+            == gps["multipath_fixes"])  # fmt: skip
+    assert gps["dropped"]["no fix"] == 15 * 5  # the outage's NO_FIX messages
+    assert gps["heading_source"] == "datum" and gps["grid"] == "UTM zone 31N"
+    assert all(report.checks.values()), report.checks
+    (group,) = report.outcomes["odometry/gps"].nis
+    assert group.dof == 2
+    estimate = tmp_path / "cli.tum"
+    config = str(CONFIGS / "gps_navsat.yaml")
+    log = str(tmp_path / "gps_navsat" / "gps_navsat.bag")
+    assert main(["run", config, "--bag", log, "--output", str(estimate), "--quiet"]) == 0
+    assert estimate.read_text() == (tmp_path / "gps_navsat" / "fused.tum").read_text()

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 
 from roboloc.cli import EXIT_CONFIG, EXIT_DATA, main
-from roboloc.config import load_filter_config
+from roboloc.config import load_chain_config, load_filter_config
+from roboloc.config.navsat import is_chain_file
 from roboloc.errors import ConfigError, DataError
 from roboloc.io import open_log
 from roboloc.messages import TransformMsg
-from roboloc.sim import SCENARIOS, get_scenario, simulate, stop, straight, write_log
+from roboloc.sim import SCENARIOS, GpsFix, get_scenario, simulate, stop, straight, write_log
 from roboloc.sim.scenarios import CONSISTENCY_Q_VX, CONSISTENCY_Q_WZ
 
 CONFIGS = Path(__file__).resolve().parents[2] / "examples" / "sim"
@@ -26,10 +27,20 @@ SHORT = dataclasses.replace(
 
 def test_every_scenario_of_the_issue_is_shipped_with_a_config() -> None:
     wanted = {"straight_sharp_turns", "gradual_turns", "kidnap", "figure_eight", "gps_outage",
-              "wheel_slip"}  # fmt: skip
+              "wheel_slip", "gps_navsat"}  # fmt: skip
     assert wanted <= set(SCENARIOS)
     for name in SCENARIOS:
-        config = load_filter_config(CONFIGS / f"{name}.yaml")
+        path = CONFIGS / f"{name}.yaml"
+        fix = SCENARIOS[name].fix
+        if isinstance(fix, GpsFix):
+            # the dual-filter setup: odom filter, map filter, navsat transform
+            assert is_chain_file(path)
+            chain = load_chain_config(path)
+            assert chain.navsat is not None
+            assert {c.world_frame for c in chain.filters} == {"odom", "map"}
+            assert chain.navsat.gps_topic == fix.topic
+            continue
+        config = load_filter_config(path)
         assert config.two_d_mode and config.world_frame == "map"
 
 

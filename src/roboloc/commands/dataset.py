@@ -28,6 +28,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     convert.add_argument("--output", "-o", required=True, help="the output folder")
     convert.add_argument("--robot", type=int, help="MRCLAM: the robot number (1-5)")
+    convert.add_argument(
+        "--odometry-only",
+        action="store_true",
+        help="MRCLAM: a config.yaml that fuses the odometry only (dead reckoning)",
+    )
     convert.add_argument("--quiet", "-q", action="store_true", help="no summary")
 
 
@@ -38,10 +43,14 @@ def run(args: argparse.Namespace) -> int:
     name = args.dataset
     if name != "mrclam" and args.robot is not None:
         raise ConfigError(f"--robot is an MRCLAM option; the {name} dataset has one robot.")
+    if name != "mrclam" and args.odometry_only:
+        raise ConfigError(f"--odometry-only is an MRCLAM option, not one of {name}.")
     if name == "mrclam":
         if args.robot is None:
             raise ConfigError("roboloc dataset convert mrclam needs --robot N (1-5).")
-        result = datasets.convert_mrclam(args.source, args.robot, args.output)
+        result = datasets.convert_mrclam(
+            args.source, args.robot, args.output, odometry_only=args.odometry_only
+        )
     elif name == "labyrinth":
         result = datasets.convert_labyrinth(args.source, args.output)
     else:

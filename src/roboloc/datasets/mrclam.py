@@ -161,8 +161,17 @@ def _landmarks(files: dict[str, Path]) -> tuple[list[Landmark], dict[int, int]]:
     return landmarks, {int(b): int(s) for s, b in barcodes}
 
 
-def convert_mrclam(folder: str | Path, robot: int, output: str | Path) -> Conversion:
+#: The parameters that fuse the landmark sightings; an odometry-only configuration leaves them out.
+_LANDMARK_KEYS = tuple(key for key in PARAMS if key.startswith("landmark0"))
+
+
+def convert_mrclam(
+    folder: str | Path, robot: int, output: str | Path, *, odometry_only: bool = False
+) -> Conversion:
     """Convert one robot of an MRCLAM dataset into ``output`` (see :mod:`_common`).
+
+    With ``odometry_only`` the configuration fuses only the odometry commands (dead reckoning
+    from the true start pose); the log and the map are the same.
 
     Raises:
         DataError: naming the file when one is missing, truncated or malformed.
@@ -218,15 +227,28 @@ def convert_mrclam(folder: str | Path, robot: int, output: str | Path) -> Conver
     start = odometry[0, 0] + lag
     x0, y0, yaw0 = truth_at(truth, start)
     params = dict(PARAMS)
+    if odometry_only:
+        for key in _LANDMARK_KEYS:
+            del params[key]
     params["initial_state"] = [x0, y0, 0.0, 0.0, 0.0, yaw0] + [0.0] * 9
     params["initial_estimate_covariance"] = [0.01, 0.01, 1e-9, 1e-9, 1e-9, 0.01] + [1e-4] * 9
     notes = {
         "robot": robot,
+        "configuration": "odometry only (dead reckoning)"
+        if odometry_only
+        else "odometry + landmarks",
         "odometry_lag_s": lag,
         "odometry_lag_estimated": estimated is not None,
         "start_from_truth_at_s": round(float(start), 3),
         "truth_span_s": [round(float(truth[0, 0]), 3), round(float(truth[-1, 0]), 3)],
     }
+    flag = " --odometry-only" if odometry_only else ""
+    header = (
+        f"roboloc EKF for MRCLAM robot {robot} (written by roboloc dataset convert mrclam{flag}).\n"
+        + ("Dead reckoning: only the odometry commands are fused.\n" if odometry_only else "")
+        + "The same settings for every robot; only initial_state (the truth pose at the\n"
+        "first command) differs."
+    )
     return write_conversion(
         output,
         items=items,
@@ -235,11 +257,7 @@ def convert_mrclam(folder: str | Path, robot: int, output: str | Path) -> Conver
         map_name="landmarks.yaml",
         map_header=f"MRCLAM landmarks from {files['landmarks']} (subject -> x, y; Vicon std)",
         params=params,
-        config_header=(
-            f"roboloc EKF for MRCLAM robot {robot} (written by roboloc dataset convert mrclam).\n"
-            "The same settings for every robot; only initial_state (the truth pose at the\n"
-            "first command) differs."
-        ),
+        config_header=header,
         dropped={k: v for k, v in dropped.items() if v},
         notes=notes,
     )

@@ -4,8 +4,13 @@ For every scenario, in ``OUT/<name>/``:
 
 1. :func:`roboloc.sim.simulate` and :func:`roboloc.sim.write_log` -> ``<name>.bag``;
 2. :func:`roboloc.config.load_filter_config` of ``examples/sim/<name>.yaml`` and
-   :func:`roboloc.runner.run_log` -- exactly what ``roboloc run`` does -- then
-   :func:`roboloc.io.write_estimates` -> ``fused.bag`` (with covariance) and ``fused.tum``;
+   :func:`roboloc.runner.run_log` -- exactly what ``roboloc run`` does; for a file with filters
+   and a navsat transform (``gps_navsat``), :func:`roboloc.config.load_chain_config` and
+   :func:`roboloc.chain.run_chain`, as ``roboloc run`` does for such a file, evaluating the filter
+   ``roboloc run --output`` writes (the map filter) -- then
+   :func:`roboloc.io.write_estimates` -> ``fused.bag`` (with covariance) and ``fused.tum``.
+   Every measurement's outcome (with its NIS) goes to an
+   :class:`~roboloc.eval.nis.OutcomeCollector`: NIS per sensor and the rejected percentage;
 3. the truth, the raw odometry and the position fixes are read back from ``<name>.bag`` and the
    estimate from ``fused.bag`` with :func:`roboloc.eval.readers.read_log_topic`, and compared
    by :func:`roboloc.eval.evaluate`;
@@ -27,15 +32,20 @@ from typing import Any
 
 import numpy as np
 
-from roboloc.config import load_filter_config
+from roboloc.chain import ChainResult, run_chain
+from roboloc.config import FilterConfig, load_chain_config, load_filter_config
+from roboloc.config.navsat import is_chain_file
 from roboloc.errors import ConfigError, DataError
 from roboloc.eval import evaluate, read_trajectory, recovery_time
 from roboloc.eval.evaluate import Evaluation
+from roboloc.eval.nis import OutcomeCollector, TopicOutcomes
 from roboloc.eval.readers import read_log_topics
 from roboloc.eval.trajectory import Trajectory
 from roboloc.io import write_estimates
+from roboloc.messages import NAVSAT_STATUS_NO_FIX
 from roboloc.runner import RunResult, run_log
-from roboloc.sim import SimulatedRun, get_scenario, simulate, write_log
+from roboloc.sensors import TWO_D_VARIABLES
+from roboloc.sim import GpsFix, SimulatedRun, get_scenario, simulate, write_log
 from roboloc.sim.scenarios import Scenario
 
 __all__ = [
@@ -84,6 +94,9 @@ class ScenarioReport:
     raw_odometry: Trajectory
     fixes: Trajectory | None
     kidnap: dict[str, Any] | None
+    outcomes: dict[str, TopicOutcomes] = field(default_factory=dict)
+    chain: ChainResult | None = None
+    gps: dict[str, Any] | None = None
     wall_s: dict[str, float] = field(default_factory=dict)
     plots: dict[str, Path] = field(default_factory=dict)
 
@@ -101,6 +114,10 @@ class ScenarioReport:
         test = self.fused.nees_position_test
         if self.scenario.noise_matches_filter and test is not None:
             out["nees_position_within_95_bounds"] = test.within
+        if self.gps is not None:
+            out["map_ate_at_most_gps_sigma"] = self.fused.ate.rmse <= self.gps["sigma_xy_m"]
+            if self.gps["multipath_fixes"]:
+                out["multipath_jumps_rejected"] = self.gps["multipath_fixes_fused"] == 0
         return out
 
     def to_dict(self) -> dict[str, Any]:
@@ -108,14 +125,16 @@ class ScenarioReport:
         pose = self.fused.nees_pose_test
         measurements = {}
         for topic, stats in sorted(self.result.topics.items()):
-            decided = stats.fused + stats.rejected
+            outcomes = self.outcomes.get(topic)
             measurements[topic] = {
                 "messages": stats.read,
                 "measurements": stats.measurements,
                 "fused": stats.fused,
                 "rejected": stats.rejected,
-                "rejected_percent": 100.0 * stats.rejected / decided if decided else 0.0,
+                "rejected_percent": 0.0 if outcomes is None else outcomes.rejected_percent,
                 "dropped": dict(stats.dropped),
+                "outcomes": {} if outcomes is None else outcomes.counts,
+                "nis": [] if outcomes is None else [g.to_dict() for g in outcomes.nis],
             }
         rpe = {f"{r.delta:g}{r.unit}": r.translation_rmse for r in self.fused.rpe}
         return {
@@ -145,6 +164,7 @@ class ScenarioReport:
             "evaluated_pairs": self.fused.ate.pairs,
             "measurements": measurements,
             "kidnap": self.kidnap,
+            "gps": self.gps,
             "checks": self.checks,
             "wall_time_s": self.wall_s,
             "files": {k: str(v) for k, v in sorted(self.plots.items())},
@@ -179,6 +199,81 @@ def _kidnap_summary(
         "first_fix_after_s": None if first_fix is None else first_fix - start,
         "recovery_threshold_m": KIDNAP_RECOVERY_THRESHOLD_M,
         "recovery_time_s": recovery,
+    }
+
+
+def _collector(config: FilterConfig) -> OutcomeCollector:
+    return OutcomeCollector(pinned=TWO_D_VARIABLES if config.two_d_mode else ())
+
+
+def _fuse(
+    config_path: Path, log_path: Path
+) -> tuple[FilterConfig, RunResult, OutcomeCollector, ChainResult | None]:
+    """What ``roboloc run CONFIG --bag LOG`` runs: one filter, or a chain of filters and a
+    navsat transform; the filter whose estimates ``--output`` writes, its outcomes."""
+    if not is_chain_file(config_path):
+        config = load_filter_config(config_path)
+        collector = _collector(config)
+        return config, run_log(config, log_path, on_outcome=collector), collector, None
+    chain = load_chain_config(config_path)
+    collectors: dict[str, OutcomeCollector] = {}
+
+    def hook(node: str) -> OutcomeCollector:
+        collectors[node] = _collector(chain.filter(node))
+        return collectors[node]
+
+    result = run_chain(chain, log_path, on_outcome=hook)
+    name = result.output_filter
+    return chain.filter(name), result.filters[name], collectors[name], result
+
+
+def _converted_fixes(result: ChainResult) -> Trajectory | None:
+    """The navsat transform's map-frame positions of the fixes (before the filter's gate)."""
+    nav = result.navsat
+    if nav is None or not nav.gps_odometry:
+        return None
+    stamps = [m.stamp_ns * 1e-9 for m in nav.gps_odometry]
+    positions = [m.pose.position for m in nav.gps_odometry]
+    return Trajectory.create(stamps, positions, name="GPS fixes (navsat output)")
+
+
+def _gps_summary(run: SimulatedRun, fix: GpsFix, result: ChainResult) -> dict[str, Any]:
+    """What became of the fixes, and of those inside the scripted multipath windows."""
+    nav = result.navsat
+    if nav is None:
+        raise DataError(f"Scenario {run.scenario.name!r}: the chain has no navsat transform.")
+    fused = {
+        round(stamp, 6) for stamp, status, _ in nav.outcomes if status in ("fused", "initialized")
+    }
+    gate = {round(stamp, 6) for stamp, status, _ in nav.outcomes if status == "rejected"}
+    converted = {round(m.stamp_ns * 1e-9, 6) for m in nav.gps_odometry}
+    # the simulator's own sample times decide what is inside a window, as they did for the fixes
+    truth_t = run.truth.t
+    in_window = []
+    for f in nav.fixes:
+        k = round((f.stamp_ns - run.start_ns) * 1e-9 / run.truth.dt_s)
+        t_sim = float(truth_t[min(max(k, 0), truth_t.shape[0] - 1)])
+        if f.status > NAVSAT_STATUS_NO_FIX and any(a <= t_sim < b for a, b in fix.multipath):
+            in_window.append(round(f.stamp_ns * 1e-9, 6))
+    gps_topic = nav.topics.get(fix.topic)
+    t = nav.transform
+    return {
+        "sigma_xy_m": fix.sigma_xy_m,
+        "datum_lat_lon_deg": [fix.datum_lat_deg, fix.datum_lon_deg],
+        "heading_source": None if t is None else t.source,
+        "grid": None if t is None else t.grid,
+        "fixes": nav.stats.fixes,
+        "converted": nav.stats.converted,
+        "jumps_rejected": nav.stats.jumps_rejected,
+        "gate_rejected": len(gate),
+        "fused": len(fused),
+        "dropped": {} if gps_topic is None else dict(gps_topic.dropped),
+        "multipath_offset_m": fix.multipath_offset_m,
+        "multipath_windows_s": [list(w) for w in fix.multipath],
+        "multipath_fixes": len(in_window),
+        "multipath_fixes_fused": sum(1 for s in in_window if s in fused),
+        "multipath_fixes_rejected_as_jumps": sum(1 for s in in_window if s not in converted),
+        "multipath_fixes_rejected_by_gate": sum(1 for s in in_window if s in gate),
     }
 
 
@@ -219,8 +314,7 @@ def evaluate_scenario(
     wall["simulate"] = time.perf_counter() - started
 
     started = time.perf_counter()
-    config = load_filter_config(config_path)
-    result = run_log(config, log_path)
+    config, result, collector, chain_result = _fuse(config_path, log_path)
     if result.final is None:
         raise DataError(f"Scenario {name!r}: no measurement could be fused.")
     fused_log = directory / "fused.bag"
@@ -235,18 +329,26 @@ def evaluate_scenario(
 
     started = time.perf_counter()
     topics = [scenario.ground_truth.topic, scenario.odometry.topic]
-    if scenario.fix is not None:
+    pose_fixes = scenario.fix is not None and not isinstance(scenario.fix, GpsFix)
+    if pose_fixes and scenario.fix is not None:
         topics.append(scenario.fix.topic)
     logged = read_log_topics(log_path, topics)
     truth = logged[scenario.ground_truth.topic]
     raw_odometry = logged[scenario.odometry.topic]
-    fixes = None if scenario.fix is None else logged[scenario.fix.topic]
+    fixes = None
+    if pose_fixes and scenario.fix is not None:
+        fixes = logged[scenario.fix.topic]
+    elif chain_result is not None:
+        fixes = _converted_fixes(chain_result)
     estimate = read_trajectory(fused_log, topic="/odometry/filtered")
     fused = evaluate(estimate, truth, align="none", max_dt=MAX_DT_S, planar=True)
     odometry = evaluate(raw_odometry, truth, align="none", max_dt=MAX_DT_S, planar=True)
     fused_se2 = evaluate(estimate, truth, align="se2", max_dt=MAX_DT_S, planar=True)
     odometry_se2 = evaluate(raw_odometry, truth, align="se2", max_dt=MAX_DT_S, planar=True)
     kidnap = _kidnap_summary(run, fused, fixes)
+    gps = None
+    if isinstance(scenario.fix, GpsFix) and chain_result is not None:
+        gps = _gps_summary(run, scenario.fix, chain_result)
     wall["evaluate"] = time.perf_counter() - started
 
     report = ScenarioReport(
@@ -262,6 +364,9 @@ def evaluate_scenario(
         raw_odometry=raw_odometry,
         fixes=fixes,
         kidnap=kidnap,
+        outcomes=collector.summary(),
+        chain=chain_result,
+        gps=gps,
         wall_s=wall,
         plots={"log": log_path, "estimate": fused_log, "estimate_tum": directory / "fused.tum"},
     )

@@ -75,17 +75,32 @@ def _overview(summaries: Sequence[dict[str, Any]]) -> str:
     return f"<table>{head}{''.join(rows)}</table>"
 
 
+def _nis(groups: list[dict[str, Any]]) -> str:
+    """Mean NIS of the fused measurements per dof, its 95% bounds and the verdict."""
+    parts = []
+    for g in groups:
+        if g["mean"] is None:
+            continue
+        lo, hi = g["bounds"]
+        parts.append(
+            f"{g['mean']:.2f} (dof {g['dof']}) in [{lo:.2f}, {hi:.2f}]: {html.escape(g['verdict'])}"
+        )
+    return "<br>".join(parts) or "-"
+
+
 def _measurements(summary: dict[str, Any]) -> str:
     rows = [
         "<tr><th>topic</th><th>messages</th><th>measurements</th><th>fused</th>"
-        "<th>rejected</th><th>rejected %</th><th>dropped</th></tr>"
+        "<th>rejected</th><th>rejected %</th><th>dropped</th>"
+        "<th>mean NIS of fused (dof) in its 95% bounds</th></tr>"
     ]
     for topic, m in summary["measurements"].items():
         dropped = ", ".join(f"{k}: {v}" for k, v in m["dropped"].items()) or "-"
         rows.append(
             f"<tr><td>{html.escape(topic)}</td><td>{m['messages']}</td>"
             f"<td>{m['measurements']}</td><td>{m['fused']}</td><td>{m['rejected']}</td>"
-            f"<td>{m['rejected_percent']:.2f}</td><td>{html.escape(dropped)}</td></tr>"
+            f"<td>{m['rejected_percent']:.2f}</td><td>{html.escape(dropped)}</td>"
+            f"<td>{_nis(m['nis'])}</td></tr>"
         )
     return f"<table>{''.join(rows)}</table>"
 
@@ -116,6 +131,17 @@ def _section(report: ScenarioReport, summary: dict[str, Any]) -> str:
         metrics.append(("kidnap at [s]", k["time_s"]))
         metrics.append(("first fix after the kidnap [s]", k["first_fix_after_s"]))
         metrics.append(("back within 1 m after [s]", k["recovery_time_s"]))
+    if summary.get("gps") is not None:
+        g = summary["gps"]
+        metrics.extend([
+            ("GPS horizontal noise sigma [m]", g["sigma_xy_m"]),
+            ("navsat heading / grid", f"{g['heading_source']} / {g['grid']}"),
+            ("fixes / converted / fused by the map filter",
+             f"{g['fixes']} / {g['converted']} / {g['fused']}"),
+            ("rejected as jumps / by the gate", f"{g['jumps_rejected']} / {g['gate_rejected']}"),
+            (f"fixes inside the {g['multipath_offset_m']:g} m multipath jumps / fused",
+             f"{g['multipath_fixes']} / {g['multipath_fixes_fused']}"),
+        ])  # fmt: skip
     rows = "".join(f"<tr><td>{html.escape(k)}</td><td>{_fmt(v)}</td></tr>" for k, v in metrics)
     images = "".join(
         embed_png(report.plots[key], f"{name} {key}")

@@ -6,11 +6,13 @@ give the same log every time.  See docs/simulation.md.
 * :mod:`roboloc.sim.trajectory` -- truth: scripted segments (straight, stop, turn in place, arc,
   strafe, kidnap) or a random-acceleration walk;
 * :mod:`roboloc.sim.sensors` -- wheel odometry, IMU with AHRS, GPS-like position fix, truth;
+* :mod:`roboloc.sim.gps` -- a GPS receiver publishing NavSatFix around a datum;
 * :mod:`roboloc.sim.scenarios` -- the shipped scenarios, :func:`simulate`, :func:`write_log`.
 """
 
 from __future__ import annotations
 
+from roboloc.sim.gps import GpsFix
 from roboloc.sim.scenarios import (
     DEFAULT_START_NS,
     SCENARIOS,
@@ -39,6 +41,7 @@ from roboloc.sim.trajectory import (
 __all__ = [
     "DEFAULT_START_NS",
     "SCENARIOS",
+    "GpsFix",
     "GroundTruth",
     "Imu",
     "Kidnap",

@@ -19,6 +19,7 @@ import numpy as np
 
 from roboloc.errors import ConfigError
 from roboloc.io import write_test_log
+from roboloc.sim.gps import GpsFix
 from roboloc.sim.sensors import (
     GroundTruth,
     Imu,
@@ -131,8 +132,11 @@ def simulate(
         raise ConfigError(f"The start time must be > 0 ns (a ROS log). Got {start_ns}.")
     truth = scenario.truth(rng)
     items: list[Item] = []
-    if scenario.imu is not None:
-        items.append(("/tf_static", start_ns, [scenario.imu.static_transform(start_ns)]))
+    mounts = [] if scenario.imu is None else [scenario.imu.static_transform(start_ns)]
+    if isinstance(scenario.fix, GpsFix):
+        mounts.append(scenario.fix.static_transform(start_ns))
+    if mounts:
+        items.append(("/tf_static", start_ns, mounts))
     items.extend(scenario.ground_truth.simulate(truth, rng, start_ns))
     items.extend(scenario.odometry.simulate(truth, rng, start_ns))
     if scenario.imu is not None:
@@ -173,6 +177,8 @@ def _figure_eight(laps: int) -> tuple[Segment, ...]:
 #: Truth process of the consistency scenario; examples/sim/consistency.yaml uses these values.
 CONSISTENCY_Q_VX = 0.004
 CONSISTENCY_Q_WZ = 0.0004
+#: Horizontal noise of the GPS of gps_navsat: its map-frame ATE must not exceed it.
+GPS_NAVSAT_SIGMA_M = 1.0
 
 _SCENARIO_LIST = (
     Scenario(
@@ -274,6 +280,33 @@ _SCENARIO_LIST = (
         imu=None,
         fix=PositionFix(rate_hz=5.0, sigma_xy_m=0.5),
         noise_matches_filter=True,
+    ),
+    Scenario(
+        name="gps_navsat",
+        description=(
+            "A GPS receiver (NavSatFix, 1 m noise) fused by the dual-filter setup: an odom-frame "
+            "filter, a map-frame filter and the navsat transform; a 15 s outage with NO_FIX "
+            "messages and two 30 m multipath jumps."
+        ),
+        motion=(
+            straight(10.0, 1.0),
+            arc(20.0, 1.0, 0.15),
+            straight(15.0, 1.2),
+            arc(20.0, 1.0, -0.2),
+            straight(20.0, 1.0),
+            arc(15.0, 1.0, 0.25),
+            straight(10.0, 1.0),
+            stop(2.0),
+        ),
+        odometry=_ODOMETRY,
+        fix=GpsFix(
+            sigma_xy_m=GPS_NAVSAT_SIGMA_M,
+            sigma_z_m=2.0,
+            antenna_xyz_m=(-0.2, 0.0, 0.6),
+            outages=((60.0, 75.0),),
+            multipath=((35.0, 37.0), (90.0, 92.0)),
+            multipath_offset_m=30.0,
+        ),
     ),
 )
 

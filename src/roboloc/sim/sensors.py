@@ -367,7 +367,11 @@ class PositionFix:
             windows.extend((float(s), float(s) + self.multipath_duration_s) for s in starts)
         return tuple(sorted(windows))
 
-    def simulate(self, truth: Truth, rng: np.random.Generator, start_ns: int) -> list[Item]:
+    def draw_errors(
+        self, truth: Truth, rng: np.random.Generator
+    ) -> tuple[npt.NDArray[np.int64], FloatArray, npt.NDArray[np.bool_]]:
+        """The truth samples measured, the error of each fix (white noise plus multipath;
+        (N, 3) metres) and whether it is sent (outside every outage)."""
         _check_nonnegative(
             "position fix",
             latency_s=self.latency_s,
@@ -389,8 +393,13 @@ class PositionFix:
             offset[inside, 0] += self.multipath_offset_m * math.cos(angle)
             offset[inside, 1] += self.multipath_offset_m * math.sin(angle)
         sent = ~_in_windows(t, self.outages)
+        return index, noise + offset, sent
+
+    def simulate(self, truth: Truth, rng: np.random.Generator, start_ns: int) -> list[Item]:
+        index, error, sent = self.draw_errors(truth, rng)
+        t = truth.t[index]
         position = np.stack([truth.x[index], truth.y[index], np.zeros(t.shape[0])], axis=1)
-        position = position + noise + offset
+        position = position + error
         covariance = _readonly(self.covariance())
         identity = _readonly(np.array([0.0, 0.0, 0.0, 1.0]))
         latency_ns = round(self.latency_s * _NS_PER_S)
