@@ -1,10 +1,12 @@
 """Figures on the real datasets: convert, run EKF / UKF / dead reckoning, evaluate against truth.
 
 Prints one table (dataset, filter, ATE RMSE, max error, RPE over 1 s, mean NEES of x, y, wall
-time of the run).  Each dataset is converted with its loader's default configuration into a
-temporary folder; the ATE is roboloc.eval's, without alignment, over the span the truth covers.
-"Dead reckoning" is the same configuration with only the odometry / wheel sensor.  Nothing is
-asserted.  Run: ``.venv/bin/python benchmarks/bench_datasets.py``.
+time of the run, the bias states' final estimates).  Each dataset is converted with its loader's
+default configuration into a temporary folder; the ATE is roboloc.eval's, without alignment,
+over the span the truth covers.  "Dead reckoning" is the same configuration with only the
+odometry / wheel sensor; "no bias states" the configuration with its bias estimation turned off
+(the UKF, which has no bias states yet, runs that way).  Nothing is asserted.
+Run: ``.venv/bin/python benchmarks/bench_datasets.py``.
 """
 
 from __future__ import annotations
@@ -47,8 +49,16 @@ DATASETS: list[tuple[str, Path, Callable[[Path], Conversion], float]] = [
     ),
 ]
 _ODOMETRY_KINDS = ("twist", "odom", "wheels")
-#: Plaza 1's median range excess against its truth (docs/datasets.md); not in the default config
-PLAZA_BIAS_BY_HAND = 2.8
+
+
+def _without_bias_states(config: FilterConfig) -> FilterConfig:
+    sensors = tuple(
+        dataclasses.replace(
+            s, bias_state=None, beacon_bias_states=(), scale_state=None, yaw_rate_bias_state=None
+        )
+        for s in config.sensors
+    )
+    return dataclasses.replace(config, sensors=sensors)
 
 
 def _trajectory(run: RunResult) -> Trajectory:
@@ -68,45 +78,52 @@ def _row(name: str, label: str, config: FilterConfig, conv: Conversion, max_dt: 
     try:
         run = run_log(config, conv.log)
     except RobolocError as err:
-        return f"| {name} | {label} | failed: {err} | | | | |"
+        return f"| {name} | {label} | failed: {err} | | | | | |"
     wall = time.perf_counter() - started
     result = evaluate(_trajectory(run), read_trajectory(conv.truth), max_dt=max_dt)
     rpe = next((r for r in result.rpe if r.unit == "s"), None)
     rpe_text = f"{rpe.translation_rmse:.3f}" if rpe is not None else "-"
     nees = result.nees_position
     nees_text = f"{float(np.mean(nees)):.2f}" if nees is not None else "-"
+    biases = "-"
+    if run.final is not None and config.bias_states:
+        x = run.final.x
+        biases = ", ".join(f"{b.name} {x[15 + i]:.4f}" for i, b in enumerate(config.bias_states))
     return (
         f"| {name} | {label} | {result.ate.rmse:.3f} | {result.ate.max:.3f} | {rpe_text} | "
-        f"{nees_text} | {wall:.2f} s |"
+        f"{nees_text} | {wall:.2f} s | {biases} |"
     )
 
 
 def main() -> int:
-    print("| dataset | filter | ATE RMSE (m) | max error (m) | RPE 1 s (m) | NEES x,y | wall |")
-    print("|---|---|---|---|---|---|---|")
+    print(
+        "| dataset | filter | ATE RMSE (m) | max error (m) | RPE 1 s (m) | NEES x,y | wall "
+        "| estimated biases |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
     for name, source, convert, max_dt in DATASETS:
         if not source.exists():
-            print(f"| {name} | skipped: {source} not found | | | | | |")
+            print(f"| {name} | skipped: {source} not found | | | | | | |")
             continue
         with tempfile.TemporaryDirectory() as tmp:
             conv = convert(Path(tmp) / "out")
             config = load_filter_config(conv.config)
             types: list[FilterType] = [config.filter_type]
             types += [t for t in ("ekf", "ukf") if t != config.filter_type]
+            plain = _without_bias_states(config)
             for filter_type in types:
                 chosen = dataclasses.replace(config, filter_type=filter_type)
-                print(_row(name, filter_type.upper(), chosen, conv, max_dt), flush=True)
-            odometry = tuple(s for s in config.sensors if s.kind in _ODOMETRY_KINDS)
-            dead = dataclasses.replace(config, sensors=odometry)
+                label = filter_type.upper()
+                if filter_type == "ukf" and config.bias_states:
+                    chosen = dataclasses.replace(plain, filter_type="ukf")
+                    label = "UKF (no bias states: not supported yet)"
+                print(_row(name, label, chosen, conv, max_dt), flush=True)
+            if config.bias_states:
+                ekf_plain = dataclasses.replace(plain, filter_type="ekf")
+                print(_row(name, "EKF, no bias states", ekf_plain, conv, max_dt), flush=True)
+            odometry = tuple(s for s in plain.sensors if s.kind in _ODOMETRY_KINDS)
+            dead = dataclasses.replace(plain, sensors=odometry, filter_type="ekf")
             print(_row(name, "dead reckoning (EKF)", dead, conv, max_dt), flush=True)
-            if name == "CMU Plaza 1":  # the range bias given by hand: not the default config
-                sensors = tuple(
-                    dataclasses.replace(s, bias=PLAZA_BIAS_BY_HAND) if s.kind == "range" else s
-                    for s in config.sensors
-                )
-                hand = dataclasses.replace(config, sensors=sensors)
-                label = f"EKF, range0_bias {PLAZA_BIAS_BY_HAND} by hand"
-                print(_row(name, label, hand, conv, max_dt), flush=True)
     return 0
 
 

@@ -12,12 +12,17 @@ must be in the sensor's map ("unknown landmark id").
 
 The map's position uncertainty is added to the observation noise, propagated through the
 model's Jacobian with respect to the landmark at the current state estimate.
+
+A range sensor with ``rangeN_estimate_bias`` (``rangeN_estimate_scale``) gets
+:class:`RangeToBeacon` models whose ``bias_index`` (``scale_index``) is the filter's state of
+that bias (``bias_indices``, by bias name); a configured ``rangeN_bias`` is then the bias
+state's initial value, not a constant of the model.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
 import numpy as np
 import numpy.typing as npt
@@ -31,7 +36,7 @@ from roboloc.core.models import (
     RangeBearingToLandmark,
     RangeToBeacon,
 )
-from roboloc.core.state import wrap_angle
+from roboloc.core.state import BiasState, wrap_angle
 from roboloc.diagnostics import Diagnostics
 from roboloc.messages import LandmarkObservationMsg, RangeObservationMsg, WheelSpeedsMsg
 
@@ -70,12 +75,19 @@ class ModelSensors:
         diagnostics: where drops are counted.
         state: the filter's current state (for the map-uncertainty term).
         min_variance: the smallest variance a reading may have.
+        bias_indices: the state index of each estimated bias state, by its name
+            (:meth:`~roboloc.config.FilterConfig.bias_index`).
     """
 
     def __init__(
-        self, diagnostics: Diagnostics, state: Callable[[], FloatArray], min_variance: float
+        self,
+        diagnostics: Diagnostics,
+        state: Callable[[], FloatArray],
+        min_variance: float,
+        bias_indices: Mapping[str, int] | None = None,
     ) -> None:
         self.diagnostics = diagnostics
+        self._bias_indices = dict(bias_indices or {})
         self._state = state
         self._min_variance = min_variance
         self._last_stamp: dict[tuple[str, str], int] = {}
@@ -171,7 +183,23 @@ class ModelSensors:
         if model is None:
             position = np.array(landmark.position, dtype=np.float64)
             lever = np.array(sensor.lever_arm, dtype=np.float64)
-            if sensor.kind == "range":
+            if sensor.kind == "range" and sensor.beacon_bias_states:
+                offset: BiasState | None = sensor.beacon_bias_states[
+                    tuple(sensor.landmark_map or ()).index(landmark.id)
+                ]
+            else:
+                offset = sensor.bias_state
+            scale = sensor.scale_state
+            if sensor.kind == "range" and (offset is not None or scale is not None):
+                model = RangeToBeacon(
+                    position,
+                    lever=lever,
+                    bias=0.0 if offset is not None else sensor.bias,
+                    planar=sensor.planar,
+                    bias_index=None if offset is None else self._bias_indices[offset.name],
+                    scale_index=None if scale is None else self._bias_indices[scale.name],
+                )
+            elif sensor.kind == "range":
                 model = RangeToBeacon(position, lever=lever, bias=sensor.bias, planar=sensor.planar)
             else:
                 model = RangeBearingToLandmark(position, lever=lever)

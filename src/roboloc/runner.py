@@ -48,8 +48,18 @@ _SENSOR_TYPES = (OdometryMsg, ImuMsg, PoseMsg, TwistMsg)
 
 
 def build_filter(config: FilterConfig) -> KalmanFilter:
-    """The filter a configuration asks for: the EKF, or the UKF with its alpha, kappa, beta."""
+    """The filter a configuration asks for: the EKF, or the UKF with its alpha, kappa, beta.
+
+    The EKF carries the configuration's bias states after the 15; the UKF has none yet.
+    """
+    biases = config.bias_states
     if config.filter_type == "ukf":
+        if biases:
+            names = ", ".join(b.name for b in biases)
+            raise ConfigError(
+                f"{config.source}: filter_type 'ukf' cannot estimate bias states yet (asked "
+                f"for: {names}); use filter_type 'ekf' or turn the bias estimation off."
+            )
         return Ukf(
             process_noise=config.process_noise_covariance,
             initial_covariance=config.initial_estimate_covariance,
@@ -69,6 +79,7 @@ def build_filter(config: FilterConfig) -> KalmanFilter:
         initial_covariance=config.initial_estimate_covariance,
         initial_state=config.initial_state,
         dynamic_process_noise=config.dynamic_process_noise_covariance,
+        biases=biases,
     )
 
 

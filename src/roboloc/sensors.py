@@ -155,7 +155,16 @@ class SensorPipeline:
         self._last_stamp: dict[str, int] = {}
         self._initial_pose: dict[str, Transform] = {}
         self._previous_pose: dict[str, tuple[Transform, FloatArray, float]] = {}
-        self._model_sensors = ModelSensors(diagnostics, state, MIN_VARIANCE)
+        bias_indices = {b.name: config.bias_index(b.name) for b in config.bias_states}
+        # odom/twist sensors with a yaw-rate bias state: its state index, by sensor name
+        self._yaw_rate_bias = {
+            s.name: bias_indices[s.yaw_rate_bias_state.name]
+            for s in config.sensors
+            if s.yaw_rate_bias_state is not None
+        }
+        self._model_sensors = ModelSensors(
+            diagnostics, state, MIN_VARIANCE, bias_indices=bias_indices
+        )
 
     @property
     def topics(self) -> list[str]:
@@ -468,7 +477,15 @@ class SensorPipeline:
         b.dirty = False
         if packed[0] == 0:
             return None
-        return Measurement(f"{sensor.name}_{part}", topic, stamp_ns * 1e-9, packed, threshold)
+        biases: tuple[tuple[int, int], ...] = ()
+        if self._yaw_rate_bias and part == "twist" and sensor.name in self._yaw_rate_bias:
+            # the measured yaw rate is the state's plus the sensor's yaw-rate bias state
+            rows = np.flatnonzero(packed[1 : 1 + int(packed[0])] == StateIndex.VYAW)
+            if rows.size:
+                biases = ((int(rows[0]), self._yaw_rate_bias[sensor.name]),)
+        return Measurement(
+            f"{sensor.name}_{part}", topic, stamp_ns * 1e-9, packed, threshold, biases
+        )
 
 
 _EXPECTED: dict[str, type] = {

@@ -82,12 +82,14 @@ def write_mrclam(
     return truth
 
 
-def ate_against(estimates: Sequence[Gaussian], truth_path: Path, *, max_dt: float) -> float:
-    """ATE RMSE (m, no alignment) of estimates against a TUM truth, by roboloc.eval."""
+def ate_against(
+    estimates: Sequence[Gaussian], truth_path: Path, *, max_dt: float, statistic: str = "rmse"
+) -> float:
+    """ATE RMSE (or ``statistic="max"``: the largest error) in m, no alignment, by roboloc.eval."""
     stamps = np.array([g.stamp for g in estimates])
     positions = np.array([g.x[0:3] for g in estimates])
     yaw = np.array([g.x[5] for g in estimates])
     q = np.column_stack((np.zeros_like(yaw), np.zeros_like(yaw), np.sin(yaw / 2), np.cos(yaw / 2)))
     estimate = Trajectory.create(stamps, positions, q, name="estimate")
     result = evaluate(estimate, read_trajectory(truth_path), max_dt=max_dt)
-    return float(result.ate.rmse)
+    return float(result.ate.max if statistic == "max" else result.ate.rmse)

@@ -118,5 +118,12 @@ def test_real_labyrinth(tmp_path: Path) -> None:
     dr = ate_against(dr_run.estimates, result.truth, max_dt=0.03)
     assert dr <= 0.30
     assert fused < dr
-    # measured 0.17 m: above the issue's 0.08 m (the ranges' +0.10 m bias is not modelled)
-    assert fused <= 0.20
+    # measured 0.082 m with the range offset and scale estimated (0.172 m without): just above
+    # the issue's 0.08 m; the bound has a margin over the figure, not the target
+    assert fused <= 0.09
+    # the estimated offset and scale together explain the ranges' +0.10 m excess (at ~2 m)
+    final = run.final
+    assert final is not None
+    offset = final.x[config.bias_index("range0_bias")]
+    scale = final.x[config.bias_index("range0_scale")]
+    assert 0.05 <= offset + 2.0 * scale <= 0.15

@@ -222,8 +222,29 @@ def test_target_is_a_directory(tmp_path: Path) -> None:
 
 def test_estimate_of_the_wrong_shape(tmp_path: Path) -> None:
     bad = [*_estimates(1), Gaussian(stamp=1.0, x=np.zeros(14), P=np.eye(15))]
-    with pytest.raises(DataError, match=r"estimate 1 must have x of shape \(15,\) .* Got \(14,\)"):
+    with pytest.raises(DataError, match=r"estimate 1 must have x of shape \(n,\) .* Got \(14,\)"):
         write_estimates(tmp_path / "out.csv", bad, **FRAMES)
+
+
+def test_estimate_whose_covariance_does_not_match_its_bias_states(tmp_path: Path) -> None:
+    bad = [Gaussian(stamp=1.0, x=np.zeros(17), P=np.eye(15))]
+    with pytest.raises(DataError, match=r"estimate 0 must have .* Got \(17,\) and \(15, 15\)"):
+        write_estimates(tmp_path / "out.tum", bad, **FRAMES)
+
+
+@pytest.mark.parametrize("name", ["out.tum", "out.csv", "out.bag"])
+def test_bias_states_are_not_written(tmp_path: Path, name: str) -> None:
+    """Estimates of a filter with bias states (n = 17) write as the 15 variables do."""
+    plain = _estimates(3)
+    extended = []
+    for g in plain:
+        x = np.concatenate((g.x, [0.5, -0.01]))
+        P = np.eye(17)
+        P[:15, :15] = g.P
+        extended.append(Gaussian(g.stamp, x, P))
+    write_estimates(tmp_path / f"plain_{name}", plain, **FRAMES)
+    write_estimates(tmp_path / f"extended_{name}", extended, **FRAMES)
+    assert (tmp_path / f"plain_{name}").read_bytes() == (tmp_path / f"extended_{name}").read_bytes()
 
 
 def test_stamp_that_is_not_finite(tmp_path: Path) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TextIO
 
@@ -54,8 +55,12 @@ class _Progress:
         self.stream.flush()
 
 
-def format_summary(result: RunResult) -> str:
-    """The end-of-run table: per topic read / fused / rejected / dropped, then totals."""
+def format_summary(result: RunResult, bias_names: Sequence[str] = ()) -> str:
+    """The end-of-run table: per topic read / fused / rejected / dropped, then totals.
+
+    A final state with bias states after the 15 adds a line of their estimates and standard
+    deviations, labelled with ``bias_names`` (the configuration's bias states, in order).
+    """
     rows = [("topic", "read", "fused", "rejected", "dropped", "why dropped")]
     for topic, st in sorted(result.topics.items()):
         why = ", ".join(f"{reason}: {n}" for reason, n in st.dropped.most_common())
@@ -80,6 +85,16 @@ def format_summary(result: RunResult) -> str:
             f"final t={result.final.stamp:.3f} s  x={x[0]:.4f} y={x[1]:.4f} z={x[2]:.4f}  "
             f"roll={x[3]:.4f} pitch={x[4]:.4f} yaw={x[5]:.4f}"
         )
+        P = result.final.P
+        if x.shape[0] > 15:
+            names = list(bias_names) + [f"x[{i}]" for i in range(15 + len(bias_names), x.shape[0])]
+            lines.append(
+                "estimated biases: "
+                + ", ".join(
+                    f"{names[i - 15]}={x[i]:.4f} (std {math.sqrt(max(P[i, i], 0.0)):.4f})"
+                    for i in range(15, x.shape[0])
+                )
+            )
     return "\n".join(lines)
 
 
@@ -108,7 +123,8 @@ def _run_chain(args: argparse.Namespace, static: list[StaticTf]) -> int:
     if not args.quiet:
         for name, node_result in result.filters.items():
             print(f"== {name}")
-            print(format_summary(node_result))
+            names = [b.name for b in chain.filter(name).bias_states]
+            print(format_summary(node_result, names))
         print(format_navsat_summary(result))
         if args.output:
             print(
@@ -150,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
             base_link_frame=config.base_link_frame_output,
         )
     if not args.quiet:
-        print(format_summary(result))
+        print(format_summary(result, [b.name for b in config.bias_states]))
         if args.output:
             print(f"wrote {len(result.estimates)} estimates to {args.output}")
     return 0 if all(math.isfinite(v) for v in result.final.x) else 1

@@ -9,12 +9,13 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import cast
 
+from roboloc.core.state import BiasState
 from roboloc.errors import ConfigError
 from roboloc.frames import normalize_frame_id
 
 from . import _values as v
 from ._values import STATE_SIZE, Where
-from .maps import load_landmark_map
+from .maps import LandmarkMap, load_landmark_map
 from .schema import (
     CONTROL_KEYS,
     DEFAULT_INITIAL_ESTIMATE_COVARIANCE,
@@ -33,6 +34,13 @@ from .schema import (
 
 __all__ = ["parse_filter_params"]
 
+#: Defaults of the bias states (docs/config.md): initial variance, random-walk density per second
+RANGE_BIAS_VARIANCE = 1.0  # m^2
+RANGE_BIAS_NOISE = 1e-6  # m^2/s
+RANGE_SCALE_VARIANCE = 0.01  # (a std of 10 %)
+RANGE_SCALE_NOISE = 1e-8  # 1/s
+YAW_RATE_BIAS_VARIANCE = 1e-4  # (rad/s)^2
+YAW_RATE_BIAS_NOISE = 1e-8  # (rad/s)^2/s
 _SENSOR_KEY = re.compile(r"^(odom|imu|pose|twist|range|landmark|wheels)(\d+)(?:_(.+))?$")
 _LIVE_PREFIXES = ("qos_overrides.",)
 _CONTROL_SIZE = 6  # vx, vy, vz, vroll, vpitch, vyaw
@@ -344,6 +352,24 @@ def _sensor(
         if f"{name}_config" in params
         else (False,) * STATE_SIZE
     )
+    yaw_rate_bias = (
+        _bias_state(
+            where,
+            params,
+            name=name,
+            what="yaw_rate_bias",
+            flag_suffix="estimate_yaw_rate_bias",
+            defaults=(YAW_RATE_BIAS_VARIANCE, YAW_RATE_BIAS_NOISE),
+            fixed=False,
+        )
+        if kind in ("odom", "twist")
+        else (0.0, None)
+    )
+    if yaw_rate_bias[1] is not None and not update_vector[11]:
+        raise where.error(
+            f"The sensor '{name}' estimates a yaw-rate bias ('{name}_estimate_yaw_rate_bias') "
+            f"but does not fuse vyaw: set entry 12 (vyaw) of '{name}_config' to true."
+        )
     differential = flag("differential") if kind != "twist" else False
     relative = flag("relative") if kind != "twist" else False
     if differential and relative:
@@ -369,7 +395,72 @@ def _sensor(
         pose_use_child_frame=flag("pose_use_child_frame") if kind in ("odom", "pose") else False,
         queue_size=v.integer(where, f"{name}_queue_size", get("queue_size", 1)),
         nodelay=flag("nodelay"),
+        yaw_rate_bias_state=yaw_rate_bias[1],
     )
+
+
+def _per_beacon(
+    where: Where,
+    params: Mapping[str, object],
+    name: str,
+    kind: SensorKind,
+    offset: tuple[float, BiasState | None],
+    landmark_map: LandmarkMap | None,
+) -> tuple[tuple[float, BiasState | None], tuple[BiasState, ...]]:
+    """With ``<name>_bias_per_beacon: true`` the range offset becomes one state per beacon."""
+    key = f"{name}_bias_per_beacon"
+    if kind != "range" or not v.flag(where, key, params.get(key, False)):
+        return offset, ()
+    value, state = offset
+    if state is None or landmark_map is None:
+        raise where.error(
+            f"The '{key}' parameter needs '{name}_estimate_bias: true' (it splits the estimated "
+            "range offset into one state per beacon)."
+        )
+    states = tuple(
+        BiasState(f"{state.name}_{lid}", initial=value, variance=state.variance, noise=state.noise)
+        for lid in landmark_map
+    )
+    return (value, None), states
+
+
+def _bias_state(
+    where: Where,
+    params: Mapping[str, object],
+    *,
+    name: str,
+    what: str,
+    flag_suffix: str,
+    defaults: tuple[float, float],
+    fixed: bool = True,
+) -> tuple[float, BiasState | None]:
+    """``<name>_<what>`` (the value) and, with ``<name>_<flag_suffix>: true``, its bias state.
+
+    ``<name>_<what>_variance`` and ``<name>_<what>_noise`` are only accepted with the flag on,
+    and so is ``<name>_<what>`` itself unless the bias can be ``fixed`` (configured).
+    """
+
+    def key(suffix: str) -> str:
+        return f"{name}_{suffix}"
+
+    value = v.number(where, key(what), params.get(key(what), 0.0))
+    estimate = v.flag(where, key(flag_suffix), params.get(key(flag_suffix), False))
+    if not estimate:
+        for suffix in (*(() if fixed else (what,)), f"{what}_variance", f"{what}_noise"):
+            if key(suffix) in params:
+                raise where.error(
+                    f"The '{key(suffix)}' parameter only applies to an estimated bias: set "
+                    f"'{key(flag_suffix)}' to true, or remove it."
+                )
+        return value, None
+    variance = v.number(
+        where, key(f"{what}_variance"), params.get(key(f"{what}_variance"), defaults[0]),
+        positive=True,
+    )  # fmt: skip
+    noise = v.number(
+        where, key(f"{what}_noise"), params.get(key(f"{what}_noise"), defaults[1]), minimum=0.0
+    )
+    return value, BiasState(key(what), initial=value, variance=variance, noise=noise)
 
 
 def _map_path(where: Where, key: str, value: object) -> Path:
@@ -421,6 +512,32 @@ def _model_sensor(
             )
         track = v.number(where, key("track"), params[key("track")], positive=True)
     gate = threshold("rejection_threshold")
+    range_bias = (
+        _bias_state(
+            where,
+            params,
+            name=name,
+            what="bias",
+            flag_suffix="estimate_bias",
+            defaults=(RANGE_BIAS_VARIANCE, RANGE_BIAS_NOISE),
+        )
+        if kind == "range"
+        else (0.0, None)
+    )
+    range_bias, beacon_biases = _per_beacon(where, params, name, kind, range_bias, landmark_map)
+    range_scale = (
+        _bias_state(
+            where,
+            params,
+            name=name,
+            what="scale",
+            flag_suffix="estimate_scale",
+            defaults=(RANGE_SCALE_VARIANCE, RANGE_SCALE_NOISE),
+            fixed=False,
+        )
+        if kind == "range"
+        else (0.0, None)
+    )
     return SensorConfig(
         name=name,
         kind=kind,
@@ -432,7 +549,10 @@ def _model_sensor(
         landmark_map=landmark_map,
         robust_threshold=threshold("robust_threshold"),
         lever_arm=lever_arm,
-        bias=v.number(where, key("bias"), params.get(key("bias"), 0.0)) if kind == "range" else 0.0,
+        bias=range_bias[0],
+        bias_state=range_bias[1],
+        beacon_bias_states=beacon_biases,
+        scale_state=range_scale[1],
         planar=(
             v.flag(where, key("planar"), params.get(key("planar"), False))
             if kind == "range"

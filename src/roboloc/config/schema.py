@@ -16,6 +16,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from roboloc.core.state import BiasState
 from roboloc.errors import ConfigError
 from roboloc.frames import Transform
 
@@ -31,6 +32,7 @@ __all__ = [
     "MODEL_SENSOR_KINDS",
     "SENSOR_KINDS",
     "SENSOR_SUFFIXES",
+    "YAW_RATE_BIAS_SUFFIXES",
     "FilterConfig",
     "FilterType",
     "SensorConfig",
@@ -58,6 +60,14 @@ MODEL_SENSOR_KINDS: frozenset[SensorKind] = frozenset({"range", "landmark", "whe
 of :mod:`roboloc.core.models` -- ranges to beacons, range and bearing to landmarks, wheel speeds.
 """
 
+YAW_RATE_BIAS_SUFFIXES = (
+    "estimate_yaw_rate_bias",
+    "yaw_rate_bias",
+    "yaw_rate_bias_variance",
+    "yaw_rate_bias_noise",
+)
+"""roboloc's suffixes (not the peer's) of odom and twist sensors for a yaw-rate bias state."""
+
 SENSOR_SUFFIXES: Mapping[SensorKind, frozenset[str]] = MappingProxyType(
     {
         "odom": frozenset(
@@ -70,6 +80,7 @@ SENSOR_SUFFIXES: Mapping[SensorKind, frozenset[str]] = MappingProxyType(
                 "pose_use_child_frame",
                 "queue_size",
                 "nodelay",
+                *YAW_RATE_BIAS_SUFFIXES,
             }
         ),
         "imu": frozenset(
@@ -96,7 +107,9 @@ SENSOR_SUFFIXES: Mapping[SensorKind, frozenset[str]] = MappingProxyType(
                 "nodelay",
             }
         ),
-        "twist": frozenset({"config", "rejection_threshold", "queue_size", "nodelay"}),
+        "twist": frozenset(
+            {"config", "rejection_threshold", "queue_size", "nodelay", *YAW_RATE_BIAS_SUFFIXES}
+        ),
         "range": frozenset(
             {
                 "map",
@@ -104,6 +117,14 @@ SENSOR_SUFFIXES: Mapping[SensorKind, frozenset[str]] = MappingProxyType(
                 "robust_threshold",
                 "lever_arm",
                 "bias",
+                "estimate_bias",
+                "bias_per_beacon",
+                "bias_variance",
+                "bias_noise",
+                "estimate_scale",
+                "scale",
+                "scale_variance",
+                "scale_noise",
                 "planar",
                 "queue_size",
                 "nodelay",
@@ -248,6 +269,13 @@ class SensorConfig:
     bias: float = 0.0
     planar: bool = False
     track: float = 0.0
+    # bias states the filter estimates for this sensor (roboloc's extension): a range sensor's
+    # range offset (its initial value is ``bias``) and scale error, an odom or twist sensor's
+    # yaw-rate bias
+    bias_state: BiasState | None = None
+    beacon_bias_states: tuple[BiasState, ...] = ()  # one offset per beacon (bias_per_beacon)
+    scale_state: BiasState | None = None
+    yaw_rate_bias_state: BiasState | None = None
 
     def __post_init__(self) -> None:
         if len(self.update_vector) != STATE_SIZE:
@@ -319,6 +347,29 @@ class FilterConfig:
             object.__setattr__(self, name, _read_only(getattr(self, name), shape, name))
         object.__setattr__(self, "live_only", MappingProxyType(dict(self.live_only)))
         object.__setattr__(self, "inactive", MappingProxyType(dict(self.inactive)))
+
+    @property
+    def bias_states(self) -> tuple[BiasState, ...]:
+        """The bias states the filter estimates, in sensor order; state index 15 is the first."""
+        states: list[BiasState] = []
+        for sensor in self.sensors:
+            states.extend(sensor.beacon_bias_states)
+            for state in (sensor.bias_state, sensor.scale_state, sensor.yaw_rate_bias_state):
+                if state is not None:
+                    states.append(state)
+        return tuple(states)
+
+    def bias_index(self, name: str) -> int:
+        """The state index of the bias state called ``name`` (``"range0_bias"``).
+
+        Raises:
+            ConfigError: when there is no bias state of that name.
+        """
+        for position, state in enumerate(self.bias_states):
+            if state.name == name:
+                return STATE_SIZE + position
+        known = ", ".join(s.name for s in self.bias_states) or "none"
+        raise ConfigError(f"No bias state '{name}' is estimated (bias states: {known}).")
 
     def sensor(self, name: str) -> SensorConfig:
         """The sensor called ``name`` (``"imu0"``).

@@ -4,12 +4,17 @@ The time logic is robot_localization's ``FilterBase::processMeasurement``: a mea
 than the last one first predicts the state forward to its stamp, then corrects; one that is not
 newer only corrects; the very first measurement sets the measured variables (and their
 covariance block) directly.
+
+A filter may carry bias states after the 15 (:class:`~roboloc.core.state.BiasState`): then
+``x`` has ``n = 15 + k`` variables and ``P`` is (n, n); ``Q`` stays the 15x15 motion noise and
+each bias adds its own random-walk noise.  With no bias states nothing differs.
 """
 
 from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,8 +22,8 @@ import numpy.typing as npt
 
 from roboloc.core.measurement import Measurement, Outcome
 from roboloc.core.models import ModelMeasurement
-from roboloc.core.state import STATE_SIZE, Gaussian, wrap_angle
-from roboloc.errors import ConfigError
+from roboloc.core.state import STATE_SIZE, BiasState, Gaussian, wrap_angle
+from roboloc.errors import ConfigError, DataError
 
 __all__ = ["FilterSnapshot", "KalmanFilter"]
 
@@ -47,9 +52,11 @@ def _check_matrix(name: str, value: npt.ArrayLike) -> FloatArray:
 
 
 class KalmanFilter(ABC):
-    """State ``x`` (15,) and covariance ``P`` (15, 15) with robot_localization's time logic.
+    """State ``x`` (n,) and covariance ``P`` (n, n) with robot_localization's time logic.
 
-    Subclasses implement :meth:`predict` and :meth:`correct`.
+    ``n`` is 15 plus the number of ``biases`` (bias states, appended in their order, each
+    starting at its initial value and variance, uncorrelated with the rest).  Subclasses
+    implement :meth:`predict` and :meth:`correct`.
     """
 
     def __init__(
@@ -59,17 +66,43 @@ class KalmanFilter(ABC):
         initial_covariance: npt.ArrayLike,
         initial_state: npt.ArrayLike | None = None,
         dynamic_process_noise: bool = False,
+        biases: Sequence[BiasState] = (),
     ) -> None:
         self.Q = _check_matrix("process_noise_covariance", process_noise)
-        self._P0 = _check_matrix("initial_estimate_covariance", initial_covariance)
+        P0 = _check_matrix("initial_estimate_covariance", initial_covariance)
         x0 = np.zeros(STATE_SIZE) if initial_state is None else np.array(initial_state, float)
         if x0.shape != (STATE_SIZE,) or not np.all(np.isfinite(x0)):
             raise ConfigError(f"The 'initial_state' must be 15 finite numbers. Got {x0.shape}.")
+        self.biases: tuple[BiasState, ...] = tuple(biases)
+        for bias in self.biases:
+            if not isinstance(bias, BiasState):
+                raise ConfigError(f"A filter's biases must be BiasState records. Got {bias!r}.")
+        names = [b.name for b in self.biases]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"The bias states must have distinct names. Got {names}.")
+        k = len(self.biases)
+        n = STATE_SIZE + k
+        if k:
+            x0 = np.concatenate((x0, [b.initial for b in self.biases]))
+            P0 = np.block(
+                [
+                    [P0, np.zeros((STATE_SIZE, k))],
+                    [np.zeros((k, STATE_SIZE)), np.diag([b.variance for b in self.biases])],
+                ]
+            )
+        #: per-second random-walk variance of each bias state (k,)
+        self.bias_noise = np.array([b.noise for b in self.biases], dtype=np.float64)
+        self._P0 = P0
         self._x0 = x0
         self.dynamic_process_noise = dynamic_process_noise
-        self.x = np.empty(STATE_SIZE)
-        self.P = np.empty((STATE_SIZE, STATE_SIZE))
+        self.x = np.empty(n)
+        self.P = np.empty((n, n))
         self.reset()
+
+    @property
+    def size(self) -> int:
+        """The number of state variables: 15 plus one per bias state."""
+        return int(self.x.shape[0])
 
     def reset(self) -> None:
         """Back to the initial state and covariance, uninitialised."""
@@ -102,7 +135,10 @@ class KalmanFilter(ABC):
             outcome = self.correct(measurement)
             return Outcome("initialized", outcome.nis) if outcome.status == "fused" else outcome
         idx = measurement.indices
+        self._check_bias_rows(measurement)
         self.x[idx] = measurement.z
+        for row, bias_index in measurement.biases:  # the reading includes the bias
+            self.x[idx[row]] -= self.x[bias_index]
         self.P[np.ix_(idx, idx)] = measurement.R
         for i in (3, 4, 5):
             self.x[i] = wrap_angle(float(self.x[i]))
@@ -148,6 +184,16 @@ class KalmanFilter(ABC):
 
     def is_finite(self) -> bool:
         return bool(np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.P)))
+
+    def _check_bias_rows(self, measurement: Measurement) -> None:
+        """A measurement's bias pairs must name bias states of this filter and its rows."""
+        n, m = self.x.shape[0], measurement.size
+        for row, index in measurement.biases:
+            if not (STATE_SIZE <= index < n and 0 <= row < m):
+                raise DataError(
+                    f"{measurement.source}: the bias pair (row {row}, state {index}) does not fit "
+                    f"a measurement of {m} variables and a filter of {n} state variables."
+                )
 
     def _check_finite_dt(self, dt: float) -> None:
         if not math.isfinite(dt) or dt < 0.0:

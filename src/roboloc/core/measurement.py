@@ -57,6 +57,10 @@ class Measurement:
         packed: indices, values and noise in one array (see :func:`pack_measurement`); read them
             through :attr:`indices`, :attr:`z` and :attr:`R`.
         threshold: Mahalanobis rejection threshold in sigmas (``inf``: never reject).
+        biases: pairs ``(row, state index)``: the reading of row ``row`` is its state variable
+            plus the bias state at ``state index`` (>= 15; see
+            :class:`~roboloc.core.state.BiasState`).  Empty for a plain measurement; only a
+            filter with that bias state can fuse a measurement that has one.
     """
 
     source: str
@@ -64,6 +68,7 @@ class Measurement:
     stamp: float
     packed: FloatArray
     threshold: float = math.inf
+    biases: tuple[tuple[int, int], ...] = ()
 
     @staticmethod
     def create(

@@ -8,6 +8,10 @@ Jacobian, the UKF propagates sigma points through ``h``.
 Built in: range to a known beacon (UWB), range and bearing to a known landmark, position only
 (2D or 3D), heading only, and the wheel speeds of a differential drive.  Positions are metres in
 the world frame, angles radians, speeds metres per second.
+
+A state ``x`` has 15 variables, or more when the filter estimates biases (see
+:class:`~roboloc.core.state.BiasState`): every model takes its size from ``x``, and its Jacobian
+is (m, n) for a state of n variables.
 """
 
 from __future__ import annotations
@@ -51,9 +55,10 @@ def huber_noise_scale(nis: float, robust_threshold: float) -> float:
 
 
 def numerical_jacobian(model: MeasurementModel, x: FloatArray, *, step: float = 1e-6) -> FloatArray:
-    """Central-difference Jacobian (m, 15) of ``model.h`` at ``x`` (residuals wrapped)."""
-    J = np.empty((model.size, STATE_SIZE))
-    for i in range(STATE_SIZE):
+    """Central-difference Jacobian (m, n) of ``model.h`` at ``x`` (n,) (residuals wrapped)."""
+    n = np.shape(x)[0]
+    J = np.empty((model.size, n))
+    for i in range(n):
         xp = np.array(x, dtype=np.float64)
         xm = np.array(x, dtype=np.float64)
         xp[i] += step
@@ -74,10 +79,10 @@ class MeasurementModel(ABC):
 
     @abstractmethod
     def h(self, x: FloatArray) -> FloatArray:
-        """The predicted reading (m,) in state ``x`` (15,)."""
+        """The predicted reading (m,) in state ``x`` (n,), n >= 15."""
 
     def jacobian(self, x: FloatArray) -> FloatArray:
-        """d h / d x (m, 15); numerical unless overridden."""
+        """d h / d x (m, n); numerical unless overridden."""
         return numerical_jacobian(self, x)
 
     def residual(self, a: FloatArray, b: FloatArray) -> FloatArray:
@@ -104,16 +109,41 @@ def _lever_world(x: FloatArray, lever: FloatArray) -> tuple[FloatArray, FloatArr
 class RangeToBeacon(MeasurementModel):
     """Distance from a tag on the robot (``lever``, body frame) to a beacon at ``beacon``.
 
-    ``bias`` is a constant added to every reading (configured, e.g. a UWB antenna delay);
-    ``planar`` ignores the height difference.
+    ``h = (1 + s) d + bias + b`` for the distance ``d``: ``bias`` is a constant (configured,
+    e.g. a UWB antenna delay); ``bias_index`` (>= 15), when given, names a bias state ``b`` of
+    the filter (else ``b = 0``), so that the filter estimates an offset; ``scale_index`` names a
+    state ``s`` of a scale error (a reading proportional to the distance, e.g. a clock-rate
+    error; else ``s = 0``).  ``planar`` ignores the height difference.
     """
 
     beacon: FloatArray
     lever: FloatArray = field(default_factory=lambda: np.zeros(3))
     bias: float = 0.0
     planar: bool = False
+    bias_index: int | None = None
+    scale_index: int | None = None
     size: int = 1
     angular: tuple[bool, ...] = (False,)
+
+    def __post_init__(self) -> None:
+        for what, index in (("bias_index", self.bias_index), ("scale_index", self.scale_index)):
+            if index is not None and index < STATE_SIZE:
+                raise DataError(
+                    f"The {what} of a RangeToBeacon must be a bias state (>= {STATE_SIZE}). "
+                    f"Got {index}."
+                )
+        if self.bias_index is not None and self.bias_index == self.scale_index:
+            raise DataError("The bias_index and scale_index of a RangeToBeacon must differ.")
+
+    def _state(self, x: FloatArray, index: int | None) -> float:
+        if index is None:
+            return 0.0
+        if index >= np.shape(x)[0]:
+            raise DataError(
+                f"A RangeToBeacon using state {index} needs a state of more than {index} "
+                f"variables. Got {np.shape(x)[0]}."
+            )
+        return float(x[index])
 
     def _delta(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         p, dp_dyaw = _lever_world(x, self.lever)
@@ -126,16 +156,28 @@ class RangeToBeacon(MeasurementModel):
 
     def h(self, x: FloatArray) -> FloatArray:
         d, _ = self._delta(x)
-        return np.array([float(np.linalg.norm(d)) + self.bias])
+        r = float(np.linalg.norm(d))
+        if self.scale_index is not None:
+            r *= 1.0 + self._state(x, self.scale_index)
+        if self.bias_index is None:
+            return np.array([r + self.bias])
+        return np.array([r + (self.bias + self._state(x, self.bias_index))])
 
     def jacobian(self, x: FloatArray) -> FloatArray:
         d, dp_dyaw = self._delta(x)
-        r = max(float(np.linalg.norm(d)), 1e-9)
-        J = np.zeros((1, STATE_SIZE))
+        norm = float(np.linalg.norm(d))
+        r = max(norm, 1e-9)
+        J = np.zeros((1, np.shape(x)[0]))
         J[0, 0:3] = d / r
         if self.planar:
             J[0, 2] = 0.0
         J[0, StateIndex.YAW] = float(d @ dp_dyaw) / r
+        if self.scale_index is not None:
+            J[0, :] *= 1.0 + self._state(x, self.scale_index)
+            J[0, self.scale_index] = norm
+        if self.bias_index is not None:
+            self._state(x, self.bias_index)  # checks the state's size
+            J[0, self.bias_index] = 1.0
         return J
 
 
@@ -162,7 +204,7 @@ class RangeBearingToLandmark(MeasurementModel):
         dx, dy = float(self.landmark[0] - p[0]), float(self.landmark[1] - p[1])
         q = max(dx * dx + dy * dy, 1e-18)
         r = math.sqrt(q)
-        J = np.zeros((2, STATE_SIZE))
+        J = np.zeros((2, np.shape(x)[0]))
         # d/dp of range and of atan2(dy, dx); p moves with x, y and (through the lever) yaw
         J[0, 0], J[0, 1] = -dx / r, -dy / r
         J[1, 0], J[1, 1] = dy / q, -dx / q
@@ -190,7 +232,7 @@ class Position(MeasurementModel):
 
     def jacobian(self, x: FloatArray) -> FloatArray:
         _, dp_dyaw = _lever_world(x, self.lever)
-        J = np.zeros((self.dims, STATE_SIZE))
+        J = np.zeros((self.dims, np.shape(x)[0]))
         for k in range(self.dims):
             J[k, k] = 1.0
             J[k, StateIndex.YAW] = dp_dyaw[k]
@@ -209,7 +251,7 @@ class Heading(MeasurementModel):
         return np.array([wrap_angle(float(x[StateIndex.YAW]) + self.offset)])
 
     def jacobian(self, x: FloatArray) -> FloatArray:
-        J = np.zeros((1, STATE_SIZE))
+        J = np.zeros((1, np.shape(x)[0]))
         J[0, StateIndex.YAW] = 1.0
         return J
 
@@ -235,7 +277,7 @@ class DiffDriveWheelSpeeds(MeasurementModel):
         return np.array([v - half, v + half])
 
     def jacobian(self, x: FloatArray) -> FloatArray:
-        J = np.zeros((2, STATE_SIZE))
+        J = np.zeros((2, np.shape(x)[0]))
         J[:, StateIndex.VX] = 1.0
         J[0, StateIndex.VYAW] = -0.5 * self.track_m
         J[1, StateIndex.VYAW] = 0.5 * self.track_m

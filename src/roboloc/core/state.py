@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from roboloc.errors import ConfigError
+
 __all__ = [
     "ACCELERATION",
     "ANGLES",
@@ -24,6 +26,7 @@ __all__ = [
     "STATE_NAMES",
     "STATE_SIZE",
     "TWIST",
+    "BiasState",
     "Gaussian",
     "StateIndex",
     "wrap_angle",
@@ -87,8 +90,41 @@ def wrap_angle(angle: float) -> float:
 
 
 @dataclass(frozen=True)
+class BiasState:
+    """An extra state variable after the 15: a bias that drifts as a random walk.
+
+    ``name`` labels it in summaries (``"range0_bias"``); ``initial`` is its value before any
+    measurement, ``variance`` its initial variance and ``noise`` the variance it gains per second
+    (the random walk's density; 0 for a constant).  Units are those of the reading it offsets
+    (metres for a range, rad/s for a yaw rate).
+    """
+
+    name: str
+    initial: float = 0.0
+    variance: float = 1.0
+    noise: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not math.isfinite(self.initial):
+            raise ConfigError(f"The initial value of the bias {self.name!r} must be finite.")
+        if not (math.isfinite(self.variance) and self.variance > 0.0):
+            raise ConfigError(
+                f"The initial variance of the bias {self.name!r} must be a positive number. "
+                f"Got {self.variance}."
+            )
+        if not (math.isfinite(self.noise) and self.noise >= 0.0):
+            raise ConfigError(
+                f"The random-walk noise of the bias {self.name!r} must be a non-negative "
+                f"number. Got {self.noise}."
+            )
+
+
+@dataclass(frozen=True)
 class Gaussian:
-    """A state estimate: mean ``x`` (15,), covariance ``P`` (15, 15), at ``stamp`` seconds."""
+    """A state estimate: mean ``x`` (n,), covariance ``P`` (n, n), at ``stamp`` seconds.
+
+    ``n`` is 15, plus one per :class:`BiasState` of the filter (after the 15).
+    """
 
     stamp: float
     x: FloatArray

@@ -22,6 +22,7 @@ points.  Where the peer's UKF turns NaN, this one does not (docs/ukf.md):
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,7 +32,7 @@ from roboloc.core import _ukf_kernels as _k
 from roboloc.core.filter_base import KalmanFilter
 from roboloc.core.measurement import Measurement, Outcome
 from roboloc.core.models import ModelMeasurement, huber_noise_scale
-from roboloc.core.state import ANGLES, STATE_SIZE, wrap_angle
+from roboloc.core.state import ANGLES, STATE_SIZE, BiasState, wrap_angle
 from roboloc.errors import ConfigError, NumericalError
 
 __all__ = [
@@ -313,8 +314,11 @@ class Ukf(KalmanFilter):
         beta: prior-distribution term in the central covariance weight (2 is optimal for
             Gaussians).
 
+        biases: must be empty: the UKF has no bias states yet (the EKF does).
+
     Raises:
-        ConfigError: on bad matrices, a bad initial state or bad sigma-point parameters.
+        ConfigError: on bad matrices, a bad initial state or bad sigma-point parameters, or
+            bias states.
     """
 
     def __init__(
@@ -327,7 +331,14 @@ class Ukf(KalmanFilter):
         alpha: float = 0.001,
         kappa: float = 0.0,
         beta: float = 2.0,
+        biases: Sequence[BiasState] = (),
     ) -> None:
+        if biases:
+            names = ", ".join(b.name for b in biases)
+            raise ConfigError(
+                f"The UKF does not estimate bias states yet (asked for: {names}); use "
+                "filter_type 'ekf', or turn the bias estimation off."
+            )
         self.weights = SigmaWeights.create(alpha, kappa, beta)
         super().__init__(
             process_noise=process_noise,
@@ -356,6 +367,8 @@ class Ukf(KalmanFilter):
             self._predict_failed = False
             return Outcome("failed")
         if isinstance(measurement, Measurement):
+            if measurement.biases:
+                self._check_bias_rows(measurement)  # raises: the UKF has no bias states
             return _correct(self.x, self.P, measurement, self._ws, self.stats)
         return _correct_model(self.x, self.P, measurement, self.weights, self.stats)
 

@@ -18,8 +18,10 @@ Quirks, and what the loader does (docs/datasets.md has the figures):
   uncertainty.
 * **Anchors come with every range.**  The map (``beacons.yaml``) is collected from the range
   lines; an anchor whose position changes between lines is an error.
-* **UWB ranges read long** (median +0.10 m against the truth).  The loader does not estimate
-  this from the truth; the configuration fuses ranges with a robust (Huber) update.
+* **UWB ranges read long** (median +0.10 m against the truth).  The loader does not measure
+  this against the truth: the configuration has the EKF estimate a range offset and a range
+  scale error as bias states, from the same generic priors as the Plaza loader (offset 0 m, std
+  2 m; scale 0, std 10 %), and fuses ranges with a robust (Huber) update.
 """
 
 from __future__ import annotations
@@ -61,6 +63,11 @@ PARAMS: dict[str, object] = {
     "range0_planar": True,
     "range0_robust_threshold": 2.0,
     "range0_rejection_threshold": 20.0,
+    "range0_estimate_bias": True,
+    "range0_bias": 0.0,
+    "range0_bias_variance": 4.0,
+    "range0_estimate_scale": True,
+    "range0_scale_variance": 0.01,
     "process_noise_covariance": [
         *(1e-3, 1e-3, 1e-6, 1e-6, 1e-6, 1e-3),
         *(0.05, 0.05, 1e-6, 1e-6, 1e-6, 0.1),

@@ -14,10 +14,11 @@ What the loader does (docs/datasets.md has the figures):
 * **Ranges out of order.**  ``TD`` is not sorted by time; the log is (every message is written
   in stamp order).  Ranges at the same stamp to the same beacon after the first are dropped
   (``repeated range``).
-* **Ranges read long** (about 2.8 m, median, in Plaza 1) and the odometry heading may carry a
-  rate bias.  Neither is estimated: that needs bias states the 15-variable core lacks, and a value
-  measured against one file's truth would be tuning to it.  The configuration fuses ranges with
-  a robust (Huber) update and a wide noise instead; ``range0_bias`` can be set by hand.
+* **Ranges read long** (about 2.8 m, median, in Plaza 1), and the excess grows with the range
+  (about 7 % of it; an offset alone fits the ranges much worse).  The configuration *estimates*
+  a range offset and a range scale error as bias states of the EKF, from generic priors (offset
+  0 m, std 2 m; scale 0, std 10 %), and a yaw-rate bias of the odometry (0, std 0.01 rad/s),
+  which the issue says the heading may carry.  No value measured on a file is written.
 """
 
 from __future__ import annotations
@@ -57,6 +58,13 @@ PARAMS: dict[str, object] = {
     "range0_planar": True,
     "range0_robust_threshold": 2.0,
     "range0_rejection_threshold": 20.0,
+    "range0_estimate_bias": True,
+    "range0_bias": 0.0,
+    "range0_bias_variance": 4.0,
+    "range0_estimate_scale": True,
+    "range0_scale_variance": 0.01,
+    "twist0_estimate_yaw_rate_bias": True,
+    "twist0_yaw_rate_bias_variance": 1e-4,
     "process_noise_covariance": [
         *(0.01, 0.01, 1e-6, 1e-6, 1e-6, 1e-3),
         *(0.5, 0.5, 1e-6, 1e-6, 1e-6, 0.1),
@@ -140,7 +148,7 @@ def convert_plaza(path: str | Path, output: str | Path) -> Conversion:
     notes: dict[str, object] = {
         "ranges_out_of_order": out_of_order,
         "beacons_without_position": unknown,
-        "range_bias": "not estimated (see docs/datasets.md)",
+        "range_bias": "estimated by the filter (offset and scale states; see docs/datasets.md)",
     }
     return write_conversion(
         output,

@@ -4,8 +4,8 @@
 
 * ``.tum`` -- one line ``t x y z qx qy qz qw`` per estimate after a ``#`` comment line, space
   separated, the format of the TUM RGB-D benchmark that ``evo`` reads;
-* ``.csv`` -- a header ``t,x,y,z,roll,...,az,var_x,...,var_az`` then the full state and the
-  diagonal of its covariance per estimate;
+* ``.csv`` -- a header ``t,x,y,z,roll,...,az,var_x,...,var_az`` then the 15 state variables
+  and the diagonal of their covariance per estimate (bias states after the 15 are not written);
 * ``.bag`` / ``.mcap`` -- ``nav_msgs/Odometry`` on ``/odometry/filtered`` and the transform
   ``world_frame -> base_link_frame`` on ``/tf``, as robot_localization publishes them.  An
   ``.mcap`` target becomes one self-contained MCAP file (see :mod:`roboloc.io._logwriter`).
@@ -73,10 +73,11 @@ def _check_estimates(target: Path, estimates: Sequence[Gaussian]) -> None:
     for index, estimate in enumerate(estimates):
         x = np.asarray(estimate.x)
         P = np.asarray(estimate.P)
-        if x.shape != (STATE_SIZE,) or P.shape != (STATE_SIZE, STATE_SIZE):
+        n = x.shape[0] if x.ndim == 1 else -1
+        if n < STATE_SIZE or P.shape != (n, n):
             raise DataError(
-                f"Cannot write {target}: estimate {index} must have x of shape (15,) and P of "
-                f"shape (15, 15). Got {x.shape} and {P.shape}."
+                f"Cannot write {target}: estimate {index} must have x of shape (n,) and P of "
+                f"shape (n, n), n >= 15 (15 plus any bias states). Got {x.shape} and {P.shape}."
             )
         if not math.isfinite(estimate.stamp):
             raise DataError(
@@ -102,9 +103,9 @@ def _write_csv(staged: Path, estimates: Sequence[Gaussian]) -> None:
     with staged.open("w", encoding="utf-8", newline="\n") as out:
         out.write(_CSV_HEADER + "\n")
         for estimate in estimates:
-            values = [
-                *np.asarray(estimate.x, dtype=np.float64).tolist(),
-                *np.diag(np.asarray(estimate.P, dtype=np.float64)).tolist(),
+            values = [  # the 15 state variables; bias states are not written
+                *np.asarray(estimate.x, dtype=np.float64)[:STATE_SIZE].tolist(),
+                *np.diag(np.asarray(estimate.P, dtype=np.float64))[:STATE_SIZE].tolist(),
             ]
             out.write(f"{estimate.stamp:.9f}," + ",".join(map(_number, values)) + "\n")
 
