@@ -65,3 +65,21 @@ def test_no_parameters_at_all() -> None:
         config_from_params({}, node_name="/ekf")
     with pytest.raises(ConfigError, match="must hold parameters"):
         config_from_params(3, node_name="/ekf")
+
+
+def test_exponent_strings_from_roslaunch_are_numbers() -> None:
+    # roslaunch's <rosparam> (PyYAML, YAML 1.1) leaves 1e-9 a string, as in the peer's bag2 file
+    diagonal = ["1e-9", "1E-3", "+2e5", ".5e1", 0.1, 1, "1e-9", 0, 0, 0, 0, 0, 0, 0, 0]
+    config = config_from_params({**BASE, "initial_estimate_covariance": diagonal}, node_name="/e")
+    assert config.initial_estimate_covariance[0, 0] == 1e-9
+    assert config.initial_estimate_covariance[1, 1] == 1e-3
+    assert config.initial_estimate_covariance[2, 2] == 2e5
+    assert config.initial_estimate_covariance[3, 3] == 5.0
+    assert flatten_params({"a": "1e-9", "b": "e5", "c": "1e", "d": "odom"}) == {
+        "a": 1e-9,
+        "b": "e5",
+        "c": "1e",
+        "d": "odom",
+    }
+    with pytest.raises(ConfigError, match="initial_estimate_covariance"):
+        config_from_params({**BASE, "initial_estimate_covariance": ["1x-9"] * 15}, node_name="/e")
