@@ -20,7 +20,7 @@ import yaml
 
 from roboloc.cli import main
 from roboloc.core.state import Gaussian
-from roboloc.io import read_tum, write_test_log
+from roboloc.io import read_tum, write_records
 from roboloc.messages import (
     ImuMsg,
     PoseMsg,
@@ -379,7 +379,7 @@ def test_cli_run_with_bad_messages(tmp_path: Path, capsys: pytest.CaptureFixture
         at = next(i for i, (_, r) in enumerate(items) if _stamp(r) > stamp)
         items.insert(at, (topic, record))
     log = tmp_path / "bad.bag"
-    write_test_log(log, [(topic, _stamp(r), r) for topic, r in items])
+    write_records(log, [(topic, _stamp(r), r) for topic, r in items])
     cfg = tmp_path / "ekf.yaml"
     cfg.write_text(yaml.safe_dump(PARAMS))
     out = tmp_path / "out.tum"
@@ -405,7 +405,7 @@ def test_cli_run_with_nan_in_an_unfused_field(
     items = list(GOOD[: 3 * 40])
     items[3 * 20] = ("/pose", _pose_with(z=True, step=20))
     log = tmp_path / "unfused-nan.mcap"
-    write_test_log(log, [(topic, _stamp(r), r) for topic, r in items])
+    write_records(log, [(topic, _stamp(r), r) for topic, r in items])
     cfg = tmp_path / "ekf.yaml"
     cfg.write_text(yaml.safe_dump(PARAMS))
     out = tmp_path / "out.tum"

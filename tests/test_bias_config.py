@@ -15,7 +15,7 @@ from roboloc.config import parse_filter_params
 from roboloc.core.models import RangeToBeacon
 from roboloc.core.state import STATE_SIZE, BiasState, StateIndex
 from roboloc.errors import ConfigError
-from roboloc.io import write_test_log
+from roboloc.io import write_records
 from roboloc.messages import RangeObservationMsg
 from roboloc.runner import Localizer, build_filter, run_log
 from tests._records import NS_PER_S, T0_NS, odom_msg
@@ -191,7 +191,7 @@ def _circle_log(path: Path, *, yaw_rate_bias: float, range_bias: float, steps: i
         x += v * math.cos(yaw) * dt
         y += v * math.sin(yaw) * dt
         yaw += w * dt
-    write_test_log(path, items)
+    write_records(path, items)
 
 
 def test_a_run_estimates_a_yaw_rate_bias_and_a_range_bias(tmp_path: Path, beacon_map: Path) -> None:

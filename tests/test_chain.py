@@ -16,7 +16,7 @@ from roboloc.core.state import wrap_angle
 from roboloc.errors import ConfigError, DataError
 from roboloc.frames import matrix_from_quaternion, rpy_from_matrix
 from roboloc.geo import LocalTangentPlane, geodesic_distance_m, utm_from_geodetic
-from roboloc.io import open_log, write_test_log
+from roboloc.io import open_log, write_records
 from roboloc.messages import ImuMsg, NavSatFixMsg
 from roboloc.navsat import course_yaw_offsets
 
@@ -103,7 +103,7 @@ def _drive(tmp_path: Path) -> Path:
             covariance_type=2,
         )))  # fmt: skip
     path = tmp_path / "drive.bag"
-    write_test_log(path, messages)
+    write_records(path, messages)
     return path
 
 

@@ -12,7 +12,7 @@ import yaml
 from roboloc.cli import main
 from roboloc.config import load_filter_config
 from roboloc.frames import quaternion_from_rpy
-from roboloc.io import open_log, read_tum, write_test_log
+from roboloc.io import open_log, read_tum, write_records
 from roboloc.messages import TransformMsg
 from roboloc.runner import RunResult, run_log
 from tests._records import (
@@ -98,7 +98,7 @@ def test_bag_mcap_and_db3_give_identical_estimates(tmp_path: Path) -> None:
     results = {}
     for suffix in FORMATS:
         path = tmp_path / f"synthetic{suffix}"
-        write_test_log(path, items)
+        write_records(path, items)
         results[suffix] = run_log(cfg, path)
     reference = results[".bag"]
     assert reference.final is not None and len(reference.estimates) > 30
@@ -118,7 +118,7 @@ def test_cli_output_identical_across_formats(tmp_path: Path) -> None:
     outputs = []
     for suffix in FORMATS:
         log = tmp_path / f"synthetic{suffix}"
-        write_test_log(log, items)
+        write_records(log, items)
         out = tmp_path / f"out{suffix}.tum"
         assert main(["run", str(cfg), "--bag", str(log), "--output", str(out), "--quiet"]) == 0
         outputs.append(out.read_text())
@@ -133,7 +133,7 @@ def test_peer_bag2_converted_to_mcap_runs_the_same(peer_data: Path, tmp_path: Pa
     cfg = load_filter_config(peer_data / "config" / "noetic_test_ekf_localization_node_bag2.test")
     mcap = tmp_path / "test2.mcap"
     with open_log(bag) as log:
-        write_test_log(mcap, list(log.messages(list(log.topics))))
+        write_records(mcap, list(log.messages(list(log.topics))))
         counts = {t: info.count for t, info in log.topics.items()}
     with open_log(mcap) as converted:
         assert {t: info.count for t, info in converted.topics.items()} == counts

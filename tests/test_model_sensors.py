@@ -21,7 +21,7 @@ from roboloc.core.models import (
 )
 from roboloc.core.state import STATE_SIZE, StateIndex
 from roboloc.errors import ConfigError
-from roboloc.io import open_log, write_test_log
+from roboloc.io import open_log, write_records
 from roboloc.messages import LandmarkObservationMsg, RangeObservationMsg, WheelSpeedsMsg
 from roboloc.runner import Localizer, run_log
 from tests._records import NS_PER_S, T0_NS, odom_msg
@@ -73,7 +73,7 @@ RECORDS = [
 @pytest.mark.parametrize("suffix", [".bag", ".mcap", ".db3"])
 def test_observation_messages_round_trip_through_logs(tmp_path: Path, suffix: str) -> None:
     path = tmp_path / f"log{suffix}"
-    write_test_log(path, RECORDS)
+    write_records(path, RECORDS)
     with open_log(path) as log:
         assert log.topics["/uwb"].msgtype == "roboloc_msgs/msg/RangeObservation"
         assert log.topics["/cam"].msgtype == "roboloc_msgs/msg/LandmarkObservation"
@@ -370,7 +370,7 @@ def test_wheels_ranges_and_bearings_track_a_robot_end_to_end(
     items.append(("/uwb", T0_NS + 5, RangeObservationMsg(T0_NS + 5, "tag", "nope", 1.0, 0.01)))
     items.sort(key=lambda item: item[1])
     log = tmp_path / "log.mcap"
-    write_test_log(log, items)
+    write_records(log, items)
     result = run_log(parse_filter_params(_params(beacon_map)), log)
     assert result.topics["/uwb"].dropped == {"unknown landmark id": 1}
     assert result.topics["/wheels"].fused == 400

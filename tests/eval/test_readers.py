@@ -14,7 +14,7 @@ from roboloc.core.state import Gaussian
 from roboloc.errors import DataError
 from roboloc.eval import read_trajectory
 from roboloc.frames import matrix_from_rpy, quaternion_from_rpy, rpy_from_quaternion
-from roboloc.io import write_estimates, write_test_log
+from roboloc.io import write_estimates, write_records
 from roboloc.messages import TransformMsg
 from tests._records import odom_msg, pose_msg
 
@@ -69,7 +69,7 @@ def test_log_topics_of_each_type(tmp_path: Path) -> None:
     ns = 1_000_000_000
     tf = TransformMsg(5 * ns, "odom", "base_link", np.array([1.0, 0, 0]),
                       np.array([0, 0, 0, 1.0]), static=False)  # fmt: skip
-    write_test_log(
+    write_records(
         path,
         [
             ("/odom", 5 * ns, odom_msg(5 * ns, (1.0, 2.0, 0.0))),

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from roboloc.errors import DataError
-from roboloc.io import CONVERTED_TYPES, open_log, to_record, write_test_log
+from roboloc.io import CONVERTED_TYPES, open_log, to_record, write_records
 from roboloc.messages import NavSatFixMsg
 
 
@@ -48,7 +48,7 @@ def _same(a: NavSatFixMsg, b: NavSatFixMsg) -> None:
 def test_navsat_fix_round_trip(tmp_path: Path, suffix: str) -> None:
     fixes = _fixes()
     path = tmp_path / f"fixes{suffix}"
-    write_test_log(path, [("/fix", f.stamp_ns, f) for f in fixes])
+    write_records(path, [("/fix", f.stamp_ns, f) for f in fixes])
     with open_log(path) as log:
         assert log.topics["/fix"].msgtype == "sensor_msgs/msg/NavSatFix"
         read = [record for _, _, record in log.messages(["/fix"])]

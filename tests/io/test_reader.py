@@ -20,7 +20,7 @@ from rosbags.rosbag2 import Writer as Rosbag2Writer
 from rosbags.typesys import Stores, get_typestore
 
 from roboloc.errors import DataError
-from roboloc.io import LogReader, TopicInfo, open_log, to_record, write_test_log
+from roboloc.io import LogReader, TopicInfo, open_log, to_record, write_records
 from roboloc.io._ros1fast import ROS1_DECODERS
 from roboloc.messages import (
     ImuMsg,
@@ -307,7 +307,7 @@ def test_truncated_real_bag(tmp_path: Path) -> None:
 def test_written_log_reads_back(tmp_path: Path, name: str) -> None:
     path = tmp_path / name
     items = sample_messages()
-    write_test_log(path, items)
+    write_records(path, items)
     with open_log(path) as log:
         assert {t: i.msgtype for t, i in log.topics.items()} == SAMPLE_TYPES
         assert log.topics["/odom"].count == 3
@@ -324,7 +324,7 @@ def test_written_log_reads_back(tmp_path: Path, name: str) -> None:
 
 def test_tf_topics_come_with_any_request(tmp_path: Path) -> None:
     path = tmp_path / "log.bag"
-    write_test_log(path, sample_messages())
+    write_records(path, sample_messages())
     with open_log(path) as log:
         topics = Counter(t for t, _, _ in log.messages(["/imu"]))
         static = [r for t, _, r in log.messages([]) if t == "/tf_static"]
@@ -334,7 +334,7 @@ def test_tf_topics_come_with_any_request(tmp_path: Path) -> None:
 
 def test_db3_file_inside_a_bag_directory_reads_the_bag(tmp_path: Path) -> None:
     bag = tmp_path / "logdir"
-    write_test_log(bag, sample_messages())
+    write_records(bag, sample_messages())
     with open_log(bag / "logdir.db3") as log:
         assert log.topics["/imu"].count == 3
     with LogReader(bag) as log:
@@ -345,7 +345,7 @@ def test_db3_file_inside_a_bag_directory_reads_the_bag(tmp_path: Path) -> None:
 
 def test_mcap_bag_directory_and_its_file(tmp_path: Path) -> None:
     bare = tmp_path / "bare.mcap"
-    write_test_log(bare, sample_messages())
+    write_records(bare, sample_messages())
     bag = tmp_path / "mcapdir"
     store = get_typestore(Stores.ROS2_HUMBLE)
     with (
@@ -368,7 +368,7 @@ def test_mcap_bag_directory_and_its_file(tmp_path: Path) -> None:
 
 def test_empty_log(tmp_path: Path) -> None:
     path = tmp_path / "empty.bag"
-    write_test_log(path, [])
+    write_records(path, [])
     with open_log(path) as log:
         assert dict(log.topics) == {}
         assert (log.start_ns, log.end_ns, log.duration_s) == (0, 0, 0.0)
@@ -377,7 +377,7 @@ def test_empty_log(tmp_path: Path) -> None:
 
 def test_string_topic_is_one_topic(tmp_path: Path) -> None:
     path = tmp_path / "log.mcap"
-    write_test_log(path, sample_messages())
+    write_records(path, sample_messages())
     with open_log(path) as log:
         assert {t for t, _, _ in log.messages("/pose")} == {"/pose", "/tf", "/tf_static"}
 
@@ -477,7 +477,7 @@ def test_file_that_is_not_a_log(tmp_path: Path, name: str) -> None:
 
 def test_truncated_log(tmp_path: Path) -> None:
     path = tmp_path / "log.bag"
-    write_test_log(path, sample_messages())
+    write_records(path, sample_messages())
     truncated = tmp_path / "cut.bag"
     truncated.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
     with pytest.raises(DataError, match=r"Cannot read the log .*cut\.bag"):
@@ -495,7 +495,7 @@ def test_unknown_extension(tmp_path: Path) -> None:
 
 def test_missing_topic(tmp_path: Path) -> None:
     path = tmp_path / "log.bag"
-    write_test_log(path, [item for item in sample_messages() if item[0] in ("/odom", "/pose")])
+    write_records(path, [item for item in sample_messages() if item[0] in ("/odom", "/pose")])
     with open_log(path) as log:
         expected = f"Topic '/imu' is not in {path}; it has: /odom, /pose"
         with pytest.raises(DataError, match=re.escape(expected)):
@@ -506,7 +506,7 @@ def test_missing_topic(tmp_path: Path) -> None:
 
 def test_messages_of_a_closed_log(tmp_path: Path) -> None:
     path = tmp_path / "log.bag"
-    write_test_log(path, sample_messages())
+    write_records(path, sample_messages())
     log = open_log(path)
     log.close()
     log.close()
@@ -548,7 +548,7 @@ def test_message_that_does_not_deserialize_ros2(tmp_path: Path) -> None:
 
 def test_damaged_bag_directory(tmp_path: Path) -> None:
     bag = tmp_path / "logdir"
-    write_test_log(bag, sample_messages())
+    write_records(bag, sample_messages())
     (bag / "logdir.db3").unlink()
     with pytest.raises(DataError, match=r"Cannot read the log .*logdir"):
         open_log(bag)
@@ -556,7 +556,7 @@ def test_damaged_bag_directory(tmp_path: Path) -> None:
 
 def test_moved_db3_is_read_alone(tmp_path: Path) -> None:
     bag = tmp_path / "logdir"
-    write_test_log(bag, sample_messages())
+    write_records(bag, sample_messages())
     alone = tmp_path / "alone.db3"
     shutil.move(bag / "logdir.db3", alone)
     with open_log(alone) as log:

@@ -14,7 +14,7 @@ import roboloc.io.writers as writers
 from roboloc.core.state import STATE_NAMES, STATE_SIZE, Gaussian
 from roboloc.errors import DataError
 from roboloc.frames import quaternion_from_rpy
-from roboloc.io import open_log, read_tum, write_estimates, write_test_log
+from roboloc.io import open_log, read_tum, write_estimates, write_records
 from roboloc.messages import OdometryMsg, PoseMsg, PoseWithCovariance, TransformMsg
 
 FRAMES = {"world_frame": "odom", "base_link_frame": "base_link"}
@@ -193,7 +193,7 @@ def test_failed_log_write_leaves_nothing(tmp_path: Path, name: str) -> None:
     with pytest.raises(
         DataError, match=r"Message 2 on '/pose' cannot be written: str is not a record"
     ):
-        write_test_log(tmp_path / name, items)
+        write_records(tmp_path / name, items)
     assert _leftovers(tmp_path) == []
 
 
@@ -278,12 +278,12 @@ def test_read_tum_missing_file(tmp_path: Path) -> None:
         read_tum(tmp_path / "none.tum")
 
 
-def test_write_test_log_unknown_extension(tmp_path: Path) -> None:
+def test_write_records_unknown_extension(tmp_path: Path) -> None:
     with pytest.raises(DataError, match=r"unsupported extension '\.rosbag'; use \.bag"):
-        write_test_log(tmp_path / "x.rosbag", [])
+        write_records(tmp_path / "x.rosbag", [])
 
 
-def test_write_test_log_two_types_on_one_topic(tmp_path: Path) -> None:
+def test_write_records_two_types_on_one_topic(tmp_path: Path) -> None:
     pose = PoseMsg(
         stamp_ns=1,
         frame_id="map",
@@ -302,16 +302,16 @@ def test_write_test_log_two_types_on_one_topic(tmp_path: Path) -> None:
     with pytest.raises(
         DataError, match=r"Message 1 on '/x' is a tf2_msgs/msg/TFMessage, but the topic"
     ):
-        write_test_log(tmp_path / "x.bag", [("/x", 1, pose), ("/x", 2, [transform])])
+        write_records(tmp_path / "x.bag", [("/x", 1, pose), ("/x", 2, [transform])])
 
 
 @pytest.mark.parametrize("stamp", [-1, 1.5, True, 2**32 * 10**9])
-def test_write_test_log_bad_stamp(tmp_path: Path, stamp: object) -> None:
+def test_write_records_bad_stamp(tmp_path: Path, stamp: object) -> None:
     with pytest.raises(DataError, match=r"Message 0 on '/x': the stamp"):
-        write_test_log(tmp_path / "x.bag", [("/x", stamp, [])])  # type: ignore[list-item]
+        write_records(tmp_path / "x.bag", [("/x", stamp, [])])  # type: ignore[list-item]
 
 
-def test_write_test_log_wrong_covariance_size(tmp_path: Path) -> None:
+def test_write_records_wrong_covariance_size(tmp_path: Path) -> None:
     pose = PoseMsg(
         stamp_ns=1,
         frame_id="map",
@@ -320,10 +320,10 @@ def test_write_test_log_wrong_covariance_size(tmp_path: Path) -> None:
         ),
     )
     with pytest.raises(DataError, match=r"Message 0 on '/p' cannot be written: cannot reshape"):
-        write_test_log(tmp_path / "x.mcap", [("/p", 1, pose)])
+        write_records(tmp_path / "x.mcap", [("/p", 1, pose)])
 
 
-def test_write_test_log_will_not_replace_a_directory(tmp_path: Path) -> None:
-    write_test_log(tmp_path / "bagdir", [])
+def test_write_records_will_not_replace_a_directory(tmp_path: Path) -> None:
+    write_records(tmp_path / "bagdir", [])
     with pytest.raises(DataError, match=r"a directory of that name exists"):
-        write_test_log(tmp_path / "bagdir", [])
+        write_records(tmp_path / "bagdir", [])

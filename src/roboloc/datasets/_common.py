@@ -25,7 +25,7 @@ import yaml
 from roboloc.config.maps import Landmark
 from roboloc.core.state import STATE_SIZE, Gaussian
 from roboloc.errors import DataError
-from roboloc.io import write_estimates, write_test_log
+from roboloc.io import write_estimates, write_records
 
 __all__ = [
     "Conversion",
@@ -154,7 +154,7 @@ def write_conversion(
         )
     out.mkdir(exist_ok=True)
     ordered = sorted(items, key=lambda item: item[1])
-    write_test_log(out / "log.mcap", ordered)
+    write_records(out / "log.mcap", ordered)
     write_estimates(
         out / "truth.tum", _truth_estimates(truth), world_frame="map", base_link_frame="base_link"
     )

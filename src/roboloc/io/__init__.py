@@ -3,7 +3,7 @@
 Reading: :func:`open_log` returns a :class:`LogReader` whose ``messages(topics)`` yields
 ``(topic, log_time_ns, record)`` with the records of :mod:`roboloc.messages`; :func:`to_record`
 is the converter it uses, public for the live node.  Writing: :func:`write_estimates` (TUM, CSV,
-bag, MCAP), :func:`write_test_log` (records into a bag, MCAP, ``.db3`` or bag directory) and
+bag, MCAP), :func:`write_records` (records into a bag, MCAP, ``.db3`` or bag directory) and
 :func:`read_tum`.
 """
 
@@ -16,7 +16,7 @@ from roboloc.io.writers import (
     ODOMETRY_TOPIC,
     read_tum,
     write_estimates,
-    write_test_log,
+    write_records,
 )
 
 __all__ = [
@@ -30,5 +30,5 @@ __all__ = [
     "read_tum",
     "to_record",
     "write_estimates",
-    "write_test_log",
+    "write_records",
 ]

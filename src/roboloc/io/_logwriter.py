@@ -58,9 +58,9 @@ from roboloc.messages import (
 )
 from roboloc.msg import LANDMARK_OBSERVATION, RANGE_OBSERVATION, WHEEL_SPEEDS, register_types
 
-__all__ = ["LOG_SUFFIXES", "staged_output", "write_test_log"]
+__all__ = ["LOG_SUFFIXES", "staged_output", "write_records"]
 
-#: Target kinds of :func:`write_test_log`; ``""`` is a ROS 2 bag directory.
+#: Target kinds of :func:`write_records`; ``""`` is a ROS 2 bag directory.
 LOG_SUFFIXES: tuple[str, ...] = (".bag", ".mcap", ".db3", "")
 
 _NS_PER_S = 1_000_000_000
@@ -376,7 +376,7 @@ def write_log_file(
             raise DataError(f"Cannot write {target}: {err}") from err
 
 
-def write_test_log(
+def write_records(
     path: str | os.PathLike[str], messages: Sequence[tuple[str, int, object]]
 ) -> None:
     """Write ``(topic, log_time_ns, record)`` items into a ROS log, all or nothing.

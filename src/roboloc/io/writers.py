@@ -37,7 +37,7 @@ from roboloc.core.state import (
 )
 from roboloc.errors import DataError
 from roboloc.frames import quaternion_from_rpy
-from roboloc.io._logwriter import staged_output, write_log_file, write_test_log
+from roboloc.io._logwriter import staged_output, write_log_file, write_records
 from roboloc.messages import OdometryMsg, PoseWithCovariance, TransformMsg, TwistWithCovariance
 
 __all__ = [
@@ -46,7 +46,7 @@ __all__ = [
     "TUM_HEADER",
     "read_tum",
     "write_estimates",
-    "write_test_log",
+    "write_records",
 ]
 
 FloatArray = npt.NDArray[np.float64]

@@ -2,7 +2,7 @@
 
 A :class:`Scenario` is a truth generator (scripted segments or a random walk) plus the sensors
 on the robot.  :func:`simulate` draws everything from one ``np.random.Generator``;
-:func:`write_log` writes the result through :func:`roboloc.io.write_test_log`, the writer of the
+:func:`write_log` writes the result through :func:`roboloc.io.write_records`, the writer of the
 runner, so that ``roboloc run`` reads simulated and recorded logs alike.  Each scenario has a
 matching roboloc configuration ``examples/sim/<name>.yaml``.
 """
@@ -18,7 +18,7 @@ from types import MappingProxyType
 import numpy as np
 
 from roboloc.errors import ConfigError
-from roboloc.io import write_test_log
+from roboloc.io import write_records
 from roboloc.sim.gps import GpsFix
 from roboloc.sim.sensors import (
     GroundTruth,
@@ -152,9 +152,9 @@ def write_log(path: str | os.PathLike[str], run: SimulatedRun) -> None:
     """Write a simulated run as a ROS log (``.bag``, ``.mcap``, ``.db3`` or a bag directory).
 
     Raises:
-        DataError: as :func:`roboloc.io.write_test_log` does (bad path or extension).
+        DataError: as :func:`roboloc.io.write_records` does (bad path or extension).
     """
-    write_test_log(path, list(run.items))
+    write_records(path, list(run.items))
 
 
 # -- the shipped scenarios ------------------------------------------------------------------------
