@@ -147,6 +147,17 @@ class SensorPipeline:
         self._buf = _Buffers()
         self._codes = np.zeros(3, dtype=np.int64)
         self._wanted = np.zeros(3, dtype=np.bool_)
+        self._imu_labels = {
+            s.name: (
+                tuple(f"{s.name}_{part}" for part in _IMU_PARTS),
+                (
+                    s.pose_rejection_threshold,
+                    s.twist_rejection_threshold,
+                    s.linear_acceleration_rejection_threshold,
+                ),
+            )
+            for s in config.sensors
+        }
         self._imu_uses = {
             name: (bool(uv[3:6].any()), bool(uv[9:12].any()), bool(uv[12:15].any()))
             for name, uv in self._update_vectors.items()
@@ -317,24 +328,20 @@ class SensorPipeline:
             _TWO_D_VARIANCE, MIN_VARIANCE, self._codes, b.z, b.R, b.mask,
         )  # fmt: skip
         b.dirty = False
-        thresholds = (
-            sensor.pose_rejection_threshold,
-            sensor.twist_rejection_threshold,
-            sensor.linear_acceleration_rejection_threshold,
-        )
-        for k, part in enumerate(_IMU_PARTS):
-            if not wanted[k]:
+        names, thresholds = self._imu_labels[sensor.name]
+        codes = self._codes.tolist()
+        for k in range(3):
+            code = codes[k]
+            if code < 0:  # not wanted
                 continue
-            code = int(self._codes[k])
             if code != _prep.OK:
+                part = _IMU_PARTS[k]
                 reason, text = _CODES[code]
                 self.diagnostics.drop(topic, reason, f"{sensor.name} {part}: {part} {text}")
                 continue
             packed = results[k]
             if packed[0] > 0:
-                out.append(Measurement(
-                    f"{sensor.name}_{part}", topic, stamp, packed, thresholds[k]
-                ))  # fmt: skip
+                out.append(Measurement(names[k], topic, stamp, packed, thresholds[k]))
 
     def _imu_orientation_change(
         self,

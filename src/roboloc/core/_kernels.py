@@ -62,6 +62,88 @@ def _symmetrize_and_flush(P: np.ndarray) -> None:  # pragma: no cover - compiled
             P[j, i] = v
 
 
+@njit(cache=True, error_model="numpy")
+def _trig(s: np.ndarray, t: np.ndarray) -> None:  # pragma: no cover - compiled
+    """cos and sin of roll, pitch, yaw of ``s``, then tan(pitch) and 1/cos(pitch), into ``t``."""
+    t[0] = math.cos(s[3])
+    t[1] = math.sin(s[3])
+    t[2] = math.cos(s[4])
+    t[3] = math.sin(s[4])
+    t[4] = math.cos(s[5])
+    t[5] = math.sin(s[5])
+    t[6] = t[3] / t[2]
+    t[7] = 1.0 / t[2]
+
+
+@njit(cache=True, error_model="numpy")
+def _increment_trig(
+    s: np.ndarray, t: np.ndarray, dt: float, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """:func:`increment` with the trigonometry of ``s``'s angles given in ``t`` (see _trig)."""
+    cr = t[0]
+    sr = t[1]
+    cp = t[2]
+    sp = t[3]
+    cy = t[4]
+    sy = t[5]
+    tp = t[6]
+    cpi = t[7]
+    half_dt2 = 0.5 * dt * dt
+    dx = s[6] * dt + s[12] * half_dt2
+    dy = s[7] * dt + s[13] * half_dt2
+    dz = s[8] * dt + s[14] * half_dt2
+    wr = s[9]
+    wp = s[10]
+    wy = s[11]
+    out[0] = cy * cp * dx + (cy * sp * sr - sy * cr) * dy + (cy * sp * cr + sy * sr) * dz
+    out[1] = sy * cp * dx + (sy * sp * sr + cy * cr) * dy + (sy * sp * cr - cy * sr) * dz
+    out[2] = -sp * dx + cp * sr * dy + cp * cr * dz
+    out[3] = (wr + sr * tp * wp + cr * tp * wy) * dt
+    out[4] = (cr * wp - sr * wy) * dt
+    out[5] = (sr * cpi * wp + cr * cpi * wy) * dt
+    out[6] = s[12] * dt
+    out[7] = s[13] * dt
+    out[8] = s[14] * dt
+    for i in range(9, _N):
+        out[i] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def increment(s: np.ndarray, dt: float, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``out = g(s)``: the motion model's change of state ``s`` over ``dt``, angles unwrapped.
+
+    The motion model is ``transition(s, dt) = wrap(s + g(s))`` (:mod:`roboloc.core.motion`); the
+    tests check this kernel against that reference and against the EKF's kernel.
+    """
+    t = np.empty(8)
+    _trig(s, t)
+    _increment_trig(s, t, dt, out)
+
+
+@njit(cache=True, error_model="numpy")
+def cholesky(A: np.ndarray, m: int, L: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """Lower Cholesky factor of the leading ``m x m`` block of ``A`` (lower triangle read).
+
+    Returns False on a pivot that is not positive and finite (``L`` is then garbage).
+    """
+    for j in range(m):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0 or not math.isfinite(s):
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, m):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / d
+        for i in range(j):
+            L[i, j] = 0.0
+    return True
+
+
 # Columns that can be non-zero in each row of the transition Jacobian (padded with -1).
 _J_PATTERN = np.array(
     [
@@ -201,16 +283,23 @@ def predict_inplace(
     J[5, 3] = (cr * wp - sr * wy) * cpi * dt
     J[5, 4] = (sr * wp + cr * wy) * sp * sec2 * dt
 
-    # state
-    x[0] += r00 * dx + r01 * dy + r02 * dz
-    x[1] += r10 * dx + r11 * dy + r12 * dz
-    x[2] += r20 * dx + r21 * dy + r22 * dz
-    x[3] = _wrap(roll + (wr + sr * tp * wp + cr * tp * wy) * dt)
-    x[4] = _wrap(pitch + (cr * wp - sr * wy) * dt)
-    x[5] = _wrap(yaw + (sr * cpi * wp + cr * cpi * wy) * dt)
-    x[6] += ax * dt
-    x[7] += ay * dt
-    x[8] += az * dt
+    # state: x += g(x), the one motion model the UKF uses too; work rows 0 and 1 as scratch
+    inc = work[0]
+    trig = work[1]
+    trig[0] = cr
+    trig[1] = sr
+    trig[2] = cp
+    trig[3] = sp
+    trig[4] = cy
+    trig[5] = sy
+    trig[6] = tp
+    trig[7] = cpi
+    _increment_trig(x, trig, dt, inc)
+    for i in range(9):
+        x[i] += inc[i]
+    x[3] = _wrap(x[3])
+    x[4] = _wrap(x[4])
+    x[5] = _wrap(x[5])
 
     # P = J P J' + dt Q, using the fixed sparsity of J, row operations over contiguous memory:
     # work = J P;  P = J work'  (P and the result are symmetric)
@@ -284,22 +373,9 @@ def correct_inplace(
     for a in range(m):
         for b in range(m):
             L[a, b] = 0.5 * (rows[a, idx[b]] + rows[b, idx[a]]) + 0.5 * (R[a, b] + R[b, a])
-    for j in range(m):
-        s = L[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 0.0 or not math.isfinite(s):
-            out_nis[0] = math.nan
-            return NOT_POSITIVE_DEFINITE
-        d = math.sqrt(s)
-        L[j, j] = d
-        for i in range(j + 1, m):
-            s = L[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            L[i, j] = s / d
-        for i in range(j):
-            L[i, j] = 0.0
+    if not cholesky(L, m, L):
+        out_nis[0] = math.nan
+        return NOT_POSITIVE_DEFINITE
     # NIS = |L^-1 y|^2
     nis = 0.0
     for i in range(m):
@@ -356,13 +432,19 @@ def correct_inplace(
             rbk = R[b, k]
             for i in range(_N):
                 rows[k, i] -= Kt[b, i] * rbk
-    # P = A - C K'
+    # P = A - C K', symmetric: the upper triangle is computed and mirrored
     for i in range(_N):
-        for j in range(_N):
+        for j in range(i, _N):
             P[i, j] = A[i, j]
         for k in range(m):
             cik = rows[k, i]
-            for j in range(_N):
+            for j in range(i, _N):
                 P[i, j] -= cik * Kt[k, j]
-    _symmetrize_and_flush(P)
+    for i in range(_N):
+        for j in range(i, _N):
+            v = P[i, j]
+            if abs(v) < SUBNORMAL_FLUSH:
+                v = 0.0
+            P[i, j] = v
+            P[j, i] = v
     return ACCEPTED

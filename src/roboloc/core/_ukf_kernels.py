@@ -34,7 +34,15 @@ import math
 import numpy as np
 from numba import njit
 
-from roboloc.core._kernels import _symmetrize_and_flush, _wrap, unpack_innovation
+from roboloc.core._kernels import (
+    _increment_trig,
+    _symmetrize_and_flush,
+    _trig,
+    _wrap,
+    cholesky,
+    increment,
+    unpack_innovation,
+)
 
 __all__ = [
     "ACCEPTED",
@@ -74,88 +82,6 @@ _L, _PF, _PN, _R, _S, _LS, _BT = range(MATS)
 #: Number of (15,) scratch vectors: g0, sig, gi, sx, xn, y, v, trig, out.
 VECS = 9
 _G0, _SIG, _GI, _SX, _XN, _Y, _V, _TRIG, _OUT = range(VECS)
-
-
-@njit(cache=True, error_model="numpy")
-def _trig(s: np.ndarray, t: np.ndarray) -> None:  # pragma: no cover - compiled
-    """cos and sin of roll, pitch, yaw of ``s``, then tan(pitch) and 1/cos(pitch), into ``t``."""
-    t[0] = math.cos(s[3])
-    t[1] = math.sin(s[3])
-    t[2] = math.cos(s[4])
-    t[3] = math.sin(s[4])
-    t[4] = math.cos(s[5])
-    t[5] = math.sin(s[5])
-    t[6] = t[3] / t[2]
-    t[7] = 1.0 / t[2]
-
-
-@njit(cache=True, error_model="numpy")
-def _increment_trig(
-    s: np.ndarray, t: np.ndarray, dt: float, out: np.ndarray
-) -> None:  # pragma: no cover - compiled
-    """:func:`increment` with the trigonometry of ``s``'s angles given in ``t`` (see _trig)."""
-    cr = t[0]
-    sr = t[1]
-    cp = t[2]
-    sp = t[3]
-    cy = t[4]
-    sy = t[5]
-    tp = t[6]
-    cpi = t[7]
-    half_dt2 = 0.5 * dt * dt
-    dx = s[6] * dt + s[12] * half_dt2
-    dy = s[7] * dt + s[13] * half_dt2
-    dz = s[8] * dt + s[14] * half_dt2
-    wr = s[9]
-    wp = s[10]
-    wy = s[11]
-    out[0] = cy * cp * dx + (cy * sp * sr - sy * cr) * dy + (cy * sp * cr + sy * sr) * dz
-    out[1] = sy * cp * dx + (sy * sp * sr + cy * cr) * dy + (sy * sp * cr - cy * sr) * dz
-    out[2] = -sp * dx + cp * sr * dy + cp * cr * dz
-    out[3] = (wr + sr * tp * wp + cr * tp * wy) * dt
-    out[4] = (cr * wp - sr * wy) * dt
-    out[5] = (sr * cpi * wp + cr * cpi * wy) * dt
-    out[6] = s[12] * dt
-    out[7] = s[13] * dt
-    out[8] = s[14] * dt
-    for i in range(9, _N):
-        out[i] = 0.0
-
-
-@njit(cache=True, error_model="numpy")
-def increment(s: np.ndarray, dt: float, out: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``out = g(s)``: the motion model's change of state ``s`` over ``dt``, angles unwrapped.
-
-    The motion model is ``transition(s, dt) = wrap(s + g(s))`` (:mod:`roboloc.core.motion`); the
-    tests check this kernel against that reference and against the EKF's kernel.
-    """
-    t = np.empty(8)
-    _trig(s, t)
-    _increment_trig(s, t, dt, out)
-
-
-@njit(cache=True, error_model="numpy")
-def cholesky(A: np.ndarray, m: int, L: np.ndarray) -> bool:  # pragma: no cover - compiled
-    """Lower Cholesky factor of the leading ``m x m`` block of ``A`` (lower triangle read).
-
-    Returns False on a pivot that is not positive and finite (``L`` is then garbage).
-    """
-    for j in range(m):
-        s = A[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 0.0 or not math.isfinite(s):
-            return False
-        d = math.sqrt(s)
-        L[j, j] = d
-        for i in range(j + 1, m):
-            t = A[i, j]
-            for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t / d
-        for i in range(j):
-            L[i, j] = 0.0
-    return True
 
 
 @njit(cache=True, error_model="numpy")
