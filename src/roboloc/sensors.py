@@ -162,7 +162,6 @@ class SensorPipeline:
             name: (bool(uv[3:6].any()), bool(uv[9:12].any()), bool(uv[12:15].any()))
             for name, uv in self._update_vectors.items()
         }
-        self._gravity_world = np.array([0.0, 0.0, config.gravitational_acceleration])
         self._last_stamp: dict[str, int] = {}
         self._initial_pose: dict[str, Transform] = {}
         self._previous_pose: dict[str, tuple[Transform, FloatArray, float]] = {}
