@@ -24,7 +24,8 @@ DT = 0.02
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "robot_localization"
 
 
-def _median_us(step: Callable[[], None]) -> float:
+def median_us(step: Callable[[], None]) -> float:
+    """Median microseconds per call of ``step`` over REPEATS runs of STEPS calls, after warm-up."""
     for _ in range(200):  # warm-up (compilation, caches)
         step()
     runs = []
@@ -36,7 +37,8 @@ def _median_us(step: Callable[[], None]) -> float:
     return statistics.median(runs)
 
 
-def _measurement(m: int) -> Measurement:
+def measurement(m: int) -> Measurement:
+    """A fixed m-variable direct measurement (twist and acceleration, or the whole state)."""
     idx = np.arange(6, 6 + m) if m <= 9 else np.arange(m)
     rng = np.random.default_rng(m)
     return Measurement.create("bench", "/bench", 0.0, idx.astype(np.int64), rng.normal(0, 0.01, m),
@@ -47,13 +49,13 @@ def bench_roboloc(m: int) -> float:
     Q = np.eye(STATE_SIZE) * 0.01
     ekf = Ekf(process_noise=Q, initial_covariance=np.eye(STATE_SIZE))
     ekf.initialized = True
-    meas = _measurement(m)
+    meas = measurement(m)
 
     def step() -> None:
         ekf.predict(DT)
         ekf.correct(meas)
 
-    return _median_us(step)
+    return median_us(step)
 
 
 def bench_filterpy(m: int) -> float | None:
@@ -69,7 +71,7 @@ def bench_filterpy(m: int) -> float | None:
 
     f = _Model(dim_x=STATE_SIZE, dim_z=m)
     f.Q = np.eye(STATE_SIZE) * 0.01 * DT
-    meas = _measurement(m)
+    meas = measurement(m)
     H = np.zeros((m, STATE_SIZE))
     H[np.arange(m), meas.indices] = 1.0
     z = meas.z.reshape(-1, 1)
@@ -79,7 +81,7 @@ def bench_filterpy(m: int) -> float | None:
         f.predict()
         f.update(z, lambda x: H, lambda x: H @ x, R=meas.R)
 
-    return _median_us(step)
+    return median_us(step)
 
 
 def bench_bag() -> tuple[float, float] | None:

@@ -8,12 +8,12 @@ at 1 m/s, x y yaw vx vy vyaw measured at 50 Hz, roll and pitch never measured.
 from __future__ import annotations
 
 import math
-import statistics
 import sys
 import time
 from collections.abc import Callable
 
 import numpy as np
+from bench_core import measurement, median_us  # the same timing as the EKF's benchmark
 
 from roboloc.config.schema import (
     DEFAULT_INITIAL_ESTIMATE_COVARIANCE,
@@ -25,41 +25,20 @@ from roboloc.core.measurement import Measurement, pack_measurement
 from roboloc.core.state import STATE_SIZE, wrap_angle
 from roboloc.core.ukf import Ukf
 
-REPEATS = 7
-STEPS = 5000
 DT = 0.02
 CIRCLE_STEPS = 100_000
-
-
-def _median_us(step: Callable[[], None]) -> float:
-    for _ in range(200):  # warm-up (compilation, caches)
-        step()
-    runs = []
-    for _ in range(REPEATS):
-        t0 = time.perf_counter()
-        for _ in range(STEPS):
-            step()
-        runs.append((time.perf_counter() - t0) / STEPS * 1e6)
-    return statistics.median(runs)
-
-
-def _measurement(m: int) -> Measurement:
-    idx = np.arange(6, 6 + m) if m <= 9 else np.arange(m)
-    rng = np.random.default_rng(m)
-    return Measurement.create("bench", "/bench", 0.0, idx.astype(np.int64), rng.normal(0, 0.01, m),
-                              np.eye(m) * 0.01)  # fmt: skip
 
 
 def bench_step(make: Callable[[], KalmanFilter], m: int) -> float:
     filt = make()
     filt.initialized = True
-    meas = _measurement(m)
+    meas = measurement(m)
 
     def step() -> None:
         filt.predict(DT)
         filt.correct(meas)
 
-    return _median_us(step)
+    return median_us(step)
 
 
 def bench_circle(steps: int) -> tuple[float, float, float, Ukf]:
