@@ -217,11 +217,7 @@ class LiveLocalizer(Localizer):
         mask = np.zeros(STATE_SIZE, dtype=np.bool_)
         _prep.rotate_block(world_from_frame.rotation, pose.pose.covariance, used, 0, P, mask)
         self.pipeline.reset()
-        self.filter.reset()
-        self.filter.x[:] = x
-        self.filter.P[:] = P
-        self.filter.initialized = True
-        self.filter.last_measurement_time = stamp
+        self.filter.set_state(x, P, stamp)
         self._restart_loop()
         self.set_pose_time = stamp
         self.latest = self.filter.estimate()

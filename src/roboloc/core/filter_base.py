@@ -158,6 +158,25 @@ class KalmanFilter(ABC):
             self.last_measurement_time = measurement.stamp
         return outcome
 
+    def set_state(self, x: npt.ArrayLike, P: npt.ArrayLike, stamp: float) -> None:
+        """Start over at the motion state ``x`` (15,) with covariance ``P`` (15, 15) at ``stamp``.
+
+        The peer's ``set_pose``: the filter is reset and initialised there; bias states, if any,
+        restart from their initial values.
+        """
+        x15 = np.asarray(x, dtype=np.float64)
+        P15 = np.asarray(P, dtype=np.float64)
+        if x15.shape != (STATE_SIZE,) or P15.shape != (STATE_SIZE, STATE_SIZE):
+            raise DataError(
+                f"set_state needs x of shape (15,) and P of shape (15, 15). "
+                f"Got {x15.shape} and {P15.shape}."
+            )
+        self.reset()
+        self.x[:STATE_SIZE] = x15
+        self.P[:STATE_SIZE, :STATE_SIZE] = P15
+        self.initialized = True
+        self.last_measurement_time = stamp
+
     def predict_to(self, stamp: float) -> None:
         """Predict forward to ``stamp`` (no-op if not initialised or not later)."""
         if self.initialized:
