@@ -118,9 +118,9 @@ def test_real_labyrinth(tmp_path: Path) -> None:
     dr = ate_against(dr_run.estimates, result.truth, max_dt=0.03)
     assert dr <= 0.30
     assert fused < dr
-    # measured 0.082 m with the range offset and scale estimated (0.172 m without): just above
-    # the issue's 0.08 m; the bound has a margin over the figure, not the target
-    assert fused <= 0.09
+    # the issue's target; measured 0.051 m with the range offset and scale estimated and the
+    # motion noise taken from the wheel speeds (0.082 m with the fixed noise before)
+    assert fused <= 0.08
     # the estimated offset and scale together explain the ranges' +0.10 m excess (at ~2 m)
     final = run.final
     assert final is not None

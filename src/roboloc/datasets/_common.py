@@ -28,9 +28,12 @@ from roboloc.errors import DataError
 from roboloc.io import write_estimates, write_records
 
 __all__ = [
+    "NOISE_FLOOR",
     "Conversion",
     "load_table",
+    "planar_process_noise",
     "truth_at",
+    "velocity_noise",
     "write_conversion",
 ]
 
@@ -88,6 +91,48 @@ def load_table(path: Path, *, columns: int, what: str) -> FloatArray:
         bad = int(np.argwhere(~np.isfinite(table))[0][0])
         raise DataError(f"{path}: row {bad + 1} of the data holds a NaN or infinite value.")
     return table
+
+
+#: The smallest process noise density written (out-of-plane and unmeasured variables).
+NOISE_FLOOR = 1e-6
+
+
+def velocity_noise(stamps: FloatArray, values: FloatArray) -> float:
+    """The random-walk density (variance per second) of a velocity, from its own readings.
+
+    The mean of ``(v[i+1] - v[i])^2 / (t[i+1] - t[i])`` over consecutive readings whose time
+    increases: how fast the robot's velocity actually changes in this log (its acceleration
+    spectrum).  It includes the readings' own noise, so it errs on the wide side; it is never
+    below :data:`NOISE_FLOOR`.  Derived from the odometry alone, never from the truth.
+
+    Raises:
+        DataError: if fewer than two readings have increasing times.
+    """
+    t = np.asarray(stamps, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    dt = np.diff(t)
+    ok = dt > 0.0
+    if t.shape != v.shape or not np.any(ok):
+        raise DataError(
+            f"Cannot derive a velocity noise from {v.shape} readings at {t.shape} times: at "
+            "least two readings with increasing times are needed."
+        )
+    density = float(np.mean(np.diff(v)[ok] ** 2 / dt[ok]))
+    return max(density, NOISE_FLOOR)
+
+
+def planar_process_noise(
+    *, position: float, yaw: float, vx: float, vy: float, vyaw: float
+) -> list[float]:
+    """The 15 diagonal entries of ``process_noise_covariance`` for a planar robot.
+
+    Out-of-plane variables get :data:`NOISE_FLOOR`, and so do the three accelerations: no
+    sensor of the datasets measures acceleration, so the velocity noise (from
+    :func:`velocity_noise`) carries the robot's acceleration and the acceleration states stay
+    near zero instead of wandering.
+    """
+    f = NOISE_FLOOR
+    return [position, position, f, f, f, yaw, vx, vy, f, f, f, vyaw, f, f, f]
 
 
 def truth_at(truth: FloatArray, t: float) -> tuple[float, float, float]:

@@ -18,6 +18,11 @@ Quirks, and what the loader does (docs/datasets.md has the figures):
   uncertainty.
 * **Anchors come with every range.**  The map (``beacons.yaml``) is collected from the range
   lines; an anchor whose position changes between lines is an error.
+* **Motion noise from the wheels.**  The robot turns in place at up to 6.6 rad/s and
+  stops and starts; the process noise of ``vx`` and ``vyaw`` is how fast the wheel speeds
+  themselves change in the log (:func:`~roboloc.datasets._common.velocity_noise`; written to
+  ``notes``), the lateral velocity gets almost none (a differential drive does not slide, and
+  the wheels do not report it) and neither do the unmeasured accelerations.
 * **UWB ranges read long** (median +0.10 m against the truth).  The loader does not measure
   this against the truth: the configuration has the EKF estimate a range offset and a range
   scale error as bias states, from the same generic priors as the Plaza loader (offset 0 m, std
@@ -34,10 +39,13 @@ import numpy as np
 
 from roboloc.config.maps import Landmark
 from roboloc.datasets._common import (
+    NOISE_FLOOR,
     NS_PER_S,
     Conversion,
     FloatArray,
     Item,
+    planar_process_noise,
+    velocity_noise,
     write_conversion,
 )
 from roboloc.errors import DataError
@@ -68,11 +76,6 @@ PARAMS: dict[str, object] = {
     "range0_bias_variance": 4.0,
     "range0_estimate_scale": True,
     "range0_scale_variance": 0.01,
-    "process_noise_covariance": [
-        *(1e-3, 1e-3, 1e-6, 1e-6, 1e-6, 1e-3),
-        *(0.05, 0.05, 1e-6, 1e-6, 1e-6, 0.1),
-        *(1e-3, 1e-3, 1e-6),
-    ],
 }
 
 
@@ -187,14 +190,25 @@ def convert_labyrinth(folder: str | Path, output: str | Path) -> Conversion:
     heading = _initial_heading(truth)
     truth[:, 3] = 0.0  # the truth has no heading; TUM gets the identity rotation
     params = dict(PARAMS)
-    params["wheels0_track"] = 2.0 * float(next(iter(tracks)))
+    track = 2.0 * float(next(iter(tracks)))
+    params["wheels0_track"] = track
+    q_v = velocity_noise(wheels[:, 0], 0.5 * (wheels[:, 1] + wheels[:, 2]))
+    q_w = velocity_noise(wheels[:, 0], (wheels[:, 2] - wheels[:, 1]) / track)
+    params["process_noise_covariance"] = planar_process_noise(
+        position=1e-3, yaw=1e-3, vx=q_v, vy=NOISE_FLOOR, vyaw=q_w
+    )
     x0, y0 = float(truth[0, 1]), float(truth[0, 2])
     params["initial_state"] = [x0, y0, 0.0, 0.0, 0.0, heading] + [0.0] * 9
-    params["initial_estimate_covariance"] = [0.01, 0.01, 1e-9, 1e-9, 1e-9, 0.1] + [1e-4] * 9
+    # the start speed is not known (the wheels tell it at once); a differential drive does
+    # not slide sideways, and no sensor measures the accelerations
+    initial = [0.01, 0.01, 1e-9, 1e-9, 1e-9, 0.1, 1.0, 1e-4, 1e-9, 1e-9, 1e-9, 1.0]
+    params["initial_estimate_covariance"] = initial + [1e-4] * 3
     landmarks = [Landmark(lid, (x, y, 0.0)) for lid, (x, y) in sorted(anchors.items())]
     notes = {
         "wheel_columns": "column 3 = left, column 4 = right",
-        "track_m": params["wheels0_track"],
+        "track_m": track,
+        "process_noise_vx": round(q_v, 6),
+        "process_noise_vyaw": round(q_w, 6),
         "initial_heading_rad": round(heading, 4),
         "truth_has_heading": False,
     }

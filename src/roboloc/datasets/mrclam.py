@@ -20,6 +20,9 @@ What the loader does with the data's quirks (docs/datasets.md has the figures):
   the configuration fuses them with a robust (Huber) update so that a robot whose ranges are
   worse, and the occasional wrong detection, are down-weighted instead of needing a per-robot
   variance or a tight gate.
+* **Motion noise from the commands.**  The process noise of ``vx`` and ``vyaw`` is how fast
+  the robot's own commands change (:func:`~roboloc.datasets._common.velocity_noise`, written
+  to ``notes``); the unmeasured accelerations get almost none.
 * Odometry stamps that repeat or go back are dropped (``odometry stamp not increasing``).
 
 Messages: ``/odom_cmd`` geometry_msgs/TwistWithCovarianceStamped (vx, and vy = 0 for a
@@ -42,7 +45,9 @@ from roboloc.datasets._common import (
     FloatArray,
     Item,
     load_table,
+    planar_process_noise,
     truth_at,
+    velocity_noise,
     write_conversion,
 )
 from roboloc.errors import DataError
@@ -82,11 +87,6 @@ PARAMS: dict[str, object] = {
     "landmark0_map": "landmarks.yaml",
     "landmark0_robust_threshold": 2.0,
     "landmark0_rejection_threshold": 20.0,
-    "process_noise_covariance": [
-        *(1e-3, 1e-3, 1e-6, 1e-6, 1e-6, 2e-3),
-        *(0.5, 0.5, 1e-6, 1e-6, 1e-6, 1.0),
-        *(1e-3, 1e-3, 1e-6),
-    ],
 }
 
 
@@ -230,6 +230,11 @@ def convert_mrclam(
     if odometry_only:
         for key in _LANDMARK_KEYS:
             del params[key]
+    q_v = velocity_noise(odometry[:, 0], odometry[:, 1])
+    q_w = velocity_noise(odometry[:, 0], odometry[:, 2])
+    params["process_noise_covariance"] = planar_process_noise(
+        position=1e-3, yaw=2e-3, vx=q_v, vy=0.5, vyaw=q_w
+    )
     params["initial_state"] = [x0, y0, 0.0, 0.0, 0.0, yaw0] + [0.0] * 9
     params["initial_estimate_covariance"] = [0.01, 0.01, 1e-9, 1e-9, 1e-9, 0.01] + [1e-4] * 9
     notes = {
@@ -239,6 +244,8 @@ def convert_mrclam(
         else "odometry + landmarks",
         "odometry_lag_s": lag,
         "odometry_lag_estimated": estimated is not None,
+        "process_noise_vx": round(q_v, 6),
+        "process_noise_vyaw": round(q_w, 6),
         "start_from_truth_at_s": round(float(start), 3),
         "truth_span_s": [round(float(truth[0, 0]), 3), round(float(truth[-1, 0]), 3)],
     }
