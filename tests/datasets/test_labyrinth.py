@@ -14,6 +14,7 @@ from roboloc.config.maps import load_landmark_map
 from roboloc.datasets import convert_labyrinth
 from roboloc.datasets.labyrinth import dead_reckoning, read_labyrinth
 from roboloc.errors import DataError
+from roboloc.eval import read_trajectory
 from roboloc.runner import run_log
 from tests.conftest import SHARED_DATA
 from tests.datasets._synthetic import ate_against
@@ -58,6 +59,7 @@ def test_synthetic_folder_converts_and_localizes(tmp_path: Path) -> None:
     assert beacons["108"].position == (2.4, 2.4, 0.0)
     config = load_filter_config(result.config)
     assert config.sensor("wheels0").track == pytest.approx(2 * HALF)
+    assert read_trajectory(result.truth).orientation is False  # the truth has no heading
     assert result.notes["initial_heading_rad"] == pytest.approx(0.0, abs=0.1)
     run = run_log(config, result.log)
     assert run.topics["/wheels"].fused == len(truth)

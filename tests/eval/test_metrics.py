@@ -227,3 +227,36 @@ def test_evaluate_reports_everything() -> None:
     assert result.nees_position_test is not None and result.nees_position_test.within
     d = result.to_dict()
     assert d["nees_position"]["dof"] == 2 and d["nees_pose"]["dof"] == 3
+
+
+def _positions_only(traj: Trajectory) -> Trajectory:
+    return Trajectory.create(traj.stamps, traj.positions, name="truth", orientation=False)
+
+
+def test_rpe_against_positions_only_uses_world_displacements() -> None:
+    ref = _circle(400)
+    truth = _positions_only(ref)
+    # the right positions with a heading the truth knows nothing about: no error
+    assert rpe(ref, truth, delta=1.0, unit="s").translation_rmse == pytest.approx(0.0, abs=1e-12)
+    # with orientation, the identity placeholders would make the same estimate look wrong
+    placeholder = Trajectory.create(ref.stamps, ref.positions, name="truth")
+    assert rpe(ref, placeholder, delta=1.0, unit="s").translation_rmse > 0.1
+    scaled = Trajectory.create(ref.stamps, ref.positions * 1.1, ref.q_xyzw)
+    result = rpe(scaled, truth, delta=1.0, unit="s")
+    assert result.translation_mean == pytest.approx(0.15, rel=0.02)
+    assert math.isnan(result.rotation_rmse_deg)
+    assert np.all(np.isnan(result.rotation_errors_rad))
+
+
+def test_evaluate_against_positions_only_skips_orientation() -> None:
+    ref = _circle(300)
+    cov = np.tile(np.diag([0.01, 0.01, 1e-6, 1e-6, 1e-6, 0.01]), (300, 1, 1))
+    est = Trajectory.create(ref.stamps, ref.positions, ref.q_xyzw, covariance=cov)
+    result = evaluate(est, _positions_only(ref))
+    assert result.heading_errors_rad.size == 0 and math.isnan(result.heading_rmse_deg)
+    assert result.nees_position is not None and result.nees_pose is None
+    d = result.to_dict()
+    assert d["heading_rmse_deg"] is None and d["nees_pose"] is None
+    assert all(r["rotation_rmse_deg"] is None for r in d["rpe"])
+    with pytest.raises(DataError, match="truth has positions only"):
+        nees(est, _positions_only(ref), ("x", "y", "yaw"))

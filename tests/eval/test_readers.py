@@ -177,3 +177,24 @@ def test_missing_and_unknown(tmp_path: Path) -> None:
     with pytest.raises(DataError, match=r"no poses"):
         read_trajectory(empty)
     assert math.isfinite(read_trajectory(path).stamps[0])
+
+
+def test_positions_only_references(tmp_path: Path) -> None:
+    from roboloc.eval.readers import POSITIONS_ONLY
+
+    rows = "0.0 1 2 0 0 0 0 1\n0.1 1.1 2 0 0 0 0 1\n"
+    marked = tmp_path / "truth.tum"
+    marked.write_text(f"# a header\n{POSITIONS_ONLY}\n{rows}")
+    assert read_trajectory(marked).orientation is False
+    late = tmp_path / "late.tum"  # the marker counts only before the first pose
+    late.write_text(f"{rows}{POSITIONS_ONLY}\n")
+    assert read_trajectory(late).orientation is True
+    plain = tmp_path / "plain.tum"
+    plain.write_text(rows)
+    assert read_trajectory(plain).orientation is True
+    xy = tmp_path / "xy.csv"
+    xy.write_text("t,x,y\n0,1,2\n1,2,2\n")
+    assert read_trajectory(xy).orientation is False
+    with_yaw = tmp_path / "yaw.csv"
+    with_yaw.write_text("t,x,y,yaw\n0,1,2,0\n1,2,2,0\n")
+    assert read_trajectory(with_yaw).orientation is True

@@ -119,6 +119,16 @@ def test_eval_command_table_and_errors(demo_dir: Path, capsys: pytest.CaptureFix
     # a log with several pose topics needs the topic named
     assert main(["eval", "--estimate", str(est), "--reference", str(ref)]) == EXIT_DATA
     assert "name the topic" in capsys.readouterr().err
+    # a reference of positions only: no heading error, no pose NEES, RPE without rotation
+    args += ["--positions-only", "--json"]
+    assert main(args) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["heading_rmse_deg"] is None and result["nees_pose"] is None
+    assert result["nees_position"] is not None
+    assert all(r["rotation_rmse_deg"] is None for r in result["rpe"])
+    assert main(args[:-1]) == 0
+    table = capsys.readouterr().out
+    assert re.search(r"heading RMSE \[deg\]\s+-", table)
 
 
 def test_format_table() -> None:

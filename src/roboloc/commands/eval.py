@@ -45,10 +45,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the transform to read from a /tf topic (both trajectories)",
     )
     parser.add_argument("--kitti-times", help="times file for a KITTI reference")
+    parser.add_argument(
+        "--positions-only",
+        action="store_true",
+        help="the reference has no orientation (RPE from displacements, no heading error); "
+        "implied by a TUM reference that the dataset loaders mark so",
+    )
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
 
 
 def run(args: argparse.Namespace) -> int:
+    import dataclasses
     import json
 
     from roboloc.eval import evaluate, read_trajectory
@@ -63,6 +70,8 @@ def run(args: argparse.Namespace) -> int:
         args.reference, fmt=args.reference_format, topic=args.reference_topic,
         parent_frame=parent, child_frame=child, kitti_times=args.kitti_times,
     )  # fmt: skip
+    if args.positions_only:
+        reference = dataclasses.replace(reference, orientation=False)
     result = evaluate(
         estimate, reference, align=args.align, max_dt=args.max_dt, offset_s=args.offset
     ).to_dict()

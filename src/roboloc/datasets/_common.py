@@ -3,7 +3,9 @@
 A conversion writes into one folder ``OUT``:
 
 * ``log.mcap`` -- the sensor messages (ROS 2 MCAP; roboloc's own message types are embedded);
-* ``truth.tum`` -- the ground truth, TUM format (planar truth: z = 0, yaw as a quaternion);
+* ``truth.tum`` -- the ground truth, TUM format (planar truth: z = 0, yaw as a quaternion; a
+  truth without heading starts with the comment :data:`roboloc.eval.readers.POSITIONS_ONLY`
+  and has identity quaternions);
 * ``landmarks.yaml`` (or ``beacons.yaml``) -- the map, :mod:`roboloc.config.maps` format;
 * ``config.yaml`` -- a ROS 2 parameter file for ``roboloc run`` (map path relative to it);
 * ``conversion.yaml`` -- what the loader did: counts of dropped records, estimated constants.
@@ -25,6 +27,7 @@ import yaml
 from roboloc.config.maps import Landmark
 from roboloc.core.state import STATE_SIZE, Gaussian
 from roboloc.errors import DataError
+from roboloc.eval.readers import POSITIONS_ONLY
 from roboloc.io import write_estimates, write_records
 
 __all__ = [
@@ -178,6 +181,7 @@ def write_conversion(
     config_header: str,
     dropped: Mapping[str, int],
     notes: Mapping[str, object],
+    truth_has_heading: bool = True,
 ) -> Conversion:
     """Write the output folder of a conversion (see the module docstring).
 
@@ -200,9 +204,13 @@ def write_conversion(
     out.mkdir(exist_ok=True)
     ordered = sorted(items, key=lambda item: item[1])
     write_records(out / "log.mcap", ordered)
+    truth_path = out / "truth.tum"
     write_estimates(
-        out / "truth.tum", _truth_estimates(truth), world_frame="map", base_link_frame="base_link"
+        truth_path, _truth_estimates(truth), world_frame="map", base_link_frame="base_link"
     )
+    if not truth_has_heading:
+        body = truth_path.read_text(encoding="utf-8")
+        truth_path.write_text(f"{POSITIONS_ONLY}\n{body}", encoding="utf-8")
     (out / map_name).write_text(_map_text(landmarks, map_header), encoding="utf-8")
     node = {"roboloc_ekf": {"ros__parameters": dict(params)}}
     body = yaml.safe_dump(node, sort_keys=False, default_flow_style=None, width=100)

@@ -226,4 +226,5 @@ def convert_labyrinth(folder: str | Path, output: str | Path) -> Conversion:
         ),
         dropped=dropped,
         notes=notes,
+        truth_has_heading=False,
     )

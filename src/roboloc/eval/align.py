@@ -135,5 +135,10 @@ def align_trajectory(trajectory: Trajectory, alignment: Alignment) -> Trajectory
         covariance[:, :3, 3:] = R @ covariance[:, :3, 3:]
         covariance[:, 3:, :3] = covariance[:, 3:, :3] @ R.T
     return Trajectory.create(
-        trajectory.stamps, positions, q, covariance=covariance, name=trajectory.name
+        trajectory.stamps,
+        positions,
+        q,
+        covariance=covariance,
+        name=trajectory.name,
+        orientation=trajectory.orientation,
     )

@@ -58,6 +58,9 @@ class Evaluation:
 
     @property
     def heading_rmse_deg(self) -> float:
+        """NaN when the reference has no orientation."""
+        if self.heading_errors_rad.size == 0:
+            return math.nan
         return math.degrees(float(np.sqrt(np.mean(self.heading_errors_rad**2))))
 
     def to_dict(self) -> dict[str, Any]:
@@ -86,14 +89,14 @@ class Evaluation:
             "ate_median_m": self.ate.median,
             "ate_max_m": self.ate.max,
             "final_error_m": self.final_error_m,
-            "heading_rmse_deg": self.heading_rmse_deg,
+            "heading_rmse_deg": _finite_or_none(self.heading_rmse_deg),
             "rpe": [
                 {
                     "delta": r.delta,
                     "unit": r.unit,
                     "pairs": r.pairs,
                     "translation_rmse_m": r.translation_rmse,
-                    "rotation_rmse_deg": r.rotation_rmse_deg,
+                    "rotation_rmse_deg": _finite_or_none(r.rotation_rmse_deg),
                 }
                 for r in self.rpe
             ],
@@ -101,6 +104,10 @@ class Evaluation:
             "nees_position": test(self.nees_position_test),
             "nees_pose": test(self.nees_pose_test),
         }
+
+
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
 
 
 def evaluate(
@@ -137,9 +144,10 @@ def evaluate(
         position_vars = ("x", "y") if flat else ("x", "y", "z")
         pose_vars = ("x", "y", "yaw") if flat else ("x", "y", "z", "roll", "pitch", "yaw")
         nees_position = nees(aligned, ref, position_vars)
-        nees_pose = nees(aligned, ref, pose_vars)
         position_test = consistency_test(nees_position, len(position_vars), confidence=confidence)
-        pose_test = consistency_test(nees_pose, len(pose_vars), confidence=confidence)
+        if ref.orientation:
+            nees_pose = nees(aligned, ref, pose_vars)
+            pose_test = consistency_test(nees_pose, len(pose_vars), confidence=confidence)
     return Evaluation(
         estimate=est,
         reference=ref,

@@ -120,8 +120,13 @@ def _wrap(angles: FloatArray) -> FloatArray:
 
 
 def heading_errors(estimate: Trajectory, reference: Trajectory) -> FloatArray:
-    """Yaw error (N,) in radians, wrapped into [-pi, pi): estimate minus reference."""
+    """Yaw error (N,) in radians, wrapped into [-pi, pi): estimate minus reference.
+
+    Empty when either trajectory has no orientation.
+    """
     _check_pairs(estimate, reference)
+    if not (estimate.orientation and reference.orientation):
+        return np.zeros(0)
     return _wrap(euler_angles(estimate.q_xyzw)[:, 2] - euler_angles(reference.q_xyzw)[:, 2])
 
 
@@ -154,7 +159,9 @@ def rpe(
     For every pose ``i`` the partner ``j`` is the first pose at least ``delta`` further along
     the reference (path length or time).  The error is the relative motion of the estimate
     seen from the reference's relative motion, ``(Ref_i^-1 Ref_j)^-1 (Est_i^-1 Est_j)``; its
-    translation norm (metres) and rotation angle (radians) are reported.
+    translation norm (metres) and rotation angle (radians) are reported.  When either has no
+    orientation, the error is that of the displacements in the world frame,
+    ``|(p_est_j - p_est_i) - (p_ref_j - p_ref_i)|``, and the rotation errors are NaN.
 
     Raises:
         DataError: for a ``delta`` that is not > 0, an unknown unit, or when no pair is that far
@@ -174,6 +181,18 @@ def rpe(
             f"(it spans {along[-1]:.3f} {unit})."
         )
     j = j[i]
+    if not (estimate.orientation and reference.orientation):
+        pe, pr = np.asarray(estimate.positions), np.asarray(reference.positions)
+        t_err = np.linalg.norm((pe[j] - pe[i]) - (pr[j] - pr[i]), axis=1)
+        return RpeResult(
+            delta=float(delta),
+            unit=unit,
+            translation_errors=t_err,
+            rotation_errors_rad=np.full(t_err.shape, math.nan),
+            translation_rmse=float(np.sqrt(np.mean(t_err**2))),
+            translation_mean=float(np.mean(t_err)),
+            rotation_rmse_deg=math.nan,
+        )
     Re = rotation_matrices(estimate.q_xyzw)
     Rr = rotation_matrices(reference.q_xyzw)
 
@@ -229,6 +248,12 @@ def nees(
             f"NEES variables must be some of {', '.join(POSE_VARIABLES)}. Got {list(variables)}."
         )
     index = [POSE_VARIABLES.index(v) for v in variables]
+    if any(k >= 3 for k in index) and not (estimate.orientation and reference.orientation):
+        source = reference.name if estimate.orientation else estimate.name
+        raise DataError(
+            f"{source} has positions only, so the NEES of {', '.join(variables)} cannot be "
+            "computed; use position variables."
+        )
     error6 = np.zeros((len(estimate), 6))
     error6[:, :3] = estimate.positions - reference.positions
     if any(k >= 3 for k in index):

@@ -2,11 +2,14 @@
 
 :func:`read_trajectory` picks the reader by the file (see its docstring).  Formats:
 
-* **TUM** -- ``t x y z qx qy qz qw`` per line (:func:`roboloc.io.read_tum`);
+* **TUM** -- ``t x y z qx qy qz qw`` per line (:func:`roboloc.io.read_tum`); a comment line
+  :data:`POSITIONS_ONLY` before the first pose says the quaternions are placeholders (a truth
+  without heading, as the dataset loaders write it): the trajectory has no orientation;
 * **CSV** -- a header line naming the columns.  roboloc's own CSV output
   (``t,x,...,yaw,...,var_x,...``) gives the pose and the diagonal of its covariance; other CSV
   files need a time column (``t``, ``time``, ``timestamp``, ``stamp``), ``x`` and ``y`` (``z``
-  optional) and optionally ``qx qy qz qw``, ``roll pitch yaw`` or ``yaw``/``theta``;
+  optional) and optionally ``qx qy qz qw``, ``roll pitch yaw`` or ``yaw``/``theta`` (without
+  any of them the trajectory has no orientation);
 * **EuRoC** ground truth (``state_groundtruth_estimate0/data.csv``): ``#timestamp [ns]``,
   ``p_RS_R_x [m]`` ..., ``q_RS_w []`` ... (note the w-first quaternion and nanoseconds);
 * **KITTI** -- 12 numbers per line, the row-major 3x4 matrix ``[R | t]``; KITTI poses have no
@@ -37,6 +40,7 @@ from roboloc.messages import OdometryMsg, PoseMsg, TransformMsg
 
 __all__ = [
     "FORMATS",
+    "POSITIONS_ONLY",
     "TrajectoryFormat",
     "read_csv",
     "read_euroc",
@@ -58,6 +62,8 @@ _POSE_TYPES = (
     "tf2_msgs/msg/TFMessage",
 )
 _TIME_COLUMNS = ("t", "time", "timestamp", "stamp", "%time")
+#: The TUM comment line that marks a trajectory of positions only.
+POSITIONS_ONLY = "# roboloc: positions only, the quaternions are placeholders"
 
 
 def _read_text(path: Path) -> str:
@@ -71,7 +77,20 @@ def read_tum_trajectory(path: str | os.PathLike[str]) -> Trajectory:
     times, poses = read_tum(path)
     if times.shape[0] == 0:
         raise DataError(f"The trajectory {path} has no poses.")
-    return Trajectory.create(times, poses[:, :3], poses[:, 3:], name=str(path))
+    return Trajectory.create(
+        times, poses[:, :3], poses[:, 3:], name=str(path), orientation=not _positions_only(path)
+    )
+
+
+def _positions_only(path: str | os.PathLike[str]) -> bool:
+    """Whether the comment lines before a TUM file's first pose hold :data:`POSITIONS_ONLY`."""
+    for line in _read_text(Path(path)).splitlines():
+        text = line.strip()
+        if text and not text.startswith("#"):
+            return False
+        if text == POSITIONS_ONLY:
+            return True
+    return False
 
 
 def _numbers(path: Path, line: int, fields: list[str]) -> list[float]:
@@ -184,6 +203,8 @@ def read_csv(path: str | os.PathLike[str]) -> Trajectory:
     if "z" in columns:
         positions[:, 2] = data[:, columns["z"]]
     q: FloatArray | None = None
+    angles = ("yaw", "theta", "heading", "roll", "pitch")
+    orientation = any(c in columns for c in (*angles, "qw"))
     if all(c in columns for c in ("qx", "qy", "qz", "qw")):
         q = data[:, [columns[c] for c in ("qx", "qy", "qz", "qw")]]
     else:
@@ -201,7 +222,12 @@ def read_csv(path: str | os.PathLike[str]) -> Trajectory:
         for k, v in enumerate(variances):
             covariance[:, k, k] = data[:, columns[v]]
     return Trajectory.create(
-        data[:, time_col], positions, q, covariance=covariance, name=str(source)
+        data[:, time_col],
+        positions,
+        q,
+        covariance=covariance,
+        name=str(source),
+        orientation=orientation,
     )
 
 

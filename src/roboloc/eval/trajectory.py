@@ -3,7 +3,8 @@
 Conventions: ``stamps`` in seconds (N,), strictly increasing; ``positions`` (N, 3) in metres;
 ``q_xyzw`` (N, 4) unit quaternions in ROS order; ``covariance`` (N, 6, 6) or ``None``, over
 ``x y z roll pitch yaw`` as in geometry_msgs/PoseWithCovariance.  All arrays are float64 and
-read-only.
+read-only.  ``orientation`` is False for a source of positions only (a truth without heading):
+its ``q_xyzw`` is then the identity placeholder, and metrics of orientation skip it.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ class Trajectory:
     q_xyzw: FloatArray
     covariance: FloatArray | None = None
     name: str = "trajectory"
+    orientation: bool = True
 
     @staticmethod
     def create(
@@ -47,6 +49,7 @@ class Trajectory:
         *,
         covariance: npt.ArrayLike | None = None,
         name: str = "trajectory",
+        orientation: bool = True,
     ) -> Trajectory:
         """Check and freeze the arrays; quaternions are normalised (identity when ``None``).
 
@@ -89,8 +92,9 @@ class Trajectory:
             if bad.size:
                 raise DataError(f"{name}: the covariance of pose {bad[0]} is not finite.")
         return Trajectory(
-            _frozen(t), _frozen(p), _frozen(q), None if cov is None else _frozen(cov), name
-        )
+            _frozen(t), _frozen(p), _frozen(q), None if cov is None else _frozen(cov), name,
+            orientation,
+        )  # fmt: skip
 
     def __len__(self) -> int:
         return int(self.stamps.shape[0])
@@ -105,6 +109,7 @@ class Trajectory:
             _frozen(self.q_xyzw[i]),
             None if cov is None else _frozen(cov),
             self.name,
+            self.orientation,
         )
 
     def path_length(self) -> FloatArray:

@@ -145,9 +145,15 @@ def plot_errors(
     rows = [
         ("x error [m]", errors[:, 0], POSE_VARIABLES.index("x")),
         ("y error [m]", errors[:, 1], POSE_VARIABLES.index("y")),
-        ("heading error [deg]", evaluation.heading_errors_rad, POSE_VARIABLES.index("yaw")),
     ]
-    figure, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
+    if evaluation.heading_errors_rad.size:  # not when the reference has positions only
+        heading = (
+            "heading error [deg]",
+            evaluation.heading_errors_rad,
+            POSE_VARIABLES.index("yaw"),
+        )
+        rows.append(heading)
+    figure, axes = plt.subplots(len(rows), 1, figsize=(9, 2.5 * len(rows)), sharex=True)
     for ax, (label, values, index) in zip(axes, rows, strict=True):
         scale = 1.0 if index < 3 else math.degrees(1.0)
         ax.plot(t, values * scale, color="tab:blue", lw=1.0, label="error (estimate - truth)")

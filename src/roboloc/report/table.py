@@ -85,7 +85,7 @@ def evaluation_table(result: dict[str, Any]) -> str:
         rows.append(
             [
                 f"RPE per {r['delta']:g} {r['unit']} (trans RMSE [m] / rot RMSE [deg])",
-                f"{r['translation_rmse_m']:.4f} / {r['rotation_rmse_deg']:.3f}",
+                f"{r['translation_rmse_m']:.4f} / {_number(r['rotation_rmse_deg'])}",
             ]
         )
     for key, label in (("nees_position", "position NEES"), ("nees_pose", "pose NEES")):
