@@ -38,7 +38,7 @@ from roboloc.geo import geodesic_distance_m
 from roboloc.io import open_log
 from roboloc.messages import NAVSAT_STATUS_NO_FIX, ImuMsg, NavSatFixMsg, OdometryMsg, TransformMsg
 from roboloc.navsat import GeoTransform, NavSatStats, NavSatTransform
-from roboloc.runner import Localizer, RunResult, StaticTf
+from roboloc.runner import Localizer, RunResult, StaticTf, replay_log
 
 __all__ = [
     "ChainResult",
@@ -276,22 +276,16 @@ def run_chain(
                     f"in {log.path}; the heading comes from the IMU (set imu_topic, or "
                     "use_odometry_yaw / use_gps_course)."
                 )
-        wanted = list(routes)
-        total = sum(log.topics[t].count for t in wanted)
-        if "/tf_static" in log.topics:
-            for _, _, record in log.messages(["/tf_static"]):
-                if isinstance(record, list):
-                    _add_transforms(nodes, navsat, record)
         periods = [1.0 / c.frequency for c in chain.filters]
         next_ticks = [math.inf] * len(nodes)
         nav_period = 1.0 / chain.navsat.frequency if chain.navsat is not None else math.inf
         nav_next = math.inf
-        first: float | None = None
-        clock = -math.inf
-        count = 0
 
-        def tick_until(now: float) -> None:
-            nonlocal nav_next
+        def tick_until(now: float, first: bool) -> None:
+            nonlocal next_ticks, nav_next
+            if first:
+                next_ticks = [now] * len(nodes)
+                nav_next = now
             while True:
                 index = int(np.argmin(next_ticks))
                 t = next_ticks[index]
@@ -317,35 +311,25 @@ def run_chain(
                             (t, pose_transform(estimate) @ pose_transform(odom_est).inverse())
                         )
 
-        for topic, _, record in log.messages(wanted):
-            if topic in ("/tf", "/tf_static"):
-                if isinstance(record, list) and topic == "/tf":
-                    _add_transforms(nodes, navsat, record)
-                if topic not in routes:
-                    continue
-            count += 1
-            stamp_ns = getattr(record, "stamp_ns", 0)
-            stamp = stamp_ns * 1e-9
-            if stamp_ns > 0 and stamp > clock:
-                clock = stamp
-                if first is None:
-                    first = stamp
-                    next_ticks = [stamp] * len(nodes)
-                    nav_next = stamp
-                tick_until(clock)
+        def handle(topic: str, record: object) -> None:
             for name, consumer in routes.get(topic, ()):
                 if isinstance(consumer, _Node):
                     consumer.handle(name, record)
                 elif isinstance(consumer, NavSatTransform):
                     _feed_navsat(consumer, name, topic, record, fixes, gps_odometry, nodes,
                                  target_index, gps_input)  # fmt: skip
-            if progress is not None and count % 500 == 0:
-                progress(count, total)
-    if progress is not None:
-        progress(count, total)
+
+        done = replay_log(
+            log,
+            list(routes),
+            transforms=lambda record: _add_transforms(nodes, navsat, record),
+            advance=tick_until,
+            handle=handle,
+            progress=progress,
+        )
     results: dict[str, RunResult] = {}
     wall = time.perf_counter() - started
-    duration = 0.0 if first is None else clock - first
+    duration, count = done.data_duration_s, done.messages
     for config, node in zip(chain.filters, nodes, strict=True):
         final = node.finish()
         node.emit(final)

@@ -30,7 +30,7 @@ from roboloc.core.ukf import Ukf
 from roboloc.diagnostics import Diagnostics, TopicStats
 from roboloc.errors import ConfigError, DataError
 from roboloc.frames import Transform, TransformTree
-from roboloc.io import open_log
+from roboloc.io import LogReader, open_log
 from roboloc.messages import (
     MODEL_SENSOR_TYPES,
     ImuMsg,
@@ -41,7 +41,7 @@ from roboloc.messages import (
 )
 from roboloc.sensors import SensorPipeline
 
-__all__ = ["Localizer", "RunResult", "build_filter", "run_log"]
+__all__ = ["Localizer", "LogPass", "RunResult", "build_filter", "replay_log", "run_log"]
 
 StaticTf = tuple[str, str, Transform]
 _SENSOR_TYPES = (OdometryMsg, ImuMsg, PoseMsg, TwistMsg)
@@ -215,6 +215,65 @@ class RunResult:
         return self.data_duration_s / self.wall_s if self.wall_s > 0 else math.inf
 
 
+@dataclass(frozen=True)
+class LogPass:
+    """What :func:`replay_log` read: messages handled, the span of data time, the log's length."""
+
+    messages: int
+    data_duration_s: float
+    log_duration_s: float
+
+
+def replay_log(
+    log: LogReader,
+    topics: Sequence[str],
+    *,
+    transforms: Callable[[list[TransformMsg]], None],
+    advance: Callable[[float, bool], None],
+    handle: Callable[[str, object], object],
+    progress: Callable[[int, int], None] | None = None,
+) -> LogPass:
+    """Play ``topics`` of an open log in data time: the one reading loop of every offline run.
+
+    ``/tf_static`` goes to ``transforms`` first, then every message in log order: a ``/tf``
+    message goes to ``transforms`` (and no further unless ``/tf`` is one of ``topics``); any
+    other message first moves the data clock to its header stamp when that is later, calling
+    ``advance(clock, first)`` (``first`` for the first stamp: start the timers there) so the
+    caller runs the timer ticks that are due, and then goes to ``handle(topic, record)``.
+    ``progress(done, total)`` is called every 500 messages and at the end.
+    """
+    wanted = list(topics)
+    total = sum(log.topics[t].count for t in wanted if t in log.topics)
+    if "/tf_static" in log.topics:
+        for _, _, record in log.messages(["/tf_static"]):
+            if isinstance(record, list):
+                transforms(record)
+    first: float | None = None
+    clock = -math.inf
+    count = 0
+    for topic, _, record in log.messages(wanted):
+        if topic in ("/tf", "/tf_static"):
+            if isinstance(record, list) and topic == "/tf":
+                transforms(record)
+            if topic not in wanted:
+                continue
+        count += 1
+        stamp_ns = getattr(record, "stamp_ns", 0)
+        stamp = stamp_ns * 1e-9
+        if stamp_ns > 0 and stamp > clock:
+            clock = stamp
+            advance(clock, first is None)
+            if first is None:
+                first = stamp
+        handle(topic, record)
+        if progress is not None and count % 500 == 0:
+            progress(count, total)
+    if progress is not None:
+        progress(count, total)
+    duration = 0.0 if first is None else clock - first
+    return LogPass(count, duration, log.duration_s)
+
+
 def run_log(
     config: FilterConfig,
     log_path: str | os.PathLike[str],
@@ -236,14 +295,19 @@ def run_log(
     localizer = Localizer(config, static_transforms=static_transforms, on_outcome=on_outcome)
     period = 1.0 / config.frequency
     estimates: list[Gaussian] = []
-    first_stamp: float | None = None
-    clock = -math.inf
     next_tick = math.inf
-    count = 0
 
     def emit(estimate: Gaussian | None) -> None:
         if estimate is not None and (not estimates or estimate.stamp > estimates[-1].stamp):
             estimates.append(estimate)
+
+    def advance(clock: float, first: bool) -> None:
+        nonlocal next_tick
+        if first:
+            next_tick = clock
+        while next_tick <= clock:
+            emit(localizer.tick(next_tick))
+            next_tick += period
 
     with open_log(log_path) as log:
         missing = [t for t in localizer.topics if t not in log.topics]
@@ -252,37 +316,17 @@ def run_log(
             raise DataError(
                 f"Topic {missing[0]!r} of {config.source} is not in {log.path}; it has: {have}."
             )
-        total = sum(log.topics[t].count for t in localizer.topics)
-        if "/tf_static" in log.topics:
-            for _, _, record in log.messages(["/tf_static"]):
-                if isinstance(record, list):
-                    localizer.add_transforms(record)
-        for topic, _, record in log.messages(localizer.topics):
-            if topic in ("/tf", "/tf_static"):
-                if isinstance(record, list) and topic == "/tf":
-                    localizer.add_transforms(record)
-                continue
-            count += 1
-            stamp_ns = getattr(record, "stamp_ns", 0)
-            stamp = stamp_ns * 1e-9
-            if stamp_ns > 0 and stamp > clock:
-                clock = stamp
-                if first_stamp is None:
-                    first_stamp = stamp
-                    next_tick = stamp
-                while next_tick <= clock:
-                    emit(localizer.tick(next_tick))
-                    next_tick += period
-            localizer.handle(topic, record)
-            if progress is not None and count % 500 == 0:
-                progress(count, total)
-        log_duration = log.duration_s
-    if progress is not None:
-        progress(count, total)
+        done = replay_log(
+            log,
+            localizer.topics,
+            transforms=localizer.add_transforms,
+            advance=advance,
+            handle=localizer.handle,
+            progress=progress,
+        )
     final = localizer.finish()
     emit(final)
     wall = time.perf_counter() - started
-    data_duration = 0.0 if first_stamp is None else clock - first_stamp
     if final is not None and not localizer.filter.is_finite():
         raise DataError("The filter state became non-finite; this is a bug, please report it.")
     return RunResult(
@@ -290,8 +334,8 @@ def run_log(
         final=final,
         topics=localizer.diagnostics.topics,
         fusion=localizer.loop.stats,
-        log_duration_s=log_duration,
-        data_duration_s=data_duration,
+        log_duration_s=done.log_duration_s,
+        data_duration_s=done.data_duration_s,
         wall_s=wall,
-        messages=count,
+        messages=done.messages,
     )
