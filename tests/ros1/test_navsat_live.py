@@ -12,18 +12,14 @@ import pytest
 
 from roboloc.cli import EXIT_CONFIG, main
 from roboloc.commands.ros1 import split_mode
-from roboloc.config import Datum, parse_navsat_params
+from roboloc.config import Datum, load_navsat_file, parse_live_navsat_params, parse_navsat_params
 from roboloc.core.state import STATE_SIZE, Gaussian
 from roboloc.errors import ConfigError, DataError
 from roboloc.geo import LocalTangentPlane
 from roboloc.io import to_record
 from roboloc.messages import NavSatFixMsg, OdometryMsg
 from roboloc.navsat import NavSatTransform
-from roboloc.ros1._navsat_params import (
-    load_navsat_file,
-    navsat_config_from_params,
-    parse_live_navsat_params,
-)
+from roboloc.ros1._navsat_params import navsat_config_from_params
 
 from ._ros import missing_ros
 

@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
             )
         if config_path is not None:
             # check the file before ROS is touched, so that a bad one fails at once
-            from roboloc.ros1._navsat_params import load_navsat_file
+            from roboloc.config import load_navsat_file
 
             load_navsat_file(config_path, node=args.node)
         from roboloc.ros1 import run_navsat_node

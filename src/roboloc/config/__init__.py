@@ -9,8 +9,17 @@ described in docs/config.md.
 from __future__ import annotations
 
 from ._parse import parse_filter_params
+from ._yaml import exponent_floats
 from .loaders import load_filter_config
-from .navsat import ChainConfig, Datum, NavSatConfig, load_chain_config, parse_navsat_params
+from .navsat import (
+    ChainConfig,
+    Datum,
+    NavSatConfig,
+    load_chain_config,
+    load_navsat_file,
+    parse_live_navsat_params,
+    parse_navsat_params,
+)
 from .schema import (
     LIVE_ONLY_KEYS,
     FilterConfig,
@@ -30,8 +39,11 @@ __all__ = [
     "SensorConfig",
     "SensorKind",
     "StaticTransformSpec",
+    "exponent_floats",
     "load_chain_config",
     "load_filter_config",
+    "load_navsat_file",
     "parse_filter_params",
+    "parse_live_navsat_params",
     "parse_navsat_params",
 ]

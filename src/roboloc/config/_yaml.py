@@ -16,7 +16,7 @@ import yaml
 
 from roboloc.errors import ConfigError
 
-__all__ = ["load_yaml_file", "load_yaml_text", "read_text"]
+__all__ = ["exponent_floats", "load_yaml_file", "load_yaml_text", "read_text"]
 
 
 class _RosLoader(yaml.SafeLoader):
@@ -25,6 +25,20 @@ class _RosLoader(yaml.SafeLoader):
 
 _EXPONENT_FLOAT = re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$")
 _RosLoader.add_implicit_resolver("tag:yaml.org,2002:float", _EXPONENT_FLOAT, list("-+0123456789."))
+
+
+def exponent_floats(value: object) -> object:
+    """``value`` with strings such as ``"1e-9"`` (also list entries) read as floats.
+
+    YAML 1.1 reads an exponent without a dot as a string; ROS parameter servers hand such values
+    over as strings.  roboloc's file reader reads them as numbers, and this does the same for
+    values that come from elsewhere.
+    """
+    if isinstance(value, str) and _EXPONENT_FLOAT.match(value):
+        return float(value)
+    if isinstance(value, list):
+        return [exponent_floats(entry) for entry in value]
+    return value
 
 
 def read_text(path: str | os.PathLike[str], *, what: str = "parameter file") -> str:

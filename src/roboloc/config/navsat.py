@@ -3,7 +3,10 @@
 :func:`parse_navsat_params` validates the flat parameters of one navsat_transform node into a
 :class:`NavSatConfig`; :func:`load_chain_config` reads a parameter file holding several nodes
 (the peer's ``dual_ekf_navsat_example.yaml``: two filters and a navsat transform) into a
-:class:`ChainConfig`.  docs/gps.md lists every parameter.
+:class:`ChainConfig`; :func:`load_navsat_file` reads the navsat node of a file for the live
+node, where :func:`parse_live_navsat_params` also accepts ``wait_for_datum`` without a
+``datum`` (a live node can wait for its ``datum`` service; offline there is nothing to wait
+for, and :func:`parse_navsat_params` refuses it).  docs/gps.md lists every parameter.
 
 roboloc adds a few keys the peer does not have (the peer gets its topics by remapping, and has no
 course-over-ground heading or jump check): ``gps_topic``, ``imu_topic``, ``gps_odometry_topic``,
@@ -15,6 +18,7 @@ file would start as static_transform_publisher nodes).
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import os
@@ -45,7 +49,9 @@ __all__ = [
     "NavSatConfig",
     "is_chain_file",
     "load_chain_config",
+    "load_navsat_file",
     "looks_like_navsat",
+    "parse_live_navsat_params",
     "parse_navsat_params",
 ]
 
@@ -468,3 +474,93 @@ def is_chain_file(path: str | os.PathLike[str]) -> bool:
         _looks_like_filter(params) and not looks_like_navsat(name, params) for name, params in nodes
     )
     return has_navsat and has_filter
+
+
+_NAVSAT_NODE_TYPES = frozenset({"navsat_transform_node", "navsat_transform"})
+_XML_SUFFIXES = frozenset({".launch", ".test", ".xml"})
+
+
+def parse_live_navsat_params(
+    params: Mapping[str, object], *, source: str, node_name: str
+) -> NavSatConfig:
+    """:func:`~roboloc.config.parse_navsat_params`, also accepting ``wait_for_datum`` without a
+    ``datum`` (the node then waits for its ``datum`` service).
+
+    Raises:
+        ConfigError: naming the parameter, the node and where it came from.
+    """
+    waits = params.get("wait_for_datum") is True and "datum" not in params
+    if not waits:
+        return parse_navsat_params(params, source=source, node_name=node_name)
+    if params.get("use_gps_course") is True:
+        raise ConfigError(
+            f"The 'use_gps_course' and 'wait_for_datum' parameters of {node_name} in {source} are "
+            "both true; the heading can come from only one of them."
+        )
+    rest = {key: value for key, value in params.items() if key != "wait_for_datum"}
+    config = parse_navsat_params(rest, source=source, node_name=node_name)
+    return dataclasses.replace(config, wait_for_datum=True)
+
+
+def _pick(source: str, names: list[str], node: str | None) -> int:
+    if node is not None:
+        for index, name in enumerate(names):
+            if name == node or name.rsplit("/", 1)[-1] == node:
+                return index
+        listed = ", ".join(names) or "none"
+        raise ConfigError(
+            f"{source} has no navsat_transform node {node!r} (navsat nodes: {listed})."
+        )
+    if not names:
+        raise ConfigError(f"{source} holds no navsat_transform node.")
+    if len(names) > 1:
+        raise ConfigError(
+            f"{source} holds several navsat_transform nodes ({', '.join(names)}); pick one with "
+            "--node."
+        )
+    return 0
+
+
+def load_navsat_file(
+    path: str | os.PathLike[str], *, node: str | None = None
+) -> tuple[NavSatConfig, tuple[StaticTransformSpec, ...]]:
+    """The navsat node of a parameter file, and the static transforms given next to it.
+
+    Accepts a file with only the navsat parameters (ROS 1 or ROS 2 YAML), a multi-node file such
+    as the peer's ``dual_ekf_navsat_example.yaml`` (its ``static_transforms`` pseudo-node is read
+    too), or launch XML (its navsat_transform_node and static_transform_publisher nodes).
+
+    Raises:
+        ConfigError: unreadable file, no (or, without ``node``, several) navsat nodes, or an
+            invalid parameter.
+    """
+    source = str(path)
+    suffix = Path(path).suffix.lower()
+    text = None if suffix in _XML_SUFFIXES else read_text(path)
+    if text is None or (suffix not in (".yaml", ".yml") and text.lstrip().startswith("<")):
+        contents = read_launch_file(path)
+        candidates = [
+            n
+            for n in contents.nodes
+            if n.pkg == "robot_localization" and n.type in _NAVSAT_NODE_TYPES
+        ]
+        index = _pick(source, [n.name for n in candidates], node)
+        chosen = candidates[index]
+        config = parse_live_navsat_params(
+            contents.params(chosen), source=source, node_name=chosen.name
+        )
+        return config, tuple(contents.static_transforms)
+    data = load_yaml_text(text, source=source)
+    if data is None:
+        raise ConfigError(f"{source} is empty; it holds no parameters.")
+    nodes = _yaml_nodes(source, data)
+    statics: list[StaticTransformSpec] = []
+    navsats: list[tuple[str, dict[str, object]]] = []
+    for name, params in nodes:
+        if name.rsplit("/", 1)[-1] == STATIC_TRANSFORMS_NODE:
+            statics.extend(_static_node(source, name, params))
+        elif name == "" or looks_like_navsat(name, params):
+            navsats.append((name, params))
+    index = _pick(source, [name for name, _ in navsats], node)
+    name, params = navsats[index]
+    return parse_live_navsat_params(params, source=source, node_name=name), tuple(statics)

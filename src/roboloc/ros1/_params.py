@@ -9,15 +9,14 @@ misspelled parameter stops the node with the same message a file would give.
 roslaunch loads ``<rosparam>`` text with PyYAML (YAML 1.1), which leaves ``1e-9`` (an exponent
 without a decimal point) a string; the peer's templates write covariances that way and the peer
 reads each matrix entry through a string stream.  Such strings, alone or in a list, are read as
-floats here, as roboloc's own file reader reads them (``roboloc.config._yaml``).
+floats here (:func:`roboloc.config.exponent_floats`), as roboloc's own file reader reads them.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 
-from roboloc.config import FilterConfig, parse_filter_params
-from roboloc.config._yaml import _EXPONENT_FLOAT
+from roboloc.config import FilterConfig, exponent_floats, parse_filter_params
 from roboloc.errors import ConfigError
 
 __all__ = ["config_from_params", "flatten_params"]
@@ -36,17 +35,8 @@ def flatten_params(params: Mapping[str, object], *, prefix: str = "") -> dict[st
                 flat[name] = value
             flat.update(flatten_params(value, prefix=name))
         else:
-            flat[name] = _exponent_floats(value)
+            flat[name] = exponent_floats(value)
     return flat
-
-
-def _exponent_floats(value: object) -> object:
-    """``value`` with strings such as ``"1e-9"`` (also list entries) read as floats."""
-    if isinstance(value, str) and _EXPONENT_FLOAT.match(value):
-        return float(value)
-    if isinstance(value, list):
-        return [_exponent_floats(entry) for entry in value]
-    return value
 
 
 def config_from_params(params: object, *, node_name: str) -> FilterConfig:

@@ -39,7 +39,7 @@ from geometry_msgs.msg import Point
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, NavSatFix
 
-from roboloc.config import Datum, NavSatConfig
+from roboloc.config import Datum, NavSatConfig, load_navsat_file
 from roboloc.core.state import STATE_SIZE, Gaussian
 from roboloc.errors import DataError, FrameError, RobolocError
 from roboloc.frames import Transform, normalize_frame_id
@@ -50,7 +50,7 @@ from roboloc.runner import StaticTf
 
 from ._frames import Tf2Frames
 from ._messages import diagnostics_message, transform_message
-from ._navsat_params import load_navsat_file, navsat_config_from_params
+from ._navsat_params import navsat_config_from_params
 from ._srv import (
     from_ll_service_class,
     geo_point_class,
