@@ -152,7 +152,9 @@ def test_dual_ekf_example_needs_a_node() -> None:
     assert [s.name for s in map_.sensors] == ["odom0", "odom1", "imu0"]
     assert map_.sensor("odom1").topic == "odometry/gps"
     assert map_.initial_estimate_covariance[2, 2] == 1e-9
-    with pytest.raises(ConfigError, match=r"has no node 'ekf' \(nodes: ekf_se_odom, ekf_se_map"):
+    with pytest.raises(
+        ConfigError, match=r"has no state-estimation node 'ekf' \(nodes: ekf_se_odom, ekf_se_map"
+    ):
         load_filter_config(path, node="ekf")
     with pytest.raises(ConfigError, match="Unknown parameter 'delay'"):
         load_filter_config(path, node="navsat_transform")
@@ -342,7 +344,9 @@ def test_launch_picks_by_node_and_sniffs_content(tmp_path: Path) -> None:
     assert load_filter_config(path, node="b").sensors == ()
     with pytest.raises(ConfigError, match=r"'play' is rosbag/play, not a robot_localization"):
         load_filter_config(path, node="play")
-    with pytest.raises(ConfigError, match=r"has no node 'c' \(nodes: a, b, play\)"):
+    with pytest.raises(
+        ConfigError, match=r"has no state-estimation node 'c' \(nodes: a, b, play\)"
+    ):
         load_filter_config(path, node="c")
 
 

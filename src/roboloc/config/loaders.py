@@ -195,13 +195,21 @@ def _matches(name: str, wanted: str) -> bool:
     return name == wanted or name.rsplit("/", 1)[-1] == wanted
 
 
-def _choose(source: str, names: Sequence[str], candidates: Sequence[str], node: str | None) -> str:
-    """The node to read: ``node`` if given, else the only candidate."""
+def _choose(
+    source: str,
+    names: Sequence[str],
+    candidates: Sequence[str],
+    node: str | None,
+    *,
+    kind: str = "state-estimation",
+    kind_detail: str = "state-estimation (ekf/ukf)",
+) -> str:
+    """The node to read: ``node`` if given, else the only candidate (``kind`` names them)."""
     listed = ", ".join(names) or "none"
     if node is not None:
         chosen = [name for name in names if _matches(name, node)]
         if not chosen:
-            raise ConfigError(f"{source} has no node {node!r} (nodes: {listed}).")
+            raise ConfigError(f"{source} has no {kind} node {node!r} (nodes: {listed}).")
         if len(chosen) > 1:
             raise ConfigError(
                 f"{source} has several nodes called {node!r} ({', '.join(chosen)}); "
@@ -209,10 +217,10 @@ def _choose(source: str, names: Sequence[str], candidates: Sequence[str], node: 
             )
         return chosen[0]
     if not candidates:
-        raise ConfigError(f"{source} holds no state-estimation (ekf/ukf) node (nodes: {listed}).")
+        raise ConfigError(f"{source} holds no {kind_detail} node (nodes: {listed}).")
     if len(candidates) > 1:
         raise ConfigError(
-            f"{source} holds several state-estimation nodes ({', '.join(candidates)}); "
+            f"{source} holds several {kind} nodes ({', '.join(candidates)}); "
             "pass node= (--node) to choose one."
         )
     return candidates[0]

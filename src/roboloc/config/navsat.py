@@ -37,7 +37,7 @@ from ._parse import parse_filter_params
 from ._values import Where
 from ._xml import read_launch_file
 from ._yaml import load_yaml_text, read_text
-from .loaders import _has_ros2_sections, _looks_like_filter, _ros1_nodes, _ros2_nodes
+from .loaders import _choose, _has_ros2_sections, _looks_like_filter, _ros1_nodes, _ros2_nodes
 from .schema import LIVE_ONLY_KEYS, FilterConfig, StaticTransformSpec
 
 __all__ = [
@@ -503,22 +503,8 @@ def parse_live_navsat_params(
 
 
 def _pick(source: str, names: list[str], node: str | None) -> int:
-    if node is not None:
-        for index, name in enumerate(names):
-            if name == node or name.rsplit("/", 1)[-1] == node:
-                return index
-        listed = ", ".join(names) or "none"
-        raise ConfigError(
-            f"{source} has no navsat_transform node {node!r} (navsat nodes: {listed})."
-        )
-    if not names:
-        raise ConfigError(f"{source} holds no navsat_transform node.")
-    if len(names) > 1:
-        raise ConfigError(
-            f"{source} holds several navsat_transform nodes ({', '.join(names)}); pick one with "
-            "--node."
-        )
-    return 0
+    kind = "navsat_transform"
+    return names.index(_choose(source, names, names, node, kind=kind, kind_detail=kind))
 
 
 def load_navsat_file(
