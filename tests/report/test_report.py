@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from roboloc.cli import EXIT_CONFIG, EXIT_DATA, main
-from roboloc.report.table import format_table
+from roboloc.report.table import demo_table, format_table
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -43,6 +43,9 @@ def test_demo_writes_summary_report_and_plots(demo_dir: Path) -> None:
     lower, upper = gps_nis["bounds"]
     assert lower < 2.0 < upper and gps_nis["samples"] > 300 and gps_nis["mean"] > 0.0
     assert gps_nis["verdict"] in ("consistent", "overconfident", "underconfident")
+    # the terminal table shows the same NIS means
+    table = demo_table(summary)
+    assert f"pose {gps_nis['mean']:.2f}/2" in table and f"odom {odom_nis['mean']:.2f}/3" in table
     for name in ("trajectory.png", "errors.png", "nees.png", "kidnap.bag", "fused.bag",
                  "fused.tum"):  # fmt: skip
         assert (demo_dir / "kidnap" / name).stat().st_size > 1000

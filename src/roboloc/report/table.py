@@ -44,6 +44,7 @@ def demo_table(summaries: Sequence[dict[str, Any]]) -> str:
             "NEES pos",
             "95% bounds",
             "kidnap recovery [s]",
+            "mean NIS / dof",
             "checks",
         ]
     ]
@@ -62,11 +63,23 @@ def demo_table(summaries: Sequence[dict[str, Any]]) -> str:
                 _number(s["nees_position_mean"], 2),
                 "-" if bounds is None else f"[{bounds[0]:.2f}, {bounds[1]:.2f}]",
                 "-" if kidnap is None else _number(kidnap["recovery_time_s"], 2),
+                _nis_text(s.get("measurements", {})),
                 f"{len(checks) - len(failed)}/{len(checks)} pass"
                 + ("" if not failed else " (FAILED: " + ", ".join(failed) + ")"),
             ]
         )
-    return format_table(rows, right=[False, *([True] * 7), False])
+    return format_table(rows, right=[False, *([True] * 7), False, False])
+
+
+def _nis_text(measurements: dict[str, Any]) -> str:
+    """``topic mean/dof`` of every sensor's NIS groups (topic without its namespace)."""
+    parts = [
+        f"{topic.rsplit('/', 1)[-1]} {group['mean']:.2f}/{group['dof']}"
+        for topic, stats in measurements.items()
+        for group in stats.get("nis", ())
+        if group.get("mean") is not None
+    ]
+    return ", ".join(parts) or "-"
 
 
 def evaluation_table(result: dict[str, Any]) -> str:
