@@ -123,8 +123,11 @@ def test_eval_command_table_and_errors(demo_dir: Path, capsys: pytest.CaptureFix
     assert main(["eval", "--estimate", str(est), "--reference", str(ref)]) == EXIT_DATA
     assert "name the topic" in capsys.readouterr().err
     # a reference of positions only: no heading error, no pose NEES, RPE without rotation
-    args += ["--positions-only", "--json"]
+    plots = demo_dir / "eval_plots"
+    args += ["--positions-only", "--plots", str(plots), "--json"]
     assert main(args) == 0
+    for name in ("trajectory.png", "errors.png", "nees.png"):
+        assert (plots / name).read_bytes()[:8] == PNG_SIGNATURE
     result = json.loads(capsys.readouterr().out)
     assert result["heading_rmse_deg"] is None and result["nees_pose"] is None
     assert result["nees_position"] is not None

@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from roboloc.eval import Evaluation, Trajectory
 
 __all__ = ["add_arguments", "run"]
 
@@ -52,11 +57,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "implied by a TUM reference that the dataset loaders mark so",
     )
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
+    parser.add_argument(
+        "--plots",
+        metavar="DIR",
+        help="also write trajectory.png, errors.png and nees.png (estimate against reference) "
+        "into DIR",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     import dataclasses
     import json
+    import sys
 
     from roboloc.eval import evaluate, read_trajectory
     from roboloc.report.table import evaluation_table
@@ -72,11 +84,36 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     if args.positions_only:
         reference = dataclasses.replace(reference, orientation=False)
-    result = evaluate(
+    evaluation = evaluate(
         estimate, reference, align=args.align, max_dt=args.max_dt, offset_s=args.offset
-    ).to_dict()
+    )
+    result = evaluation.to_dict()
+    written = _plots(Path(args.plots), evaluation, reference) if args.plots else []
     if args.json:
-        print(json.dumps(result, indent=2, allow_nan=False))
+        print(json.dumps(result, indent=2, allow_nan=False), flush=True)
     else:
-        print(evaluation_table(result))
+        print(evaluation_table(result), flush=True)
+    if written:
+        print(f"wrote {', '.join(str(p) for p in written)}", file=sys.stderr)
     return 0
+
+
+def _plots(folder: Path, evaluation: Evaluation, reference: Trajectory) -> list[Path]:
+    """The evaluation's plots in ``folder`` (created if needed); matplotlib loads only here."""
+    from roboloc.errors import DataError
+    from roboloc.report.plots import plot_errors, plot_nees, plot_trajectories
+
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise DataError(f"Cannot create the plot folder {folder}: {err}") from err
+    est = evaluation.aligned
+    names = f"{Path(est.name).name} against {Path(reference.name).name}"
+    t0 = float(reference.stamps[0])
+    paths = [folder / "trajectory.png", folder / "errors.png", folder / "nees.png"]
+    plot_trajectories(
+        paths[0], title=names, truth=reference, estimate=est, estimate_label="estimate"
+    )
+    plot_errors(paths[1], evaluation, title=f"errors: {names}", t0=t0)
+    plot_nees(paths[2], evaluation, title=f"position NEES: {names}", t0=t0)
+    return paths

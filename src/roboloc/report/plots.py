@@ -84,6 +84,7 @@ def plot_trajectories(
     odometry: Trajectory | None = None,
     fixes: Trajectory | None = None,
     markers_xy: Sequence[tuple[float, float, str]] = (),
+    estimate_label: str = "roboloc EKF estimate",
 ) -> None:
     """Top view (x, y in metres) of the truth, the raw odometry, the estimate and the fixes."""
     plt = _pyplot()
@@ -113,7 +114,7 @@ def plot_trajectories(
         estimate.positions[:, 1],
         color="tab:blue",
         lw=1.4,
-        label="roboloc EKF estimate",
+        label=estimate_label,
     )
     ax.plot(*truth.positions[0, :2], marker="o", color="green", ms=8, ls="", label="start")
     for x, y, label in markers_xy:
