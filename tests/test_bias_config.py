@@ -12,8 +12,10 @@ import pytest
 
 from roboloc.commands.run import format_summary
 from roboloc.config import parse_filter_params
+from roboloc.core.ekf import Ekf
 from roboloc.core.models import RangeToBeacon
 from roboloc.core.state import STATE_SIZE, BiasState, StateIndex
+from roboloc.core.ukf import Ukf
 from roboloc.errors import ConfigError
 from roboloc.io import write_records
 from roboloc.messages import RangeObservationMsg
@@ -135,15 +137,17 @@ def test_bad_bias_settings_are_config_errors(
         parse_filter_params(_params(beacon_map, **extra))
 
 
-def test_the_ukf_refuses_bias_states(beacon_map: Path) -> None:
-    config = parse_filter_params(_params(beacon_map, filter_type="ukf", range0_estimate_bias=True))
-    with pytest.raises(
-        ConfigError,
-        match=r"filter_type 'ukf' cannot estimate bias states yet \(asked for: range0_bias\)",
-    ):
-        build_filter(config)
+def test_both_filters_carry_the_bias_states(beacon_map: Path) -> None:
+    config = parse_filter_params(
+        _params(beacon_map, filter_type="ukf", range0_estimate_bias=True, range0_bias=0.2)
+    )
+    ukf = build_filter(config)
+    assert isinstance(ukf, Ukf) and ukf.weights.n == N + 1
     ekf = build_filter(dataclasses.replace(config, filter_type="ekf"))
-    assert ekf.size == N + 1 and ekf.x[N] == 0.0 and ekf.P[N, N] == 1.0
+    assert isinstance(ekf, Ekf)
+    for filt in (ukf, ekf):
+        assert filt.size == N + 1 and filt.x[N] == 0.2 and filt.P[N, N] == 1.0
+        assert filt.biases == config.bias_states
 
 
 def test_the_pipeline_wires_models_and_measurements_to_the_bias_states(beacon_map: Path) -> None:
@@ -194,12 +198,16 @@ def _circle_log(path: Path, *, yaw_rate_bias: float, range_bias: float, steps: i
     write_records(path, items)
 
 
-def test_a_run_estimates_a_yaw_rate_bias_and_a_range_bias(tmp_path: Path, beacon_map: Path) -> None:
+@pytest.mark.parametrize("filter_type", ["ekf", "ukf"])
+def test_a_run_estimates_a_yaw_rate_bias_and_a_range_bias(
+    tmp_path: Path, beacon_map: Path, filter_type: str
+) -> None:
     log = tmp_path / "log.mcap"
     _circle_log(log, yaw_rate_bias=0.05, range_bias=0.3)
     config = parse_filter_params(
         _params(
             beacon_map,
+            filter_type=filter_type,
             range0_estimate_bias=True,
             odom0_estimate_yaw_rate_bias=True,
             odom0_yaw_rate_bias_variance=0.01,  # a prior std of 0.1 rad/s: 0.05 is within it
@@ -214,10 +222,13 @@ def test_a_run_estimates_a_yaw_rate_bias_and_a_range_bias(tmp_path: Path, beacon
     assert x[config.bias_index("odom0_yaw_rate_bias")] == pytest.approx(0.05, abs=0.01)
     assert x[config.bias_index("range0_bias")] == pytest.approx(0.3, abs=0.05)
     assert x[StateIndex.VYAW] == pytest.approx(0.25, abs=0.02)
+    sd = np.sqrt(np.diag(result.final.P))
+    assert sd[config.bias_index("odom0_yaw_rate_bias")] < 0.1 / 5  # the prior's std was 0.1
+    assert sd[config.bias_index("range0_bias")] < 1.0 / 10  # and 1
     summary = format_summary(result, [b.name for b in config.bias_states])
     pattern = r"estimated biases: odom0_yaw_rate_bias=0\.0\d+ \(std 0\.0\d+\), range0_bias=0\.3"
     assert re.search(pattern, summary)
     # without bias states: 15 variables and no bias line
-    plain = run_log(parse_filter_params(_params(beacon_map)), log)
+    plain = run_log(parse_filter_params(_params(beacon_map, filter_type=filter_type)), log)
     assert plain.final is not None and plain.final.x.shape == (N,)
     assert "estimated biases" not in format_summary(plain)

@@ -50,16 +50,10 @@ _SENSOR_TYPES = (OdometryMsg, ImuMsg, PoseMsg, TwistMsg)
 def build_filter(config: FilterConfig) -> KalmanFilter:
     """The filter a configuration asks for: the EKF, or the UKF with its alpha, kappa, beta.
 
-    The EKF carries the configuration's bias states after the 15; the UKF has none yet.
+    Either carries the configuration's bias states after the 15.
     """
     biases = config.bias_states
     if config.filter_type == "ukf":
-        if biases:
-            names = ", ".join(b.name for b in biases)
-            raise ConfigError(
-                f"{config.source}: filter_type 'ukf' cannot estimate bias states yet (asked "
-                f"for: {names}); use filter_type 'ekf' or turn the bias estimation off."
-            )
         return Ukf(
             process_noise=config.process_noise_covariance,
             initial_covariance=config.initial_estimate_covariance,
@@ -68,6 +62,7 @@ def build_filter(config: FilterConfig) -> KalmanFilter:
             alpha=config.alpha,
             kappa=config.kappa,
             beta=config.beta,
+            biases=biases,
         )
     if config.filter_type != "ekf":
         raise ConfigError(

@@ -48,13 +48,14 @@ def _filter(biases: tuple[BiasState, ...], **kwargs: object) -> Ekf:
     )
 
 
-def test_static_robot_learns_a_range_bias() -> None:
-    """4 beacons, ranges +0.5 m long: the bias and the position within 0.05 m."""
+@pytest.mark.parametrize("cls", [Ekf, Ukf])
+def test_static_robot_learns_a_range_bias(cls: type[Ekf] | type[Ukf]) -> None:
+    """4 beacons, ranges +0.5 m long: the bias and the position within 0.05 m (either filter)."""
     rng = np.random.default_rng(7)
     truth = np.array([2.0, 3.0])
     initial = np.zeros(N)
     initial[0:2] = (2.6, 2.5)  # 0.78 m off
-    ekf = Ekf(
+    ekf = cls(
         process_noise=np.diag([1e-4] * 6 + [1e-3] * 6 + [1e-3] * 3),
         initial_covariance=np.diag([1.0, 1.0] + [1e-2] * 13),
         initial_state=initial,
@@ -75,8 +76,10 @@ def test_static_robot_learns_a_range_bias() -> None:
         assert outcome.status == "fused"
     assert abs(ekf.x[N] - 0.5) < 0.05
     assert float(np.hypot(*(ekf.x[0:2] - truth))) < 0.05
-    # the estimate is consistent: the errors are within 3 sigma of the filter's belief
+    # the estimate is consistent: the errors are within 3 sigma of the filter's belief, which
+    # shrank from the prior's 2 m
     assert abs(ekf.x[N] - 0.5) < 3.0 * math.sqrt(ekf.P[N, N])
+    assert math.sqrt(ekf.P[N, N]) < 0.02
 
 
 @pytest.mark.parametrize("dynamic", [False, True])
@@ -237,10 +240,12 @@ def test_bias_state_checks() -> None:
         BiasState("b", initial=math.nan)
     with pytest.raises(ConfigError, match=r"distinct names"):
         _filter((BiasState("b"), BiasState("b")))
-    with pytest.raises(
-        ConfigError, match=r"The UKF does not estimate bias states yet \(asked for: b\)"
-    ):
-        Ukf(process_noise=np.eye(N), initial_covariance=np.eye(N), biases=(BiasState("b"),))
+    with pytest.raises(ConfigError, match=r"distinct names"):  # the UKF takes bias states too
+        Ukf(process_noise=np.eye(N), initial_covariance=np.eye(N),
+            biases=(BiasState("b"), BiasState("b")))  # fmt: skip
+    ukf = Ukf(process_noise=np.eye(N), initial_covariance=np.eye(N),
+              biases=(BiasState("b", initial=0.2, variance=0.5),))  # fmt: skip
+    assert ukf.size == N + 1 and ukf.x[N] == 0.2 and ukf.P[N, N] == 0.5
     with pytest.raises(
         DataError, match=r"bias_index of a RangeToBeacon must be a bias state \(>= 15\)"
     ):

@@ -58,12 +58,16 @@ def _textbook_predict(
     x: np.ndarray, P: np.ndarray, dt: float, Q: np.ndarray, alpha: float, kappa: float,
     beta: float,
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """Scaled unscented transform with absolute sigma points and circular angle means."""
-    n = STATE_SIZE
+    """Scaled unscented transform with absolute sigma points and circular angle means.
+
+    ``x`` may hold bias states after the 15 (unmoved by the motion model); ``Q`` is then the
+    (n, n) noise density.
+    """
+    n = x.shape[0]
     lam = alpha**2 * (n + kappa) - n
     L = np.linalg.cholesky((n + lam) * P)
     points = [x] + [x + L[:, j] for j in range(n)] + [x - L[:, j] for j in range(n)]
-    Y = np.array([transition(p, dt) for p in points])
+    Y = np.array([np.concatenate((transition(p[:STATE_SIZE], dt), p[STATE_SIZE:])) for p in points])
     wm = np.full(2 * n + 1, 1.0 / (2 * (n + lam)))
     wc = wm.copy()
     wm[0] = lam / (n + lam)
@@ -97,18 +101,28 @@ def test_increment_kernel_is_the_motion_model(seed: int) -> None:
     np.testing.assert_allclose(moved, xe, rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("k", [0, 3])
 @pytest.mark.parametrize(("alpha", "kappa", "beta"), [(1.0, 0.0, 2.0), (0.5, 3.0, 2.0),
                                                       (0.3, 0.0, 0.5)])  # fmt: skip
 def test_predict_matches_textbook_unscented_transform(
-    alpha: float, kappa: float, beta: float
+    alpha: float, kappa: float, beta: float, k: int
 ) -> None:
+    """Also with k bias states correlated with the motion states (n = 15 + k sigma weights)."""
     rng = np.random.default_rng(5)
-    x = _random_state(rng)
+    n = STATE_SIZE + k
+    x = np.concatenate((_random_state(rng), rng.normal(size=k)))
     x[StateIndex.YAW] = 3.1  # sigma points straddle the +-pi seam
-    P = _spd(rng, 1e-3)
+    A = rng.normal(size=(n, n))
+    P = (A @ A.T / n + 0.1 * np.eye(n)) * 1e-3
     Q = np.diag(rng.uniform(0.001, 0.1, STATE_SIZE))
-    x2, P2 = ukf_predict(x, P, 0.05, Q, alpha=alpha, kappa=kappa, beta=beta)
-    xr, Pr = _textbook_predict(x, P, 0.05, Q, alpha, kappa, beta)
+    bias_noise = rng.uniform(0.001, 0.01, k)
+    x2, P2 = ukf_predict(
+        x, P, 0.05, Q, alpha=alpha, kappa=kappa, beta=beta, bias_noise=bias_noise if k else None
+    )
+    Qn = np.zeros((n, n))
+    Qn[:STATE_SIZE, :STATE_SIZE] = Q
+    Qn[STATE_SIZE:, STATE_SIZE:] = np.diag(bias_noise)
+    xr, Pr = _textbook_predict(x, P, 0.05, Qn, alpha, kappa, beta)
     diff = x2 - xr
     for i in ANGLES:
         diff[i] = wrap_angle(float(diff[i]))
@@ -132,10 +146,12 @@ def test_small_alpha_predict_is_close_to_the_ekf_for_small_uncertainty() -> None
 
 
 def test_weights_are_the_scaled_unscented_weights() -> None:
-    sw = SigmaWeights.create(0.001, 0.0, 2.0)
-    assert sw.wm0 + 2 * STATE_SIZE * sw.w == pytest.approx(1.0)
-    assert sw.gamma**2 == pytest.approx(0.001**2 * 15)
-    assert sw.wc0 == pytest.approx(sw.wm0 + 1 - 1e-6 + 2.0)
+    for n in (STATE_SIZE, STATE_SIZE + 3):
+        sw = SigmaWeights.create(0.001, 0.0, 2.0, n=n)
+        assert sw.n == n
+        assert sw.wm0 + 2 * n * sw.w == pytest.approx(1.0)
+        assert sw.gamma**2 == pytest.approx(0.001**2 * n)
+        assert sw.wc0 == pytest.approx(sw.wm0 + 1 - 1e-6 + 2.0)
 
 
 @pytest.mark.parametrize(
@@ -155,17 +171,26 @@ def test_bad_sigma_parameters_are_config_errors(
 
 
 # -- the update: same as the EKF for measurements of state variables ---------------------------
-@pytest.mark.parametrize("idx", [[0, 1, 5], [6, 7, 8, 9, 10, 11], list(range(15)), [3, 4, 5]])
-def test_correct_matches_the_ekf(idx: list[int]) -> None:
+@pytest.mark.parametrize(
+    ("idx", "pairs"),
+    [([0, 1, 5], ()), ([6, 7, 8, 9, 10, 11], ()), (list(range(15)), ()), ([3, 4, 5], ()),
+     # with bias states 15 and 16 (n = 17): row 0 (yaw, across the seam) and row 2 read a bias
+     ([5, 6, 11], ((0, 16), (2, 15))), (list(range(15)), ((11, 15),))],
+)  # fmt: skip
+def test_correct_matches_the_ekf(idx: list[int], pairs: tuple[tuple[int, int], ...]) -> None:
+    """Measurements of state variables (plus bias states) are linear: the Kalman update."""
     rng = np.random.default_rng(len(idx))
-    x = rng.normal(size=STATE_SIZE)
+    n = STATE_SIZE + (2 if pairs else 0)
+    x = rng.normal(size=n)
     x[5] = 3.0
-    P = _spd(rng)
+    A = rng.normal(size=(n, n))
+    P = A @ A.T / n + 0.1 * np.eye(n)
     A = rng.normal(size=(len(idx), len(idx)))
     z = rng.normal(size=len(idx))
     if 5 in idx:
         z[idx.index(5)] = -3.0  # innovation across the seam
-    m = Measurement.create("t", "/t", 1.0, np.array(idx), z, A @ A.T + 0.05 * np.eye(len(idx)))
+    R = A @ A.T + 0.05 * np.eye(len(idx))
+    m = Measurement("t", "/t", 1.0, pack_measurement(idx, z, R), biases=pairs)
     xu, Pu, ou = ukf_correct(x, P, m)
     xe, Pe, oe = ekf_correct(x, P, m)
     assert ou.status == oe.status == "fused"

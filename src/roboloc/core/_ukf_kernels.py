@@ -22,6 +22,10 @@ exact algebraic rearrangements that need no large weight:
 
 The kernels take their scratch arrays packed into a few arrays (see :data:`MATS`, :data:`VECS`),
 because each array argument costs a noticeable fraction of a microsecond to pass into numba.
+Workspaces are sized from ``n``: ``mats`` (MATS, n, n), ``Dt`` (1, n, 2n), ``vecs`` (VECS, n).
+Each public kernel inlines its body twice, once for the constant ``n = 15`` (loop bounds known to
+the compiler, which unrolls and vectorises them: no bias states cost nothing) and once for any
+``n``.
 Every kernel computes into scratch arrays and writes ``x`` and ``P`` only when the result is
 finite, so a failure leaves the caller's state as it was.  The Cholesky factor of ``P`` is kept
 with a copy of the ``P`` it factors; a step refactors only when ``P`` was changed from outside.
@@ -52,7 +56,6 @@ __all__ = [
     "NEEDS_REPAIR",
     "NON_FINITE",
     "NOT_POSITIVE_DEFINITE",
-    "N_SIGMA",
     "REJECTED",
     "VECS",
     "cholesky",
@@ -73,23 +76,24 @@ ACCEPTED_NEEDS_REPAIR = 5  # done, but the new P could not be factored
 #: the angle are scaled down together (a congruence, so P stays positive semidefinite).
 ANGLE_VARIANCE_CAP = math.pi * math.pi
 
-_N = 15
-N_SIGMA = 2 * _N
+_M = 15  # the motion variables: the motion model moves x[:15]; bias states keep their value
 
-#: Number of (15, 15) scratch matrices: L, Pf (the matrix L factors), Pn, R, S, Ls, Bt.
+#: Number of (n, n) scratch matrices: L, Pf (the matrix L factors), Pn, R, S, Ls, Bt.
 MATS = 7
 _L, _PF, _PN, _R, _S, _LS, _BT = range(MATS)
-#: Number of (15,) scratch vectors: g0, sig, gi, sx, xn, y, v, trig, out.
+#: Number of (n,) scratch vectors: g0, sig, gi, sx, xn, y, v, trig, out.
 VECS = 9
 _G0, _SIG, _GI, _SX, _XN, _Y, _V, _TRIG, _OUT = range(VECS)
 
 
-@njit(cache=True, error_model="numpy")
-def _ensure_factor(P: np.ndarray, L: np.ndarray, Pf: np.ndarray) -> bool:  # pragma: no cover
+@njit(cache=True, error_model="numpy", inline="always")
+def _ensure_factor(
+    P: np.ndarray, L: np.ndarray, Pf: np.ndarray, n: int
+) -> bool:  # pragma: no cover - compiled
     """Make ``L`` the factor of ``P`` (``Pf`` is the matrix ``L`` currently factors)."""
     same = True
-    for i in range(_N):
-        for j in range(_N):
+    for i in range(n):
+        for j in range(n):
             if P[i, j] != Pf[i, j]:
                 same = False
                 break
@@ -97,45 +101,51 @@ def _ensure_factor(P: np.ndarray, L: np.ndarray, Pf: np.ndarray) -> bool:  # pra
             break
     if same:
         return True
-    if not cholesky(P, _N, L):
+    if not cholesky(P, n, L):
         Pf[0, 0] = math.nan  # never equal: the next step tries again
         return False
-    for i in range(_N):
-        for j in range(_N):
+    for i in range(n):
+        for j in range(n):
             Pf[i, j] = P[i, j]
     return True
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _commit(
-    x: np.ndarray, P: np.ndarray, xn: np.ndarray, Pn: np.ndarray, L: np.ndarray, Pf: np.ndarray
+    x: np.ndarray,
+    P: np.ndarray,
+    xn: np.ndarray,
+    Pn: np.ndarray,
+    L: np.ndarray,
+    Pf: np.ndarray,
+    n: int,
 ) -> int:  # pragma: no cover - compiled
     """Write ``xn, Pn`` into ``x, P`` if finite; refactor. Returns a status code."""
-    for i in range(_N):
+    for i in range(n):
         if not math.isfinite(xn[i]):
             return NON_FINITE
-        for j in range(_N):
+        for j in range(n):
             if not math.isfinite(Pn[i, j]):
                 return NON_FINITE
-    for i in range(_N):
+    for i in range(n):
         x[i] = xn[i]
-        for j in range(_N):
+        for j in range(n):
             P[i, j] = Pn[i, j]
-    if cholesky(P, _N, L):
-        for i in range(_N):
-            for j in range(_N):
+    if cholesky(P, n, L):
+        for i in range(n):
+            for j in range(n):
                 Pf[i, j] = P[i, j]
         return ACCEPTED
     Pf[0, 0] = math.nan
     return ACCEPTED_NEEDS_REPAIR
 
 
-@njit(cache=True, error_model="numpy")
-def _circular_offset(d: np.ndarray, w: float) -> float:  # pragma: no cover - compiled
-    """Circular weighted mean of the angle deviations ``d`` (30,) (the central one is 0)."""
+@njit(cache=True, error_model="numpy", inline="always")
+def _circular_offset(d: np.ndarray, w: float, count: int) -> float:  # pragma: no cover
+    """Circular weighted mean of the ``count`` angle deviations ``d`` (the central one is 0)."""
     s = 0.0
     c = 0.0
-    for k in range(N_SIGMA):
+    for k in range(count):
         a = d[k]
         s += math.sin(a)
         h = math.sin(0.5 * a)
@@ -143,12 +153,101 @@ def _circular_offset(d: np.ndarray, w: float) -> float:  # pragma: no cover - co
     return math.atan2(w * s, 1.0 - w * c)
 
 
-@njit(cache=True, error_model="numpy")
-def _weighted_sum(d: np.ndarray, w: float) -> float:  # pragma: no cover - compiled
+@njit(cache=True, error_model="numpy", inline="always")
+def _weighted_sum(d: np.ndarray, w: float, count: int) -> float:  # pragma: no cover - compiled
     acc = 0.0
-    for k in range(N_SIGMA):
+    for k in range(count):
         acc += d[k]
     return w * acc
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _predict(
+    x: np.ndarray,
+    P: np.ndarray,
+    dt: float,
+    Q: np.ndarray,
+    dynamic_noise: bool,
+    gamma: float,
+    w: float,
+    beta_term: float,
+    mats: np.ndarray,
+    Dt: np.ndarray,
+    vecs: np.ndarray,
+    n: int,
+) -> int:  # pragma: no cover - compiled
+    """:func:`predict_inplace` for a state of ``n`` variables."""
+    n_sigma = 2 * n
+    L = mats[_L]
+    Pf = mats[_PF]
+    Pn = mats[_PN]
+    D = Dt[0]  # D[i, k]: state variable i of the deviation of sigma point k
+    g0 = vecs[_G0]
+    sig = vecs[_SIG]
+    gi = vecs[_GI]
+    sx = vecs[_SX]
+    xn = vecs[_XN]
+    t0 = vecs[_TRIG]
+    ti = vecs[_Y]
+    vecs[_OUT, 0] = 0.0
+    if not _ensure_factor(P, L, Pf, n):
+        return NEEDS_REPAIR
+    _trig(x, t0)
+    _increment_trig(x, t0, dt, g0)  # g0[:15]; a bias state's increment is 0
+    for j in range(n):
+        for h in range(2):
+            sign = gamma if h == 0 else -gamma
+            k = 2 * j + h
+            if j >= _M:  # L is lower triangular: the point differs from x in bias states only,
+                for i in range(n):  # which the motion model does not read: gi = g0 exactly
+                    D[i, k] = sign * L[i, j]
+                continue
+            for i in range(_M):
+                sig[i] = x[i] + sign * L[i, j]
+            if j < 6:
+                _trig(sig, ti)
+                _increment_trig(sig, ti, dt, gi)
+            else:  # L is lower triangular: these sigma points share the angles of x
+                _increment_trig(sig, t0, dt, gi)
+            for i in range(_M):
+                D[i, k] = sign * L[i, j] + (gi[i] - g0[i])
+            for i in range(_M, n):
+                D[i, k] = sign * L[i, j]
+    for i in range(_M):
+        sx[i] = _weighted_sum(D[i], w, n_sigma)
+        xn[i] = x[i] + g0[i] + sx[i]
+    for i in range(_M, n):  # a bias state: sx is 0, its +- deviations cancel exactly
+        sx[i] = _weighted_sum(D[i], w, n_sigma)
+        xn[i] = x[i] + sx[i]
+    for a in range(3, 6):
+        xn[a] = _wrap(x[a] + g0[a] + _circular_offset(D[a], w, n_sigma))
+    # P' = w sum d d' + (beta - alpha^2) s s' + dt Q (upper triangle, then mirrored)
+    noise_scale = 1.0
+    if dynamic_noise:
+        noise_scale = 0.0
+        for i in range(6, 12):
+            noise_scale += x[i] * x[i]
+    for i in range(n):
+        for j in range(i, n):
+            q = Q[i, j] * dt
+            if dynamic_noise and i < 6 and j < 6:
+                q *= noise_scale
+            acc = 0.0
+            for k in range(n_sigma):
+                acc += D[i, k] * D[j, k]
+            Pn[i, j] = w * acc + beta_term * sx[i] * sx[j] + q
+            Pn[j, i] = Pn[i, j]
+    for a in range(3, 6):
+        v = Pn[a, a]
+        if v > ANGLE_VARIANCE_CAP:
+            f = math.sqrt(ANGLE_VARIANCE_CAP / v)
+            for j in range(n):
+                Pn[a, j] *= f
+                Pn[j, a] *= f
+            Pn[a, a] = ANGLE_VARIANCE_CAP
+            vecs[_OUT, 0] += 1.0
+    _symmetrize_and_flush(Pn)
+    return _commit(x, P, xn, Pn, L, Pf, n)
 
 
 @njit(cache=True, error_model="numpy")
@@ -165,77 +264,21 @@ def predict_inplace(
     Dt: np.ndarray,
     vecs: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
-    """Unscented prediction of ``x, P`` over ``dt`` through the motion model, plus ``dt Q``.
+    """Unscented prediction of ``x, P`` (n >= 15) over ``dt`` through the motion model, + ``dt Q``.
 
-    ``gamma = sqrt(c)``, ``w = 1 / (2c)``, ``beta_term = beta - alpha^2``.  Workspaces: ``mats``
-    (MATS, 15, 15), ``Dt`` (1, 15, 30), ``vecs`` (VECS, 15); ``vecs[OUT, 0]`` returns the number
-    of angle variances capped at :data:`ANGLE_VARIANCE_CAP`.  Returns ACCEPTED,
-    ACCEPTED_NEEDS_REPAIR, NON_FINITE or NEEDS_REPAIR.
+    ``Q`` (n, n) is the noise per second over all n variables: the motion noise on the 15x15
+    block, each bias state's random-walk variance on its diagonal entry.  ``gamma = sqrt(c)``,
+    ``w = 1 / (2c)``, ``beta_term = beta - alpha^2``.  Workspaces: ``mats`` (MATS, n, n), ``Dt``
+    (1, n, 2n), ``vecs`` (VECS, n); ``vecs[OUT, 0]`` returns the number of angle variances capped
+    at :data:`ANGLE_VARIANCE_CAP`.  Returns ACCEPTED, ACCEPTED_NEEDS_REPAIR, NON_FINITE or
+    NEEDS_REPAIR.
     """
-    L = mats[_L]
-    Pf = mats[_PF]
-    Pn = mats[_PN]
-    D = Dt[0]  # D[i, k]: state variable i of the deviation of sigma point k
-    g0 = vecs[_G0]
-    sig = vecs[_SIG]
-    gi = vecs[_GI]
-    sx = vecs[_SX]
-    xn = vecs[_XN]
-    t0 = vecs[_TRIG]
-    ti = vecs[_Y]
-    vecs[_OUT, 0] = 0.0
-    if not _ensure_factor(P, L, Pf):
-        return NEEDS_REPAIR
-    _trig(x, t0)
-    _increment_trig(x, t0, dt, g0)
-    for j in range(_N):
-        for h in range(2):
-            sign = gamma if h == 0 else -gamma
-            k = 2 * j + h
-            for i in range(_N):
-                sig[i] = x[i] + sign * L[i, j]
-            if j < 6:
-                _trig(sig, ti)
-                _increment_trig(sig, ti, dt, gi)
-            else:  # L is lower triangular: these sigma points share the angles of x
-                _increment_trig(sig, t0, dt, gi)
-            for i in range(_N):
-                D[i, k] = sign * L[i, j] + (gi[i] - g0[i])
-    for i in range(_N):
-        sx[i] = _weighted_sum(D[i], w)
-        xn[i] = x[i] + g0[i] + sx[i]
-    for a in range(3, 6):
-        xn[a] = _wrap(x[a] + g0[a] + _circular_offset(D[a], w))
-    # P' = w sum d d' + (beta - alpha^2) s s' + dt Q (upper triangle, then mirrored)
-    noise_scale = 1.0
-    if dynamic_noise:
-        noise_scale = 0.0
-        for i in range(6, 12):
-            noise_scale += x[i] * x[i]
-    for i in range(_N):
-        for j in range(i, _N):
-            q = Q[i, j] * dt
-            if dynamic_noise and i < 6 and j < 6:
-                q *= noise_scale
-            acc = 0.0
-            for k in range(N_SIGMA):
-                acc += D[i, k] * D[j, k]
-            Pn[i, j] = w * acc + beta_term * sx[i] * sx[j] + q
-            Pn[j, i] = Pn[i, j]
-    for a in range(3, 6):
-        v = Pn[a, a]
-        if v > ANGLE_VARIANCE_CAP:
-            f = math.sqrt(ANGLE_VARIANCE_CAP / v)
-            for j in range(_N):
-                Pn[a, j] *= f
-                Pn[j, a] *= f
-            Pn[a, a] = ANGLE_VARIANCE_CAP
-            vecs[_OUT, 0] += 1.0
-    _symmetrize_and_flush(Pn)
-    return _commit(x, P, xn, Pn, L, Pf)
+    if x.shape[0] == _M:  # a constant size: the compiler unrolls the 15-variable loops
+        return _predict(x, P, dt, Q, dynamic_noise, gamma, w, beta_term, mats, Dt, vecs, _M)
+    return _predict(x, P, dt, Q, dynamic_noise, gamma, w, beta_term, mats, Dt, vecs, x.shape[0])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _gain_update(
     x: np.ndarray,
     P: np.ndarray,
@@ -243,6 +286,7 @@ def _gain_update(
     threshold: float,
     mats: np.ndarray,
     vecs: np.ndarray,
+    n: int,
 ) -> int:  # pragma: no cover - compiled
     """The Kalman update from the innovation ``y``, ``S`` and ``Bt = Pxz'`` already in place.
 
@@ -274,27 +318,77 @@ def _gain_update(
     for a in range(m):
         for b in range(a):
             lab = Ls[a, b]
-            for i in range(_N):
+            for i in range(n):
                 Bt[a, i] -= lab * Bt[b, i]
         d = 1.0 / Ls[a, a]
-        for i in range(_N):
+        for i in range(n):
             Bt[a, i] *= d
-    for i in range(_N):
+    for i in range(n):
         acc = 0.0
         for a in range(m):
             acc += Bt[a, i] * v[a]
         xn[i] = x[i] + acc
     for a in range(3, 6):
         xn[a] = _wrap(xn[a])
-    for i in range(_N):
-        for j in range(i, _N):
+    for i in range(n):
+        for j in range(i, n):
             acc = 0.0
             for a in range(m):
                 acc += Bt[a, i] * Bt[a, j]
             Pn[i, j] = P[i, j] - acc
             Pn[j, i] = Pn[i, j]
     _symmetrize_and_flush(Pn)
-    return _commit(x, P, xn, Pn, L, Pf)
+    return _commit(x, P, xn, Pn, L, Pf, n)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _correct(
+    x: np.ndarray,
+    P: np.ndarray,
+    packed: np.ndarray,
+    threshold: float,
+    mats: np.ndarray,
+    vecs: np.ndarray,
+    idx: np.ndarray,
+    n: int,
+) -> int:  # pragma: no cover - compiled
+    """:func:`correct_inplace` for a state of ``n`` variables."""
+    L = mats[_L]
+    Pf = mats[_PF]
+    R = mats[_R]
+    S = mats[_S]
+    Bt = mats[_BT]
+    y = vecs[_Y]
+    rows = idx[0]
+    bias = idx[1]
+    vecs[_OUT, 0] = math.nan
+    if not _ensure_factor(P, L, Pf, n):
+        return NEEDS_REPAIR
+    m = unpack_innovation(packed, x, rows, R, y)
+    # Bt = H P: row a is P[i_a, :] (+ P[b_a, :])
+    for a in range(m):
+        i = rows[a]
+        b = bias[a]
+        if b < 0:
+            for j in range(n):
+                Bt[a, j] = P[i, j]
+        else:
+            for j in range(n):
+                Bt[a, j] = P[i, j] + P[b, j]
+            v = y[a] - x[b]
+            y[a] = _wrap(v) if 3 <= i <= 5 else v
+    # S = H P H' + R = Bt H' + R, symmetrised
+    for a in range(m):
+        for c in range(a, m):
+            hac = Bt[a, rows[c]]
+            if bias[c] >= 0:
+                hac += Bt[a, bias[c]]
+            hca = Bt[c, rows[a]]
+            if bias[a] >= 0:
+                hca += Bt[c, bias[a]]
+            S[a, c] = 0.5 * (hac + hca) + 0.5 * (R[a, c] + R[c, a])
+            S[c, a] = S[a, c]
+    return _gain_update(x, P, m, threshold, mats, vecs, n)
 
 
 @njit(cache=True, error_model="numpy")
@@ -309,31 +403,19 @@ def correct_inplace(
 ) -> int:  # pragma: no cover - compiled
     """Unscented update with one packed measurement ``[m, indices, z, R]`` of state variables.
 
-    The measurement function selects state variables, so it is linear, and the unscented
-    transform of a linear function is exact: the symmetric sigma points ``x +- gamma L[:, j]``
-    give the predicted measurement ``x[idx]`` (also as a circular mean: the angle deviations
-    cancel in pairs), ``Pzz = P[idx, idx]`` and ``Pxz = P[:, idx]``.  The kernel takes these
-    closed forms instead of summing 30 sigma points to the same values with more rounding.
+    ``idx`` (2, n) int64: row 0 is scratch for the measured indices; ``idx[1, a]`` is the bias
+    state (``15 <= b < n``) that the reading of row ``a`` includes, or -1 for none (the caller
+    sets it and checks its range: the kernel does not).  Row ``a`` then reads ``x[i_a] + x[b]``.
+
+    The measurement function selects state variables (plus their bias states), so it is linear,
+    and the unscented transform of a linear function is exact: the symmetric sigma points
+    ``x +- gamma L[:, j]`` give the predicted measurement ``H x`` (also as a circular mean: the
+    angle deviations cancel in pairs), ``Pzz = H P H'`` and ``Pxz = P H'``.  The kernel takes
+    these closed forms instead of summing 2n sigma points to the same values with more rounding.
     The squared Mahalanobis distance goes to ``vecs[OUT, 0]``.  Returns ACCEPTED,
     ACCEPTED_NEEDS_REPAIR, REJECTED (NIS >= threshold^2), NOT_POSITIVE_DEFINITE, NON_FINITE or
     NEEDS_REPAIR; in all but the first two the state is untouched.
     """
-    L = mats[_L]
-    Pf = mats[_PF]
-    R = mats[_R]
-    S = mats[_S]
-    Bt = mats[_BT]
-    y = vecs[_Y]
-    vecs[_OUT, 0] = math.nan
-    if not _ensure_factor(P, L, Pf):
-        return NEEDS_REPAIR
-    m = unpack_innovation(packed, x, idx, R, y)
-    for a in range(m):
-        i = idx[a]
-        for j in range(_N):
-            Bt[a, j] = P[i, j]
-    for a in range(m):
-        for b in range(a, m):
-            S[a, b] = 0.5 * (P[idx[a], idx[b]] + P[idx[b], idx[a]]) + 0.5 * (R[a, b] + R[b, a])
-            S[b, a] = S[a, b]
-    return _gain_update(x, P, m, threshold, mats, vecs)
+    if x.shape[0] == _M:  # a constant size: the compiler unrolls the 15-variable loops
+        return _correct(x, P, packed, threshold, mats, vecs, idx, _M)
+    return _correct(x, P, packed, threshold, mats, vecs, idx, x.shape[0])

@@ -25,7 +25,7 @@ from roboloc.core.models import ModelMeasurement
 from roboloc.core.state import STATE_SIZE, BiasState, Gaussian, wrap_angle
 from roboloc.errors import ConfigError, DataError
 
-__all__ = ["FilterSnapshot", "KalmanFilter"]
+__all__ = ["FilterSnapshot", "KalmanFilter", "check_bias_pairs"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -38,6 +38,21 @@ class FilterSnapshot:
     P: FloatArray
     last_measurement_time: float
     initialized: bool
+
+
+def check_bias_pairs(measurement: Measurement, n: int) -> None:
+    """A measurement's bias pairs must name its rows and bias states of a state of ``n``.
+
+    Raises:
+        DataError: naming the measurement's source and the pair that does not fit.
+    """
+    m = measurement.size
+    for row, index in measurement.biases:
+        if not (STATE_SIZE <= index < n and 0 <= row < m):
+            raise DataError(
+                f"{measurement.source}: the bias pair (row {row}, state {index}) does not fit "
+                f"a measurement of {m} variables and a filter of {n} state variables."
+            )
 
 
 def _check_matrix(name: str, value: npt.ArrayLike) -> FloatArray:
@@ -206,13 +221,7 @@ class KalmanFilter(ABC):
 
     def _check_bias_rows(self, measurement: Measurement) -> None:
         """A measurement's bias pairs must name bias states of this filter and its rows."""
-        n, m = self.x.shape[0], measurement.size
-        for row, index in measurement.biases:
-            if not (STATE_SIZE <= index < n and 0 <= row < m):
-                raise DataError(
-                    f"{measurement.source}: the bias pair (row {row}, state {index}) does not fit "
-                    f"a measurement of {m} variables and a filter of {n} state variables."
-                )
+        check_bias_pairs(measurement, self.x.shape[0])
 
     def _check_finite_dt(self, dt: float) -> None:
         if not math.isfinite(dt) or dt < 0.0:

@@ -3,7 +3,11 @@
 Same state, motion model (:mod:`roboloc.core.motion`, compiled in
 :mod:`roboloc.core._ukf_kernels`), measurement records, time logic and fusion loop as the EKF;
 the peer's ``ukf_localization_node`` parameters ``alpha``, ``kappa`` and ``beta`` set the sigma
-points.  Where the peer's UKF turns NaN, this one does not (docs/ukf.md):
+points.  Bias states (:class:`~roboloc.core.state.BiasState`) are variables after the 15, as in
+the EKF: the sigma points span all ``n = 15 + k``, the motion model leaves the biases as they
+are, each gains its random-walk variance per second, and measurements read them (a direct
+measurement's bias pairs, a model's bias and scale indices).  Where the peer's UKF turns NaN,
+this one does not (docs/ukf.md):
 
 * sums over sigma points are taken over deviations from the central point, so the huge negative
   central weight of small ``alpha`` cancels nothing; roll, pitch and yaw are averaged on the
@@ -29,11 +33,11 @@ import numpy as np
 import numpy.typing as npt
 
 from roboloc.core import _ukf_kernels as _k
-from roboloc.core.filter_base import KalmanFilter
+from roboloc.core.filter_base import KalmanFilter, check_bias_pairs
 from roboloc.core.measurement import Measurement, Outcome
 from roboloc.core.models import ModelMeasurement, huber_noise_scale
 from roboloc.core.state import ANGLES, STATE_SIZE, BiasState, wrap_angle
-from roboloc.errors import ConfigError, NumericalError
+from roboloc.errors import ConfigError, DataError, NumericalError
 
 __all__ = [
     "EIGENVALUE_FLOOR",
@@ -54,10 +58,13 @@ EIGENVALUE_FLOOR = 1e-10
 
 @dataclass(frozen=True)
 class SigmaWeights:
-    """Scaled unscented-transform weights for ``n = 15`` (``c = n + lambda = alpha^2 (n + kappa)``).
+    """Scaled unscented-transform weights for ``n`` variables (``c = n + lambda``).
+
+    ``c = alpha^2 (n + kappa)``, with ``n = 15`` plus one per bias state.
 
     Attributes:
         alpha, kappa, beta: the peer's parameters.
+        n: the number of state variables (15, plus one per bias state).
         gamma: ``sqrt(c)``; sigma points are ``x +- gamma * L[:, j]`` with ``P = L L'``.
         w: weight of each of the ``2n`` outer points, ``1 / (2c)``, for mean and covariance.
         wm0, wc0: mean and covariance weights of the central point.
@@ -66,34 +73,38 @@ class SigmaWeights:
     alpha: float
     kappa: float
     beta: float
+    n: int
     gamma: float
     w: float
     wm0: float
     wc0: float
 
     @staticmethod
-    def create(alpha: float, kappa: float, beta: float) -> SigmaWeights:
-        """Validated weights.
+    def create(alpha: float, kappa: float, beta: float, *, n: int) -> SigmaWeights:
+        """Validated weights for a state of ``n`` variables.
 
         Raises:
             ConfigError: if a parameter is not finite, ``alpha`` is not positive, or
-                ``alpha^2 (15 + kappa)`` is not positive (no sigma-point spread).
+                ``alpha^2 (n + kappa)`` is not positive (no sigma-point spread).
         """
         for name, value in (("alpha", alpha), ("kappa", kappa), ("beta", beta)):
             if not math.isfinite(value):
                 raise ConfigError(f"The UKF parameter {name!r} must be finite. Got {value!r}.")
         if not alpha > 0.0:
             raise ConfigError(f"The UKF parameter 'alpha' must be positive. Got {alpha!r}.")
-        n = STATE_SIZE
+        if n < STATE_SIZE:
+            raise ConfigError(f"A UKF state has at least {STATE_SIZE} variables. Got n={n}.")
         c = alpha * alpha * (n + kappa)
         if not c > 0.0 or not math.isfinite(1.0 / (2.0 * c)):
             raise ConfigError(
                 "The UKF parameters must give a positive sigma-point spread "
-                f"alpha^2 * (15 + kappa). Got alpha={alpha!r}, kappa={kappa!r}: {c!r}."
+                f"alpha^2 * (n + kappa) for its n = {n} state variables. Got alpha={alpha!r}, "
+                f"kappa={kappa!r}: {c!r}."
             )
         w = 1.0 / (2.0 * c)
         wm0 = (c - n) / c
-        return SigmaWeights(alpha, kappa, beta, math.sqrt(c), w, wm0, wm0 + 1.0 - alpha**2 + beta)
+        wc0 = wm0 + 1.0 - alpha**2 + beta
+        return SigmaWeights(alpha, kappa, beta, n, math.sqrt(c), w, wm0, wc0)
 
     @property
     def beta_term(self) -> float:
@@ -137,7 +148,7 @@ def nearest_positive_definite(P: FloatArray) -> FloatArray | None:
         try:
             np.linalg.cholesky(out)
         except np.linalg.LinAlgError:
-            out[np.diag_indices(STATE_SIZE)] += jitter * d * d
+            out[np.diag_indices(out.shape[0])] += jitter * d * d
             jitter *= 4.0
             continue
         return out
@@ -145,15 +156,16 @@ def nearest_positive_definite(P: FloatArray) -> FloatArray | None:
 
 
 class _Workspace:
-    """Preallocated scratch arrays (packed, see :mod:`roboloc.core._ukf_kernels`)."""
+    """Preallocated scratch arrays for ``n`` variables (packed, see
+    :mod:`roboloc.core._ukf_kernels`)."""
 
-    def __init__(self) -> None:
-        n = STATE_SIZE
+    def __init__(self, n: int) -> None:
         self.mats = np.zeros((_k.MATS, n, n))
         self.mats[1] = math.nan  # Pf, the matrix the cached factor belongs to: none yet
-        self.Dt = np.zeros((1, n, _k.N_SIGMA))
+        self.Dt = np.zeros((1, n, 2 * n))
         self.vecs = np.zeros((_k.VECS, n))
-        self.idx = np.zeros(n, dtype=np.int64)
+        self.idx = np.zeros((2, n), dtype=np.int64)
+        self.idx[1] = -1  # no row reads a bias state (a correction sets and resets its pairs)
 
     @property
     def out(self) -> float:
@@ -169,6 +181,13 @@ def _repair(P: FloatArray, stats: UkfStats) -> bool:
     return True
 
 
+def _noise_density(Q: FloatArray, bias_noise: FloatArray, out: FloatArray) -> FloatArray:
+    """``out`` (n, n): the motion noise ``Q`` (15, 15) and ``diag(bias_noise)`` (k,), per s."""
+    out[:STATE_SIZE, :STATE_SIZE] = Q
+    np.fill_diagonal(out[STATE_SIZE:, STATE_SIZE:], bias_noise)
+    return out
+
+
 def _predict(
     x: FloatArray,
     P: FloatArray,
@@ -179,7 +198,8 @@ def _predict(
     ws: _Workspace,
     stats: UkfStats,
 ) -> bool:
-    """One prediction in place; False (state untouched) if it could not be done."""
+    """One prediction in place (``Q`` is the (n, n) noise density, see :func:`_noise_density`);
+    False (state untouched) if it could not be done."""
     for _ in range(2):
         status = _k.predict_inplace(
             x, P, dt, Q, dyn, sw.gamma, sw.w, sw.beta_term, ws.mats, ws.Dt, ws.vecs
@@ -200,6 +220,21 @@ def _predict(
 
 
 def _correct(
+    x: FloatArray, P: FloatArray, m: Measurement, ws: _Workspace, stats: UkfStats
+) -> Outcome:
+    """A direct measurement through the kernel; its bias pairs must have been checked."""
+    if not m.biases:
+        return _correct_kernel(x, P, m, ws, stats)
+    bias_of_row = ws.idx[1]
+    for row, index in m.biases:
+        bias_of_row[row] = index
+    try:
+        return _correct_kernel(x, P, m, ws, stats)
+    finally:
+        bias_of_row[:] = -1
+
+
+def _correct_kernel(
     x: FloatArray, P: FloatArray, m: Measurement, ws: _Workspace, stats: UkfStats
 ) -> Outcome:
     for _ in range(2):
@@ -247,7 +282,7 @@ def _correct_model(
     if L is None:
         return Outcome("failed")
     model = m.model
-    Dx = np.concatenate([sw.gamma * L, -sw.gamma * L], axis=1)  # (15, 30)
+    Dx = np.concatenate([sw.gamma * L, -sw.gamma * L], axis=1)  # (n, 2n), biases included
     h0 = np.asarray(model.h(x), dtype=np.float64)
     Dz = np.empty((model.size, Dx.shape[1]))
     for k in range(Dx.shape[1]):
@@ -310,14 +345,14 @@ class Ukf(KalmanFilter):
         initial_state: x before the first measurement (default zeros).
         dynamic_process_noise: scale the pose block of Q by |twist|^2.
         alpha: sigma-point spread (``0 < alpha``, the peer's default 0.001).
-        kappa: secondary scaling (default 0); ``alpha^2 (15 + kappa)`` must be positive.
+        kappa: secondary scaling (default 0); ``alpha^2 (n + kappa)`` must be positive.
         beta: prior-distribution term in the central covariance weight (2 is optimal for
             Gaussians).
-
-        biases: must be empty: the UKF has no bias states yet (the EKF does).
+        biases: bias states appended after the 15 (default none), so ``n = 15 + len(biases)``
+            variables and ``2n`` outer sigma points.
 
     Raises:
-        ConfigError: on bad matrices, a bad initial state or bad sigma-point parameters, or
+        ConfigError: on bad matrices, a bad initial state, bad sigma-point parameters or bad
             bias states.
     """
 
@@ -333,21 +368,19 @@ class Ukf(KalmanFilter):
         beta: float = 2.0,
         biases: Sequence[BiasState] = (),
     ) -> None:
-        if biases:
-            names = ", ".join(b.name for b in biases)
-            raise ConfigError(
-                f"The UKF does not estimate bias states yet (asked for: {names}); use "
-                "filter_type 'ekf', or turn the bias estimation off."
-            )
-        self.weights = SigmaWeights.create(alpha, kappa, beta)
+        self.weights = SigmaWeights.create(alpha, kappa, beta, n=STATE_SIZE + len(biases))
         super().__init__(
             process_noise=process_noise,
             initial_covariance=initial_covariance,
             initial_state=initial_state,
             dynamic_process_noise=dynamic_process_noise,
+            biases=biases,
         )
+        n = self.size
         self.stats = UkfStats()
-        self._ws = _Workspace()
+        self._ws = _Workspace(n)
+        # the (n, n) noise density the prediction adds, refreshed from Q and bias_noise each step
+        self._noise = np.zeros((n, n)) if self.biases else None
         self._predict_failed = False
 
     def predict(self, dt: float) -> None:
@@ -356,10 +389,10 @@ class Ukf(KalmanFilter):
         A failed prediction makes the next :meth:`correct` report "failed" (and, inside
         :meth:`process` or :meth:`predict_to`, the filter's time stays where it was).
         """
+        Q = self.Q if self._noise is None else _noise_density(self.Q, self.bias_noise, self._noise)
         ok = _predict(
-            self.x, self.P, dt, self.Q, self.dynamic_process_noise, self.weights, self._ws,
-            self.stats,
-        )  # fmt: skip
+            self.x, self.P, dt, Q, self.dynamic_process_noise, self.weights, self._ws, self.stats
+        )
         self._predict_failed = not ok
 
     def correct(self, measurement: Measurement | ModelMeasurement) -> Outcome:
@@ -368,7 +401,7 @@ class Ukf(KalmanFilter):
             return Outcome("failed")
         if isinstance(measurement, Measurement):
             if measurement.biases:
-                self._check_bias_rows(measurement)  # raises: the UKF has no bias states
+                self._check_bias_rows(measurement)
             return _correct(self.x, self.P, measurement, self._ws, self.stats)
         return _correct_model(self.x, self.P, measurement, self.weights, self.stats)
 
@@ -390,8 +423,16 @@ class Ukf(KalmanFilter):
             self.last_measurement_time = before
 
 
-def _weights(alpha: float, kappa: float, beta: float) -> SigmaWeights:
-    return SigmaWeights.create(alpha, kappa, beta)
+def _copies(x: npt.ArrayLike, P: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Float copies of a state (n,) and its covariance (n, n), n >= 15, checked."""
+    x2, P2 = np.array(x, dtype=np.float64), np.array(P, dtype=np.float64)
+    n = x2.shape[0] if x2.ndim == 1 else 0
+    if n < STATE_SIZE or P2.shape != (n, n):
+        raise DataError(
+            f"A UKF state needs x of shape (n,) with n >= {STATE_SIZE} and P of shape (n, n). "
+            f"Got {x2.shape} and {P2.shape}."
+        )
+    return x2, P2
 
 
 def ukf_predict(
@@ -404,17 +445,30 @@ def ukf_predict(
     alpha: float = 0.001,
     kappa: float = 0.0,
     beta: float = 2.0,
+    bias_noise: npt.ArrayLike | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Pure UKF prediction: returns new ``(x, P)``, inputs untouched.
 
+    ``x`` may hold bias states after the 15 (the sigma weights are those of its ``n``);
+    ``bias_noise`` is then their per-second random-walk variances (default zeros).  ``Q`` is
+    the 15x15 motion noise.
+
     Raises:
+        DataError: if the shapes of ``x``, ``P``, ``Q`` or ``bias_noise`` do not fit.
         NumericalError: if the prediction is not finite (or ``P`` cannot be repaired).
     """
-    x2, P2 = np.array(x, dtype=np.float64), np.array(P, dtype=np.float64)
-    ok = _predict(
-        x2, P2, dt, np.asarray(Q, dtype=np.float64), dynamic_process_noise,
-        _weights(alpha, kappa, beta), _Workspace(), UkfStats(),
-    )  # fmt: skip
+    x2, P2 = _copies(x, P)
+    n = x2.shape[0]
+    Q2 = np.asarray(Q, dtype=np.float64)
+    noise = np.zeros(n - STATE_SIZE) if bias_noise is None else np.array(bias_noise, float)
+    if Q2.shape != (STATE_SIZE, STATE_SIZE) or noise.shape != (n - STATE_SIZE,):
+        raise DataError(
+            f"A UKF prediction of {n} variables needs Q of shape (15, 15) and bias_noise of "
+            f"{n - STATE_SIZE} entries (one per bias state). Got {Q2.shape} and {noise.shape}."
+        )
+    sw = SigmaWeights.create(alpha, kappa, beta, n=n)
+    density = Q2 if n == STATE_SIZE else _noise_density(Q2, noise, np.zeros((n, n)))
+    ok = _predict(x2, P2, dt, density, dynamic_process_noise, sw, _Workspace(n), UkfStats())
     if not ok:
         raise NumericalError(f"The UKF prediction over {dt!r} s did not give a finite state.")
     return x2, P2
@@ -425,9 +479,16 @@ def ukf_correct(
 ) -> tuple[FloatArray, FloatArray, Outcome]:
     """Pure UKF correction: returns new ``(x, P, outcome)``, inputs untouched.
 
-    The update of a measurement of state variables does not depend on ``alpha``, ``kappa`` or
+    ``x`` may hold bias states after the 15, which the measurement's bias pairs may read.  The
+    update of a measurement of state variables does not depend on ``alpha``, ``kappa`` or
     ``beta`` (the unscented transform of a linear function is exact for any sigma points).
+
+    Raises:
+        DataError: if the shapes of ``x`` and ``P`` do not fit, or a bias pair names no bias
+            state of ``x`` or no row of the measurement.
     """
-    x2, P2 = np.array(x, dtype=np.float64), np.array(P, dtype=np.float64)
-    outcome = _correct(x2, P2, measurement, _Workspace(), UkfStats())
+    x2, P2 = _copies(x, P)
+    n = x2.shape[0]
+    check_bias_pairs(measurement, n)
+    outcome = _correct(x2, P2, measurement, _Workspace(n), UkfStats())
     return x2, P2, outcome
