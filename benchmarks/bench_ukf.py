@@ -22,7 +22,7 @@ from roboloc.config.schema import (
 from roboloc.core.ekf import Ekf
 from roboloc.core.filter_base import KalmanFilter
 from roboloc.core.measurement import Measurement, pack_measurement
-from roboloc.core.state import STATE_SIZE, wrap_angle
+from roboloc.core.state import STATE_SIZE, BiasState, wrap_angle
 from roboloc.core.ukf import Ukf
 
 DT = 0.02
@@ -84,6 +84,12 @@ def main() -> int:
         ukf = bench_step(lambda: Ukf(process_noise=Q, initial_covariance=P0), m)
         ekf = bench_step(lambda: Ekf(process_noise=Q, initial_covariance=P0), m)
         rows.append((f"{m}-variable measurement", f"{ukf:.2f}", f"{ekf:.2f}", "17-31"))
+    # with 3 bias states (n = 18) that the measurement does not read
+    biases = tuple(BiasState(f"b{i}", noise=1e-6) for i in range(3))
+    for m in (6, 15):
+        ukf = bench_step(lambda: Ukf(process_noise=Q, initial_covariance=P0, biases=biases), m)
+        ekf = bench_step(lambda: Ekf(process_noise=Q, initial_covariance=P0, biases=biases), m)
+        rows.append((f"{m}-variable measurement, 3 bias states", f"{ukf:.2f}", f"{ekf:.2f}", "-"))
     _print(rows)
     print()
     wall, smallest, final, circle = bench_circle(CIRCLE_STEPS)
