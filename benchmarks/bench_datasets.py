@@ -4,8 +4,8 @@ Prints one table (dataset, filter, ATE RMSE, max error, RPE over 1 s, mean NEES 
 time of the run, the bias states' final estimates).  Each dataset is converted with its loader's
 default configuration into a temporary folder; the ATE is roboloc.eval's, without alignment,
 over the span the truth covers.  "Dead reckoning" is the same configuration with only the
-odometry / wheel sensor; "no bias states" the configuration with its bias estimation turned off
-(the UKF, which has no bias states yet, runs that way).  Nothing is asserted.
+odometry / wheel sensor; "no bias states" the configuration with its bias estimation turned off.
+Nothing is asserted.
 Run: ``.venv/bin/python benchmarks/bench_datasets.py``.
 """
 
@@ -113,14 +113,12 @@ def main() -> int:
             plain = _without_bias_states(config)
             for filter_type in types:
                 chosen = dataclasses.replace(config, filter_type=filter_type)
-                label = filter_type.upper()
-                if filter_type == "ukf" and config.bias_states:
-                    chosen = dataclasses.replace(plain, filter_type="ukf")
-                    label = "UKF (no bias states: not supported yet)"
-                print(_row(name, label, chosen, conv, max_dt), flush=True)
+                print(_row(name, filter_type.upper(), chosen, conv, max_dt), flush=True)
             if config.bias_states:
-                ekf_plain = dataclasses.replace(plain, filter_type="ekf")
-                print(_row(name, "EKF, no bias states", ekf_plain, conv, max_dt), flush=True)
+                for filter_type in types:
+                    label = f"{filter_type.upper()}, no bias states"
+                    chosen = dataclasses.replace(plain, filter_type=filter_type)
+                    print(_row(name, label, chosen, conv, max_dt), flush=True)
             odometry = tuple(s for s in plain.sensors if s.kind in _ODOMETRY_KINDS)
             dead = dataclasses.replace(plain, sensors=odometry, filter_type="ekf")
             print(_row(name, "dead reckoning (EKF)", dead, conv, max_dt), flush=True)
