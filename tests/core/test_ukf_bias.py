@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from roboloc.core import _ukf_kernels
-from roboloc.core.ekf import Ekf
+from roboloc.core.ekf import Ekf, ekf_correct
 from roboloc.core.filter_base import KalmanFilter
 from roboloc.core.measurement import Measurement, pack_measurement
 from roboloc.core.models import ModelMeasurement, RangeToBeacon
@@ -315,6 +315,12 @@ def test_a_bias_pair_out_of_range_is_a_data_error(
         ukf_correct(before.x, before.P, m)
     np.testing.assert_array_equal(ukf.x, before.x)
     np.testing.assert_array_equal(ukf.P, before.P)
+    # the EKF's stateful and pure corrections check the same way
+    ekf = _bias_filter(Ekf)
+    with pytest.raises(DataError, match=r"twist0_twist: " + match):
+        ekf.correct(m)
+    with pytest.raises(DataError, match=match):
+        ekf_correct(before.x, before.P, m)
 
 
 def test_pure_functions_check_shapes() -> None:

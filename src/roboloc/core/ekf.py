@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from roboloc.core import _kernels
-from roboloc.core.filter_base import KalmanFilter
+from roboloc.core.filter_base import KalmanFilter, check_bias_pairs
 from roboloc.core.measurement import Measurement, Outcome
 from roboloc.core.models import ModelMeasurement, huber_noise_scale
 from roboloc.core.state import ANGLES, STATE_SIZE, BiasState, wrap_angle
@@ -156,15 +156,11 @@ def _correct_direct_dense(x: FloatArray, P: FloatArray, m: Measurement) -> Outco
     """A direct measurement (plus its bias states) as a dense Joseph-form update over all n."""
     idx = m.indices
     n = x.shape[0]
+    check_bias_pairs(m, n)
     H = np.zeros((idx.shape[0], n))
     H[np.arange(idx.shape[0]), idx] = 1.0
     predicted = x[idx].copy()
     for row, bias_index in m.biases:
-        if not (STATE_SIZE <= bias_index < n):
-            raise DataError(
-                f"{m.source}: bias state {bias_index} is not a bias state of a filter of "
-                f"{n} variables."
-            )
         H[row, bias_index] = 1.0
         predicted[row] += x[bias_index]
     y = m.z - predicted
