@@ -129,3 +129,5 @@ def test_real_labyrinth(tmp_path: Path) -> None:
     offset = final.x[config.bias_index("range0_bias")]
     scale = final.x[config.bias_index("range0_scale")]
     assert 0.05 <= offset + 2.0 * scale <= 0.15
+    ukf = run_log(replace(config, filter_type="ukf"), result.log)  # measured 0.051 m
+    assert ate_against(ukf.estimates, result.truth, max_dt=0.03) <= 0.08

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -110,5 +111,7 @@ def test_robot1_of_dataset6(tmp_path: Path) -> None:
     assert result.dropped["other robot"] > 0
     info = yaml.safe_load((tmp_path / "out" / "conversion.yaml").read_text())
     assert info["messages"] == result.messages
-    run = run_log(load_filter_config(result.config), result.log)
-    assert ate_against(run.estimates, result.truth, max_dt=0.01) <= 0.16
+    config = load_filter_config(result.config)
+    for filter_type in ("ekf", "ukf"):  # the target for both: ATE <= 0.16 m
+        run = run_log(replace(config, filter_type=filter_type), result.log)
+        assert ate_against(run.estimates, result.truth, max_dt=0.01) <= 0.16, filter_type

@@ -96,14 +96,20 @@ def test_plaza1(tmp_path: Path) -> None:
         max_dt=0.01,
     )
     assert dr < 2.0  # the issue quotes 1.9 m for dead reckoning
-    # the issue's targets: ATE <= 1.0 m, max <= 2.5 m (measured 0.40 m and 1.65 m with the range
-    # offset, range scale and yaw-rate bias estimated; 3.78 m and 8.58 m without)
+    # the issue's targets: ATE <= 1.0 m, max <= 2.5 m (EKF measured 0.39 m and 1.53 m with the
+    # range offset, range scale and yaw-rate bias estimated; 3.72 m and 8.43 m without)
     fused = run_log(config, result.log)
     assert fused.final is not None and np.all(np.isfinite(fused.final.x))
     assert ate_against(fused.estimates, result.truth, max_dt=0.01) <= 0.6
     assert ate_against(fused.estimates, result.truth, max_dt=0.01, statistic="max") <= 2.0
     # ranges read about 7 % long in Plaza 1 (a fit against the truth: docs/datasets.md)
     assert 0.05 <= fused.final.x[config.bias_index("range0_scale")] <= 0.09
+    # the same configuration with the UKF (measured 0.42 m, max 1.80 m)
+    ukf = run_log(replace(config, filter_type="ukf"), result.log)
+    assert ukf.final is not None and np.all(np.isfinite(ukf.final.x))
+    assert ate_against(ukf.estimates, result.truth, max_dt=0.01) <= 0.6
+    assert ate_against(ukf.estimates, result.truth, max_dt=0.01, statistic="max") <= 2.5
+    assert 0.05 <= ukf.final.x[config.bias_index("range0_scale")] <= 0.09
 
 
 def test_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

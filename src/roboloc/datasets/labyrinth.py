@@ -22,7 +22,8 @@ Quirks, and what the loader does (docs/datasets.md has the figures):
   stops and starts; the process noise of ``vx`` and ``vyaw`` is how fast the wheel speeds
   themselves change in the log (:func:`~roboloc.datasets._common.velocity_noise`; written to
   ``notes``), the lateral velocity gets almost none (a differential drive does not slide, and
-  the wheels do not report it) and neither do the unmeasured accelerations.
+  the wheels do not report it) and neither do the unmeasured accelerations; the heading, which
+  the measured wheel speeds integrate to, gets little (1e-4 rad^2/s).
 * **UWB ranges read long** (median +0.10 m against the truth).  The loader does not measure
   this against the truth: the configuration has the EKF estimate a range offset and a range
   scale error as bias states, from the same generic priors as the Plaza loader (offset 0 m, std
@@ -195,7 +196,7 @@ def convert_labyrinth(folder: str | Path, output: str | Path) -> Conversion:
     q_v = velocity_noise(wheels[:, 0], 0.5 * (wheels[:, 1] + wheels[:, 2]))
     q_w = velocity_noise(wheels[:, 0], (wheels[:, 2] - wheels[:, 1]) / track)
     params["process_noise_covariance"] = planar_process_noise(
-        position=1e-3, yaw=1e-3, vx=q_v, vy=NOISE_FLOOR, vyaw=q_w
+        position=1e-3, yaw=1e-4, vx=q_v, vy=NOISE_FLOOR, vyaw=q_w
     )
     x0, y0 = float(truth[0, 1]), float(truth[0, 2])
     params["initial_state"] = [x0, y0, 0.0, 0.0, 0.0, heading] + [0.0] * 9

@@ -11,6 +11,11 @@ What the loader does (docs/datasets.md has the figures):
   the interval, the row's own time (which is also a truth time, so estimates and truth pair up
   exactly).  The first row's interval starts at the truth's first time.  A row whose time
   does not increase is dropped (``odometry stamp not increasing``).
+* **Measured heading steps.**  The increments are measured, not commanded, so the heading is
+  what they integrate to: its own process noise is small (1e-4 rad^2/s; the turn-rate noise of
+  the twist carries the rest).  With 1e-3 the heading's variance grew to a standard deviation of
+  0.36 rad over the file's 70 s without ranges, and the UKF, whose mean accounts for that spread
+  (the mean of ``cos(yaw)`` shrinks by ``exp(-var / 2)``), fell 2.7 m short along the path.
 * **Ranges out of order.**  ``TD`` is not sorted by time; the log is (every message is written
   in stamp order).  Ranges at the same stamp to the same beacon after the first are dropped
   (``repeated range``).
@@ -65,8 +70,10 @@ PARAMS: dict[str, object] = {
     "range0_scale_variance": 0.01,
     "twist0_estimate_yaw_rate_bias": True,
     "twist0_yaw_rate_bias_variance": 1e-4,
+    # the heading follows the measured heading steps (through vyaw); it needs little noise of
+    # its own (see the module docstring)
     "process_noise_covariance": [
-        *(0.01, 0.01, 1e-6, 1e-6, 1e-6, 1e-3),
+        *(0.01, 0.01, 1e-6, 1e-6, 1e-6, 1e-4),
         *(0.5, 0.5, 1e-6, 1e-6, 1e-6, 0.1),
         *(1e-3, 1e-3, 1e-6),
     ],
