@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -115,3 +117,40 @@ def test_robot1_of_dataset6(tmp_path: Path) -> None:
     for filter_type in ("ekf", "ukf"):  # the issue's target for both: ATE <= 0.16 m
         run = run_log(replace(config, filter_type=filter_type), result.log)
         assert ate_against(run.estimates, result.truth, max_dt=0.01) <= 0.16, filter_type
+
+
+@pytest.mark.integration
+def test_robot1_perturbed_as_another_robot(tmp_path: Path) -> None:
+    """The one default configuration on robot 1's real data made to look like a worse robot.
+
+    Only robot 1 is in ../shared; robots differ in command lag and range noise, so this run
+    numbers the files as robot 4, makes the commands lead by 0.15 s more, adds 0.15 m of range
+    noise and replaces 5 % of the ranges with uniform outliers (written to tmp_path).
+    """
+    if not (MRCLAM / "Robot1_Odometry.dat").exists():
+        pytest.skip(f"MRCLAM data not found at {MRCLAM}")
+    from roboloc.datasets._common import load_table
+
+    rng = np.random.default_rng(3)
+    data = tmp_path / "data"
+    data.mkdir()
+    for name in ("Landmark_Groundtruth.dat", "Barcodes.dat"):
+        shutil.copy(MRCLAM / name, data / name)
+    shutil.copy(MRCLAM / "Robot1_Groundtruth.dat", data / "Robot4_Groundtruth.dat")
+    odometry = load_table(MRCLAM / "Robot1_Odometry.dat", columns=3, what="odometry")
+    odometry[:, 0] -= 0.15
+    np.savetxt(data / "Robot4_Odometry.dat", odometry, fmt="%.3f\t%.6f\t%.6f")
+    sightings = load_table(MRCLAM / "Robot1_Measurement.dat", columns=4, what="measurement")
+    sightings[:, 2] += rng.normal(0.0, 0.15, len(sightings))
+    wrong = rng.random(len(sightings)) < 0.05
+    sightings[wrong, 2] = rng.uniform(0.5, 6.0, int(wrong.sum()))
+    np.savetxt(data / "Robot4_Measurement.dat", sightings, fmt="%.3f\t%d\t%.4f\t%.4f")
+
+    result = convert_mrclam(data, 4, tmp_path / "out")
+    lag = float(str(result.notes["odometry_lag_s"]))
+    unperturbed = 0.19  # the lag estimated for robot 1 as it is
+    assert lag == pytest.approx(unperturbed + 0.15, abs=0.03)
+    config = load_filter_config(result.config)
+    for filter_type in ("ekf", "ukf"):  # measured 0.178 m (EKF) and 0.171 m (UKF)
+        run = run_log(replace(config, filter_type=filter_type), result.log)
+        assert ate_against(run.estimates, result.truth, max_dt=0.01) <= 0.2, filter_type
