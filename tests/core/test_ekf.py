@@ -12,6 +12,7 @@ from roboloc.core.ekf import Ekf, ekf_correct, ekf_predict
 from roboloc.core.measurement import Measurement
 from roboloc.core.state import STATE_SIZE, StateIndex, wrap_angle
 from roboloc.errors import ConfigError, DataError
+from tests.core.test_bias_states import _textbook_update
 
 
 def _meas(idx: list[int], z: list[float], var: float, *, stamp: float = 1.0,
@@ -200,3 +201,46 @@ def test_packed_measurement_round_trips() -> None:
     np.testing.assert_array_equal(m.z, [0.5, 1.5])
     np.testing.assert_array_equal(m.R, R)
     np.testing.assert_array_equal(m.is_angle, [True, False])
+
+
+def test_dense_kernel_matches_the_textbook_plain_and_robust() -> None:
+    rng = np.random.default_rng(11)
+    n, m = 18, 2
+    B = rng.normal(size=(n, n))
+    P = B @ B.T / n + np.eye(n) * 0.1
+    x = rng.normal(size=n) * 0.1
+    H = rng.normal(size=(m, n))
+    R = np.diag([0.2, 0.1])
+    for y, robust in ((np.array([0.3, -0.2]), math.inf), (np.array([9.0, -7.0]), 1.0)):
+        x2, P2, nis = x.copy(), P.copy(), np.empty(1)
+        status = _kernels.dense_correct_inplace(x2, P2, H, y, R, math.inf, robust, nis)
+        assert status == _kernels.ACCEPTED
+        S = H @ P @ H.T + R
+        assert nis[0] == pytest.approx(float(y @ np.linalg.solve(S, y)), rel=1e-12)
+        # the robust update fuses the outlier with R scaled by sqrt(NIS) / k (Huber)
+        scale = 1.0 if nis[0] <= robust**2 else math.sqrt(nis[0]) / robust
+        want_x, want_P = _textbook_update(x, P, H, y, R * scale)
+        assert scale > 1.0 or math.isinf(robust)
+        np.testing.assert_allclose(x2, want_x, atol=1e-12)
+        np.testing.assert_allclose(P2, want_P, atol=1e-12)
+        np.testing.assert_array_equal(P2, P2.T)
+
+
+def test_dense_kernel_leaves_the_state_on_rejection_and_failure() -> None:
+    n = 17
+    P, x = np.eye(n), np.zeros(n)
+    H = np.zeros((1, n))
+    H[0, 0] = 1.0
+    H_inf = H.copy()
+    H_inf[0, 0] = math.inf
+    cases = [
+        (H, np.array([50.0]), np.eye(1), _kernels.REJECTED),  # 50 sigma against a 5-sigma gate
+        (H, np.array([0.1]), -np.eye(1) * 2.0, _kernels.NOT_POSITIVE_DEFINITE),  # S < 0
+        (H, np.array([math.nan]), np.eye(1), _kernels.NOT_POSITIVE_DEFINITE),
+        (H_inf, np.array([0.1]), np.eye(1), _kernels.NOT_POSITIVE_DEFINITE),
+    ]
+    for Hc, y, R, expected in cases:
+        x2, P2, nis = x.copy(), P.copy(), np.empty(1)
+        assert _kernels.dense_correct_inplace(x2, P2, Hc, y, R, 5.0, math.inf, nis) == expected
+        np.testing.assert_array_equal(x2, x)
+        np.testing.assert_array_equal(P2, P)

@@ -448,3 +448,114 @@ def correct_inplace(
             P[i, j] = v
             P[j, i] = v
     return ACCEPTED
+
+
+@njit(cache=True, error_model="numpy")
+def _lower_solve(L: np.ndarray, m: int, b: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``b <- L^-1 b`` for the leading ``m x m`` lower-triangular block of ``L``."""
+    for a in range(m):
+        t = b[a]
+        for c in range(a):
+            t -= L[a, c] * b[c]
+        b[a] = t / L[a, a]
+
+
+@njit(cache=True, error_model="numpy")
+def _matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """``A @ B`` by plain loops (any layout, so ``X.T`` views work; small matrices)."""
+    p, q = A.shape
+    r = B.shape[1]
+    out = np.empty((p, r))
+    for i in range(p):
+        for j in range(r):
+            acc = 0.0
+            for k in range(q):
+                acc += A[i, k] * B[k, j]
+            out[i, j] = acc
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _innovation_factor(
+    H: np.ndarray, PHt: np.ndarray, R: np.ndarray, scale: float, L: np.ndarray
+) -> bool:  # pragma: no cover - compiled
+    """``L``: the Cholesky factor of ``S = H P H' + scale R`` (symmetrised), from ``PHt = P H'``."""
+    m = H.shape[0]
+    S = _matmul(H, PHt)
+    for a in range(m):
+        for b in range(a, m):
+            v = 0.5 * (S[a, b] + S[b, a]) + 0.5 * scale * (R[a, b] + R[b, a])
+            S[a, b] = v
+            S[b, a] = v
+    return cholesky(S, m, L)
+
+
+@njit(cache=True, error_model="numpy")
+def dense_correct_inplace(
+    x: np.ndarray,
+    P: np.ndarray,
+    H: np.ndarray,
+    y: np.ndarray,
+    R: np.ndarray,
+    threshold: float,
+    robust_threshold: float,
+    nis_out: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """Dense EKF update of ``x`` (n,), ``P`` (n, n) by ``H`` (m, n), innovation ``y``, noise ``R``.
+
+    Gated (NIS ``>= threshold^2``: REJECTED), robust (NIS above ``robust_threshold^2``: ``R``
+    scaled by ``sqrt(NIS) / robust_threshold``, the Huber step of
+    :func:`roboloc.core.models.huber_noise_scale`), Joseph form
+    ``P = (I - K H) P (I - K H)' + K R K'``, roll/pitch/yaw wrapped, ``P`` symmetrised and
+    flushed.  ``nis_out[0]`` gets the NIS (NaN when ``S`` cannot be factored).  Returns ACCEPTED,
+    REJECTED, or NOT_POSITIVE_DEFINITE (``S`` not positive definite, or a result that is not
+    finite); ``x`` and ``P`` change only on ACCEPTED.
+    """
+    m, n = H.shape
+    nis_out[0] = math.nan
+    PHt = _matmul(P, H.T)
+    L = np.empty((m, m))
+    if not _innovation_factor(H, PHt, R, 1.0, L):
+        return NOT_POSITIVE_DEFINITE
+    v = y.copy()
+    _lower_solve(L, m, v)
+    nis = 0.0
+    for a in range(m):
+        nis += v[a] * v[a]
+    nis_out[0] = nis
+    if not math.isfinite(nis):
+        return NOT_POSITIVE_DEFINITE
+    if nis >= threshold * threshold:
+        return REJECTED
+    scale = 1.0
+    if nis > robust_threshold * robust_threshold:  # the robust update: inflate R
+        scale = math.sqrt(nis) / robust_threshold
+        if not _innovation_factor(H, PHt, R, scale, L):
+            return NOT_POSITIVE_DEFINITE
+    # K = P H' S^-1, row by row: K[i] = L'^-1 L^-1 PHt[i]
+    K = np.empty((n, m))
+    row = np.empty(m)
+    for i in range(n):
+        for a in range(m):
+            row[a] = PHt[i, a]
+        _lower_solve(L, m, row)
+        for a in range(m - 1, -1, -1):  # back substitution with L'
+            t = row[a]
+            for c in range(a + 1, m):
+                t -= L[c, a] * row[c]
+            row[a] = t / L[a, a]
+        for a in range(m):
+            K[i, a] = row[a]
+    xn = x + _matmul(K, y.reshape((m, 1)))[:, 0]
+    for i in range(3, 6):
+        xn[i] = _wrap(xn[i])
+    A = -_matmul(K, H)  # I - K H
+    for i in range(n):
+        A[i, i] += 1.0
+    Pn = _matmul(_matmul(A, P), A.T) + scale * _matmul(_matmul(K, R), K.T)
+    if not (np.all(np.isfinite(xn)) and np.all(np.isfinite(Pn))):
+        return NOT_POSITIVE_DEFINITE
+    _symmetrize_and_flush(Pn)
+    x[:] = xn
+    P[:, :] = Pn
+    return ACCEPTED

@@ -7,8 +7,10 @@ With bias states (``n = 15 + k`` variables, :class:`~roboloc.core.state.BiasStat
 prediction runs the compiled 15-variable kernel on the motion block, carries the
 cross-covariance with the kernel's Jacobian (``P[:15, 15:] = J P[:15, 15:]``) and adds each
 bias's random-walk noise; every correction, direct measurements included, is a dense Joseph-form
-update over all n variables, so that the biases learn through their correlations.  Without bias
-states the compiled kernels run exactly as before.
+update over all n variables (compiled, :func:`roboloc.core._kernels.dense_correct_inplace`), so
+that the biases learn through their correlations.  Model measurements (ranges, bearings) take
+the same dense update with their Jacobian.  Without bias states the compiled 15-variable kernels
+run exactly as before.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import numpy.typing as npt
 from roboloc.core import _kernels
 from roboloc.core.filter_base import KalmanFilter, check_bias_pairs
 from roboloc.core.measurement import Measurement, Outcome
-from roboloc.core.models import ModelMeasurement, huber_noise_scale
+from roboloc.core.models import ModelMeasurement
 from roboloc.core.state import ANGLES, STATE_SIZE, BiasState, wrap_angle
 from roboloc.errors import DataError
 
@@ -186,39 +188,23 @@ def _joseph(
     threshold: float,
     robust_threshold: float,
 ) -> Outcome:
-    """The dense EKF update ``x += K y``, Joseph-form ``P``, gated and robust, in place."""
-    S = H @ P @ H.T + R
-    S = 0.5 * (S + S.T)
-    try:
-        L = np.linalg.cholesky(S)
-    except np.linalg.LinAlgError:
-        return Outcome("failed")
-    u = np.linalg.solve(L, y)
-    nis = float(u @ u)
-    if not np.isfinite(nis):
-        return Outcome("failed")
-    if nis >= threshold * threshold:
-        return Outcome("rejected", nis)
-    scale = huber_noise_scale(nis, robust_threshold)
-    if scale > 1.0:  # robust update: fuse an outlier with inflated noise
-        R = R * scale
-        S = H @ P @ H.T + R
-        try:
-            L = np.linalg.cholesky(0.5 * (S + S.T))
-        except np.linalg.LinAlgError:
-            return Outcome("failed", nis)
-    PHt = P @ H.T
-    K = np.linalg.solve(L.T, np.linalg.solve(L, PHt.T)).T
-    x_new = x + K @ y
-    IKH = np.eye(x.shape[0]) - K @ H
-    P_new = IKH @ P @ IKH.T + K @ R @ K.T
-    if not (np.all(np.isfinite(x_new)) and np.all(np.isfinite(P_new))):
-        return Outcome("failed", nis)
-    for i in ANGLES:
-        x_new[i] = wrap_angle(float(x_new[i]))
-    x[:] = x_new
-    P[:] = 0.5 * (P_new + P_new.T)
-    return Outcome("fused", nis)
+    """The dense EKF update ``x += K y``, Joseph-form ``P``, gated and robust, in place.
+
+    Compiled (:func:`roboloc.core._kernels.dense_correct_inplace`); ``x`` and ``P`` change only
+    when the measurement is fused.
+    """
+    nis = np.empty(1)
+    status = _kernels.dense_correct_inplace(
+        x,
+        P,
+        np.ascontiguousarray(H, dtype=np.float64),
+        np.ascontiguousarray(y, dtype=np.float64),
+        np.ascontiguousarray(R, dtype=np.float64),
+        float(threshold),
+        float(robust_threshold),
+        nis,
+    )
+    return Outcome(_STATUS[status], nis.item(0))
 
 
 def ekf_predict(
