@@ -6,6 +6,7 @@ import math
 import re
 from fractions import Fraction
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 import pytest
@@ -17,7 +18,13 @@ from roboloc.frames import quaternion_from_rpy
 from roboloc.io import open_log, read_tum, write_estimates, write_records
 from roboloc.messages import OdometryMsg, PoseMsg, PoseWithCovariance, TransformMsg
 
-FRAMES = {"world_frame": "odom", "base_link_frame": "base_link"}
+
+class _Frames(TypedDict):
+    world_frame: str
+    base_link_frame: str
+
+
+FRAMES: _Frames = {"world_frame": "odom", "base_link_frame": "base_link"}
 
 
 def _estimates(n: int = 12, seed: int = 3) -> list[Gaussian]:
@@ -206,6 +213,22 @@ def test_unknown_extension(tmp_path: Path) -> None:
     with pytest.raises(DataError, match=re.escape(expected)):
         write_estimates(tmp_path / "out.txt", _estimates(1), **FRAMES)
     assert _leftovers(tmp_path) == []
+
+
+def test_positions_only_marks_a_tum_file_and_nothing_else(tmp_path: Path) -> None:
+    from roboloc.eval import read_trajectory
+    from roboloc.io import TUM_POSITIONS_ONLY
+
+    path = tmp_path / "truth.tum"
+    write_estimates(path, _estimates(3), **FRAMES, positions_only=True)
+    assert path.read_text(encoding="utf-8").splitlines()[1] == TUM_POSITIONS_ONLY
+    assert read_trajectory(path).orientation is False
+    write_estimates(path, _estimates(3), **FRAMES)  # replaced, unmarked
+    assert read_trajectory(path).orientation is True
+    for name in ("out.csv", "out.bag"):
+        with pytest.raises(DataError, match="only a TUM file can be marked positions only"):
+            write_estimates(tmp_path / name, _estimates(1), **FRAMES, positions_only=True)
+    assert _leftovers(tmp_path) == ["truth.tum"]
 
 
 @pytest.mark.parametrize("name", ["out.tum", "out.csv", "out.bag", "out.mcap"])

@@ -4,7 +4,7 @@ A conversion writes into one folder ``OUT``:
 
 * ``log.mcap`` -- the sensor messages (ROS 2 MCAP; roboloc's own message types are embedded);
 * ``truth.tum`` -- the ground truth, TUM format (planar truth: z = 0, yaw as a quaternion; a
-  truth without heading starts with the comment :data:`roboloc.eval.readers.POSITIONS_ONLY`
+  truth without heading starts with the comment :data:`roboloc.io.TUM_POSITIONS_ONLY`
   and has identity quaternions);
 * ``landmarks.yaml`` (or ``beacons.yaml``) -- the map, :mod:`roboloc.config.maps` format;
 * ``config.yaml`` -- a ROS 2 parameter file for ``roboloc run`` (map path relative to it);
@@ -27,7 +27,6 @@ import yaml
 from roboloc.config.maps import Landmark
 from roboloc.core.state import STATE_SIZE, Gaussian
 from roboloc.errors import DataError
-from roboloc.eval.readers import POSITIONS_ONLY
 from roboloc.io import write_estimates, write_records
 
 __all__ = [
@@ -204,13 +203,13 @@ def write_conversion(
     out.mkdir(exist_ok=True)
     ordered = sorted(items, key=lambda item: item[1])
     write_records(out / "log.mcap", ordered)
-    truth_path = out / "truth.tum"
     write_estimates(
-        truth_path, _truth_estimates(truth), world_frame="map", base_link_frame="base_link"
+        out / "truth.tum",
+        _truth_estimates(truth),
+        world_frame="map",
+        base_link_frame="base_link",
+        positions_only=not truth_has_heading,
     )
-    if not truth_has_heading:
-        body = truth_path.read_text(encoding="utf-8")
-        truth_path.write_text(f"{POSITIONS_ONLY}\n{body}", encoding="utf-8")
     (out / map_name).write_text(_map_text(landmarks, map_header), encoding="utf-8")
     node = {"roboloc_ekf": {"ros__parameters": dict(params)}}
     body = yaml.safe_dump(node, sort_keys=False, default_flow_style=None, width=100)

@@ -35,7 +35,7 @@ import numpy.typing as npt
 from roboloc.errors import DataError
 from roboloc.eval.trajectory import Trajectory
 from roboloc.frames import normalize_frame_id, quaternion_from_matrix, quaternion_from_rpy
-from roboloc.io import open_log, read_tum
+from roboloc.io import TUM_POSITIONS_ONLY, open_log, read_tum
 from roboloc.messages import OdometryMsg, PoseMsg, TransformMsg
 
 __all__ = [
@@ -62,8 +62,8 @@ _POSE_TYPES = (
     "tf2_msgs/msg/TFMessage",
 )
 _TIME_COLUMNS = ("t", "time", "timestamp", "stamp", "%time")
-#: The TUM comment line that marks a trajectory of positions only.
-POSITIONS_ONLY = "# roboloc: positions only, the quaternions are placeholders"
+#: The TUM comment line that marks a trajectory of positions only (what the writers write).
+POSITIONS_ONLY = TUM_POSITIONS_ONLY
 
 
 def _read_text(path: Path) -> str:

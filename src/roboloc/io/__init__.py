@@ -14,6 +14,7 @@ from roboloc.io.reader import TF_TOPICS, LogReader, TopicInfo, open_log
 from roboloc.io.writers import (
     ESTIMATE_SUFFIXES,
     ODOMETRY_TOPIC,
+    TUM_POSITIONS_ONLY,
     read_tum,
     write_estimates,
     write_records,
@@ -24,6 +25,7 @@ __all__ = [
     "ESTIMATE_SUFFIXES",
     "ODOMETRY_TOPIC",
     "TF_TOPICS",
+    "TUM_POSITIONS_ONLY",
     "LogReader",
     "TopicInfo",
     "open_log",

@@ -44,6 +44,7 @@ __all__ = [
     "ESTIMATE_SUFFIXES",
     "ODOMETRY_TOPIC",
     "TUM_HEADER",
+    "TUM_POSITIONS_ONLY",
     "read_tum",
     "write_estimates",
     "write_records",
@@ -56,6 +57,8 @@ ESTIMATE_SUFFIXES: tuple[str, ...] = (".tum", ".csv", ".bag", ".mcap")
 #: Topic of the filtered odometry in written logs, as robot_localization names it.
 ODOMETRY_TOPIC = "/odometry/filtered"
 TUM_HEADER = "# timestamp tx ty tz qx qy qz qw"
+#: The TUM comment line that marks a trajectory of positions only (a truth without heading).
+TUM_POSITIONS_ONLY = "# roboloc: positions only, the quaternions are placeholders"
 _CSV_HEADER = ",".join(["t", *STATE_NAMES, *(f"var_{name}" for name in STATE_NAMES)])
 
 
@@ -90,9 +93,11 @@ def _quaternion_xyzw(x: FloatArray) -> FloatArray:
     return quaternion_from_rpy(roll, pitch, yaw)
 
 
-def _write_tum(staged: Path, estimates: Sequence[Gaussian]) -> None:
+def _write_tum(staged: Path, estimates: Sequence[Gaussian], positions_only: bool) -> None:
     with staged.open("w", encoding="utf-8", newline="\n") as out:
         out.write(TUM_HEADER + "\n")
+        if positions_only:
+            out.write(TUM_POSITIONS_ONLY + "\n")
         for estimate in estimates:
             x = np.asarray(estimate.x, dtype=np.float64)
             values = [*x[POSITION].tolist(), *_quaternion_xyzw(x).tolist()]
@@ -149,8 +154,12 @@ def write_estimates(
     *,
     world_frame: str,
     base_link_frame: str,
+    positions_only: bool = False,
 ) -> None:
     """Write state estimates to ``path`` in the format of its extension (see the module doc).
+
+    ``positions_only`` (TUM only) adds the :data:`TUM_POSITIONS_ONLY` comment: the orientations
+    written are placeholders, and roboloc's readers treat the file as positions only.
 
     The pose comes from ``x[0:6]`` (quaternion from roll, pitch, yaw), the twist from ``x[6:12]``
     with the covariance blocks ``P[0:6, 0:6]`` and ``P[6:12, 6:12]``; stamps are rounded to the
@@ -170,6 +179,8 @@ def write_estimates(
             f"supported are {', '.join(ESTIMATE_SUFFIXES)}."
         )
     _check_estimates(target, estimates)
+    if positions_only and suffix != ".tum":
+        raise DataError(f"Cannot write {target}: only a TUM file can be marked positions only.")
     if suffix in (".bag", ".mcap"):
         for index, estimate in enumerate(estimates):
             if estimate.stamp < 0.0:
@@ -181,10 +192,12 @@ def write_estimates(
             target, _log_messages(estimates, world_frame, base_link_frame), suffix=suffix
         )
         return
-    writer = _write_tum if suffix == ".tum" else _write_csv
     with staged_output(target) as staged:
         try:
-            writer(staged, estimates)
+            if suffix == ".tum":
+                _write_tum(staged, estimates, positions_only)
+            else:
+                _write_csv(staged, estimates)
         except OSError as err:
             raise DataError(f"Cannot write {target}: {err}") from err
 
