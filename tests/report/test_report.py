@@ -45,7 +45,8 @@ def test_demo_writes_summary_report_and_plots(demo_dir: Path) -> None:
     assert gps_nis["verdict"] in ("consistent", "overconfident", "underconfident")
     # the terminal table shows the same NIS means
     table = demo_table(summary)
-    assert f"pose {gps_nis['mean']:.2f}/2" in table and f"odom {odom_nis['mean']:.2f}/3" in table
+    assert f"gps/pose {gps_nis['mean']:.2f}/2" in table
+    assert f"wheel/odom {odom_nis['mean']:.2f}/3" in table
     for name in ("trajectory.png", "errors.png", "nees.png", "kidnap.bag", "fused.bag",
                  "fused.tum"):  # fmt: skip
         assert (demo_dir / "kidnap" / name).stat().st_size > 1000

@@ -72,9 +72,9 @@ def demo_table(summaries: Sequence[dict[str, Any]]) -> str:
 
 
 def _nis_text(measurements: dict[str, Any]) -> str:
-    """``topic mean/dof`` of every sensor's NIS groups (topic without its namespace)."""
+    """``topic mean/dof`` of every sensor's NIS groups (topic without its leading ``/``)."""
     parts = [
-        f"{topic.rsplit('/', 1)[-1]} {group['mean']:.2f}/{group['dof']}"
+        f"{topic.lstrip('/')} {group['mean']:.2f}/{group['dof']}"
         for topic, stats in measurements.items()
         for group in stats.get("nis", ())
         if group.get("mean") is not None
