@@ -267,3 +267,27 @@ def test_a_bias_row_the_filter_lacks_is_a_data_error() -> None:
         ekf.correct(m)
     with pytest.raises(DataError, match=r"does not fit a measurement of 1 variables"):
         Ukf(process_noise=np.eye(N), initial_covariance=np.eye(N)).correct(m)
+
+
+def test_augmented_prediction_caps_angles_with_their_cross_terms() -> None:
+    rng = np.random.default_rng(21)
+    k = 2
+    x = _state(rng, k)
+    A = rng.normal(size=(N + k, N + k))
+    P = A @ A.T + np.eye(N + k) * 20.0  # angle variances above pi^2, correlated with the biases
+    Q = np.eye(N) * 0.01
+    noise = np.array([1e-3, 2e-3])
+    x2, P2 = ekf_predict(x, P, 0.05, Q, bias_noise=noise)
+    F = np.eye(N + k)
+    F[:N, :N] = transition_jacobian(x[:N], 0.05)
+    G = np.zeros((N + k, N + k))
+    G[:N, :N] = 0.05 * Q
+    G[N:, N:] = np.diag(0.05 * noise)
+    uncapped = F @ P @ F.T + G
+    d = np.ones(N + k)
+    for a in (3, 4, 5):
+        d[a] = min(1.0, math.sqrt(_kernels.ANGLE_VARIANCE_CAP / uncapped[a, a]))
+    assert np.all(d[3:6] < 1.0)
+    np.testing.assert_allclose(x2[:N], transition(x[:N], 0.05), atol=1e-12)
+    np.testing.assert_allclose(P2, d[:, None] * uncapped * d[None, :], rtol=1e-10, atol=1e-10)
+    assert np.linalg.eigvalsh(P2).min() > 0.0

@@ -36,7 +36,7 @@ def test_jacobian_matches_finite_differences(seed: int) -> None:
 def test_kernel_matches_reference(seed: int) -> None:
     rng = np.random.default_rng(100 + seed)
     x = _random_state(rng)
-    A = rng.normal(size=(STATE_SIZE, STATE_SIZE))
+    A = rng.normal(size=(STATE_SIZE, STATE_SIZE)) * 0.25  # angle variances below the cap
     P = A @ A.T + np.eye(STATE_SIZE)
     Q = np.diag(rng.uniform(0.001, 0.1, STATE_SIZE))
     dt = 0.04
@@ -44,6 +44,25 @@ def test_kernel_matches_reference(seed: int) -> None:
     J = transition_jacobian(x, dt)
     np.testing.assert_allclose(x2, transition(x, dt), rtol=0, atol=1e-12)
     np.testing.assert_allclose(P2, J @ P @ J.T + dt * Q, rtol=1e-12, atol=1e-12)
+
+
+def test_prediction_caps_angle_variances_by_a_congruence() -> None:
+    rng = np.random.default_rng(9)
+    x = _random_state(rng)
+    A = rng.normal(size=(STATE_SIZE, STATE_SIZE))
+    P = A @ A.T + np.eye(STATE_SIZE) * 20.0  # roll, pitch, yaw variances far above pi^2
+    Q = np.eye(STATE_SIZE) * 0.01
+    x2, P2 = ekf_predict(x, P, 0.04, Q)
+    J = transition_jacobian(x, 0.04)
+    uncapped = J @ P @ J.T + 0.04 * Q
+    np.testing.assert_allclose(x2, transition(x, 0.04), rtol=0, atol=1e-12)
+    d = np.ones(STATE_SIZE)
+    for a in (3, 4, 5):
+        assert uncapped[a, a] > _kernels.ANGLE_VARIANCE_CAP
+        d[a] = np.sqrt(_kernels.ANGLE_VARIANCE_CAP / uncapped[a, a])
+    # P' = D P D: the angles' variances at the cap, correlations kept, still positive definite
+    np.testing.assert_allclose(P2, d[:, None] * uncapped * d[None, :], rtol=1e-12, atol=1e-12)
+    assert np.linalg.eigvalsh(P2).min() > 0.0
 
 
 def test_compiled_and_python_kernels_agree() -> None:

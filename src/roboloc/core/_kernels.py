@@ -22,11 +22,15 @@ from numba import njit
 
 __all__ = [
     "ACCEPTED",
+    "ANGLE_VARIANCE_CAP",
     "NOT_POSITIVE_DEFINITE",
     "REJECTED",
     "SUBNORMAL_FLUSH",
+    "cap_angle_variances",
     "correct_inplace",
+    "dense_correct_inplace",
     "predict_inplace",
+    "predict_motion_inplace",
 ]
 
 ACCEPTED = 0
@@ -36,6 +40,10 @@ NOT_POSITIVE_DEFINITE = 2
 # Covariance entries smaller than this are set to zero: they would decay into subnormal floats
 # (below 2.2e-308) when a state is never observed, and arithmetic on subnormals is 2-17x slower.
 SUBNORMAL_FLUSH = 1e-280
+
+#: Largest variance kept for roll, pitch and yaw (rad^2): a standard deviation of pi already
+#: means "no idea" (and, in the UKF, beyond it sigma points would wrap around the circle).
+ANGLE_VARIANCE_CAP = math.pi * math.pi
 
 _TWO_PI = 2.0 * math.pi
 _N = 15
@@ -60,6 +68,28 @@ def _symmetrize_and_flush(P: np.ndarray) -> None:  # pragma: no cover - compiled
                 v = 0.0
             P[i, j] = v
             P[j, i] = v
+
+
+@njit(cache=True, error_model="numpy")
+def cap_angle_variances(P: np.ndarray, n: int) -> int:  # pragma: no cover - compiled
+    """Scale the row and column of roll, pitch and yaw down to :data:`ANGLE_VARIANCE_CAP`.
+
+    ``P`` (at least n x n) is changed by a congruence ``D P D`` with ``D`` diagonal, so it stays
+    positive semidefinite and keeps its correlations.  Returns how many variances were capped.
+    Without it an angle no sensor observes gains variance without bound, and so (through the
+    motion model) does every position it moves.
+    """
+    count = 0
+    for a in range(3, 6):
+        v = P[a, a]
+        if v > ANGLE_VARIANCE_CAP:
+            f = math.sqrt(ANGLE_VARIANCE_CAP / v)
+            for j in range(n):
+                P[a, j] *= f
+                P[j, a] *= f
+            P[a, a] = ANGLE_VARIANCE_CAP
+            count += 1
+    return count
 
 
 @njit(cache=True, error_model="numpy")
@@ -182,8 +212,8 @@ def _sparse_rows_times(J: np.ndarray, M: np.ndarray, out: np.ndarray) -> None:  
                 out[i, j] += jik * M[k, j]
 
 
-@njit(cache=True, error_model="numpy")
-def predict_inplace(
+@njit(cache=True, error_model="numpy", inline="always")
+def _predict_motion(
     x: np.ndarray,
     P: np.ndarray,
     dt: float,
@@ -192,12 +222,7 @@ def predict_inplace(
     J: np.ndarray,
     work: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
-    """Advance ``x`` and ``P`` by ``dt`` seconds: ``x = f(x)``, ``P = J P J' + dt Q``.
-
-    ``J`` and ``work`` are 15x15 workspaces; ``J`` must be zero outside :data:`_J_PATTERN`
-    (allocate it with zeros and let only this kernel write it).  With ``dynamic_noise`` the pose
-    block of ``Q`` is scaled by the squared norm of the twist, as robot_localization does.
-    """
+    """:func:`predict_inplace` without the angle-variance cap."""
     roll = x[3]
     pitch = x[4]
     yaw = x[5]
@@ -320,6 +345,43 @@ def predict_inplace(
                 q *= noise_scale
             P[i, j] += q
     _symmetrize_and_flush(P)
+
+
+@njit(cache=True, error_model="numpy")
+def predict_inplace(
+    x: np.ndarray,
+    P: np.ndarray,
+    dt: float,
+    Q: np.ndarray,
+    dynamic_noise: bool,
+    J: np.ndarray,
+    work: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Advance ``x`` and ``P`` by ``dt`` seconds: ``x = f(x)``, ``P = J P J' + dt Q``.
+
+    ``J`` and ``work`` are 15x15 workspaces; ``J`` must be zero outside :data:`_J_PATTERN`
+    (allocate it with zeros and let only this kernel write it).  With ``dynamic_noise`` the pose
+    block of ``Q`` is scaled by the squared norm of the twist, as robot_localization does.
+
+    Roll, pitch and yaw variances are then capped (:func:`cap_angle_variances`).
+    """
+    _predict_motion(x, P, dt, Q, dynamic_noise, J, work)
+    cap_angle_variances(P, _N)
+
+
+@njit(cache=True, error_model="numpy")
+def predict_motion_inplace(
+    x: np.ndarray,
+    P: np.ndarray,
+    dt: float,
+    Q: np.ndarray,
+    dynamic_noise: bool,
+    J: np.ndarray,
+    work: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """:func:`predict_inplace` without the cap, for a caller that extends ``P`` (bias states)
+    and caps the whole matrix afterwards."""
+    _predict_motion(x, P, dt, Q, dynamic_noise, J, work)
 
 
 @njit(cache=True, error_model="numpy")

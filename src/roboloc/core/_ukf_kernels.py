@@ -39,10 +39,12 @@ import numpy as np
 from numba import njit
 
 from roboloc.core._kernels import (
+    ANGLE_VARIANCE_CAP,
     _increment_trig,
     _symmetrize_and_flush,
     _trig,
     _wrap,
+    cap_angle_variances,
     cholesky,
     increment,
     unpack_innovation,
@@ -71,10 +73,6 @@ NON_FINITE = 3  # the result was not finite; state untouched
 NEEDS_REPAIR = 4  # P could not be factored on entry; nothing done
 ACCEPTED_NEEDS_REPAIR = 5  # done, but the new P could not be factored
 
-#: Largest variance kept for roll, pitch and yaw (rad^2): a standard deviation of pi already
-#: means "no idea"; beyond it sigma points would wrap around the circle.  The row and column of
-#: the angle are scaled down together (a congruence, so P stays positive semidefinite).
-ANGLE_VARIANCE_CAP = math.pi * math.pi
 
 _M = 15  # the motion variables: the motion model moves x[:15]; bias states keep their value
 
@@ -237,15 +235,7 @@ def _predict(
                 acc += D[i, k] * D[j, k]
             Pn[i, j] = w * acc + beta_term * sx[i] * sx[j] + q
             Pn[j, i] = Pn[i, j]
-    for a in range(3, 6):
-        v = Pn[a, a]
-        if v > ANGLE_VARIANCE_CAP:
-            f = math.sqrt(ANGLE_VARIANCE_CAP / v)
-            for j in range(n):
-                Pn[a, j] *= f
-                Pn[j, a] *= f
-            Pn[a, a] = ANGLE_VARIANCE_CAP
-            vecs[_OUT, 0] += 1.0
+    vecs[_OUT, 0] += cap_angle_variances(Pn, n)
     _symmetrize_and_flush(Pn)
     return _commit(x, P, xn, Pn, L, Pf, n)
 

@@ -75,11 +75,12 @@ def _predict_augmented(
     ws: _Workspace,
 ) -> None:
     """Predict a state with bias states after the 15: the kernel on the motion block, then
-    ``P[:15, 15:] = J P[:15, 15:]`` and ``P[15:, 15:] += dt diag(bias_noise)``."""
+    ``P[:15, 15:] = J P[:15, 15:]``, ``P[15:, 15:] += dt diag(bias_noise)``, and the angle
+    variances capped over the whole ``P`` (so the cross terms scale with them)."""
     n = STATE_SIZE
     ws.x15[:] = x[:n]
     ws.P15[:] = P[:n, :n]
-    _kernels.predict_inplace(ws.x15, ws.P15, dt, Q, dyn, ws.J, ws.work)
+    _kernels.predict_motion_inplace(ws.x15, ws.P15, dt, Q, dyn, ws.J, ws.work)
     x[:n] = ws.x15
     P[:n, :n] = ws.P15
     cross = ws.J @ P[:n, n:]
@@ -87,6 +88,7 @@ def _predict_augmented(
     P[n:, :n] = cross.T
     k = np.arange(n, x.shape[0])
     P[k, k] += dt * bias_noise
+    _kernels.cap_angle_variances(P, x.shape[0])
 
 
 def _correct(x: FloatArray, P: FloatArray, m: Measurement, ws: _Workspace) -> Outcome:
