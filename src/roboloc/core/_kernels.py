@@ -212,8 +212,8 @@ def _sparse_rows_times(J: np.ndarray, M: np.ndarray, out: np.ndarray) -> None:  
                 out[i, j] += jik * M[k, j]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _predict_motion(
+@njit(cache=True, error_model="numpy")
+def predict_motion_inplace(
     x: np.ndarray,
     P: np.ndarray,
     dt: float,
@@ -222,7 +222,8 @@ def _predict_motion(
     J: np.ndarray,
     work: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
-    """:func:`predict_inplace` without the angle-variance cap."""
+    """:func:`predict_inplace` without the angle-variance cap, for a caller that extends ``P``
+    (bias states) and caps the whole matrix afterwards."""
     roll = x[3]
     pitch = x[4]
     yaw = x[5]
@@ -365,23 +366,8 @@ def predict_inplace(
 
     Roll, pitch and yaw variances are then capped (:func:`cap_angle_variances`).
     """
-    _predict_motion(x, P, dt, Q, dynamic_noise, J, work)
+    predict_motion_inplace(x, P, dt, Q, dynamic_noise, J, work)
     cap_angle_variances(P, _N)
-
-
-@njit(cache=True, error_model="numpy")
-def predict_motion_inplace(
-    x: np.ndarray,
-    P: np.ndarray,
-    dt: float,
-    Q: np.ndarray,
-    dynamic_noise: bool,
-    J: np.ndarray,
-    work: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """:func:`predict_inplace` without the cap, for a caller that extends ``P`` (bias states)
-    and caps the whole matrix afterwards."""
-    _predict_motion(x, P, dt, Q, dynamic_noise, J, work)
 
 
 @njit(cache=True, error_model="numpy")
