@@ -70,7 +70,7 @@ def _symmetrize_and_flush(P: np.ndarray) -> None:  # pragma: no cover - compiled
             P[j, i] = v
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def cap_angle_variances(P: np.ndarray, n: int) -> int:  # pragma: no cover - compiled
     """Scale the row and column of roll, pitch and yaw down to :data:`ANGLE_VARIANCE_CAP`.
 
@@ -212,7 +212,7 @@ def _sparse_rows_times(J: np.ndarray, M: np.ndarray, out: np.ndarray) -> None:  
                 out[i, j] += jik * M[k, j]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def predict_motion_inplace(
     x: np.ndarray,
     P: np.ndarray,
