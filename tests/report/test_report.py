@@ -135,6 +135,10 @@ def test_eval_command_table_and_errors(demo_dir: Path, capsys: pytest.CaptureFix
     assert all(r["rotation_rmse_deg"] is None for r in result["rpe"])
     assert main(args[:-1]) == 0
     table = capsys.readouterr().out
+    blocked = demo_dir / "a_file"
+    blocked.write_text("x")
+    assert main([*args[:-3], "--plots", str(blocked)]) == EXIT_DATA
+    assert "Cannot create the plot folder" in capsys.readouterr().err
     assert re.search(r"heading RMSE \[deg\]\s+-", table)
 
 
