@@ -149,10 +149,7 @@ class Ekf(KalmanFilter):
 
     def correct(self, measurement: Measurement | ModelMeasurement) -> Outcome:
         if isinstance(measurement, Measurement):
-            if self._augmented or measurement.biases:
-                self._check_bias_rows(measurement)
-                return _correct_direct_dense(self.x, self.P, measurement)
-            return _correct_kernel(self.x, self.P, measurement, self._ws)
+            return _correct(self.x, self.P, measurement, self._ws)
         return _correct_model(self.x, self.P, measurement)
 
 
