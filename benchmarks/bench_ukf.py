@@ -21,8 +21,9 @@ from roboloc.config.schema import (
 )
 from roboloc.core.ekf import Ekf
 from roboloc.core.filter_base import KalmanFilter
+from roboloc.core.layout import BiasState
 from roboloc.core.measurement import Measurement, pack_measurement
-from roboloc.core.state import STATE_SIZE, BiasState, wrap_angle
+from roboloc.core.state import STATE_SIZE, wrap_angle
 from roboloc.core.ukf import Ukf
 
 DT = 0.02

@@ -13,8 +13,9 @@ import pytest
 from roboloc.commands.run import format_summary
 from roboloc.config import parse_filter_params
 from roboloc.core.ekf import Ekf
+from roboloc.core.layout import BiasState
 from roboloc.core.models import RangeToBeacon
-from roboloc.core.state import STATE_SIZE, BiasState, StateIndex
+from roboloc.core.state import STATE_SIZE, StateIndex
 from roboloc.core.ukf import Ukf
 from roboloc.errors import ConfigError
 from roboloc.io import write_records

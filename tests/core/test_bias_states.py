@@ -9,6 +9,7 @@ import pytest
 
 from roboloc.core import _kernels
 from roboloc.core.ekf import Ekf, ekf_correct, ekf_predict
+from roboloc.core.layout import BiasState
 from roboloc.core.measurement import Measurement
 from roboloc.core.models import (
     DiffDriveWheelSpeeds,
@@ -20,7 +21,7 @@ from roboloc.core.models import (
     numerical_jacobian,
 )
 from roboloc.core.motion import transition, transition_jacobian
-from roboloc.core.state import STATE_SIZE, BiasState, StateIndex
+from roboloc.core.state import STATE_SIZE, StateIndex
 from roboloc.core.ukf import Ukf
 from roboloc.errors import ConfigError, DataError
 

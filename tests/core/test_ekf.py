@@ -14,6 +14,8 @@ from roboloc.core.state import STATE_SIZE, StateIndex, wrap_angle
 from roboloc.errors import ConfigError, DataError
 from tests.core.test_bias_states import _textbook_update
 
+_ANGLES = np.array([3, 4, 5], dtype=np.int64)  # roll, pitch, yaw of the peer's layout
+
 
 def _meas(idx: list[int], z: list[float], var: float, *, stamp: float = 1.0,
           threshold: float = math.inf) -> Measurement:  # fmt: skip
@@ -189,18 +191,22 @@ def test_measurement_shapes_are_checked() -> None:
         Measurement.create("s", "/t", 0.0, np.array([0, 1]), np.zeros(3), np.eye(2))
     with pytest.raises(DataError, match="ascending state indices"):
         Measurement.create("s", "/t", 0.0, np.array([1, 1]), np.zeros(2), np.eye(2))
-    with pytest.raises(DataError, match="1 to 15 variables"):
+    with pytest.raises(DataError, match="at least one variable"):
         Measurement.create("s", "/t", 0.0, np.array([], dtype=int), np.zeros(0), np.eye(0))
+    ekf = Ekf(process_noise=np.eye(15), initial_covariance=np.eye(15))
+    outside = Measurement.create("s", "/t", 1.0, [3, 15], [0.0, 0.0], np.eye(2))
+    with pytest.raises(DataError, match="state index 15 is outside the filter's state of 15"):
+        ekf.process(outside)
 
 
 def test_packed_measurement_round_trips() -> None:
     R = np.array([[1.0, 0.2], [0.2, 2.0]])
     m = Measurement.create("s", "/t", 0.0, [3, 6], [0.5, 1.5], R)
-    assert m.size == 2 and m.variables == ("roll", "vx")
+    assert m.size == 2 and m.variables() == ("roll", "vx")
     np.testing.assert_array_equal(m.indices, [3, 6])
     np.testing.assert_array_equal(m.z, [0.5, 1.5])
     np.testing.assert_array_equal(m.R, R)
-    np.testing.assert_array_equal(m.is_angle, [True, False])
+    np.testing.assert_array_equal(m.is_angle(), [True, False])
 
 
 def test_dense_kernel_matches_the_textbook_plain_and_robust() -> None:
@@ -213,7 +219,7 @@ def test_dense_kernel_matches_the_textbook_plain_and_robust() -> None:
     R = np.diag([0.2, 0.1])
     for y, robust in ((np.array([0.3, -0.2]), math.inf), (np.array([9.0, -7.0]), 1.0)):
         x2, P2, nis = x.copy(), P.copy(), np.empty(1)
-        status = _kernels.dense_correct_inplace(x2, P2, H, y, R, math.inf, robust, nis)
+        status = _kernels.dense_correct_inplace(x2, P2, H, y, R, math.inf, robust, nis, _ANGLES)
         assert status == _kernels.ACCEPTED
         S = H @ P @ H.T + R
         assert nis[0] == pytest.approx(float(y @ np.linalg.solve(S, y)), rel=1e-12)
@@ -241,6 +247,9 @@ def test_dense_kernel_leaves_the_state_on_rejection_and_failure() -> None:
     ]
     for Hc, y, R, expected in cases:
         x2, P2, nis = x.copy(), P.copy(), np.empty(1)
-        assert _kernels.dense_correct_inplace(x2, P2, Hc, y, R, 5.0, math.inf, nis) == expected
+        assert (
+            _kernels.dense_correct_inplace(x2, P2, Hc, y, R, 5.0, math.inf, nis, _ANGLES)
+            == expected
+        )
         np.testing.assert_array_equal(x2, x)
         np.testing.assert_array_equal(P2, P)

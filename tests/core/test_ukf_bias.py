@@ -10,9 +10,10 @@ import pytest
 from roboloc.core import _ukf_kernels
 from roboloc.core.ekf import Ekf, ekf_correct
 from roboloc.core.filter_base import KalmanFilter
+from roboloc.core.layout import BiasState
 from roboloc.core.measurement import Measurement, pack_measurement
 from roboloc.core.models import ModelMeasurement, RangeToBeacon
-from roboloc.core.state import STATE_SIZE, BiasState, StateIndex, wrap_angle
+from roboloc.core.state import STATE_SIZE, StateIndex, wrap_angle
 from roboloc.core.ukf import Ukf, ukf_correct, ukf_predict
 from roboloc.errors import ConfigError, DataError
 
@@ -331,7 +332,7 @@ def test_pure_functions_check_shapes() -> None:
         ukf_predict(x, P, 0.1, np.eye(N + 2))
     with pytest.raises(DataError, match=r"P of shape \(n, n\). Got \(17,\) and \(15, 15\)"):
         ukf_predict(x, np.eye(N), 0.1, np.eye(N))
-    with pytest.raises(DataError, match=r"n >= 15"):
+    with pytest.raises(DataError, match=r"at least 15 variables. Got 14; pass its layout"):
         ukf_correct(np.zeros(14), np.eye(14), Measurement.create("m", "/m", 0.0, [0], [0], [[1]]))
     # the pure prediction is the stateful one
     ukf = _bias_filter(Ukf, alpha=0.5)

@@ -27,7 +27,9 @@ __all__ = [
     "REJECTED",
     "SUBNORMAL_FLUSH",
     "cap_angle_variances",
+    "cap_angle_variances_at",
     "correct_inplace",
+    "correct_layout_inplace",
     "dense_correct_inplace",
     "predict_inplace",
     "predict_motion_inplace",
@@ -81,6 +83,23 @@ def cap_angle_variances(P: np.ndarray, n: int) -> int:  # pragma: no cover - com
     """
     count = 0
     for a in range(3, 6):
+        v = P[a, a]
+        if v > ANGLE_VARIANCE_CAP:
+            f = math.sqrt(ANGLE_VARIANCE_CAP / v)
+            for j in range(n):
+                P[a, j] *= f
+                P[j, a] *= f
+            P[a, a] = ANGLE_VARIANCE_CAP
+            count += 1
+    return count
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def cap_angle_variances_at(P: np.ndarray, angles: np.ndarray) -> int:  # pragma: no cover
+    """:func:`cap_angle_variances` for the angles at the state indices ``angles``."""
+    n = P.shape[0]
+    count = 0
+    for a in angles:
         v = P[a, a]
         if v > ANGLE_VARIANCE_CAP:
             f = math.sqrt(ANGLE_VARIANCE_CAP / v)
@@ -370,12 +389,25 @@ def predict_inplace(
     cap_angle_variances(P, _N)
 
 
-@njit(cache=True, error_model="numpy")
-def unpack_innovation(
-    packed: np.ndarray, x: np.ndarray, idx: np.ndarray, R: np.ndarray, y: np.ndarray
+@njit(cache=True, error_model="numpy", inline="always")
+def _is_angle(i: int, angles: np.ndarray) -> bool:  # pragma: no cover - compiled
+    for a in angles:  # noqa: SIM110 - a plain loop compiles to the fastest code
+        if a == i:
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def unpack_innovation_at(
+    packed: np.ndarray,
+    x: np.ndarray,
+    idx: np.ndarray,
+    R: np.ndarray,
+    y: np.ndarray,
+    angles: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
     """Unpack ``[m, indices, z, R]`` into ``idx`` and ``R`` and the innovation ``y = z - x[idx]``
-    (angles wrapped); returns ``m``.  Shared by the EKF and UKF kernels."""
+    (wrapped where the index is one of ``angles``); returns ``m``."""
     m = int(packed[0])
     z_at = 1 + m
     r_at = 1 + 2 * m
@@ -387,12 +419,23 @@ def unpack_innovation(
     for k in range(m):
         i = idx[k]
         v = packed[z_at + k] - x[i]
-        y[k] = _wrap(v) if 3 <= i <= 5 else v
+        y[k] = _wrap(v) if _is_angle(i, angles) else v
     return m
 
 
+_PEER_ANGLES = np.array([3, 4, 5], dtype=np.int64)
+
+
 @njit(cache=True, error_model="numpy")
-def correct_inplace(
+def unpack_innovation(
+    packed: np.ndarray, x: np.ndarray, idx: np.ndarray, R: np.ndarray, y: np.ndarray
+) -> int:  # pragma: no cover - compiled
+    """:func:`unpack_innovation_at` for the peer's state (roll, pitch, yaw at 3, 4, 5)."""
+    return unpack_innovation_at(packed, x, idx, R, y, _PEER_ANGLES)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _correct(
     x: np.ndarray,
     P: np.ndarray,
     packed: np.ndarray,
@@ -405,17 +448,14 @@ def correct_inplace(
     A: np.ndarray,
     y: np.ndarray,
     out_nis: np.ndarray,
+    n: int,
+    angles: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
-    """Fuse one packed measurement ``[m, indices, z, R]`` (see ``pack_measurement``).
-
-    Workspaces: ``idx`` (15,) int64, ``R``, ``L``, ``rows``, ``K``, ``A`` (15, 15), ``y`` (15,).
-    The squared Mahalanobis distance (NIS) is written to ``out_nis[0]``.  Returns ACCEPTED,
-    REJECTED (NIS >= threshold^2; state untouched) or NOT_POSITIVE_DEFINITE (state untouched).
-    """
-    m = unpack_innovation(packed, x, idx, R, y)
+    """:func:`correct_inplace` for a state of ``n`` variables with ``angles`` wrapped."""
+    m = unpack_innovation_at(packed, x, idx, R, y, angles)
     # rows = P[idx, :]
     for k in range(m):
-        for j in range(_N):
+        for j in range(n):
             rows[k, j] = P[idx[k], j]
     # S = P[idx][:, idx] + R, factored in place: S = L L'
     for a in range(m):
@@ -439,63 +479,108 @@ def correct_inplace(
     # K' = S^-1 rows (m x 15), by forward and back substitution on whole rows
     Kt = K  # K is used as its transpose: Kt[k, :] is column k of the gain
     for i in range(m):
-        for j in range(_N):
+        for j in range(n):
             Kt[i, j] = rows[i, j]
         for k in range(i):
             lik = L[i, k]
-            for j in range(_N):
+            for j in range(n):
                 Kt[i, j] -= lik * Kt[k, j]
         d = 1.0 / L[i, i]
-        for j in range(_N):
+        for j in range(n):
             Kt[i, j] *= d
     for i in range(m - 1, -1, -1):
         for k in range(i + 1, m):
             lki = L[k, i]
-            for j in range(_N):
+            for j in range(n):
                 Kt[i, j] -= lki * Kt[k, j]
         d = 1.0 / L[i, i]
-        for j in range(_N):
+        for j in range(n):
             Kt[i, j] *= d
     # state
     for k in range(m):
         yk = y[k]
-        for i in range(_N):
+        for i in range(n):
             x[i] += Kt[k, i] * yk
-    x[3] = _wrap(x[3])
-    x[4] = _wrap(x[4])
-    x[5] = _wrap(x[5])
+    for a in angles:
+        x[a] = _wrap(x[a])
     # A = P - K rows
-    for i in range(_N):
-        for j in range(_N):
+    for i in range(n):
+        for j in range(n):
             A[i, j] = P[i, j]
         for k in range(m):
             kik = Kt[k, i]
-            for j in range(_N):
+            for j in range(n):
                 A[i, j] -= kik * rows[k, j]
     # C = A[:, idx] - K R, stored transposed in rows: rows[k, i] = C[i, k]
     for k in range(m):
-        for i in range(_N):
+        for i in range(n):
             rows[k, i] = A[i, idx[k]]
         for b in range(m):
             rbk = R[b, k]
-            for i in range(_N):
+            for i in range(n):
                 rows[k, i] -= Kt[b, i] * rbk
     # P = A - C K', symmetric: the upper triangle is computed and mirrored
-    for i in range(_N):
-        for j in range(i, _N):
+    for i in range(n):
+        for j in range(i, n):
             P[i, j] = A[i, j]
         for k in range(m):
             cik = rows[k, i]
-            for j in range(i, _N):
+            for j in range(i, n):
                 P[i, j] -= cik * Kt[k, j]
-    for i in range(_N):
-        for j in range(i, _N):
+    for i in range(n):
+        for j in range(i, n):
             v = P[i, j]
             if abs(v) < SUBNORMAL_FLUSH:
                 v = 0.0
             P[i, j] = v
             P[j, i] = v
     return ACCEPTED
+
+
+@njit(cache=True, error_model="numpy")
+def correct_inplace(
+    x: np.ndarray,
+    P: np.ndarray,
+    packed: np.ndarray,
+    threshold: float,
+    idx: np.ndarray,
+    R: np.ndarray,
+    L: np.ndarray,
+    rows: np.ndarray,
+    K: np.ndarray,
+    A: np.ndarray,
+    y: np.ndarray,
+    out_nis: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """Fuse one packed measurement ``[m, indices, z, R]`` (see ``pack_measurement``).
+
+    Workspaces: ``idx`` (15,) int64, ``R``, ``L``, ``rows``, ``K``, ``A`` (15, 15), ``y`` (15,).
+    The squared Mahalanobis distance (NIS) is written to ``out_nis[0]``.  Returns ACCEPTED,
+    REJECTED (NIS >= threshold^2; state untouched) or NOT_POSITIVE_DEFINITE (state untouched).
+    """
+    return _correct(x, P, packed, threshold, idx, R, L, rows, K, A, y, out_nis, _N, _PEER_ANGLES)
+
+
+@njit(cache=True, error_model="numpy")
+def correct_layout_inplace(
+    x: np.ndarray,
+    P: np.ndarray,
+    packed: np.ndarray,
+    threshold: float,
+    angles: np.ndarray,
+    idx: np.ndarray,
+    R: np.ndarray,
+    L: np.ndarray,
+    rows: np.ndarray,
+    K: np.ndarray,
+    A: np.ndarray,
+    y: np.ndarray,
+    out_nis: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """:func:`correct_inplace` for a state of any layout: ``x`` (n,), ``P`` (n, n), the state
+    indices of its angles in ``angles``; the workspaces are (n,) and (n, n)."""
+    n = x.shape[0]
+    return _correct(x, P, packed, threshold, idx, R, L, rows, K, A, y, out_nis, n, angles)
 
 
 @njit(cache=True, error_model="numpy")
@@ -548,16 +633,17 @@ def dense_correct_inplace(
     threshold: float,
     robust_threshold: float,
     nis_out: np.ndarray,
+    angles: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
     """Dense EKF update of ``x`` (n,), ``P`` (n, n) by ``H`` (m, n), innovation ``y``, noise ``R``.
 
     Gated (NIS ``>= threshold^2``: REJECTED), robust (NIS above ``robust_threshold^2``: ``R``
     scaled by ``sqrt(NIS) / robust_threshold``, the Huber step of
     :func:`roboloc.core.models.huber_noise_scale`), Joseph form
-    ``P = (I - K H) P (I - K H)' + K R K'``, roll/pitch/yaw wrapped, ``P`` symmetrised and
-    flushed.  ``nis_out[0]`` gets the NIS (NaN when ``S`` cannot be factored).  Returns ACCEPTED,
-    REJECTED, or NOT_POSITIVE_DEFINITE (``S`` not positive definite, or a result that is not
-    finite); ``x`` and ``P`` change only on ACCEPTED.
+    ``P = (I - K H) P (I - K H)' + K R K'``, the ``angles`` (state indices) wrapped, ``P``
+    symmetrised and flushed.  ``nis_out[0]`` gets the NIS (NaN when ``S`` cannot be
+    factored).  Returns ACCEPTED, REJECTED, or NOT_POSITIVE_DEFINITE (``S`` not positive
+    definite, or a result that is not finite); ``x`` and ``P`` change only on ACCEPTED.
     """
     m, n = H.shape
     nis_out[0] = math.nan
@@ -595,8 +681,8 @@ def dense_correct_inplace(
         for a in range(m):
             K[i, a] = row[a]
     xn = x + _matmul(K, y.reshape((m, 1)))[:, 0]
-    for i in range(3, 6):
-        xn[i] = _wrap(xn[i])
+    for a in angles:
+        xn[a] = _wrap(xn[a])
     A = -_matmul(K, H)  # I - K H
     for i in range(n):
         A[i, i] += 1.0

@@ -272,39 +272,46 @@ def compact(
     forced: np.ndarray,
     forced_variance: float,
     min_variance: float,
+    state_at: np.ndarray,
 ) -> np.ndarray:  # pragma: no cover - compiled
-    """The fused variables as a packed measurement ``[m, indices, z, R]``.
+    """The fused variables as a packed measurement ``[m, indices, z, R]`` of a state layout.
 
-    ``forced`` lists variables measured as 0 with ``forced_variance`` (two_d_mode); variances
-    below ``min_variance`` are raised to it; the noise block is symmetrised.  The buffers are
-    zeroed afterwards, ready for the next part.
+    The buffers hold the message's 15 quantities (the peer's variables); ``state_at[i]`` is the
+    state index of quantity ``i`` in the filter's layout, -1 when the layout does not hold it
+    (the quantity is then left out; the layout's order follows the peer's, so the indices stay
+    ascending).  ``forced`` lists quantities measured as 0 with ``forced_variance``
+    (two_d_mode); variances below ``min_variance`` are raised to it; the noise block is
+    symmetrised.  The buffers are zeroed afterwards, ready for the next part.
     """
+    q = z.shape[0]
     for k in range(forced.shape[0]):
         i = forced[k]
         z[i] = 0.0
-        for j in range(15):
+        for j in range(q):
             Rm[i, j] = 0.0
             Rm[j, i] = 0.0
         Rm[i, i] = forced_variance
         mask[i] = True
     m = 0
-    for i in range(15):
-        if mask[i]:
+    for i in range(q):
+        if mask[i] and state_at[i] >= 0:
             m += 1
     packed = np.empty(1 + 2 * m + m * m)
     packed[0] = m
+    which = np.empty(m, dtype=np.int64)
     k = 0
-    for i in range(15):
-        if mask[i]:
-            packed[1 + k] = i
+    for i in range(q):
+        if mask[i] and state_at[i] >= 0:
+            packed[1 + k] = state_at[i]
+            which[k] = i
             k += 1
     z_at = 1 + m
     r_at = 1 + 2 * m
     for a in range(m):
-        ia = int(packed[1 + a])
+        ia = which[a]
         packed[z_at + a] = z[ia]
         for b in range(m):
-            ib = int(packed[1 + b])
+            ib = which[b]
             v = 0.5 * (Rm[ia, ib] + Rm[ib, ia])
             if a == b and v < min_variance:
                 v = min_variance
@@ -359,6 +366,7 @@ def imu_parts(
     forced: np.ndarray,
     forced_variance: float,
     min_variance: float,
+    state_at: np.ndarray,
     codes: np.ndarray,
     z: np.ndarray,
     Rm: np.ndarray,
@@ -383,7 +391,7 @@ def imu_parts(
         if q_code == OK:
             codes[0] = orientation_part(R, world_from_imu, orientation_cov, uv[3:6], z, Rm, mask)
         if codes[0] == OK:
-            out0 = compact(z, Rm, mask, forced, forced_variance, min_variance)
+            out0 = compact(z, Rm, mask, forced, forced_variance, min_variance, state_at)
         else:
             z[:] = 0.0
             Rm[:, :] = 0.0
@@ -395,7 +403,7 @@ def imu_parts(
         used[3:] = uv[9:12]
         codes[1] = twist_part(R, r, x, np.zeros(3), angular_velocity, cov6, used, z, Rm, mask)
         if codes[1] == OK:
-            out1 = compact(z, Rm, mask, forced, forced_variance, min_variance)
+            out1 = compact(z, Rm, mask, forced, forced_variance, min_variance, state_at)
         else:
             z[:] = 0.0
             Rm[:, :] = 0.0
@@ -425,7 +433,7 @@ def imu_parts(
                               mask)  # fmt: skip
         codes[2] = code
         if code == OK:
-            out2 = compact(z, Rm, mask, forced, forced_variance, min_variance)
+            out2 = compact(z, Rm, mask, forced, forced_variance, min_variance, state_at)
         else:
             z[:] = 0.0
             Rm[:, :] = 0.0

@@ -39,16 +39,20 @@ import numpy as np
 from numba import njit
 
 from roboloc.core._kernels import (
+    _PEER_ANGLES,
     ANGLE_VARIANCE_CAP,
     _increment_trig,
+    _is_angle,
     _symmetrize_and_flush,
     _trig,
     _wrap,
     cap_angle_variances,
+    cap_angle_variances_at,
     cholesky,
     increment,
-    unpack_innovation,
+    unpack_innovation_at,
 )
+from roboloc.core._motion_kernels import omni_increment
 
 __all__ = [
     "ACCEPTED",
@@ -62,8 +66,10 @@ __all__ = [
     "VECS",
     "cholesky",
     "correct_inplace",
+    "correct_layout_inplace",
     "increment",
     "predict_inplace",
+    "predict_layout_inplace",
 ]
 
 ACCEPTED = 0  # predict: done; correct: fused
@@ -159,6 +165,46 @@ def _weighted_sum(d: np.ndarray, w: float, count: int) -> float:  # pragma: no c
     return w * acc
 
 
+#: The peer's layout for the dynamic process noise: 6 pose variables, the twist at 6..11.
+_PEER_SPANS = np.array([6, 6, 12], dtype=np.int64)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _sigma_covariance(
+    x: np.ndarray,
+    D: np.ndarray,
+    sx: np.ndarray,
+    Q: np.ndarray,
+    dt: float,
+    dynamic_noise: bool,
+    w: float,
+    beta_term: float,
+    Pn: np.ndarray,
+    n: int,
+    spans: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """``Pn = w sum_k d_k d_k' + (beta - alpha^2) s s' + dt Q`` (upper triangle, mirrored);
+    with ``dynamic_noise`` the pose block of ``Q`` (the first ``spans[0]`` variables) is scaled
+    by the squared twist ``x[spans[1]:spans[2]]``, as robot_localization does."""
+    n_sigma = 2 * n
+    noise_scale = 1.0
+    if dynamic_noise:
+        noise_scale = 0.0
+        for i in range(spans[1], spans[2]):
+            noise_scale += x[i] * x[i]
+    n_pose = spans[0]
+    for i in range(n):
+        for j in range(i, n):
+            q = Q[i, j] * dt
+            if dynamic_noise and i < n_pose and j < n_pose:
+                q *= noise_scale
+            acc = 0.0
+            for k in range(n_sigma):
+                acc += D[i, k] * D[j, k]
+            Pn[i, j] = w * acc + beta_term * sx[i] * sx[j] + q
+            Pn[j, i] = Pn[i, j]
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def _predict(
     x: np.ndarray,
@@ -219,22 +265,7 @@ def _predict(
         xn[i] = x[i] + sx[i]
     for a in range(3, 6):
         xn[a] = _wrap(x[a] + g0[a] + _circular_offset(D[a], w, n_sigma))
-    # P' = w sum d d' + (beta - alpha^2) s s' + dt Q (upper triangle, then mirrored)
-    noise_scale = 1.0
-    if dynamic_noise:
-        noise_scale = 0.0
-        for i in range(6, 12):
-            noise_scale += x[i] * x[i]
-    for i in range(n):
-        for j in range(i, n):
-            q = Q[i, j] * dt
-            if dynamic_noise and i < 6 and j < 6:
-                q *= noise_scale
-            acc = 0.0
-            for k in range(n_sigma):
-                acc += D[i, k] * D[j, k]
-            Pn[i, j] = w * acc + beta_term * sx[i] * sx[j] + q
-            Pn[j, i] = Pn[i, j]
+    _sigma_covariance(x, D, sx, Q, dt, dynamic_noise, w, beta_term, Pn, n, _PEER_SPANS)
     vecs[_OUT, 0] += cap_angle_variances(Pn, n)
     _symmetrize_and_flush(Pn)
     return _commit(x, P, xn, Pn, L, Pf, n)
@@ -277,6 +308,7 @@ def _gain_update(
     mats: np.ndarray,
     vecs: np.ndarray,
     n: int,
+    angles: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
     """The Kalman update from the innovation ``y``, ``S`` and ``Bt = Pxz'`` already in place.
 
@@ -318,7 +350,7 @@ def _gain_update(
         for a in range(m):
             acc += Bt[a, i] * v[a]
         xn[i] = x[i] + acc
-    for a in range(3, 6):
+    for a in angles:
         xn[a] = _wrap(xn[a])
     for i in range(n):
         for j in range(i, n):
@@ -341,8 +373,9 @@ def _correct(
     vecs: np.ndarray,
     idx: np.ndarray,
     n: int,
+    angles: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
-    """:func:`correct_inplace` for a state of ``n`` variables."""
+    """:func:`correct_inplace` for a state of ``n`` variables with ``angles`` wrapped."""
     L = mats[_L]
     Pf = mats[_PF]
     R = mats[_R]
@@ -354,7 +387,7 @@ def _correct(
     vecs[_OUT, 0] = math.nan
     if not _ensure_factor(P, L, Pf, n):
         return NEEDS_REPAIR
-    m = unpack_innovation(packed, x, rows, R, y)
+    m = unpack_innovation_at(packed, x, rows, R, y, angles)
     # Bt = H P: row a is P[i_a, :] (+ P[b_a, :])
     for a in range(m):
         i = rows[a]
@@ -366,7 +399,7 @@ def _correct(
             for j in range(n):
                 Bt[a, j] = P[i, j] + P[b, j]
             v = y[a] - x[b]
-            y[a] = _wrap(v) if 3 <= i <= 5 else v
+            y[a] = _wrap(v) if _is_angle(i, angles) else v
     # S = H P H' + R = Bt H' + R, symmetrised
     for a in range(m):
         for c in range(a, m):
@@ -378,7 +411,7 @@ def _correct(
                 hca += Bt[c, bias[a]]
             S[a, c] = 0.5 * (hac + hca) + 0.5 * (R[a, c] + R[c, a])
             S[c, a] = S[a, c]
-    return _gain_update(x, P, m, threshold, mats, vecs, n)
+    return _gain_update(x, P, m, threshold, mats, vecs, n, angles)
 
 
 @njit(cache=True, error_model="numpy")
@@ -407,5 +440,105 @@ def correct_inplace(
     NEEDS_REPAIR; in all but the first two the state is untouched.
     """
     if x.shape[0] == _M:  # a constant size: the compiler unrolls the 15-variable loops
-        return _correct(x, P, packed, threshold, mats, vecs, idx, _M)
-    return _correct(x, P, packed, threshold, mats, vecs, idx, x.shape[0])
+        return _correct(x, P, packed, threshold, mats, vecs, idx, _M, _PEER_ANGLES)
+    return _correct(x, P, packed, threshold, mats, vecs, idx, x.shape[0], _PEER_ANGLES)
+
+
+@njit(cache=True, error_model="numpy")
+def correct_layout_inplace(
+    x: np.ndarray,
+    P: np.ndarray,
+    packed: np.ndarray,
+    threshold: float,
+    mats: np.ndarray,
+    vecs: np.ndarray,
+    idx: np.ndarray,
+    angles: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """:func:`correct_inplace` for a state of any layout, its angles at the indices ``angles``."""
+    return _correct(x, P, packed, threshold, mats, vecs, idx, x.shape[0], angles)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _layout_increment(
+    x: np.ndarray, dt: float, at: np.ndarray, emb: np.ndarray, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """``out = g(x)`` for a state of a layout (``at``: its motion variables among the 18; bias
+    states do not move): the 18-variable model on the embedded state."""
+    s = emb[0]
+    g = emb[1]
+    for i in range(s.shape[0]):
+        s[i] = 0.0
+    m = at.shape[0]
+    for i in range(m):
+        s[at[i]] = x[i]
+    omni_increment(s, dt, g)
+    for i in range(m):
+        out[i] = g[at[i]]
+    for i in range(m, x.shape[0]):
+        out[i] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def predict_layout_inplace(
+    x: np.ndarray,
+    P: np.ndarray,
+    dt: float,
+    Q: np.ndarray,
+    dynamic_noise: bool,
+    gamma: float,
+    w: float,
+    beta_term: float,
+    mats: np.ndarray,
+    Dt: np.ndarray,
+    vecs: np.ndarray,
+    at: np.ndarray,
+    angles: np.ndarray,
+    spans: np.ndarray,
+    emb: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """:func:`predict_inplace` over any layout of the omnidirectional model.
+
+    ``at``, ``angles`` and ``spans`` describe the layout as in
+    :mod:`roboloc.core._motion_kernels`; ``emb`` (2, 18) is scratch for the embedded state and
+    its increment.  Deviations from the central point, circular means of the angles and the
+    commit-if-finite rule are those of :func:`predict_inplace`.
+    """
+    n = x.shape[0]
+    m = at.shape[0]
+    n_sigma = 2 * n
+    L = mats[_L]
+    Pf = mats[_PF]
+    Pn = mats[_PN]
+    D = Dt[0]
+    g0 = vecs[_G0]
+    sig = vecs[_SIG]
+    gi = vecs[_GI]
+    sx = vecs[_SX]
+    xn = vecs[_XN]
+    vecs[_OUT, 0] = 0.0
+    if not _ensure_factor(P, L, Pf, n):
+        return NEEDS_REPAIR
+    _layout_increment(x, dt, at, emb, g0)
+    for j in range(n):
+        for h in range(2):
+            sign = gamma if h == 0 else -gamma
+            k = 2 * j + h
+            if j >= m:  # L is lower triangular: the point differs from x in bias states only
+                for i in range(n):
+                    D[i, k] = sign * L[i, j]
+                continue
+            for i in range(n):
+                sig[i] = x[i] + sign * L[i, j]
+            _layout_increment(sig, dt, at, emb, gi)
+            for i in range(n):
+                D[i, k] = sign * L[i, j] + (gi[i] - g0[i])
+    for i in range(n):
+        sx[i] = _weighted_sum(D[i], w, n_sigma)
+        xn[i] = x[i] + g0[i] + sx[i]
+    for a in angles:
+        xn[a] = _wrap(x[a] + g0[a] + _circular_offset(D[a], w, n_sigma))
+    _sigma_covariance(x, D, sx, Q, dt, dynamic_noise, w, beta_term, Pn, n, spans)
+    vecs[_OUT, 0] += cap_angle_variances_at(Pn, angles)
+    _symmetrize_and_flush(Pn)
+    return _commit(x, P, xn, Pn, L, Pf, n)

@@ -3,14 +3,20 @@
 :class:`Ekf` is the stateful filter used by the fusion loop; :func:`ekf_predict` and
 :func:`ekf_correct` are the same steps as pure functions (they copy their inputs).
 
-With bias states (``n = 15 + k`` variables, :class:`~roboloc.core.state.BiasState`), the
-prediction runs the compiled 15-variable kernel on the motion block, carries the
-cross-covariance with the kernel's Jacobian (``P[:15, 15:] = J P[:15, 15:]``) and adds each
-bias's random-walk noise; every correction, direct measurements included, is a dense Joseph-form
-update over all n variables (compiled, :func:`roboloc.core._kernels.dense_correct_inplace`), so
-that the biases learn through their correlations.  Model measurements (ranges, bearings) take
-the same dense update with their Jacobian.  Without bias states the compiled 15-variable kernels
-run exactly as before.
+The state is that of a :class:`~roboloc.core.layout.StateLayout` (the peer's 15 variables by
+default).  Over the peer's layout the prediction and the update of a direct measurement run the
+hand-unrolled 15-variable kernels of :mod:`roboloc.core._kernels`; over any other layout the
+layout-driven kernels (:mod:`roboloc.core._motion_kernels`,
+:func:`roboloc.core._kernels.correct_layout_inplace`) do the same steps.
+
+With bias states (:class:`~roboloc.core.layout.BiasState`) over the peer's motion variables,
+the prediction runs the compiled 15-variable kernel on the motion block, carries the
+cross-covariance with the kernel's Jacobian (``P[:m, m:] = J P[:m, m:]``) and adds each bias's
+random-walk noise; over another layout the layout kernel moves all n variables at once.  A
+measurement that reads bias states is a dense Joseph-form update over all n variables
+(compiled, :func:`roboloc.core._kernels.dense_correct_inplace`), so that the biases learn
+through their correlations.  Model measurements (ranges, bearings) take the same dense update
+with their Jacobian.
 """
 
 from __future__ import annotations
@@ -22,10 +28,17 @@ import numpy as np
 import numpy.typing as npt
 
 from roboloc.core import _kernels
-from roboloc.core.filter_base import KalmanFilter, check_bias_pairs
+from roboloc.core.filter_base import (
+    KalmanFilter,
+    check_bias_pairs,
+    check_indices,
+    layout_for_state,
+)
+from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
 from roboloc.core.measurement import Measurement, Outcome
 from roboloc.core.models import ModelMeasurement
-from roboloc.core.state import ANGLES, STATE_SIZE, BiasState, wrap_angle
+from roboloc.core.process import Omnidirectional
+from roboloc.core.state import wrap_angle
 from roboloc.errors import DataError
 
 __all__ = ["Ekf", "ekf_correct", "ekf_predict"]
@@ -41,12 +54,12 @@ _STATUS = tuple(_STATUS_BY_CODE[code] for code in range(len(_STATUS_BY_CODE)))
 
 
 class _Workspace:
-    """Preallocated scratch arrays, so predict and correct allocate nothing."""
+    """Preallocated scratch arrays, so predict and correct allocate nothing: ``n`` state
+    variables, ``m`` of them motion variables (the peer's kernel's Jacobian and copies)."""
 
-    def __init__(self) -> None:
-        n = STATE_SIZE
-        self.J = np.zeros((n, n))
-        self.work = np.zeros((n, n))
+    def __init__(self, n: int, m: int) -> None:
+        self.J = np.zeros((m, m))
+        self.work = np.zeros((m, m))
         self.L = np.zeros((n, n))
         self.rows = np.zeros((n, n))
         self.K = np.zeros((n, n))
@@ -55,14 +68,69 @@ class _Workspace:
         self.nis = np.zeros(1)
         self.idx = np.zeros(n, dtype=np.int64)
         self.R = np.zeros((n, n))
-        self.x15 = np.zeros(n)
-        self.P15 = np.zeros((n, n))
+        self.x15 = np.zeros(m)
+        self.P15 = np.zeros((m, m))
 
 
-def _predict(
-    x: FloatArray, P: FloatArray, dt: float, Q: FloatArray, dyn: bool, ws: _Workspace
-) -> None:
-    _kernels.predict_inplace(x, P, dt, Q, dyn, ws.J, ws.work)
+class _Steps:
+    """Which kernels a layout runs, with their workspaces (one per filter or pure call)."""
+
+    def __init__(self, layout: StateLayout) -> None:
+        self.layout = layout
+        self.angles = layout.angles
+        m = layout.motion_size
+        #: the peer's 15 motion variables: its hand-unrolled kernels
+        self.peer_motion = layout.motion == OMNI_3D.motion
+        self.peer = self.peer_motion and not layout.biases
+        self.model = Omnidirectional(layout)
+        self.ws = _Workspace(layout.size, m)
+        self.density = np.zeros((layout.size, layout.size))
+
+    def predict(
+        self,
+        x: FloatArray,
+        P: FloatArray,
+        dt: float,
+        Q: FloatArray,
+        dyn: bool,
+        bias_noise: FloatArray,
+    ) -> None:
+        ws = self.ws
+        if self.peer:
+            _kernels.predict_inplace(x, P, dt, Q, dyn, ws.J, ws.work)
+        elif self.peer_motion:
+            _predict_augmented(x, P, dt, Q, dyn, bias_noise, ws)
+        else:
+            m = self.layout.motion_size
+            D = self.density
+            D[:m, :m] = Q
+            k = self.layout.bias_indices
+            D[k, k] = bias_noise
+            self.model.predict(x, P, dt, D, dynamic=dyn)
+
+    def correct(self, x: FloatArray, P: FloatArray, m: Measurement) -> Outcome:
+        """A direct measurement: the compiled sparse kernel, or the dense update if it reads
+        bias states."""
+        check_indices(m, self.layout)
+        if m.biases:
+            return _correct_direct_dense(x, P, m, self.layout)
+        ws = self.ws
+        if self.peer:
+            status = _kernels.correct_inplace(
+                x, P, m.packed, m.threshold, ws.idx, ws.R, ws.L, ws.rows, ws.K, ws.A, ws.y, ws.nis
+            )
+        else:
+            status = _kernels.correct_layout_inplace(
+                x, P, m.packed, m.threshold, self.angles, ws.idx, ws.R, ws.L, ws.rows, ws.K,
+                ws.A, ws.y, ws.nis,
+            )  # fmt: skip
+        return Outcome(_STATUS[status], ws.nis.item(0))
+
+    def correct_model(self, x: FloatArray, P: FloatArray, m: ModelMeasurement) -> Outcome:
+        """EKF update through a measurement model's Jacobian (Joseph form), in place."""
+        H = np.asarray(m.model.jacobian(x), dtype=np.float64)
+        y = m.model.residual(m.z, m.model.h(x))
+        return _joseph(x, P, H, y, m.R, m.threshold, m.robust_threshold, self.angles)
 
 
 def _predict_augmented(
@@ -74,10 +142,10 @@ def _predict_augmented(
     bias_noise: FloatArray,
     ws: _Workspace,
 ) -> None:
-    """Predict a state with bias states after the 15: the kernel on the motion block, then
-    ``P[:15, 15:] = J P[:15, 15:]``, ``P[15:, 15:] += dt diag(bias_noise)``, and the angle
-    variances capped over the whole ``P`` (so the cross terms scale with them)."""
-    n = STATE_SIZE
+    """Predict the peer's motion variables with bias states after them: the kernel on the
+    motion block, then ``P[:m, m:] = J P[:m, m:]``, ``P[m:, m:] += dt diag(bias_noise)``, and
+    the angle variances capped over the whole ``P`` (so the cross terms scale with them)."""
+    n = OMNI_3D.motion_size
     ws.x15[:] = x[:n]
     ws.P15[:] = P[:n, :n]
     _kernels.predict_motion_inplace(ws.x15, ws.P15, dt, Q, dyn, ws.J, ws.work)
@@ -91,30 +159,18 @@ def _predict_augmented(
     _kernels.cap_angle_variances(P, x.shape[0])
 
 
-def _correct(x: FloatArray, P: FloatArray, m: Measurement, ws: _Workspace) -> Outcome:
-    """A direct measurement: the compiled kernel for 15 variables, else the dense update."""
-    if m.biases or x.shape[0] != STATE_SIZE:
-        return _correct_direct_dense(x, P, m)
-    return _correct_kernel(x, P, m, ws)
-
-
-def _correct_kernel(x: FloatArray, P: FloatArray, m: Measurement, ws: _Workspace) -> Outcome:
-    status = _kernels.correct_inplace(
-        x, P, m.packed, m.threshold, ws.idx, ws.R, ws.L, ws.rows, ws.K, ws.A, ws.y, ws.nis
-    )
-    return Outcome(_STATUS[status], ws.nis.item(0))
-
-
 class Ekf(KalmanFilter):
-    """robot_localization's EKF over the 15-variable state.
+    """robot_localization's EKF over a state layout (by default the peer's 15 variables).
 
     Args (keyword-only):
-        process_noise: Q (15, 15) per second; a step of ``dt`` adds ``dt * Q``.
+        process_noise: Q (m, m) per second over the m motion variables; a step of ``dt`` adds
+            ``dt * Q``.
         initial_covariance: P before the first measurement.
         initial_state: x before the first measurement (default zeros).
         dynamic_process_noise: scale the pose block of Q by |twist|^2 (the peer's
             ``dynamic_process_noise_covariance``).
-        biases: bias states appended after the 15 (default none).
+        biases: bias states appended after the motion variables (default none).
+        layout: the motion variables (default the peer's 15).
     """
 
     def __init__(
@@ -125,6 +181,7 @@ class Ekf(KalmanFilter):
         initial_state: npt.ArrayLike | None = None,
         dynamic_process_noise: bool = False,
         biases: Sequence[BiasState] = (),
+        layout: StateLayout = OMNI_3D,
     ) -> None:
         super().__init__(
             process_noise=process_noise,
@@ -132,32 +189,27 @@ class Ekf(KalmanFilter):
             initial_state=initial_state,
             dynamic_process_noise=dynamic_process_noise,
             biases=biases,
+            layout=layout,
         )
-        self._ws = _Workspace()
-        self._augmented = bool(self.biases)
+        self._steps = _Steps(self.layout)
 
     def predict(self, dt: float) -> None:
-        ws = self._ws
-        if self._augmented:
-            _predict_augmented(
-                self.x, self.P, dt, self.Q, self.dynamic_process_noise, self.bias_noise, ws
-            )
-            return
-        _kernels.predict_inplace(
-            self.x, self.P, dt, self.Q, self.dynamic_process_noise, ws.J, ws.work
-        )
+        self._steps.predict(self.x, self.P, dt, self.Q, self.dynamic_process_noise, self.bias_noise)
 
     def correct(self, measurement: Measurement | ModelMeasurement) -> Outcome:
         if isinstance(measurement, Measurement):
-            return _correct(self.x, self.P, measurement, self._ws)
-        return _correct_model(self.x, self.P, measurement)
+            return self._steps.correct(self.x, self.P, measurement)
+        return self._steps.correct_model(self.x, self.P, measurement)
 
 
-def _correct_direct_dense(x: FloatArray, P: FloatArray, m: Measurement) -> Outcome:
+def _correct_direct_dense(
+    x: FloatArray, P: FloatArray, m: Measurement, layout: StateLayout
+) -> Outcome:
     """A direct measurement (plus its bias states) as a dense Joseph-form update over all n."""
     idx = m.indices
     n = x.shape[0]
-    check_bias_pairs(m, n)
+    check_bias_pairs(m, layout)
+    angles = layout.angles
     H = np.zeros((idx.shape[0], n))
     H[np.arange(idx.shape[0]), idx] = 1.0
     predicted = x[idx].copy()
@@ -166,16 +218,9 @@ def _correct_direct_dense(x: FloatArray, P: FloatArray, m: Measurement) -> Outco
         predicted[row] += x[bias_index]
     y = m.z - predicted
     for k, i in enumerate(idx):
-        if i in ANGLES:
+        if i in angles:
             y[k] = wrap_angle(float(y[k]))
-    return _joseph(x, P, H, y, np.array(m.R), m.threshold, math.inf)
-
-
-def _correct_model(x: FloatArray, P: FloatArray, m: ModelMeasurement) -> Outcome:
-    """EKF update through a measurement model's Jacobian (Joseph form), in place."""
-    H = np.asarray(m.model.jacobian(x), dtype=np.float64)
-    y = m.model.residual(m.z, m.model.h(x))
-    return _joseph(x, P, H, y, m.R, m.threshold, m.robust_threshold)
+    return _joseph(x, P, H, y, np.array(m.R), m.threshold, math.inf, angles)
 
 
 def _joseph(
@@ -186,6 +231,7 @@ def _joseph(
     R: FloatArray,
     threshold: float,
     robust_threshold: float,
+    angles: npt.NDArray[np.int64],
 ) -> Outcome:
     """The dense EKF update ``x += K y``, Joseph-form ``P``, gated and robust, in place.
 
@@ -202,6 +248,7 @@ def _joseph(
         float(threshold),
         float(robust_threshold),
         nis,
+        angles,
     )
     return Outcome(_STATUS[status], nis.item(0))
 
@@ -214,34 +261,39 @@ def ekf_predict(
     *,
     dynamic_process_noise: bool = False,
     bias_noise: npt.ArrayLike | None = None,
+    layout: StateLayout | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Pure EKF prediction: returns new ``(x, P)``, inputs untouched.
 
-    ``x`` may hold bias states after the 15; ``bias_noise`` is then their per-second
-    random-walk variances (default zeros).  ``Q`` is the 15x15 motion noise.
+    ``layout`` names the variables of ``x`` (default: the peer's 15, with any further entries
+    bias states); ``Q`` is the motion noise over its motion variables and ``bias_noise`` the
+    bias states' per-second random-walk variances (default zeros).
     """
     x2, P2 = np.array(x, dtype=np.float64), np.array(P, dtype=np.float64)
     Q2 = np.asarray(Q, dtype=np.float64)
-    k = x2.shape[0] - STATE_SIZE
-    if k == 0 and bias_noise is None:
-        _predict(x2, P2, dt, Q2, dynamic_process_noise, _Workspace())
-        return x2, P2
+    lay = layout_for_state(x2.shape[0], layout)
+    k = len(lay.biases)
     noise = np.zeros(k) if bias_noise is None else np.array(bias_noise, dtype=np.float64)
     if noise.shape != (k,):
         raise DataError(
             f"bias_noise must have {k} entries (one per bias state). Got {noise.shape}."
         )
-    _predict_augmented(x2, P2, dt, Q2, dynamic_process_noise, noise, _Workspace())
+    _Steps(lay).predict(x2, P2, dt, Q2, dynamic_process_noise, noise)
     return x2, P2
 
 
 def ekf_correct(
-    x: FloatArray, P: FloatArray, measurement: Measurement | ModelMeasurement
+    x: FloatArray,
+    P: FloatArray,
+    measurement: Measurement | ModelMeasurement,
+    *,
+    layout: StateLayout | None = None,
 ) -> tuple[FloatArray, FloatArray, Outcome]:
     """Pure EKF correction: returns new ``(x, P, outcome)``, inputs untouched."""
     x2, P2 = np.array(x, dtype=np.float64), np.array(P, dtype=np.float64)
+    steps = _Steps(layout_for_state(x2.shape[0], layout))
     if isinstance(measurement, Measurement):
-        outcome = _correct(x2, P2, measurement, _Workspace())
+        outcome = steps.correct(x2, P2, measurement)
     else:
-        outcome = _correct_model(x2, P2, measurement)
+        outcome = steps.correct_model(x2, P2, measurement)
     return x2, P2, outcome

@@ -5,9 +5,10 @@ than the last one first predicts the state forward to its stamp, then corrects; 
 newer only corrects; the very first measurement sets the measured variables (and their
 covariance block) directly.
 
-A filter may carry bias states after the 15 (:class:`~roboloc.core.state.BiasState`): then
-``x`` has ``n = 15 + k`` variables and ``P`` is (n, n); ``Q`` stays the 15x15 motion noise and
-each bias adds its own random-walk noise.  With no bias states nothing differs.
+A filter estimates the variables of its :class:`~roboloc.core.layout.StateLayout`: the motion
+variables (robot_localization's 15 by default) and bias states after them
+(:class:`~roboloc.core.layout.BiasState`): ``x`` has ``n`` variables and ``P`` is (n, n); ``Q`` is
+the motion noise over the motion variables and each bias adds its own random-walk noise.
 """
 
 from __future__ import annotations
@@ -20,12 +21,20 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
 from roboloc.core.measurement import Measurement, Outcome
 from roboloc.core.models import ModelMeasurement
-from roboloc.core.state import STATE_SIZE, BiasState, Gaussian, wrap_angle
+from roboloc.core.process import Omnidirectional
+from roboloc.core.state import Gaussian, wrap_angle
 from roboloc.errors import ConfigError, DataError
 
-__all__ = ["FilterSnapshot", "KalmanFilter", "check_bias_pairs"]
+__all__ = [
+    "FilterSnapshot",
+    "KalmanFilter",
+    "check_bias_pairs",
+    "check_indices",
+    "layout_for_state",
+]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -40,25 +49,57 @@ class FilterSnapshot:
     initialized: bool
 
 
-def check_bias_pairs(measurement: Measurement, n: int) -> None:
-    """A measurement's bias pairs must name its rows and bias states of a state of ``n``.
+def check_bias_pairs(measurement: Measurement, layout: StateLayout) -> None:
+    """A measurement's bias pairs must name its rows and bias states of ``layout``.
 
     Raises:
         DataError: naming the measurement's source and the pair that does not fit.
     """
     m = measurement.size
+    n = layout.size
     for row, index in measurement.biases:
-        if not (STATE_SIZE <= index < n and 0 <= row < m):
+        if not (layout.motion_size <= index < n and 0 <= row < m):
             raise DataError(
                 f"{measurement.source}: the bias pair (row {row}, state {index}) does not fit "
                 f"a measurement of {m} variables and a filter of {n} state variables."
             )
 
 
-def _check_matrix(name: str, value: npt.ArrayLike) -> FloatArray:
+def check_indices(measurement: Measurement, layout: StateLayout) -> None:
+    """A measurement's state indices must lie in ``layout`` (its indices are ascending).
+
+    Raises:
+        DataError: naming the measurement's source, its last index and the layout's size.
+    """
+    last = int(measurement.packed[measurement.size])
+    if last >= layout.size:
+        raise DataError(
+            f"{measurement.source}: state index {last} is outside the filter's state of "
+            f"{layout.size} variables ({layout.describe()})."
+        )
+
+
+def layout_for_state(n: int, layout: StateLayout | None) -> StateLayout:
+    """``layout``, or the peer's 15 variables with ``n - 15`` anonymous bias states."""
+    if layout is not None:
+        if layout.size != n:
+            raise DataError(
+                f"The state has {n} variables; its layout has {layout.size} ({layout.describe()})."
+            )
+        return layout
+    k = n - OMNI_3D.motion_size
+    if k < 0:
+        raise DataError(
+            f"A state of the peer's layout has at least {OMNI_3D.motion_size} variables. "
+            f"Got {n}; pass its layout."
+        )
+    return OMNI_3D.with_biases([BiasState(f"bias{i}") for i in range(k)])
+
+
+def _check_matrix(name: str, value: npt.ArrayLike, m: int) -> FloatArray:
     M = np.array(value, dtype=np.float64)
-    if M.shape != (STATE_SIZE, STATE_SIZE):
-        raise ConfigError(f"The {name!r} must be a 15x15 matrix. Got shape {M.shape}.")
+    if M.shape != (m, m):
+        raise ConfigError(f"The {name!r} must be a {m}x{m} matrix. Got shape {M.shape}.")
     if not np.all(np.isfinite(M)):
         raise ConfigError(f"The {name!r} must be finite.")
     if not np.allclose(M, M.T, rtol=1e-9, atol=1e-12):
@@ -69,9 +110,11 @@ def _check_matrix(name: str, value: npt.ArrayLike) -> FloatArray:
 class KalmanFilter(ABC):
     """State ``x`` (n,) and covariance ``P`` (n, n) with robot_localization's time logic.
 
-    ``n`` is 15 plus the number of ``biases`` (bias states, appended in their order, each
-    starting at its initial value and variance, uncorrelated with the rest).  Subclasses
-    implement :meth:`predict` and :meth:`correct`.
+    ``layout`` names the motion variables (default: the peer's 15); ``process_noise``,
+    ``initial_covariance`` and ``initial_state`` are over them.  ``n`` is their number plus the
+    number of ``biases`` (bias states, appended in their order, each starting at its initial
+    value and variance, uncorrelated with the rest).  Subclasses implement :meth:`predict` and
+    :meth:`correct`.
     """
 
     def __init__(
@@ -82,27 +125,33 @@ class KalmanFilter(ABC):
         initial_state: npt.ArrayLike | None = None,
         dynamic_process_noise: bool = False,
         biases: Sequence[BiasState] = (),
+        layout: StateLayout = OMNI_3D,
     ) -> None:
-        self.Q = _check_matrix("process_noise_covariance", process_noise)
-        P0 = _check_matrix("initial_estimate_covariance", initial_covariance)
-        x0 = np.zeros(STATE_SIZE) if initial_state is None else np.array(initial_state, float)
-        if x0.shape != (STATE_SIZE,) or not np.all(np.isfinite(x0)):
-            raise ConfigError(f"The 'initial_state' must be 15 finite numbers. Got {x0.shape}.")
-        self.biases: tuple[BiasState, ...] = tuple(biases)
+        ms = layout.motion_size
+        self.Q = _check_matrix("process_noise_covariance", process_noise, ms)
+        P0 = _check_matrix("initial_estimate_covariance", initial_covariance, ms)
+        x0 = np.zeros(ms) if initial_state is None else np.array(initial_state, float)
+        if x0.shape != (ms,) or not np.all(np.isfinite(x0)):
+            raise ConfigError(f"The 'initial_state' must be {ms} finite numbers. Got {x0.shape}.")
+        self.biases: tuple[BiasState, ...] = tuple(layout.biases) + tuple(biases)
         for bias in self.biases:
             if not isinstance(bias, BiasState):
                 raise ConfigError(f"A filter's biases must be BiasState records. Got {bias!r}.")
         names = [b.name for b in self.biases]
         if len(set(names)) != len(names):
             raise ConfigError(f"The bias states must have distinct names. Got {names}.")
+        #: the state's variables: the motion variables, then the bias states
+        self.layout = StateLayout.create(layout.motion, self.biases)
+        #: the motion model over the layout
+        self.model = Omnidirectional(self.layout)
         k = len(self.biases)
-        n = STATE_SIZE + k
+        n = ms + k
         if k:
             x0 = np.concatenate((x0, [b.initial for b in self.biases]))
             P0 = np.block(
                 [
-                    [P0, np.zeros((STATE_SIZE, k))],
-                    [np.zeros((k, STATE_SIZE)), np.diag([b.variance for b in self.biases])],
+                    [P0, np.zeros((ms, k))],
+                    [np.zeros((k, ms)), np.diag([b.variance for b in self.biases])],
                 ]
             )
         #: per-second random-walk variance of each bias state (k,)
@@ -116,13 +165,13 @@ class KalmanFilter(ABC):
 
     @property
     def size(self) -> int:
-        """The number of state variables: 15 plus one per bias state."""
+        """The number of state variables: the motion variables plus one per bias state."""
         return int(self.x.shape[0])
 
     def reset(self) -> None:
         """Back to the initial state and covariance, uninitialised."""
         self.x[:] = self._x0
-        for i in (3, 4, 5):
+        for i in self.layout.angles:
             self.x[i] = wrap_angle(float(self.x[i]))
         self.P[:] = self._P0
         self.initialized = False
@@ -150,12 +199,13 @@ class KalmanFilter(ABC):
             outcome = self.correct(measurement)
             return Outcome("initialized", outcome.nis) if outcome.status == "fused" else outcome
         idx = measurement.indices
+        check_indices(measurement, self.layout)
         self._check_bias_rows(measurement)
         self.x[idx] = measurement.z
         for row, bias_index in measurement.biases:  # the reading includes the bias
             self.x[idx[row]] -= self.x[bias_index]
         self.P[np.ix_(idx, idx)] = measurement.R
-        for i in (3, 4, 5):
+        for i in self.layout.angles:
             self.x[i] = wrap_angle(float(self.x[i]))
         self.initialized = True
         self.last_measurement_time = measurement.stamp
@@ -174,21 +224,23 @@ class KalmanFilter(ABC):
         return outcome
 
     def set_state(self, x: npt.ArrayLike, P: npt.ArrayLike, stamp: float) -> None:
-        """Start over at the motion state ``x`` (15,) with covariance ``P`` (15, 15) at ``stamp``.
+        """Start over at the motion state ``x`` (m,) with covariance ``P`` (m, m) at ``stamp``.
 
-        The peer's ``set_pose``: the filter is reset and initialised there; bias states, if any,
-        restart from their initial values.
+        ``m`` is the number of motion variables of the layout.  The peer's ``set_pose``: the
+        filter is reset and initialised there; bias states, if any, restart from their initial
+        values.
         """
-        x15 = np.asarray(x, dtype=np.float64)
-        P15 = np.asarray(P, dtype=np.float64)
-        if x15.shape != (STATE_SIZE,) or P15.shape != (STATE_SIZE, STATE_SIZE):
+        xm = np.asarray(x, dtype=np.float64)
+        Pm = np.asarray(P, dtype=np.float64)
+        m = self.layout.motion_size
+        if xm.shape != (m,) or Pm.shape != (m, m):
             raise DataError(
-                f"set_state needs x of shape (15,) and P of shape (15, 15). "
-                f"Got {x15.shape} and {P15.shape}."
+                f"set_state needs x of shape ({m},) and P of shape ({m}, {m}). "
+                f"Got {xm.shape} and {Pm.shape}."
             )
         self.reset()
-        self.x[:STATE_SIZE] = x15
-        self.P[:STATE_SIZE, :STATE_SIZE] = P15
+        self.x[:m] = xm
+        self.P[:m, :m] = Pm
         self.initialized = True
         self.last_measurement_time = stamp
 
@@ -214,14 +266,14 @@ class KalmanFilter(ABC):
     def estimate(self, stamp: float | None = None) -> Gaussian:
         """A frozen copy of the current estimate (stamped with the last measurement time)."""
         t = self.last_measurement_time if stamp is None else stamp
-        return Gaussian(t, self.x.copy(), self.P.copy())
+        return Gaussian(t, self.x.copy(), self.P.copy(), self.layout)
 
     def is_finite(self) -> bool:
         return bool(np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.P)))
 
     def _check_bias_rows(self, measurement: Measurement) -> None:
         """A measurement's bias pairs must name bias states of this filter and its rows."""
-        check_bias_pairs(measurement, self.x.shape[0])
+        check_bias_pairs(measurement, self.layout)
 
     def _check_finite_dt(self, dt: float) -> None:
         if not math.isfinite(dt) or dt < 0.0:

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from roboloc.core.state import ANGLES, STATE_NAMES, STATE_SIZE
+from roboloc.core.layout import OMNI_3D, StateLayout
 from roboloc.errors import DataError
 
 __all__ = ["Measurement", "Outcome", "pack_measurement"]
@@ -22,21 +22,25 @@ def pack_measurement(indices: npt.ArrayLike, z: npt.ArrayLike, R: npt.ArrayLike)
 
     The packed form is what the compiled kernels read: one array per measurement, made once.
 
+    The indices must be ascending; whether they lie inside a filter's state is checked by the
+    filter (its layout knows its size).
+
     Raises:
-        DataError: if the shapes disagree or the indices are not distinct state indices.
+        DataError: if the shapes disagree or the indices are not distinct, ascending and
+            non-negative.
     """
     idx = np.asarray(indices, dtype=np.int64).ravel()
     zz = np.asarray(z, dtype=np.float64).ravel()
     RR = np.asarray(R, dtype=np.float64)
     m = idx.shape[0]
-    if m == 0 or m > STATE_SIZE:
-        raise DataError(f"A measurement must measure 1 to {STATE_SIZE} variables. Got {m}.")
+    if m == 0:
+        raise DataError("A measurement must measure at least one variable. Got none.")
     if zz.shape != (m,) or RR.shape != (m, m):
         raise DataError(
             f"A measurement of {m} variables needs z of shape ({m},) and R of shape ({m}, {m}). "
             f"Got {zz.shape} and {RR.shape}."
         )
-    if idx.min() < 0 or idx.max() >= STATE_SIZE or np.any(np.diff(idx) <= 0):
+    if idx.min() < 0 or np.any(np.diff(idx) <= 0):
         raise DataError(f"Measurement indices must be ascending state indices. Got {idx.tolist()}.")
     packed = np.empty(1 + 2 * m + m * m)
     packed[0] = m
@@ -59,7 +63,7 @@ class Measurement:
         threshold: Mahalanobis rejection threshold in sigmas (``inf``: never reject).
         biases: pairs ``(row, state index)``: the reading of row ``row`` is its state variable
             plus the bias state at ``state index`` (>= 15; see
-            :class:`~roboloc.core.state.BiasState`).  Empty for a plain measurement; only a
+            :class:`~roboloc.core.layout.BiasState`).  Empty for a plain measurement; only a
             filter with that bias state can fuse a measurement that has one.
     """
 
@@ -102,13 +106,14 @@ class Measurement:
         m = self.size
         return self.packed[1 + 2 * m :].reshape(m, m)
 
-    @property
-    def is_angle(self) -> npt.NDArray[np.bool_]:
-        return np.isin(self.indices, ANGLES)
+    def is_angle(self, layout: StateLayout = OMNI_3D) -> npt.NDArray[np.bool_]:
+        """Which rows measure an angle of ``layout`` (default: the peer's 15 variables)."""
+        return np.isin(self.indices, layout.angles)
 
-    @property
-    def variables(self) -> tuple[str, ...]:
-        return tuple(STATE_NAMES[i] for i in self.indices)
+    def variables(self, layout: StateLayout = OMNI_3D) -> tuple[str, ...]:
+        """The names of the measured variables of ``layout``."""
+        names = layout.names
+        return tuple(names[i] for i in self.indices)
 
 
 @dataclass(frozen=True, slots=True)

@@ -10,7 +10,7 @@ Built in: range to a known beacon (UWB), range and bearing to a known landmark, 
 the world frame, angles radians, speeds metres per second.
 
 A state ``x`` has 15 variables, or more when the filter estimates biases (see
-:class:`~roboloc.core.state.BiasState`): every model takes its size from ``x``, and its Jacobian
+:class:`~roboloc.core.layout.BiasState`): every model takes its size from ``x``, and its Jacobian
 is (m, n) for a state of n variables.
 """
 
@@ -23,7 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from roboloc.core.state import STATE_SIZE, StateIndex, wrap_angle
+from roboloc.core.layout import OMNI_3D, StateLayout
+from roboloc.core.state import wrap_angle
 from roboloc.errors import DataError
 
 __all__ = [
@@ -94,13 +95,42 @@ class MeasurementModel(ABC):
         return d
 
 
-def _lever_world(x: FloatArray, lever: FloatArray) -> tuple[FloatArray, FloatArray]:
+class _Pose:
+    """Where a layout keeps x, y, z and yaw (-1: not estimated, read as 0)."""
+
+    def __init__(self, layout: StateLayout) -> None:
+        self.xyz = tuple(layout.find(n) for n in ("x", "y", "z"))
+        self.yaw = layout.find("yaw")
+        self.vx = layout.find("vx")
+        self.vyaw = layout.find("vyaw")
+
+
+_POSES: dict[StateLayout, _Pose] = {}
+
+
+def _pose(layout: StateLayout) -> _Pose:
+    found = _POSES.get(layout)
+    if found is None:
+        found = _POSES.setdefault(layout, _Pose(layout))
+    return found
+
+
+def _read(x: FloatArray, index: int) -> float:
+    return float(x[index]) if index >= 0 else 0.0
+
+
+def _lever_world(
+    x: FloatArray, lever: FloatArray, layout: StateLayout
+) -> tuple[FloatArray, FloatArray]:
     """World position of a point ``lever`` (body frame) and d(position)/d(yaw).
 
     Only yaw is used to rotate the lever arm (planar robots; roll and pitch are small).
     """
-    c, s = math.cos(float(x[StateIndex.YAW])), math.sin(float(x[StateIndex.YAW]))
-    p = x[0:3] + np.array([c * lever[0] - s * lever[1], s * lever[0] + c * lever[1], lever[2]])
+    at = _pose(layout)
+    yaw = _read(x, at.yaw)
+    c, s = math.cos(yaw), math.sin(yaw)
+    base = np.array([_read(x, i) for i in at.xyz])
+    p = base + np.array([c * lever[0] - s * lever[1], s * lever[0] + c * lever[1], lever[2]])
     dp_dyaw = np.array([-s * lever[0] - c * lever[1], c * lever[0] - s * lever[1], 0.0])
     return p, dp_dyaw
 
@@ -124,13 +154,14 @@ class RangeToBeacon(MeasurementModel):
     scale_index: int | None = None
     size: int = 1
     angular: tuple[bool, ...] = (False,)
+    layout: StateLayout = field(default=OMNI_3D, kw_only=True)
 
     def __post_init__(self) -> None:
+        first = self.layout.motion_size
         for what, index in (("bias_index", self.bias_index), ("scale_index", self.scale_index)):
-            if index is not None and index < STATE_SIZE:
+            if index is not None and index < first:
                 raise DataError(
-                    f"The {what} of a RangeToBeacon must be a bias state (>= {STATE_SIZE}). "
-                    f"Got {index}."
+                    f"The {what} of a RangeToBeacon must be a bias state (>= {first}). Got {index}."
                 )
         if self.bias_index is not None and self.bias_index == self.scale_index:
             raise DataError("The bias_index and scale_index of a RangeToBeacon must differ.")
@@ -146,7 +177,7 @@ class RangeToBeacon(MeasurementModel):
         return float(x[index])
 
     def _delta(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        p, dp_dyaw = _lever_world(x, self.lever)
+        p, dp_dyaw = _lever_world(x, self.lever, self.layout)
         d = p - self.beacon
         if self.planar:
             d[2] = 0.0
@@ -168,10 +199,12 @@ class RangeToBeacon(MeasurementModel):
         norm = float(np.linalg.norm(d))
         r = max(norm, 1e-9)
         J = np.zeros((1, np.shape(x)[0]))
-        J[0, 0:3] = d / r
-        if self.planar:
-            J[0, 2] = 0.0
-        J[0, StateIndex.YAW] = float(d @ dp_dyaw) / r
+        at = _pose(self.layout)
+        for k, i in enumerate(at.xyz):
+            if i >= 0 and not (self.planar and k == 2):
+                J[0, i] = d[k] / r
+        if at.yaw >= 0:
+            J[0, at.yaw] = float(d @ dp_dyaw) / r
         if self.scale_index is not None:
             J[0, :] *= 1.0 + self._state(x, self.scale_index)
             J[0, self.scale_index] = norm
@@ -192,24 +225,28 @@ class RangeBearingToLandmark(MeasurementModel):
     lever: FloatArray = field(default_factory=lambda: np.zeros(3))
     size: int = 2
     angular: tuple[bool, ...] = (False, True)
+    layout: StateLayout = field(default=OMNI_3D, kw_only=True)
 
     def h(self, x: FloatArray) -> FloatArray:
-        p, _ = _lever_world(x, self.lever)
+        p, _ = _lever_world(x, self.lever, self.layout)
         dx, dy = float(self.landmark[0] - p[0]), float(self.landmark[1] - p[1])
-        bearing = wrap_angle(math.atan2(dy, dx) - float(x[StateIndex.YAW]))
+        bearing = wrap_angle(math.atan2(dy, dx) - _read(x, _pose(self.layout).yaw))
         return np.array([math.hypot(dx, dy), bearing])
 
     def jacobian(self, x: FloatArray) -> FloatArray:
-        p, dp_dyaw = _lever_world(x, self.lever)
+        p, dp_dyaw = _lever_world(x, self.lever, self.layout)
         dx, dy = float(self.landmark[0] - p[0]), float(self.landmark[1] - p[1])
         q = max(dx * dx + dy * dy, 1e-18)
         r = math.sqrt(q)
         J = np.zeros((2, np.shape(x)[0]))
+        at = _pose(self.layout)
+        ix, iy = at.xyz[0], at.xyz[1]
         # d/dp of range and of atan2(dy, dx); p moves with x, y and (through the lever) yaw
-        J[0, 0], J[0, 1] = -dx / r, -dy / r
-        J[1, 0], J[1, 1] = dy / q, -dx / q
-        J[0, StateIndex.YAW] = (-dx * dp_dyaw[0] - dy * dp_dyaw[1]) / r
-        J[1, StateIndex.YAW] = (dy * dp_dyaw[0] - dx * dp_dyaw[1]) / q - 1.0
+        J[0, ix], J[0, iy] = -dx / r, -dy / r
+        J[1, ix], J[1, iy] = dy / q, -dx / q
+        if at.yaw >= 0:
+            J[0, at.yaw] = (-dx * dp_dyaw[0] - dy * dp_dyaw[1]) / r
+            J[1, at.yaw] = (dy * dp_dyaw[0] - dx * dp_dyaw[1]) / q - 1.0
         return J
 
 
@@ -219,23 +256,30 @@ class Position(MeasurementModel):
 
     dims: int = 2
     lever: FloatArray = field(default_factory=lambda: np.zeros(3))
+    layout: StateLayout = field(default=OMNI_3D, kw_only=True)
 
     def __post_init__(self) -> None:
         if self.dims not in (2, 3):
             raise DataError(f"A Position model has 2 or 3 dimensions. Got {self.dims}.")
+        if self.dims == 3 and not self.layout.has("z"):
+            raise DataError(
+                f"A 3D Position model needs a state with z. Got {self.layout.describe()}."
+            )
         object.__setattr__(self, "size", self.dims)
         object.__setattr__(self, "angular", (False,) * self.dims)
 
     def h(self, x: FloatArray) -> FloatArray:
-        p, _ = _lever_world(x, self.lever)
+        p, _ = _lever_world(x, self.lever, self.layout)
         return p[: self.dims].copy()
 
     def jacobian(self, x: FloatArray) -> FloatArray:
-        _, dp_dyaw = _lever_world(x, self.lever)
+        _, dp_dyaw = _lever_world(x, self.lever, self.layout)
         J = np.zeros((self.dims, np.shape(x)[0]))
+        at = _pose(self.layout)
         for k in range(self.dims):
-            J[k, k] = 1.0
-            J[k, StateIndex.YAW] = dp_dyaw[k]
+            J[k, at.xyz[k]] = 1.0
+            if at.yaw >= 0:
+                J[k, at.yaw] = dp_dyaw[k]
         return J
 
 
@@ -246,13 +290,17 @@ class Heading(MeasurementModel):
     offset: float = 0.0
     size: int = 1
     angular: tuple[bool, ...] = (True,)
+    layout: StateLayout = field(default=OMNI_3D, kw_only=True)
+
+    def __post_init__(self) -> None:
+        self.layout.index("yaw")  # a ConfigError naming the layout when it has no yaw
 
     def h(self, x: FloatArray) -> FloatArray:
-        return np.array([wrap_angle(float(x[StateIndex.YAW]) + self.offset)])
+        return np.array([wrap_angle(float(x[self.layout.index("yaw")]) + self.offset)])
 
     def jacobian(self, x: FloatArray) -> FloatArray:
         J = np.zeros((1, np.shape(x)[0]))
-        J[0, StateIndex.YAW] = 1.0
+        J[0, self.layout.index("yaw")] = 1.0
         return J
 
 
@@ -266,21 +314,26 @@ class DiffDriveWheelSpeeds(MeasurementModel):
     track_m: float = 0.5
     size: int = 2
     angular: tuple[bool, ...] = (False, False)
+    layout: StateLayout = field(default=OMNI_3D, kw_only=True)
 
     def __post_init__(self) -> None:
         if not (self.track_m > 0.0 and math.isfinite(self.track_m)):
             raise DataError(f"The wheel track must be a positive length. Got {self.track_m}.")
+        self.layout.index("vx")  # ConfigErrors naming the layout when it lacks them
+        self.layout.index("vyaw")
 
     def h(self, x: FloatArray) -> FloatArray:
-        half = 0.5 * self.track_m * float(x[StateIndex.VYAW])
-        v = float(x[StateIndex.VX])
+        at = _pose(self.layout)
+        half = 0.5 * self.track_m * float(x[at.vyaw])
+        v = float(x[at.vx])
         return np.array([v - half, v + half])
 
     def jacobian(self, x: FloatArray) -> FloatArray:
+        at = _pose(self.layout)
         J = np.zeros((2, np.shape(x)[0]))
-        J[:, StateIndex.VX] = 1.0
-        J[0, StateIndex.VYAW] = -0.5 * self.track_m
-        J[1, StateIndex.VYAW] = 0.5 * self.track_m
+        J[:, at.vx] = 1.0
+        J[0, at.vyaw] = -0.5 * self.track_m
+        J[1, at.vyaw] = 0.5 * self.track_m
         return J
 
 

@@ -1,4 +1,8 @@
-"""The 15-variable state of robot_localization, as named indices and slices.
+"""Estimates (:class:`Gaussian`) and robot_localization's 15-variable layout as named indices.
+
+The indices and slices here are those of the peer's layout
+(:data:`~roboloc.core.layout.OMNI_3D`); code that works on any layout reads indices from its
+:class:`~roboloc.core.layout.StateLayout` instead.
 
 ``x y z roll pitch yaw`` are the pose in the world frame; ``vx vy vz vroll vpitch vyaw`` the twist
 and ``ax ay az`` the linear acceleration, both in the body (base_link) frame.  Units: metres,
@@ -13,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from roboloc.errors import ConfigError
+from roboloc.core.layout import OMNI_3D, StateLayout
 
 __all__ = [
     "ACCELERATION",
@@ -26,32 +30,16 @@ __all__ = [
     "STATE_NAMES",
     "STATE_SIZE",
     "TWIST",
-    "BiasState",
     "Gaussian",
     "StateIndex",
     "wrap_angle",
 ]
 
+STATE_SIZE = OMNI_3D.size
+
 FloatArray = npt.NDArray[np.float64]
 
-STATE_SIZE = 15
-STATE_NAMES: tuple[str, ...] = (
-    "x",
-    "y",
-    "z",
-    "roll",
-    "pitch",
-    "yaw",
-    "vx",
-    "vy",
-    "vz",
-    "vroll",
-    "vpitch",
-    "vyaw",
-    "ax",
-    "ay",
-    "az",
-)
+STATE_NAMES: tuple[str, ...] = OMNI_3D.motion
 
 
 class StateIndex:
@@ -90,46 +78,23 @@ def wrap_angle(angle: float) -> float:
 
 
 @dataclass(frozen=True)
-class BiasState:
-    """An extra state variable after the 15: a bias that drifts as a random walk.
-
-    ``name`` labels it in summaries (``"range0_bias"``); ``initial`` is its value before any
-    measurement, ``variance`` its initial variance and ``noise`` the variance it gains per second
-    (the random walk's density; 0 for a constant).  Units are those of the reading it offsets
-    (metres for a range, rad/s for a yaw rate).
-    """
-
-    name: str
-    initial: float = 0.0
-    variance: float = 1.0
-    noise: float = 0.0
-
-    def __post_init__(self) -> None:
-        if not math.isfinite(self.initial):
-            raise ConfigError(f"The initial value of the bias {self.name!r} must be finite.")
-        if not (math.isfinite(self.variance) and self.variance > 0.0):
-            raise ConfigError(
-                f"The initial variance of the bias {self.name!r} must be a positive number. "
-                f"Got {self.variance}."
-            )
-        if not (math.isfinite(self.noise) and self.noise >= 0.0):
-            raise ConfigError(
-                f"The random-walk noise of the bias {self.name!r} must be a non-negative "
-                f"number. Got {self.noise}."
-            )
-
-
-@dataclass(frozen=True)
 class Gaussian:
     """A state estimate: mean ``x`` (n,), covariance ``P`` (n, n), at ``stamp`` seconds.
 
-    ``n`` is 15, plus one per :class:`BiasState` of the filter (after the 15).
+    ``layout`` names its variables (:class:`~roboloc.core.layout.StateLayout`); when not given
+    it is robot_localization's 15 variables.  Read variables by name through :meth:`select`.
     """
 
     stamp: float
     x: FloatArray
     P: FloatArray
+    layout: StateLayout = OMNI_3D
 
     def __post_init__(self) -> None:
         self.x.setflags(write=False)
         self.P.setflags(write=False)
+
+    def select(self, names: tuple[str, ...] = ()) -> tuple[FloatArray, FloatArray]:
+        """The mean and covariance of the variables ``names`` (default: all 18 motion
+        variables); a variable the layout lacks reads as 0 with zero variance."""
+        return self.layout.select(self.x, self.P, names)

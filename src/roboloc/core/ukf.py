@@ -3,7 +3,7 @@
 Same state, motion model (:mod:`roboloc.core.motion`, compiled in
 :mod:`roboloc.core._ukf_kernels`), measurement records, time logic and fusion loop as the EKF;
 the peer's ``ukf_localization_node`` parameters ``alpha``, ``kappa`` and ``beta`` set the sigma
-points.  Bias states (:class:`~roboloc.core.state.BiasState`) are variables after the 15, as in
+points.  Bias states (:class:`~roboloc.core.layout.BiasState`) are variables after the 15, as in
 the EKF: the sigma points span all ``n = 15 + k``, the motion model leaves the biases as they
 are, each gains its random-walk variance per second, and measurements read them (a direct
 measurement's bias pairs, a model's bias and scale indices).  Where the peer's UKF turns NaN,
@@ -33,10 +33,17 @@ import numpy as np
 import numpy.typing as npt
 
 from roboloc.core import _ukf_kernels as _k
-from roboloc.core.filter_base import KalmanFilter, check_bias_pairs
+from roboloc.core.filter_base import (
+    KalmanFilter,
+    check_bias_pairs,
+    check_indices,
+    layout_for_state,
+)
+from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
 from roboloc.core.measurement import Measurement, Outcome
 from roboloc.core.models import ModelMeasurement, huber_noise_scale
-from roboloc.core.state import ANGLES, STATE_SIZE, BiasState, wrap_angle
+from roboloc.core.process import Omnidirectional
+from roboloc.core.state import wrap_angle
 from roboloc.errors import ConfigError, DataError, NumericalError
 
 __all__ = [
@@ -92,8 +99,8 @@ class SigmaWeights:
                 raise ConfigError(f"The UKF parameter {name!r} must be finite. Got {value!r}.")
         if not alpha > 0.0:
             raise ConfigError(f"The UKF parameter 'alpha' must be positive. Got {alpha!r}.")
-        if n < STATE_SIZE:
-            raise ConfigError(f"A UKF state has at least {STATE_SIZE} variables. Got n={n}.")
+        if n < 1:
+            raise ConfigError(f"A UKF state has at least one variable. Got n={n}.")
         c = alpha * alpha * (n + kappa)
         if not c > 0.0 or not math.isfinite(1.0 / (2.0 * c)):
             raise ConfigError(
@@ -181,11 +188,22 @@ def _repair(P: FloatArray, stats: UkfStats) -> bool:
     return True
 
 
-def _noise_density(Q: FloatArray, bias_noise: FloatArray, out: FloatArray) -> FloatArray:
-    """``out`` (n, n): the motion noise ``Q`` (15, 15) and ``diag(bias_noise)`` (k,), per s."""
-    out[:STATE_SIZE, :STATE_SIZE] = Q
-    np.fill_diagonal(out[STATE_SIZE:, STATE_SIZE:], bias_noise)
-    return out
+class _Layout:
+    """How the kernels see a layout: the peer's 15 motion variables (its hand-unrolled kernels)
+    or any other (the layout-driven ones), with the arrays the latter take."""
+
+    def __init__(self, layout: StateLayout) -> None:
+        self.layout = layout
+        self.peer = layout.motion == OMNI_3D.motion
+        self.model = Omnidirectional(layout)
+        self.angles = layout.angles
+        self.emb = np.zeros((2, 18))
+
+    def density(self, Q: FloatArray, bias_noise: FloatArray) -> FloatArray:
+        """The (n, n) noise per second the prediction adds."""
+        if self.peer and not self.layout.biases:
+            return Q
+        return self.model.noise_density(Q, bias_noise)
 
 
 def _predict(
@@ -197,13 +215,21 @@ def _predict(
     sw: SigmaWeights,
     ws: _Workspace,
     stats: UkfStats,
+    lay: _Layout,
 ) -> bool:
-    """One prediction in place (``Q`` is the (n, n) noise density, see :func:`_noise_density`);
+    """One prediction in place (``Q`` is the (n, n) noise density, see :meth:`_Layout.density`);
     False (state untouched) if it could not be done."""
+    model = lay.model
     for _ in range(2):
-        status = _k.predict_inplace(
-            x, P, dt, Q, dyn, sw.gamma, sw.w, sw.beta_term, ws.mats, ws.Dt, ws.vecs
-        )
+        if lay.peer:
+            status = _k.predict_inplace(
+                x, P, dt, Q, dyn, sw.gamma, sw.w, sw.beta_term, ws.mats, ws.Dt, ws.vecs
+            )
+        else:
+            status = _k.predict_layout_inplace(
+                x, P, dt, Q, dyn, sw.gamma, sw.w, sw.beta_term, ws.mats, ws.Dt, ws.vecs,
+                model.at, model.angles, model.spans, lay.emb,
+            )  # fmt: skip
         stats.angle_caps += int(ws.out)
         if status == _k.ACCEPTED:
             return True
@@ -220,25 +246,30 @@ def _predict(
 
 
 def _correct(
-    x: FloatArray, P: FloatArray, m: Measurement, ws: _Workspace, stats: UkfStats
+    x: FloatArray, P: FloatArray, m: Measurement, ws: _Workspace, stats: UkfStats, lay: _Layout
 ) -> Outcome:
     """A direct measurement through the kernel; its bias pairs must have been checked."""
     if not m.biases:
-        return _correct_kernel(x, P, m, ws, stats)
+        return _correct_kernel(x, P, m, ws, stats, lay)
     bias_of_row = ws.idx[1]
     for row, index in m.biases:
         bias_of_row[row] = index
     try:
-        return _correct_kernel(x, P, m, ws, stats)
+        return _correct_kernel(x, P, m, ws, stats, lay)
     finally:
         bias_of_row[:] = -1
 
 
 def _correct_kernel(
-    x: FloatArray, P: FloatArray, m: Measurement, ws: _Workspace, stats: UkfStats
+    x: FloatArray, P: FloatArray, m: Measurement, ws: _Workspace, stats: UkfStats, lay: _Layout
 ) -> Outcome:
     for _ in range(2):
-        status = _k.correct_inplace(x, P, m.packed, m.threshold, ws.mats, ws.vecs, ws.idx)
+        if lay.peer:
+            status = _k.correct_inplace(x, P, m.packed, m.threshold, ws.mats, ws.vecs, ws.idx)
+        else:
+            status = _k.correct_layout_inplace(
+                x, P, m.packed, m.threshold, ws.mats, ws.vecs, ws.idx, lay.angles
+            )
         nis = ws.out
         if status == _k.ACCEPTED:
             return Outcome("fused", nis)
@@ -267,7 +298,12 @@ def _factor(P: FloatArray, stats: UkfStats) -> FloatArray | None:
 
 
 def _correct_model(
-    x: FloatArray, P: FloatArray, m: ModelMeasurement, sw: SigmaWeights, stats: UkfStats
+    x: FloatArray,
+    P: FloatArray,
+    m: ModelMeasurement,
+    sw: SigmaWeights,
+    stats: UkfStats,
+    angles: npt.NDArray[np.int64],
 ) -> Outcome:
     """Sigma-point update through a measurement model's ``h`` (and its residual), in place.
 
@@ -325,7 +361,7 @@ def _correct_model(
     if not (np.all(np.isfinite(x_new)) and np.all(np.isfinite(P_new))):
         stats.non_finite += 1
         return Outcome("failed", reported)
-    for i in ANGLES:
+    for i in angles:
         x_new[i] = wrap_angle(float(x_new[i]))
     x[:] = x_new
     P[:] = P_new
@@ -337,10 +373,11 @@ def _correct_model(
 
 
 class Ukf(KalmanFilter):
-    """Unscented Kalman filter over the 15-variable state (the peer's ``ukf_localization_node``).
+    """Unscented Kalman filter over a state layout (the peer's ``ukf_localization_node``).
 
     Args (keyword-only):
-        process_noise: Q (15, 15) per second; a step of ``dt`` adds ``dt * Q``.
+        process_noise: Q (m, m) per second over the m motion variables; a step of ``dt`` adds
+            ``dt * Q``.
         initial_covariance: P before the first measurement.
         initial_state: x before the first measurement (default zeros).
         dynamic_process_noise: scale the pose block of Q by |twist|^2.
@@ -348,8 +385,9 @@ class Ukf(KalmanFilter):
         kappa: secondary scaling (default 0); ``alpha^2 (n + kappa)`` must be positive.
         beta: prior-distribution term in the central covariance weight (2 is optimal for
             Gaussians).
-        biases: bias states appended after the 15 (default none), so ``n = 15 + len(biases)``
-            variables and ``2n`` outer sigma points.
+        biases: bias states appended after the motion variables (default none), so
+            ``n = m + len(biases)`` variables and ``2n`` outer sigma points.
+        layout: the motion variables (default the peer's 15).
 
     Raises:
         ConfigError: on bad matrices, a bad initial state, bad sigma-point parameters or bad
@@ -367,20 +405,20 @@ class Ukf(KalmanFilter):
         kappa: float = 0.0,
         beta: float = 2.0,
         biases: Sequence[BiasState] = (),
+        layout: StateLayout = OMNI_3D,
     ) -> None:
-        self.weights = SigmaWeights.create(alpha, kappa, beta, n=STATE_SIZE + len(biases))
+        self.weights = SigmaWeights.create(alpha, kappa, beta, n=layout.size + len(biases))
         super().__init__(
             process_noise=process_noise,
             initial_covariance=initial_covariance,
             initial_state=initial_state,
             dynamic_process_noise=dynamic_process_noise,
             biases=biases,
+            layout=layout,
         )
-        n = self.size
         self.stats = UkfStats()
-        self._ws = _Workspace(n)
-        # the (n, n) noise density the prediction adds, refreshed from Q and bias_noise each step
-        self._noise = np.zeros((n, n)) if self.biases else None
+        self._ws = _Workspace(self.size)
+        self._lay = _Layout(self.layout)
         self._predict_failed = False
 
     def predict(self, dt: float) -> None:
@@ -389,9 +427,17 @@ class Ukf(KalmanFilter):
         A failed prediction makes the next :meth:`correct` report "failed" (and, inside
         :meth:`process` or :meth:`predict_to`, the filter's time stays where it was).
         """
-        Q = self.Q if self._noise is None else _noise_density(self.Q, self.bias_noise, self._noise)
+        Q = self._lay.density(self.Q, self.bias_noise)
         ok = _predict(
-            self.x, self.P, dt, Q, self.dynamic_process_noise, self.weights, self._ws, self.stats
+            self.x,
+            self.P,
+            dt,
+            Q,
+            self.dynamic_process_noise,
+            self.weights,
+            self._ws,
+            self.stats,
+            self._lay,
         )
         self._predict_failed = not ok
 
@@ -400,10 +446,13 @@ class Ukf(KalmanFilter):
             self._predict_failed = False
             return Outcome("failed")
         if isinstance(measurement, Measurement):
+            check_indices(measurement, self.layout)
             if measurement.biases:
                 self._check_bias_rows(measurement)
-            return _correct(self.x, self.P, measurement, self._ws, self.stats)
-        return _correct_model(self.x, self.P, measurement, self.weights, self.stats)
+            return _correct(self.x, self.P, measurement, self._ws, self.stats, self._lay)
+        return _correct_model(
+            self.x, self.P, measurement, self.weights, self.stats, self.layout.angles
+        )
 
     def process(self, measurement: Measurement | ModelMeasurement) -> Outcome:
         self._predict_failed = False
@@ -423,16 +472,18 @@ class Ukf(KalmanFilter):
             self.last_measurement_time = before
 
 
-def _copies(x: npt.ArrayLike, P: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """Float copies of a state (n,) and its covariance (n, n), n >= 15, checked."""
+def _copies(
+    x: npt.ArrayLike, P: npt.ArrayLike, layout: StateLayout | None
+) -> tuple[FloatArray, FloatArray, StateLayout]:
+    """Float copies of a state (n,) and its covariance (n, n), checked, and their layout."""
     x2, P2 = np.array(x, dtype=np.float64), np.array(P, dtype=np.float64)
     n = x2.shape[0] if x2.ndim == 1 else 0
-    if n < STATE_SIZE or P2.shape != (n, n):
+    if n < 1 or P2.shape != (n, n):
         raise DataError(
-            f"A UKF state needs x of shape (n,) with n >= {STATE_SIZE} and P of shape (n, n). "
+            f"A UKF state needs x of shape (n,) and P of shape (n, n). "
             f"Got {x2.shape} and {P2.shape}."
         )
-    return x2, P2
+    return x2, P2, layout_for_state(n, layout)
 
 
 def ukf_predict(
@@ -446,49 +497,56 @@ def ukf_predict(
     kappa: float = 0.0,
     beta: float = 2.0,
     bias_noise: npt.ArrayLike | None = None,
+    layout: StateLayout | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Pure UKF prediction: returns new ``(x, P)``, inputs untouched.
 
-    ``x`` may hold bias states after the 15 (the sigma weights are those of its ``n``);
-    ``bias_noise`` is then their per-second random-walk variances (default zeros).  ``Q`` is
-    the 15x15 motion noise.
+    ``layout`` names the variables of ``x`` (default: the peer's 15, any further entries bias
+    states; the sigma weights are those of its ``n``); ``bias_noise`` is the bias states'
+    per-second random-walk variances (default zeros); ``Q`` the motion noise over the motion
+    variables.
 
     Raises:
         DataError: if the shapes of ``x``, ``P``, ``Q`` or ``bias_noise`` do not fit.
         NumericalError: if the prediction is not finite (or ``P`` cannot be repaired).
     """
-    x2, P2 = _copies(x, P)
+    x2, P2, lay = _copies(x, P, layout)
     n = x2.shape[0]
+    m = lay.motion_size
     Q2 = np.asarray(Q, dtype=np.float64)
-    noise = np.zeros(n - STATE_SIZE) if bias_noise is None else np.array(bias_noise, float)
-    if Q2.shape != (STATE_SIZE, STATE_SIZE) or noise.shape != (n - STATE_SIZE,):
+    noise = np.zeros(n - m) if bias_noise is None else np.array(bias_noise, float)
+    if Q2.shape != (m, m) or noise.shape != (n - m,):
         raise DataError(
-            f"A UKF prediction of {n} variables needs Q of shape (15, 15) and bias_noise of "
-            f"{n - STATE_SIZE} entries (one per bias state). Got {Q2.shape} and {noise.shape}."
+            f"A UKF prediction of {n} variables needs Q of shape ({m}, {m}) and bias_noise of "
+            f"{n - m} entries (one per bias state). Got {Q2.shape} and {noise.shape}."
         )
     sw = SigmaWeights.create(alpha, kappa, beta, n=n)
-    density = Q2 if n == STATE_SIZE else _noise_density(Q2, noise, np.zeros((n, n)))
-    ok = _predict(x2, P2, dt, density, dynamic_process_noise, sw, _Workspace(n), UkfStats())
+    kernels = _Layout(lay)
+    density = kernels.density(Q2, noise)
+    ok = _predict(
+        x2, P2, dt, density, dynamic_process_noise, sw, _Workspace(n), UkfStats(), kernels
+    )
     if not ok:
         raise NumericalError(f"The UKF prediction over {dt!r} s did not give a finite state.")
     return x2, P2
 
 
 def ukf_correct(
-    x: FloatArray, P: FloatArray, measurement: Measurement
+    x: FloatArray, P: FloatArray, measurement: Measurement, *, layout: StateLayout | None = None
 ) -> tuple[FloatArray, FloatArray, Outcome]:
     """Pure UKF correction: returns new ``(x, P, outcome)``, inputs untouched.
 
-    ``x`` may hold bias states after the 15, which the measurement's bias pairs may read.  The
-    update of a measurement of state variables does not depend on ``alpha``, ``kappa`` or
-    ``beta`` (the unscented transform of a linear function is exact for any sigma points).
+    ``layout`` names the variables of ``x`` (as in :func:`ukf_predict`); the measurement's
+    bias pairs may read its bias states.  The update of a measurement of state variables does
+    not depend on ``alpha``, ``kappa`` or ``beta`` (the unscented transform of a linear
+    function is exact for any sigma points).
 
     Raises:
         DataError: if the shapes of ``x`` and ``P`` do not fit, or a bias pair names no bias
             state of ``x`` or no row of the measurement.
     """
-    x2, P2 = _copies(x, P)
-    n = x2.shape[0]
-    check_bias_pairs(measurement, n)
-    outcome = _correct(x2, P2, measurement, _Workspace(n), UkfStats())
+    x2, P2, lay = _copies(x, P, layout)
+    check_indices(measurement, lay)
+    check_bias_pairs(measurement, lay)
+    outcome = _correct(x2, P2, measurement, _Workspace(x2.shape[0]), UkfStats(), _Layout(lay))
     return x2, P2, outcome
