@@ -29,6 +29,7 @@ import numpy.typing as npt
 
 from roboloc.config import SensorConfig
 from roboloc.config.maps import Landmark
+from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
 from roboloc.core.models import (
     DiffDriveWheelSpeeds,
     MeasurementModel,
@@ -36,7 +37,7 @@ from roboloc.core.models import (
     RangeBearingToLandmark,
     RangeToBeacon,
 )
-from roboloc.core.state import BiasState, wrap_angle
+from roboloc.core.state import wrap_angle
 from roboloc.diagnostics import Diagnostics
 from roboloc.messages import LandmarkObservationMsg, RangeObservationMsg, WheelSpeedsMsg
 
@@ -85,8 +86,11 @@ class ModelSensors:
         state: Callable[[], FloatArray],
         min_variance: float,
         bias_indices: Mapping[str, int] | None = None,
+        layout: StateLayout = OMNI_3D,
     ) -> None:
         self.diagnostics = diagnostics
+        self._layout = layout
+        self._position = [layout.find(n) for n in ("x", "y", "z")]
         self._bias_indices = dict(bias_indices or {})
         self._state = state
         self._min_variance = min_variance
@@ -140,7 +144,9 @@ class ModelSensors:
         if isinstance(msg, WheelSpeedsMsg):
             _check_values((msg.left, msg.right), (msg.left_variance, msg.right_variance))
             self._check_stamp(sensor, "", msg.stamp_ns)
-            model = self._models.get((sensor.name, "")) or DiffDriveWheelSpeeds(sensor.track)
+            model = self._models.get((sensor.name, "")) or DiffDriveWheelSpeeds(
+                sensor.track, layout=self._layout
+            )
             self._models[(sensor.name, "")] = model
             z = np.array([msg.left, msg.right])
             R = np.diag([max(msg.left_variance, floor), max(msg.right_variance, floor)])
@@ -198,11 +204,18 @@ class ModelSensors:
                     planar=sensor.planar,
                     bias_index=None if offset is None else self._bias_indices[offset.name],
                     scale_index=None if scale is None else self._bias_indices[scale.name],
+                    layout=self._layout,
                 )
             elif sensor.kind == "range":
-                model = RangeToBeacon(position, lever=lever, bias=sensor.bias, planar=sensor.planar)
+                model = RangeToBeacon(
+                    position,
+                    lever=lever,
+                    bias=sensor.bias,
+                    planar=sensor.planar,
+                    layout=self._layout,
+                )
             else:
-                model = RangeBearingToLandmark(position, lever=lever)
+                model = RangeBearingToLandmark(position, lever=lever, layout=self._layout)
             self._models[key] = model
         return model
 
@@ -211,8 +224,13 @@ class ModelSensors:
         std = np.array(landmark.std, dtype=np.float64)
         if not np.any(std > 0.0):
             return np.zeros((model.size, model.size))
-        # h depends on the landmark only through (landmark - robot position)
-        J_l = -np.asarray(model.jacobian(self._state()), dtype=np.float64)[:, 0:3]
+        # h depends on the landmark only through (landmark - robot position); a position
+        # variable the layout does not hold (z of a planar state) contributes nothing
+        J = np.asarray(model.jacobian(self._state()), dtype=np.float64)
+        J_l = np.zeros((model.size, 3))
+        for k, i in enumerate(self._position):
+            if i >= 0:
+                J_l[:, k] = -J[:, i]
         return (J_l * std**2) @ J_l.T
 
 

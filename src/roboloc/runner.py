@@ -50,19 +50,22 @@ _SENSOR_TYPES = (OdometryMsg, ImuMsg, PoseMsg, TwistMsg)
 def build_filter(config: FilterConfig) -> KalmanFilter:
     """The filter a configuration asks for: the EKF, or the UKF with its alpha, kappa, beta.
 
-    Either carries the configuration's bias states after the 15.
+    Either estimates the configuration's state layout: its motion variables (``state_variables``,
+    the peer's 15 by default), then its bias states.
     """
     biases = config.bias_states
+    layout = config.layout.motion_layout
     if config.filter_type == "ukf":
         return Ukf(
-            process_noise=config.process_noise_covariance,
-            initial_covariance=config.initial_estimate_covariance,
-            initial_state=config.initial_state,
+            process_noise=config.motion_process_noise,
+            initial_covariance=config.motion_initial_covariance,
+            initial_state=config.motion_initial_state,
             dynamic_process_noise=config.dynamic_process_noise_covariance,
             alpha=config.alpha,
             kappa=config.kappa,
             beta=config.beta,
             biases=biases,
+            layout=layout,
         )
     if config.filter_type != "ekf":
         raise ConfigError(
@@ -70,11 +73,12 @@ def build_filter(config: FilterConfig) -> KalmanFilter:
             "roboloc provides 'ekf' and 'ukf'."
         )
     return Ekf(
-        process_noise=config.process_noise_covariance,
-        initial_covariance=config.initial_estimate_covariance,
-        initial_state=config.initial_state,
+        process_noise=config.motion_process_noise,
+        initial_covariance=config.motion_initial_covariance,
+        initial_state=config.motion_initial_state,
         dynamic_process_noise=config.dynamic_process_noise_covariance,
         biases=biases,
+        layout=layout,
     )
 
 

@@ -134,7 +134,11 @@ class SensorPipeline:
         self.config = config
         self.tree = tree
         self.diagnostics = diagnostics
-        self._state = state
+        self._filter_state = state
+        #: the state index of each of the message's 15 quantities in the filter's layout
+        self._state_at = config.state_index_of_peer_variable
+        self._peer_layout = bool(np.all(self._state_at == np.arange(self._state_at.shape[0])))
+        self._peer_view = np.zeros(self._state_at.shape[0])
         self.world_frame = normalize_frame_id(config.world_frame)
         self.base_link_frame = normalize_frame_id(config.base_link_frame)
         self.by_topic: dict[str, list[SensorConfig]] = {}
@@ -173,8 +177,20 @@ class SensorPipeline:
             if s.yaw_rate_bias_state is not None
         }
         self._model_sensors = ModelSensors(
-            diagnostics, state, MIN_VARIANCE, bias_indices=bias_indices
+            diagnostics, state, MIN_VARIANCE, bias_indices=bias_indices, layout=config.layout
         )
+        self._vyaw = config.layout.find("vyaw")
+
+    def _state(self) -> FloatArray:
+        """The filter's state as the message's 15 quantities (the variables a layout does not
+        hold read as 0): what the frame and gravity corrections read."""
+        x = self._filter_state()
+        if self._peer_layout:
+            return x
+        view = self._peer_view
+        have = self._state_at >= 0
+        view[have] = x[self._state_at[have]]
+        return view
 
     @property
     def topics(self) -> list[str]:
@@ -324,7 +340,7 @@ class SensorPipeline:
             msg.orientation_covariance, msg.angular_velocity, msg.angular_velocity_covariance,
             msg.linear_acceleration, msg.linear_acceleration_covariance, uv, wanted,
             gravity_mode, self.config.gravitational_acceleration, self._forced,
-            _TWO_D_VARIANCE, MIN_VARIANCE, self._codes, b.z, b.R, b.mask,
+            _TWO_D_VARIANCE, MIN_VARIANCE, self._state_at, self._codes, b.z, b.R, b.mask,
         )  # fmt: skip
         b.dirty = False
         names, thresholds = self._imu_labels[sensor.name]
@@ -479,14 +495,16 @@ class SensorPipeline:
         self, sensor: SensorConfig, topic: str, part: str, stamp_ns: int, threshold: float
     ) -> Measurement | None:
         b = self._buf
-        packed = _prep.compact(b.z, b.R, b.mask, self._forced, _TWO_D_VARIANCE, MIN_VARIANCE)
+        packed = _prep.compact(
+            b.z, b.R, b.mask, self._forced, _TWO_D_VARIANCE, MIN_VARIANCE, self._state_at
+        )
         b.dirty = False
         if packed[0] == 0:
             return None
         biases: tuple[tuple[int, int], ...] = ()
         if self._yaw_rate_bias and part == "twist" and sensor.name in self._yaw_rate_bias:
             # the measured yaw rate is the state's plus the sensor's yaw-rate bias state
-            rows = np.flatnonzero(packed[1 : 1 + int(packed[0])] == StateIndex.VYAW)
+            rows = np.flatnonzero(packed[1 : 1 + int(packed[0])] == self._vyaw)
             if rows.size:
                 biases = ((int(rows[0]), self._yaw_rate_bias[sensor.name]),)
         return Measurement(

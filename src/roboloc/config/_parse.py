@@ -9,7 +9,9 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import cast
 
-from roboloc.core.state import BiasState
+import numpy as np
+
+from roboloc.core.layout import MOTION_VARIABLES, BiasState, StateLayout
 from roboloc.errors import ConfigError
 from roboloc.frames import normalize_frame_id
 
@@ -18,13 +20,17 @@ from ._values import STATE_SIZE, Where
 from .maps import LandmarkMap, load_landmark_map
 from .schema import (
     CONTROL_KEYS,
+    DEFAULT_ANGULAR_ACCELERATION_NOISE,
+    DEFAULT_ANGULAR_ACCELERATION_VARIANCE,
     DEFAULT_INITIAL_ESTIMATE_COVARIANCE,
     DEFAULT_PROCESS_NOISE_COVARIANCE,
     FILTER_KEYS,
     LIVE_ONLY_KEYS,
     MODEL_SENSOR_KINDS,
+    PEER_VARIABLES,
     SENSOR_KINDS,
     SENSOR_SUFFIXES,
+    TWO_D_PINNED_VARIABLES,
     FilterConfig,
     FilterType,
     SensorConfig,
@@ -125,13 +131,16 @@ def parse_filter_params(
     def real(key: str, default: float, *, minimum: float | None = None) -> float:
         return v.number(where, key, get(key, default), minimum=minimum)
 
+    two_d_mode = flag("two_d_mode")
+    sensors = _sensors(where, p, sensor_keys)
+    state_variables = _state_variables(where, p, sensors, two_d_mode=two_d_mode)
     return FilterConfig(
         node_name=node_name,
         source=source,
         filter_type=chosen_type,
         frequency=frequency,
         sensor_timeout=sensor_timeout,
-        two_d_mode=flag("two_d_mode"),
+        two_d_mode=two_d_mode,
         map_frame=frames["map_frame"],
         odom_frame=frames["odom_frame"],
         base_link_frame=frames["base_link_frame"],
@@ -155,11 +164,78 @@ def parse_filter_params(
         alpha=v.number(where, "alpha", get("alpha", 0.001), positive=True),
         kappa=real("kappa", 0.0),
         beta=real("beta", 2.0),
-        sensors=_sensors(where, p, sensor_keys),
+        state_variables=state_variables,
+        angular_acceleration_process_noise=_three_variances(
+            where, p, "angular_acceleration_process_noise", DEFAULT_ANGULAR_ACCELERATION_NOISE
+        ),
+        angular_acceleration_initial_covariance=_three_variances(
+            where,
+            p,
+            "angular_acceleration_initial_covariance",
+            DEFAULT_ANGULAR_ACCELERATION_VARIANCE,
+        ),
+        sensors=sensors,
         static_transforms=static_transforms,
         live_only=live_only,
         inactive=inactive,
     )
+
+
+#: The variables two_d_mode pins to zero: a layout without them needs no pinning, and a sensor
+#: that fuses them in two_d_mode loses nothing.
+_TWO_D_PINNED = frozenset(TWO_D_PINNED_VARIABLES)
+
+
+def _state_variables(
+    where: Where,
+    params: Mapping[str, object],
+    sensors: tuple[SensorConfig, ...],
+    *,
+    two_d_mode: bool,
+) -> tuple[str, ...]:
+    """roboloc's ``state_variables``: the motion variables to estimate (default: the peer's 15).
+
+    Every variable a sensor's ``_config`` fuses must be among them, except, in ``two_d_mode``,
+    the ones that mode pins to zero anyway.
+    """
+    key = "state_variables"
+    if key not in params:
+        return PEER_VARIABLES
+    value = params[key]
+    expected = "a list of state variable names (" + " ".join(MOTION_VARIABLES) + ")"
+    if not isinstance(value, (list, tuple)) or not all(isinstance(n, str) for n in value):
+        raise where.error(f"The '{key}' parameter must be {expected}. Got {v.describe(value)}.")
+    try:
+        layout = StateLayout.create(value)
+    except ConfigError as err:
+        raise where.error(f"The '{key}' parameter is not a valid state: {err}") from err
+    for sensor in sensors:
+        for name, used in zip(PEER_VARIABLES, sensor.update_vector, strict=True):
+            if used and not layout.has(name) and not (two_d_mode and name in _TWO_D_PINNED):
+                raise where.error(
+                    f"The sensor '{sensor.name}' fuses {name!r} ('{sensor.name}_config') but "
+                    f"'{key}' has no {name!r} (it holds {layout.describe()}). Add it to "
+                    f"'{key}' or set its entry in '{sensor.name}_config' to false."
+                )
+    return layout.motion
+
+
+def _three_variances(
+    where: Where, params: Mapping[str, object], key: str, default: float
+) -> tuple[float, float, float]:
+    """Three non-negative variances (roll, pitch, yaw axes), or one for all three."""
+    if key not in params:
+        return (default, default, default)
+    values = v.number_vector(
+        where, key, params[key], (1, 3), "a list of 1 or 3 non-negative numbers"
+    )
+    if np.any(values < 0.0):
+        raise where.error(
+            f"The '{key}' parameter must be non-negative variances. Got {values.tolist()}."
+        )
+    if values.shape[0] == 1:
+        return (float(values[0]),) * 3
+    return (float(values[0]), float(values[1]), float(values[2]))
 
 
 def _closest(word: str, choices: Iterable[str], cutoff: float) -> str | None:

@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from roboloc.core.state import BiasState
+from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
 from roboloc.errors import ConfigError
 from roboloc.frames import Transform
 
@@ -25,13 +25,17 @@ from .maps import LandmarkMap
 
 __all__ = [
     "CONTROL_KEYS",
+    "DEFAULT_ANGULAR_ACCELERATION_NOISE",
+    "DEFAULT_ANGULAR_ACCELERATION_VARIANCE",
     "DEFAULT_INITIAL_ESTIMATE_COVARIANCE",
     "DEFAULT_PROCESS_NOISE_COVARIANCE",
     "FILTER_KEYS",
     "LIVE_ONLY_KEYS",
     "MODEL_SENSOR_KINDS",
+    "PEER_VARIABLES",
     "SENSOR_KINDS",
     "SENSOR_SUFFIXES",
+    "TWO_D_PINNED_VARIABLES",
     "YAW_RATE_BIAS_SUFFIXES",
     "FilterConfig",
     "FilterType",
@@ -177,9 +181,23 @@ FILTER_KEYS: frozenset[str] = frozenset(
         "alpha",
         "kappa",
         "beta",
+        # roboloc's extensions: the state layout and the angular acceleration's noise
+        "state_variables",
+        "angular_acceleration_process_noise",
+        "angular_acceleration_initial_covariance",
     }
 )
 """Node-wide keys that become fields of :class:`FilterConfig`."""
+
+#: The variables of robot_localization's 15-entry vectors and matrices (``<sensor>_config``,
+#: ``initial_state``, ``process_noise_covariance``, ...), in their order.
+PEER_VARIABLES: tuple[str, ...] = OMNI_3D.motion
+#: The variables two_d_mode pins to zero (measured as 0 alongside every measurement).
+TWO_D_PINNED_VARIABLES: tuple[str, ...] = ("z", "roll", "pitch", "vz", "vroll", "vpitch", "az")
+#: Default per-second variance of each angular acceleration (rad^2 s^-4 per s).
+DEFAULT_ANGULAR_ACCELERATION_NOISE = 0.1
+#: Default initial variance of each angular acceleration (rad^2 s^-4).
+DEFAULT_ANGULAR_ACCELERATION_VARIANCE = 1.0
 
 CONTROL_KEYS: frozenset[str] = frozenset(
     {
@@ -332,6 +350,14 @@ class FilterConfig:
     alpha: float = 0.001
     kappa: float = 0.0
     beta: float = 2.0
+    #: the motion variables the filter estimates (roboloc's ``state_variables``; canonical order)
+    state_variables: tuple[str, ...] = OMNI_3D.motion
+    angular_acceleration_process_noise: tuple[float, float, float] = (
+        DEFAULT_ANGULAR_ACCELERATION_NOISE,
+    ) * 3
+    angular_acceleration_initial_covariance: tuple[float, float, float] = (
+        DEFAULT_ANGULAR_ACCELERATION_VARIANCE,
+    ) * 3
     sensors: tuple[SensorConfig, ...] = ()
     static_transforms: tuple[StaticTransformSpec, ...] = ()
     live_only: Mapping[str, object] = field(default_factory=_empty_mapping)
@@ -347,10 +373,72 @@ class FilterConfig:
             object.__setattr__(self, name, _read_only(getattr(self, name), shape, name))
         object.__setattr__(self, "live_only", MappingProxyType(dict(self.live_only)))
         object.__setattr__(self, "inactive", MappingProxyType(dict(self.inactive)))
+        motion = StateLayout.create(self.state_variables)
+        object.__setattr__(self, "state_variables", motion.motion)
+        object.__setattr__(self, "_layout", motion.with_biases(self.bias_states))
+
+    # -- the state layout and the peer's 15-entry vectors on it --------------------------------
+    @property
+    def layout(self) -> StateLayout:
+        """The filter's state: the motion variables, then the bias states."""
+        layout: StateLayout = self.__dict__["_layout"]
+        return layout
+
+    @property
+    def state_index_of_peer_variable(self) -> npt.NDArray[np.int64]:
+        """For each of the peer's 15 variables, its index in :attr:`layout` (-1: not held)."""
+        return self.layout.embedding(PEER_VARIABLES)
+
+    def _on_layout(self, M: FloatArray, angular: tuple[float, float, float]) -> FloatArray:
+        """A 15x15 matrix of the peer's variables over the layout's motion variables, the
+        angular accelerations (which the peer lacks) on the diagonal from ``angular``."""
+        names = self.layout.motion
+        out = np.zeros((len(names), len(names)))
+        peer = {n: i for i, n in enumerate(PEER_VARIABLES)}
+        for a, na in enumerate(names):
+            for b, nb in enumerate(names):
+                if na in peer and nb in peer:
+                    out[a, b] = M[peer[na], peer[nb]]
+        for k, name in enumerate(("aroll", "apitch", "ayaw")):
+            if name in names:
+                i = names.index(name)
+                out[i, i] = angular[k]
+        return out
+
+    @property
+    def pinned_state_indices(self) -> tuple[int, ...]:
+        """The state indices two_d_mode pins to zero alongside every measurement (those of z,
+        roll, pitch, vz, vroll, vpitch, az the layout holds; none without two_d_mode)."""
+        if not self.two_d_mode:
+            return ()
+        found = (self.layout.find(n) for n in TWO_D_PINNED_VARIABLES)
+        return tuple(i for i in found if i >= 0)
+
+    @property
+    def motion_process_noise(self) -> FloatArray:
+        """``process_noise_covariance`` on the layout's motion variables."""
+        return self._on_layout(
+            self.process_noise_covariance, self.angular_acceleration_process_noise
+        )
+
+    @property
+    def motion_initial_covariance(self) -> FloatArray:
+        """``initial_estimate_covariance`` on the layout's motion variables."""
+        return self._on_layout(
+            self.initial_estimate_covariance, self.angular_acceleration_initial_covariance
+        )
+
+    @property
+    def motion_initial_state(self) -> FloatArray:
+        """``initial_state`` on the layout's motion variables (angular accelerations 0)."""
+        peer = {n: i for i, n in enumerate(PEER_VARIABLES)}
+        return np.array(
+            [self.initial_state[peer[n]] if n in peer else 0.0 for n in self.layout.motion]
+        )
 
     @property
     def bias_states(self) -> tuple[BiasState, ...]:
-        """The bias states the filter estimates, in sensor order; state index 15 is the first."""
+        """The bias states the filter estimates, in sensor order, after the motion variables."""
         states: list[BiasState] = []
         for sensor in self.sensors:
             states.extend(sensor.beacon_bias_states)
@@ -367,7 +455,7 @@ class FilterConfig:
         """
         for position, state in enumerate(self.bias_states):
             if state.name == name:
-                return STATE_SIZE + position
+                return len(self.state_variables) + position
         known = ", ".join(s.name for s in self.bias_states) or "none"
         raise ConfigError(f"No bias state '{name}' is estimated (bias states: {known}).")
 

@@ -4,8 +4,10 @@
 
 * ``.tum`` -- one line ``t x y z qx qy qz qw`` per estimate after a ``#`` comment line, space
   separated, the format of the TUM RGB-D benchmark that ``evo`` reads;
-* ``.csv`` -- a header ``t,x,y,z,roll,...,az,var_x,...,var_az`` then the 15 state variables
-  and the diagonal of their covariance per estimate (bias states after the 15 are not written);
+* ``.csv`` -- a header ``t,x,y,z,roll,...,az,var_x,...,var_az`` naming every variable of the
+  estimates' state layout (:class:`~roboloc.core.layout.StateLayout`: the peer's 15 by default,
+  a planar layout's 6 or 8, bias states by their names), then their values and the diagonal of
+  their covariance per estimate;
 * ``.bag`` / ``.mcap`` -- ``nav_msgs/Odometry`` on ``/odometry/filtered`` and the transform
   ``world_frame -> base_link_frame`` on ``/tf``, as robot_localization publishes them.  An
   ``.mcap`` target becomes one self-contained MCAP file (see :mod:`roboloc.io._logwriter`).
@@ -24,14 +26,13 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from roboloc.core.layout import OMNI_3D
 from roboloc.core.state import (
     ANGULAR_VELOCITY,
     LINEAR_VELOCITY,
     ORIENTATION,
     POSE,
     POSITION,
-    STATE_NAMES,
-    STATE_SIZE,
     TWIST,
     Gaussian,
 )
@@ -59,7 +60,29 @@ ODOMETRY_TOPIC = "/odometry/filtered"
 TUM_HEADER = "# timestamp tx ty tz qx qy qz qw"
 #: The TUM comment line that marks a trajectory of positions only (a truth without heading).
 TUM_POSITIONS_ONLY = "# roboloc: positions only, the quaternions are placeholders"
-_CSV_HEADER = ",".join(["t", *STATE_NAMES, *(f"var_{name}" for name in STATE_NAMES)])
+_POSE_VARIABLES = OMNI_3D.motion  # what TUM and Odometry carry: a layout's missing ones are 0
+
+
+def _csv_header(names: Sequence[str]) -> str:
+    return ",".join(["t", *names, *(f"var_{name}" for name in names)])
+
+
+def _csv_columns(target: Path, estimates: Sequence[Gaussian]) -> tuple[str, ...]:
+    """The variables a CSV names: those of the estimates' layout (the peer's 15 for estimates
+    made without one, whatever follows them unnamed and not written)."""
+    if not estimates:
+        return _POSE_VARIABLES
+    layout = estimates[0].layout
+    for index, estimate in enumerate(estimates):
+        if estimate.layout != layout:
+            raise DataError(
+                f"Cannot write {target}: estimate {index} has the state "
+                f"{estimate.layout.describe()}, estimate 0 {layout.describe()}; one file holds "
+                "one state layout."
+            )
+    if layout.size == np.asarray(estimates[0].x).shape[0]:
+        return layout.names
+    return layout.motion
 
 
 def _stamp_ns(stamp: float) -> int:
@@ -77,10 +100,12 @@ def _check_estimates(target: Path, estimates: Sequence[Gaussian]) -> None:
         x = np.asarray(estimate.x)
         P = np.asarray(estimate.P)
         n = x.shape[0] if x.ndim == 1 else -1
-        if n < STATE_SIZE or P.shape != (n, n):
+        m = estimate.layout.motion_size
+        if n < m or P.shape != (n, n):
             raise DataError(
                 f"Cannot write {target}: estimate {index} must have x of shape (n,) and P of "
-                f"shape (n, n), n >= 15 (15 plus any bias states). Got {x.shape} and {P.shape}."
+                f"shape (n, n), n >= {m} ({m} motion variables plus any bias states). "
+                f"Got {x.shape} and {P.shape}."
             )
         if not math.isfinite(estimate.stamp):
             raise DataError(
@@ -93,24 +118,30 @@ def _quaternion_xyzw(x: FloatArray) -> FloatArray:
     return quaternion_from_rpy(roll, pitch, yaw)
 
 
+def _pose_state(estimate: Gaussian) -> tuple[FloatArray, FloatArray]:
+    """The estimate as the peer's 15 variables (those its layout lacks as 0)."""
+    return estimate.select(_POSE_VARIABLES)
+
+
 def _write_tum(staged: Path, estimates: Sequence[Gaussian], positions_only: bool) -> None:
     with staged.open("w", encoding="utf-8", newline="\n") as out:
         out.write(TUM_HEADER + "\n")
         if positions_only:
             out.write(TUM_POSITIONS_ONLY + "\n")
         for estimate in estimates:
-            x = np.asarray(estimate.x, dtype=np.float64)
+            x, _ = _pose_state(estimate)
             values = [*x[POSITION].tolist(), *_quaternion_xyzw(x).tolist()]
             out.write(f"{estimate.stamp:.9f} " + " ".join(map(_number, values)) + "\n")
 
 
-def _write_csv(staged: Path, estimates: Sequence[Gaussian]) -> None:
+def _write_csv(staged: Path, estimates: Sequence[Gaussian], names: Sequence[str]) -> None:
     with staged.open("w", encoding="utf-8", newline="\n") as out:
-        out.write(_CSV_HEADER + "\n")
+        out.write(_csv_header(names) + "\n")
+        count = len(names)
         for estimate in estimates:
-            values = [  # the 15 state variables; bias states are not written
-                *np.asarray(estimate.x, dtype=np.float64)[:STATE_SIZE].tolist(),
-                *np.diag(np.asarray(estimate.P, dtype=np.float64))[:STATE_SIZE].tolist(),
+            values = [  # the layout's variables in its order
+                *np.asarray(estimate.x, dtype=np.float64)[:count].tolist(),
+                *np.diag(np.asarray(estimate.P, dtype=np.float64))[:count].tolist(),
             ]
             out.write(f"{estimate.stamp:.9f}," + ",".join(map(_number, values)) + "\n")
 
@@ -120,8 +151,7 @@ def _log_messages(
 ) -> Iterator[tuple[str, int, object]]:
     for estimate in estimates:
         stamp_ns = _stamp_ns(estimate.stamp)
-        x = np.asarray(estimate.x, dtype=np.float64)
-        P = np.asarray(estimate.P, dtype=np.float64)
+        x, P = _pose_state(estimate)
         q_xyzw = _quaternion_xyzw(x)
         odometry = OdometryMsg(
             stamp_ns=stamp_ns,
@@ -197,7 +227,7 @@ def write_estimates(
             if suffix == ".tum":
                 _write_tum(staged, estimates, positions_only)
             else:
-                _write_csv(staged, estimates)
+                _write_csv(staged, estimates, _csv_columns(target, estimates))
         except OSError as err:
             raise DataError(f"Cannot write {target}: {err}") from err
 

@@ -44,7 +44,6 @@ from roboloc.eval.trajectory import Trajectory
 from roboloc.io import write_estimates
 from roboloc.messages import NAVSAT_STATUS_NO_FIX
 from roboloc.runner import RunResult, run_log
-from roboloc.sensors import TWO_D_VARIABLES
 from roboloc.sim import GpsFix, SimulatedRun, get_scenario, simulate, write_log
 from roboloc.sim.scenarios import Scenario
 
@@ -203,7 +202,7 @@ def _kidnap_summary(
 
 
 def _collector(config: FilterConfig) -> OutcomeCollector:
-    return OutcomeCollector(pinned=TWO_D_VARIABLES if config.two_d_mode else ())
+    return OutcomeCollector(pinned=config.pinned_state_indices)
 
 
 def _fuse(
