@@ -90,7 +90,7 @@ def bench_bag() -> tuple[float, float] | None:
     if not bag.exists():
         return None
     from roboloc.config import load_filter_config
-    from roboloc.runner import run_log
+    from roboloc.localize.runner import run_log
 
     config = load_filter_config(config_path)
     run_log(config, bag)  # warm-up

@@ -24,7 +24,7 @@ from roboloc.config import FilterConfig, FilterType, load_filter_config
 from roboloc.datasets import Conversion, convert_labyrinth, convert_mrclam, convert_plaza
 from roboloc.errors import RobolocError
 from roboloc.eval import Trajectory, evaluate, read_trajectory
-from roboloc.runner import RunResult, run_log
+from roboloc.localize.runner import RunResult, run_log
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 #: name, source, converter, truth association tolerance (s)

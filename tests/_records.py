@@ -14,7 +14,8 @@ import numpy.typing as npt
 from roboloc.config import FilterConfig, parse_filter_params
 from roboloc.core.state import STATE_NAMES, Gaussian
 from roboloc.frames import quaternion_from_rpy
-from roboloc.messages import (
+from roboloc.localize.runner import Localizer
+from roboloc.sensing.messages import (
     ImuMsg,
     OdometryMsg,
     PoseMsg,
@@ -22,7 +23,6 @@ from roboloc.messages import (
     TwistMsg,
     TwistWithCovariance,
 )
-from roboloc.runner import Localizer
 
 __all__ = [
     "NS_PER_S",
@@ -150,7 +150,7 @@ def imu_msg(
 
 
 def drive(localizer: Localizer, stream: Iterable[Item]) -> Gaussian | None:
-    """Feed a stream to a Localizer with the clock logic of :func:`roboloc.runner.run_log`.
+    """Feed a stream to a Localizer with the clock logic of :func:`roboloc.localize.runner.run_log`.
 
     The clock is the newest message stamp seen; the loop ticks at ``frequency`` Hz of that
     clock starting at the first stamp, every tick due before a message is handled; the queue

@@ -21,7 +21,8 @@ import yaml
 from roboloc.cli import main
 from roboloc.core.state import Gaussian
 from roboloc.io import read_tum, write_records
-from roboloc.messages import (
+from roboloc.localize.runner import Localizer
+from roboloc.sensing.messages import (
     ImuMsg,
     PoseMsg,
     PoseWithCovariance,
@@ -30,7 +31,6 @@ from roboloc.messages import (
     TwistMsg,
     TwistWithCovariance,
 )
-from roboloc.runner import Localizer
 from tests._records import (
     NS_PER_S,
     Item,

@@ -18,8 +18,8 @@ from roboloc.core.state import STATE_SIZE, BiasState, StateIndex
 from roboloc.core.ukf import Ukf
 from roboloc.errors import ConfigError
 from roboloc.io import write_records
-from roboloc.messages import RangeObservationMsg
-from roboloc.runner import Localizer, build_filter, run_log
+from roboloc.localize.runner import Localizer, build_filter, run_log
+from roboloc.sensing.messages import RangeObservationMsg
 from tests._records import NS_PER_S, T0_NS, odom_msg
 
 BEACONS = {"a": (0.0, 0.0), "b": (6.0, 0.0), "c": (6.0, 5.0), "d": (0.0, 5.0)}

@@ -13,8 +13,8 @@ from roboloc.cli import main
 from roboloc.config import load_filter_config
 from roboloc.frames import quaternion_from_rpy
 from roboloc.io import open_log, read_tum, write_records
-from roboloc.messages import TransformMsg
-from roboloc.runner import RunResult, run_log
+from roboloc.localize.runner import RunResult, run_log
+from roboloc.sensing.messages import TransformMsg
 from tests._records import (
     T0_NS,
     config,

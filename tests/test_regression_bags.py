@@ -61,7 +61,7 @@ def test_peer_bag_final_position(
 ])  # fmt: skip
 def test_ukf_bag_run_has_no_nan_in_any_estimate(peer_data: Path, config: str, bag: str) -> None:
     from roboloc.config import load_filter_config
-    from roboloc.runner import run_log
+    from roboloc.localize.runner import run_log
 
     result = run_log(load_filter_config(peer_data / "config" / config), peer_data / bag)
     assert len(result.estimates) > 1000

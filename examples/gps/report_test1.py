@@ -17,15 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
-from roboloc.chain import ChainResult, format_navsat_summary, gps_residuals, run_chain
 from roboloc.config import ChainConfig, load_chain_config
 from roboloc.core.state import wrap_angle
 from roboloc.frames import matrix_from_quaternion, rpy_from_matrix
 from roboloc.geo import LocalTangentPlane
 from roboloc.io import open_log
-from roboloc.messages import ImuMsg
-from roboloc.navsat import course_yaw_offsets
+from roboloc.localize.chain import ChainResult, format_navsat_summary, gps_residuals, run_chain
 from roboloc.navsat_plot import plot_gps_track
+from roboloc.sensing.messages import ImuMsg
+from roboloc.sensing.navsat import course_yaw_offsets
 
 EXAMPLE = Path(__file__).with_name("dual_ekf_navsat_test1.yaml")
 

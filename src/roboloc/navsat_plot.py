@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from roboloc.chain import ChainResult
 from roboloc.errors import DataError
-from roboloc.messages import NAVSAT_STATUS_NO_FIX
+from roboloc.localize.chain import ChainResult
+from roboloc.sensing.messages import NAVSAT_STATUS_NO_FIX
 
 __all__ = ["plot_gps_track"]
 

@@ -27,7 +27,7 @@ from roboloc.core.ukf import (
     ukf_predict,
 )
 from roboloc.errors import ConfigError, NumericalError
-from roboloc.runner import build_filter
+from roboloc.localize.runner import build_filter
 
 
 def _meas(idx: list[int], z: list[float], var: float, *, stamp: float = 1.0,

@@ -15,7 +15,7 @@ from roboloc.datasets import convert_labyrinth
 from roboloc.datasets.labyrinth import dead_reckoning, read_labyrinth
 from roboloc.errors import DataError
 from roboloc.eval import read_trajectory
-from roboloc.runner import run_log
+from roboloc.localize.runner import run_log
 from tests.conftest import SHARED_DATA
 from tests.datasets._synthetic import ate_against
 

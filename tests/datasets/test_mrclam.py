@@ -17,7 +17,7 @@ from roboloc.datasets import convert_mrclam
 from roboloc.datasets.mrclam import estimate_command_lag
 from roboloc.errors import DataError
 from roboloc.io import open_log
-from roboloc.runner import run_log
+from roboloc.localize.runner import run_log
 from tests.conftest import SHARED_DATA
 from tests.datasets._synthetic import ate_against, write_mrclam
 

@@ -15,7 +15,7 @@ from roboloc.config.maps import load_landmark_map
 from roboloc.datasets import convert_plaza
 from roboloc.errors import DataError
 from roboloc.io import open_log
-from roboloc.runner import run_log
+from roboloc.localize.runner import run_log
 from tests.conftest import SHARED_DATA
 from tests.datasets._synthetic import ate_against
 

@@ -9,7 +9,7 @@ from roboloc.core.measurement import Measurement, Outcome
 from roboloc.core.models import ModelMeasurement, RangeBearingToLandmark
 from roboloc.errors import DataError
 from roboloc.eval.nis import OutcomeCollector
-from roboloc.sensors import TWO_D_VARIABLES
+from roboloc.sensing.sensors import TWO_D_VARIABLES
 
 
 def _measurement(topic: str, indices: list[int], stamp: float = 1.0) -> Measurement:

@@ -15,7 +15,7 @@ from roboloc.errors import DataError
 from roboloc.eval import read_trajectory
 from roboloc.frames import matrix_from_rpy, quaternion_from_rpy, rpy_from_quaternion
 from roboloc.io import write_estimates, write_records
-from roboloc.messages import TransformMsg
+from roboloc.sensing.messages import TransformMsg
 from tests._records import odom_msg, pose_msg
 
 

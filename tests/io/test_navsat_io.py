@@ -11,7 +11,7 @@ import pytest
 
 from roboloc.errors import DataError
 from roboloc.io import CONVERTED_TYPES, open_log, to_record, write_records
-from roboloc.messages import NavSatFixMsg
+from roboloc.sensing.messages import NavSatFixMsg
 
 
 def _fixes() -> list[NavSatFixMsg]:

@@ -22,7 +22,7 @@ from rosbags.typesys import Stores, get_typestore
 from roboloc.errors import DataError
 from roboloc.io import LogReader, TopicInfo, open_log, to_record, write_records
 from roboloc.io._ros1fast import ROS1_DECODERS
-from roboloc.messages import (
+from roboloc.sensing.messages import (
     ImuMsg,
     NavSatFixMsg,
     OdometryMsg,

@@ -16,7 +16,7 @@ from roboloc.core.state import STATE_NAMES, STATE_SIZE, Gaussian
 from roboloc.errors import DataError
 from roboloc.frames import quaternion_from_rpy
 from roboloc.io import open_log, read_tum, write_estimates, write_records
-from roboloc.messages import OdometryMsg, PoseMsg, PoseWithCovariance, TransformMsg
+from roboloc.sensing.messages import OdometryMsg, PoseMsg, PoseWithCovariance, TransformMsg
 
 
 class _Frames(TypedDict):

@@ -13,7 +13,7 @@ from roboloc.core.state import Gaussian
 from roboloc.errors import FrameError
 from roboloc.frames import Transform
 from roboloc.io import to_record
-from roboloc.messages import OdometryMsg, TransformMsg
+from roboloc.sensing.messages import OdometryMsg, TransformMsg
 
 from ._ros import missing_ros
 

@@ -17,9 +17,9 @@ from roboloc.core.state import STATE_SIZE, Gaussian
 from roboloc.errors import ConfigError, DataError
 from roboloc.geo import LocalTangentPlane
 from roboloc.io import to_record
-from roboloc.messages import NavSatFixMsg, OdometryMsg
-from roboloc.navsat import NavSatTransform
 from roboloc.ros1._navsat_params import navsat_config_from_params
+from roboloc.sensing.messages import NavSatFixMsg, OdometryMsg
+from roboloc.sensing.navsat import NavSatTransform
 
 from ._ros import missing_ros
 

@@ -7,8 +7,9 @@ parameter server under its name, the peer's way (the inputs by remapping ``gps/f
 ``imu/data:=/imu/data``); ``rosbag play --clock`` plays the first :data:`SPAN_S` seconds of
 test1.bag faster than real time; a probe (``_navsat_probe.py``) records ``odometry/gps``,
 ``gps/filtered``, ``/fix`` and ``/tf_static`` and then calls ``fromLL``, ``toLL`` and ``datum``.
-The live ``odometry/gps`` is compared with the offline chain (:func:`roboloc.chain.run_chain`)
-fix by fix.  Every process is started and stopped by its PID.
+The live ``odometry/gps`` is compared with the offline chain
+(:func:`roboloc.localize.chain.run_chain`) fix by fix.  Every process is started and stopped by
+its PID.
 """
 
 from __future__ import annotations
@@ -21,10 +22,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from roboloc.chain import run_chain
 from roboloc.config import load_chain_config
 from roboloc.config._yaml import load_yaml_text, read_text
 from roboloc.geo import geodesic_distance_m
+from roboloc.localize.chain import run_chain
 
 from ._ros import master_call, missing_ros, python, ros_master, wait_for
 

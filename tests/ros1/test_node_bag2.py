@@ -20,7 +20,7 @@ import pytest
 
 from roboloc.config import load_filter_config
 from roboloc.config._xml import read_launch_file
-from roboloc.runner import run_log
+from roboloc.localize.runner import run_log
 
 from ._ros import master_call, missing_ros, python, ros_master, wait_for
 

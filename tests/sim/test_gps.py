@@ -12,7 +12,7 @@ import pytest
 from roboloc.errors import ConfigError
 from roboloc.geo import LocalTangentPlane
 from roboloc.io import open_log
-from roboloc.messages import NAVSAT_STATUS_NO_FIX, NavSatFixMsg, TransformMsg
+from roboloc.sensing.messages import NAVSAT_STATUS_NO_FIX, NavSatFixMsg, TransformMsg
 from roboloc.sim import (
     GpsFix,
     PositionFix,

@@ -13,7 +13,7 @@ from roboloc.config import load_chain_config, load_filter_config
 from roboloc.config.navsat import is_chain_file
 from roboloc.errors import ConfigError, DataError
 from roboloc.io import open_log
-from roboloc.messages import TransformMsg
+from roboloc.sensing.messages import TransformMsg
 from roboloc.sim import SCENARIOS, GpsFix, get_scenario, simulate, stop, straight, write_log
 from roboloc.sim.scenarios import CONSISTENCY_Q_VX, CONSISTENCY_Q_WZ
 

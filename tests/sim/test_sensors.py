@@ -9,7 +9,7 @@ import pytest
 
 from roboloc.errors import ConfigError
 from roboloc.frames import matrix_from_quaternion, rpy_from_matrix
-from roboloc.messages import ImuMsg, OdometryMsg, PoseMsg
+from roboloc.sensing.messages import ImuMsg, OdometryMsg, PoseMsg
 from roboloc.sim import (
     GroundTruth,
     Imu,

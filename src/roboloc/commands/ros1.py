@@ -112,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
         return run_navsat_node(
             config_path=config_path, node=args.node, static_transforms=static, ros_args=remaps
         )
-    from roboloc.live import DEFAULT_REORDER_WINDOW
+    from roboloc.localize.live import DEFAULT_REORDER_WINDOW
     from roboloc.ros1 import run_node
 
     window = DEFAULT_REORDER_WINDOW if args.reorder_window is None else args.reorder_window

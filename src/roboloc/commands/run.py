@@ -14,7 +14,7 @@ from roboloc.config.navsat import is_chain_file
 from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import parse_static_transform_args
 from roboloc.io import write_estimates
-from roboloc.runner import RunResult, StaticTf, run_log
+from roboloc.localize.runner import RunResult, StaticTf, run_log
 
 __all__ = ["add_arguments", "format_summary", "run"]
 
@@ -100,8 +100,8 @@ def format_summary(result: RunResult, bias_names: Sequence[str] = ()) -> str:
 
 def _run_chain(args: argparse.Namespace, static: list[StaticTf]) -> int:
     """A file with filters and a navsat transform (the peer's dual-EKF GPS setup)."""
-    from roboloc.chain import format_navsat_summary, run_chain
     from roboloc.config import load_chain_config
+    from roboloc.localize.chain import format_navsat_summary, run_chain
 
     chain = load_chain_config(args.config)
     progress = None if args.quiet else _Progress(sys.stderr)

@@ -50,7 +50,7 @@ from roboloc.datasets._common import (
     write_conversion,
 )
 from roboloc.errors import DataError
-from roboloc.messages import RangeObservationMsg, WheelSpeedsMsg
+from roboloc.sensing.messages import RangeObservationMsg, WheelSpeedsMsg
 
 __all__ = ["convert_labyrinth", "dead_reckoning", "read_labyrinth"]
 

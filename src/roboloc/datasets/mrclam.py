@@ -51,7 +51,7 @@ from roboloc.datasets._common import (
     write_conversion,
 )
 from roboloc.errors import DataError
-from roboloc.messages import LandmarkObservationMsg, TwistMsg, TwistWithCovariance
+from roboloc.sensing.messages import LandmarkObservationMsg, TwistMsg, TwistWithCovariance
 
 __all__ = [
     "BEARING_STD_RAD",

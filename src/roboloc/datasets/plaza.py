@@ -38,7 +38,7 @@ import numpy as np
 from roboloc.config.maps import Landmark
 from roboloc.datasets._common import NS_PER_S, Conversion, FloatArray, Item, write_conversion
 from roboloc.errors import DataError
-from roboloc.messages import RangeObservationMsg, TwistMsg, TwistWithCovariance
+from roboloc.sensing.messages import RangeObservationMsg, TwistMsg, TwistWithCovariance
 
 __all__ = ["RANGE_STD_M", "convert_plaza", "read_plaza"]
 

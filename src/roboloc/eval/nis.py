@@ -1,11 +1,11 @@
 """NIS per sensor and the share of rejected measurements, from the fusion loop's outcomes.
 
 The runner reports what the filter did with every measurement (``on_outcome`` of
-:func:`roboloc.runner.run_log` and :class:`roboloc.runner.Localizer`): fused, rejected by the
-Mahalanobis gate, failed, or dropped as lagged, with the NIS (normalised innovation squared,
-``y^T S^-1 y``).  :class:`OutcomeCollector` records them; :meth:`OutcomeCollector.summary`
-gives per topic the counts, the rejected percentage and, per number of degrees of freedom, the
-mean NIS of the fused measurements against its chi-square bounds
+:func:`roboloc.localize.runner.run_log` and :class:`roboloc.localize.runner.Localizer`): fused,
+rejected by the Mahalanobis gate, failed, or dropped as lagged, with the NIS (normalised innovation
+squared, ``y^T S^-1 y``).  :class:`OutcomeCollector` records them; :meth:`OutcomeCollector.summary`
+gives per topic the counts, the rejected percentage and, per number of degrees of freedom, the mean
+NIS of the fused measurements against its chi-square bounds
 (:func:`roboloc.eval.stats.consistency_test`, with the effective sample size of the series).
 
 Degrees of freedom: a measurement's NIS has as many as the measurement has values

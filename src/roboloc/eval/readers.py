@@ -36,7 +36,7 @@ from roboloc.errors import DataError
 from roboloc.eval.trajectory import Trajectory
 from roboloc.frames import normalize_frame_id, quaternion_from_matrix, quaternion_from_rpy
 from roboloc.io import TUM_POSITIONS_ONLY, open_log, read_tum
-from roboloc.messages import OdometryMsg, PoseMsg, TransformMsg
+from roboloc.sensing.messages import OdometryMsg, PoseMsg, TransformMsg
 
 __all__ = [
     "FORMATS",

@@ -1,10 +1,10 @@
 """Log I/O: ROS 1 bags, ROS 2 bags (sqlite3 and MCAP) and TUM / CSV trajectories, via rosbags.
 
 Reading: :func:`open_log` returns a :class:`LogReader` whose ``messages(topics)`` yields
-``(topic, log_time_ns, record)`` with the records of :mod:`roboloc.messages`; :func:`to_record`
-is the converter it uses, public for the live node.  Writing: :func:`write_estimates` (TUM, CSV,
-bag, MCAP), :func:`write_records` (records into a bag, MCAP, ``.db3`` or bag directory) and
-:func:`read_tum`.
+``(topic, log_time_ns, record)`` with the records of :mod:`roboloc.sensing.messages`;
+:func:`to_record` is the converter it uses, public for the live node.  Writing:
+:func:`write_estimates` (TUM, CSV, bag, MCAP), :func:`write_records` (records into a bag, MCAP,
+``.db3`` or bag directory) and :func:`read_tum`.
 """
 
 from __future__ import annotations

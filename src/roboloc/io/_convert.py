@@ -1,4 +1,4 @@
-"""Conversion of ROS message objects into the plain records of :mod:`roboloc.messages`.
+"""Conversion of ROS message objects into the plain records of :mod:`roboloc.sensing.messages`.
 
 The converters read attributes only, so they accept any object laid out like the ROS message:
 rosbags' deserialized dataclasses, rclpy messages and rospy messages alike.  Stamps may be
@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from roboloc.errors import DataError
-from roboloc.messages import (
+from roboloc.sensing.messages import (
     FloatArray,
     ImuMsg,
     LandmarkObservationMsg,
@@ -237,10 +237,10 @@ def to_record(msg: object, msgtype: str, *, topic: str, static_tf: bool = False)
         static_tf: mark the transforms of a TF message as static (``/tf_static``).
 
     Returns:
-        An :class:`~roboloc.messages.OdometryMsg`, :class:`~roboloc.messages.ImuMsg`,
-        :class:`~roboloc.messages.PoseMsg` or :class:`~roboloc.messages.TwistMsg`; a
-        ``list[TransformMsg]`` for ``tf2_msgs/msg/TFMessage``; and ``msg`` itself, unchanged, for
-        any other type.
+        An :class:`~roboloc.sensing.messages.OdometryMsg`,
+        :class:`~roboloc.sensing.messages.ImuMsg`, :class:`~roboloc.sensing.messages.PoseMsg` or
+        :class:`~roboloc.sensing.messages.TwistMsg`; a ``list[TransformMsg]`` for
+        ``tf2_msgs/msg/TFMessage``; and ``msg`` itself, unchanged, for any other type.
 
     Raises:
         DataError: naming the topic and type when the message lacks a field or has a

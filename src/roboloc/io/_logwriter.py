@@ -43,7 +43,8 @@ from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typest
 from rosbags.typesys.store import Typestore
 
 from roboloc.errors import DataError
-from roboloc.messages import (
+from roboloc.msg import LANDMARK_OBSERVATION, RANGE_OBSERVATION, WHEEL_SPEEDS, register_types
+from roboloc.sensing.messages import (
     ImuMsg,
     LandmarkObservationMsg,
     NavSatFixMsg,
@@ -56,7 +57,6 @@ from roboloc.messages import (
     TwistWithCovariance,
     WheelSpeedsMsg,
 )
-from roboloc.msg import LANDMARK_OBSERVATION, RANGE_OBSERVATION, WHEEL_SPEEDS, register_types
 
 __all__ = ["LOG_SUFFIXES", "staged_output", "write_records"]
 
@@ -381,11 +381,11 @@ def write_records(
 ) -> None:
     """Write ``(topic, log_time_ns, record)`` items into a ROS log, all or nothing.
 
-    Records are those of :mod:`roboloc.messages` -- OdometryMsg, ImuMsg, PoseMsg, TwistMsg -- or a
-    ``list[TransformMsg]`` (one TFMessage).  The log time is the receive time; each message's
-    header stamp comes from its record.  The kind of log follows the path: ``.bag`` (ROS 1),
-    ``.mcap`` or ``.db3`` (one ROS 2 storage file), or no extension (a ROS 2 bag directory).
-    :func:`~roboloc.io.open_log` reads all of them back.
+    Records are those of :mod:`roboloc.sensing.messages` -- OdometryMsg, ImuMsg, PoseMsg,
+    TwistMsg -- or a ``list[TransformMsg]`` (one TFMessage).  The log time is the receive time;
+    each message's header stamp comes from its record.  The kind of log follows the path:
+    ``.bag`` (ROS 1), ``.mcap`` or ``.db3`` (one ROS 2 storage file), or no extension (a ROS 2 bag
+    directory).  :func:`~roboloc.io.open_log` reads all of them back.
 
     Raises:
         DataError: for an unsupported extension, a missing output directory, an existing

@@ -17,7 +17,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from roboloc.messages import (
+from roboloc.sensing.messages import (
     ImuMsg,
     OdometryMsg,
     PoseWithCovariance,

@@ -2,7 +2,7 @@
 
 :func:`open_log` opens any of them through rosbags and returns a :class:`LogReader`, which lists
 the topics and yields the messages of chosen topics in log (receive) order, converted into the
-plain records of :mod:`roboloc.messages` by :func:`~roboloc.io.to_record`.
+plain records of :mod:`roboloc.sensing.messages` by :func:`~roboloc.io.to_record`.
 
 Accepted paths:
 

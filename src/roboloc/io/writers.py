@@ -38,7 +38,12 @@ from roboloc.core.state import (
 from roboloc.errors import DataError
 from roboloc.frames import quaternion_from_rpy
 from roboloc.io._logwriter import staged_output, write_log_file, write_records
-from roboloc.messages import OdometryMsg, PoseWithCovariance, TransformMsg, TwistWithCovariance
+from roboloc.sensing.messages import (
+    OdometryMsg,
+    PoseWithCovariance,
+    TransformMsg,
+    TwistWithCovariance,
+)
 
 __all__ = [
     "ESTIMATE_SUFFIXES",

@@ -4,10 +4,10 @@ For every scenario, in ``OUT/<name>/``:
 
 1. :func:`roboloc.sim.simulate` and :func:`roboloc.sim.write_log` -> ``<name>.bag``;
 2. :func:`roboloc.config.load_filter_config` of ``examples/sim/<name>.yaml`` and
-   :func:`roboloc.runner.run_log` -- exactly what ``roboloc run`` does; for a file with filters
-   and a navsat transform (``gps_navsat``), :func:`roboloc.config.load_chain_config` and
-   :func:`roboloc.chain.run_chain`, as ``roboloc run`` does for such a file, evaluating the filter
-   ``roboloc run --output`` writes (the map filter) -- then
+   :func:`roboloc.localize.runner.run_log` -- exactly what ``roboloc run`` does; for a file with
+   filters and a navsat transform (``gps_navsat``), :func:`roboloc.config.load_chain_config` and
+   :func:`roboloc.localize.chain.run_chain`, as ``roboloc run`` does for such a file, evaluating
+   the filter ``roboloc run --output`` writes (the map filter) -- then
    :func:`roboloc.io.write_estimates` -> ``fused.bag`` (with covariance) and ``fused.tum``.
    Every measurement's outcome (with its NIS) goes to an
    :class:`~roboloc.eval.nis.OutcomeCollector`: NIS per sensor and the rejected percentage;
@@ -32,7 +32,6 @@ from typing import Any
 
 import numpy as np
 
-from roboloc.chain import ChainResult, run_chain
 from roboloc.config import FilterConfig, load_chain_config, load_filter_config
 from roboloc.config.navsat import is_chain_file
 from roboloc.errors import ConfigError, DataError
@@ -42,9 +41,10 @@ from roboloc.eval.nis import OutcomeCollector, TopicOutcomes
 from roboloc.eval.readers import read_log_topics
 from roboloc.eval.trajectory import Trajectory
 from roboloc.io import write_estimates
-from roboloc.messages import NAVSAT_STATUS_NO_FIX
-from roboloc.runner import RunResult, run_log
-from roboloc.sensors import TWO_D_VARIABLES
+from roboloc.localize.chain import ChainResult, run_chain
+from roboloc.localize.runner import RunResult, run_log
+from roboloc.sensing.messages import NAVSAT_STATUS_NO_FIX
+from roboloc.sensing.sensors import TWO_D_VARIABLES
 from roboloc.sim import GpsFix, SimulatedRun, get_scenario, simulate, write_log
 from roboloc.sim.scenarios import Scenario
 

@@ -2,10 +2,10 @@
 and ``roboloc ros1 navsat [CONFIG]``, a drop-in for navsat_transform_node.
 
 Glue only: rospy messages become roboloc records (:func:`roboloc.io.to_record`), a
-:class:`roboloc.live.LiveLocalizer` (the offline runner's Localizer with the peer's services)
-fuses them, and the estimates go out as nav_msgs/Odometry and TF; the navsat node drives a
-:class:`roboloc.navsat.NavSatTransform`, the offline chain's class.  Importing this package needs
-nothing; :func:`run_node` and :func:`run_navsat_node` import rospy, tf2_ros and the message
+:class:`roboloc.localize.live.LiveLocalizer` (the offline runner's Localizer with the peer's
+services) fuses them, and the estimates go out as nav_msgs/Odometry and TF; the navsat node drives a
+:class:`roboloc.sensing.navsat.NavSatTransform`, the offline chain's class.  Importing this package
+needs nothing; :func:`run_node` and :func:`run_navsat_node` import rospy, tf2_ros and the message
 packages (Debian's ``python3-rospy`` and friends, see docs/ros1.md).
 """
 
@@ -14,8 +14,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from roboloc.errors import ConfigError
-from roboloc.live import DEFAULT_REORDER_WINDOW
-from roboloc.runner import StaticTf
+from roboloc.localize.live import DEFAULT_REORDER_WINDOW
+from roboloc.localize.runner import StaticTf
 
 __all__ = ["run_navsat_node", "run_node"]
 

@@ -44,9 +44,9 @@ from roboloc.core.state import STATE_SIZE, Gaussian
 from roboloc.errors import DataError, FrameError, RobolocError
 from roboloc.frames import Transform, normalize_frame_id
 from roboloc.io import to_record
-from roboloc.messages import ImuMsg, NavSatFixMsg, OdometryMsg
-from roboloc.navsat import NavSatTransform
-from roboloc.runner import StaticTf
+from roboloc.localize.runner import StaticTf
+from roboloc.sensing.messages import ImuMsg, NavSatFixMsg, OdometryMsg
+from roboloc.sensing.navsat import NavSatTransform
 
 from ._frames import Tf2Frames
 from ._messages import diagnostics_message, transform_message
@@ -100,7 +100,8 @@ def estimate_from_odometry(record: OdometryMsg) -> Gaussian:
 
 
 def odometry_record_message(record: OdometryMsg) -> Any:
-    """nav_msgs/Odometry of an :class:`~roboloc.messages.OdometryMsg` (the GPS measurement)."""
+    """nav_msgs/Odometry of an :class:`~roboloc.sensing.messages.OdometryMsg` (the GPS
+    measurement)."""
     msg = Odometry()
     msg.header.stamp = rospy.Time(record.stamp_ns // 1_000_000_000, record.stamp_ns % 1_000_000_000)
     msg.header.frame_id = record.frame_id
@@ -114,7 +115,8 @@ def odometry_record_message(record: OdometryMsg) -> Any:
 
 
 def navsat_fix_message(record: NavSatFixMsg) -> Any:
-    """sensor_msgs/NavSatFix of a :class:`~roboloc.messages.NavSatFixMsg` (``gps/filtered``)."""
+    """sensor_msgs/NavSatFix of a :class:`~roboloc.sensing.messages.NavSatFixMsg`
+    (``gps/filtered``)."""
     msg = NavSatFix()
     msg.header.stamp = rospy.Time(record.stamp_ns // 1_000_000_000, record.stamp_ns % 1_000_000_000)
     msg.header.frame_id = record.frame_id

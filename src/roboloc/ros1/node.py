@@ -1,4 +1,4 @@
-"""The live ROS 1 node: rospy glue around :class:`~roboloc.live.LiveLocalizer`.
+"""The live ROS 1 node: rospy glue around :class:`~roboloc.localize.live.LiveLocalizer`.
 
 Everything the filter does happens in the library; this module only moves data:
 
@@ -36,15 +36,15 @@ from roboloc.config import FilterConfig, load_filter_config
 from roboloc.core.state import Gaussian
 from roboloc.errors import ConfigError, DataError, FrameError, RobolocError
 from roboloc.io import to_record
-from roboloc.live import (
+from roboloc.localize.live import (
     DEFAULT_REORDER_WINDOW,
     LiveLocalizer,
     map_from_odom,
     warm_up,
     world_from_base,
 )
-from roboloc.messages import PoseMsg
-from roboloc.runner import StaticTf
+from roboloc.localize.runner import StaticTf
+from roboloc.sensing.messages import PoseMsg
 
 from ._frames import Tf2Frames
 from ._messages import (
@@ -70,7 +70,7 @@ class LocalizationNode:
     Args:
         config: the validated configuration.
         static_transforms: extra fixed transforms (``--static-tf``).
-        reorder_window: see :class:`~roboloc.live.LiveLocalizer`.
+        reorder_window: see :class:`~roboloc.localize.live.LiveLocalizer`.
         start_timer: run the filter from a rospy.Timer (False lets a caller drive
             :meth:`step` itself, e.g. a benchmark).
     """

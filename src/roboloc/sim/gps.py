@@ -24,7 +24,7 @@ import numpy as np
 from roboloc.errors import ConfigError, DataError
 from roboloc.frames import quaternion_from_rpy
 from roboloc.geo import LocalTangentPlane
-from roboloc.messages import NAVSAT_STATUS_NO_FIX, NavSatFixMsg, TransformMsg
+from roboloc.sensing.messages import NAVSAT_STATUS_NO_FIX, NavSatFixMsg, TransformMsg
 from roboloc.sim.sensors import Item, PositionFix, stamp_ns
 from roboloc.sim.trajectory import Truth
 

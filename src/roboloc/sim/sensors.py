@@ -30,7 +30,7 @@ import numpy.typing as npt
 
 from roboloc.errors import ConfigError
 from roboloc.frames import matrix_from_rpy, quaternion_from_matrix, quaternion_from_rpy
-from roboloc.messages import (
+from roboloc.sensing.messages import (
     ImuMsg,
     OdometryMsg,
     PoseMsg,

@@ -25,7 +25,6 @@ from collections.abc import Callable
 import numpy as np
 import numpy.typing as npt
 
-from roboloc._model_sensors import EXPECTED_MODEL_TYPES, ModelSensors
 from roboloc.config import FilterConfig, SensorConfig
 from roboloc.core import _prep_kernels as _prep
 from roboloc.core.measurement import Measurement
@@ -40,7 +39,8 @@ from roboloc.frames import (
     normalize_frame_id,
     rpy_from_matrix,
 )
-from roboloc.messages import (
+from roboloc.sensing._model_sensors import EXPECTED_MODEL_TYPES, ModelSensors
+from roboloc.sensing.messages import (
     ImuMsg,
     OdometryMsg,
     PoseMsg,

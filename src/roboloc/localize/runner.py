@@ -3,7 +3,7 @@
 The clock is the data: it advances with the newest message stamp seen, and the fusion loop ticks
 at ``frequency`` Hz of that clock, exactly as the peer's timer does under ``use_sim_time`` when a
 bag is played.  The same :class:`~roboloc.core.fusion.FusionLoop`, filter classes and
-:class:`~roboloc.sensors.SensorPipeline` serve the live node.
+:class:`~roboloc.sensing.sensors.SensorPipeline` serve the live node.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from roboloc.diagnostics import Diagnostics, TopicStats
 from roboloc.errors import ConfigError, DataError
 from roboloc.frames import Transform, TransformTree
 from roboloc.io import LogReader, open_log
-from roboloc.messages import (
+from roboloc.sensing.messages import (
     MODEL_SENSOR_TYPES,
     ImuMsg,
     OdometryMsg,
@@ -39,7 +39,7 @@ from roboloc.messages import (
     TransformMsg,
     TwistMsg,
 )
-from roboloc.sensors import SensorPipeline
+from roboloc.sensing.sensors import SensorPipeline
 
 __all__ = ["Localizer", "LogPass", "RunResult", "build_filter", "replay_log", "run_log"]
 

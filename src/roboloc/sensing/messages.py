@@ -1,9 +1,9 @@
 """Plain records of the ROS messages roboloc consumes, independent of any ROS library.
 
 The log reader (``roboloc.io``) and the live node translate their message objects into these
-records; the sensor pipeline (``roboloc.sensors``) turns them into filter measurements.  Arrays are
-float64: vectors of shape (3,), quaternions (4,) in ROS order x, y, z, w, covariances as square
-matrices (6, 6) or (3, 3) in the message's row-major layout.  Stamps are integer nanoseconds.
+records; the sensor pipeline (``roboloc.sensing.sensors``) turns them into filter measurements.
+Arrays are float64: vectors of shape (3,), quaternions (4,) in ROS order x, y, z, w, covariances as
+square matrices (6, 6) or (3, 3) in the message's row-major layout.  Stamps are integer nanoseconds.
 Frame ids are stored as received; the pipeline normalises them.
 """
 

@@ -6,7 +6,7 @@ them, which turns GPS fixes into ``odometry/gps`` poses in the map frame using t
 own estimate (``odometry/filtered`` remapped).  :func:`run_chain` drives exactly that from one
 :class:`~roboloc.config.ChainConfig` over one log, in data time:
 
-* every filter is a :class:`~roboloc.runner.Localizer` and ticks at its own ``frequency``;
+* every filter is a :class:`~roboloc.localize.runner.Localizer` and ticks at its own ``frequency``;
 * the navsat transform reads the fixes and IMU of the log and the estimate of the filter that fuses
   its ``gps_odometry_topic`` (checked: exactly one filter must, with ``odomN_differential`` off
   and only x, y, z in its ``odomN_config``); its measurements go straight into that filter;
@@ -36,9 +36,15 @@ from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import Transform, TransformTree, matrix_from_rpy
 from roboloc.geo import geodesic_distance_m
 from roboloc.io import open_log
-from roboloc.messages import NAVSAT_STATUS_NO_FIX, ImuMsg, NavSatFixMsg, OdometryMsg, TransformMsg
-from roboloc.navsat import GeoTransform, NavSatStats, NavSatTransform
-from roboloc.runner import Localizer, RunResult, StaticTf, replay_log
+from roboloc.localize.runner import Localizer, RunResult, StaticTf, replay_log
+from roboloc.sensing.messages import (
+    NAVSAT_STATUS_NO_FIX,
+    ImuMsg,
+    NavSatFixMsg,
+    OdometryMsg,
+    TransformMsg,
+)
+from roboloc.sensing.navsat import GeoTransform, NavSatStats, NavSatTransform
 
 __all__ = [
     "ChainResult",
@@ -88,8 +94,8 @@ class NavSatResult:
 
 @dataclass
 class ChainResult:
-    """Every filter's run (as a :class:`~roboloc.runner.RunResult`), the navsat transform's and
-    the ``map -> odom`` transforms."""
+    """Every filter's run (as a :class:`~roboloc.localize.runner.RunResult`), the navsat
+    transform's and the ``map -> odom`` transforms."""
 
     filters: dict[str, RunResult]
     navsat: NavSatResult | None
@@ -200,7 +206,7 @@ def run_chain(
     """Run the filters and navsat transform of ``chain`` over a log (see the module doc).
 
     ``on_outcome(node_name)``, if given, returns the per-measurement outcome callback for that
-    filter (or None), as :func:`roboloc.runner.run_log` takes one.
+    filter (or None), as :func:`roboloc.localize.runner.run_log` takes one.
 
     Raises:
         ConfigError: when the navsat output is not fused by exactly one suitable filter.

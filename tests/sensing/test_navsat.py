@@ -13,10 +13,10 @@ from roboloc.core.state import STATE_SIZE, Gaussian
 from roboloc.errors import ConfigError, DataError
 from roboloc.frames import Transform, TransformTree, quaternion_from_rpy
 from roboloc.geo import LocalTangentPlane
-from roboloc.messages import NavSatFixMsg
-from roboloc.navsat import NavSatTransform, course_yaw_offsets
+from roboloc.sensing.messages import NavSatFixMsg
+from roboloc.sensing.navsat import NavSatTransform, course_yaw_offsets
 
-from ._records import NS_PER_S, T0_NS, imu_msg
+from .._records import NS_PER_S, T0_NS, imu_msg
 
 DATUM = (42.3758, -71.1474, 10.0)
 PLANE = LocalTangentPlane(*DATUM)

@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from roboloc.chain import ChainResult, format_navsat_summary, gps_residuals, run_chain
 from roboloc.cli import EXIT_CONFIG, main
 from roboloc.config import ChainConfig, load_chain_config
 from roboloc.core.state import wrap_angle
@@ -17,13 +16,14 @@ from roboloc.errors import ConfigError, DataError
 from roboloc.frames import matrix_from_quaternion, rpy_from_matrix
 from roboloc.geo import LocalTangentPlane, geodesic_distance_m, utm_from_geodetic
 from roboloc.io import open_log, write_records
-from roboloc.messages import ImuMsg, NavSatFixMsg
-from roboloc.navsat import course_yaw_offsets
+from roboloc.localize.chain import ChainResult, format_navsat_summary, gps_residuals, run_chain
+from roboloc.sensing.messages import ImuMsg, NavSatFixMsg
+from roboloc.sensing.navsat import course_yaw_offsets
 
-from ._records import NS_PER_S, T0_NS, odom_msg
-from .conftest import PEER
+from .._records import NS_PER_S, T0_NS, odom_msg
+from ..conftest import PEER
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "gps" / "dual_ekf_navsat_test1.yaml"
 DATUM = (-33.86, 151.21, 20.0)  # southern hemisphere, UTM 56H
 HEADING = 0.6  # the robot drives this ENU heading; its odom frame starts at yaw 0

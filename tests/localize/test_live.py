@@ -12,11 +12,17 @@ from roboloc.config import FilterConfig
 from roboloc.core.state import Gaussian
 from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import Transform, quaternion_from_rpy
-from roboloc.live import SET_POSE_VARIANCE, LiveLocalizer, map_from_odom, warm_up, world_from_base
-from roboloc.messages import PoseMsg, PoseWithCovariance
-from roboloc.runner import Localizer
+from roboloc.localize.live import (
+    SET_POSE_VARIANCE,
+    LiveLocalizer,
+    map_from_odom,
+    warm_up,
+    world_from_base,
+)
+from roboloc.localize.runner import Localizer
+from roboloc.sensing.messages import PoseMsg, PoseWithCovariance
 
-from ._records import (
+from .._records import (
     NS_PER_S,
     T0_NS,
     Item,

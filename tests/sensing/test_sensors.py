@@ -28,8 +28,8 @@ from roboloc.frames import (
     quaternion_from_matrix,
     quaternion_from_rpy,
 )
-from roboloc.runner import Localizer, StaticTf
-from roboloc.sensors import MIN_VARIANCE
+from roboloc.localize.runner import Localizer, StaticTf
+from roboloc.sensing.sensors import MIN_VARIANCE
 from tests._records import (
     NS_PER_S,
     T0_NS,

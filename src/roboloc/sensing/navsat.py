@@ -1,7 +1,7 @@
 """The navsat transform: GPS fixes into pose measurements in a filter's world frame, and back.
 
 This is robot_localization's ``navsat_transform_node`` as a plain class, driven by records
-(offline by :mod:`roboloc.chain`, live by a node): feed it the filter's estimate
+(offline by :mod:`roboloc.localize.chain`, live by a node): feed it the filter's estimate
 (:meth:`NavSatTransform.add_odometry`), IMU messages (:meth:`~NavSatTransform.add_imu`) and fixes
 (:meth:`~NavSatTransform.add_fix`, which returns the ``odometry/gps`` message for the filter).
 
@@ -62,7 +62,7 @@ from roboloc.frames import (
     rpy_from_matrix,
 )
 from roboloc.geo import CartesianGrid
-from roboloc.messages import (
+from roboloc.sensing.messages import (
     NAVSAT_STATUS_NO_FIX,
     ImuMsg,
     NavSatFixMsg,

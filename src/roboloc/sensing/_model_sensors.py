@@ -1,14 +1,14 @@
 """Observations of range, landmark and wheels sensors -> model measurements.
 
 The sensor kinds fused through :mod:`roboloc.core.models` (roboloc's extensions; the peer has
-none of them).  :class:`~roboloc.sensors.SensorPipeline` owns one :class:`ModelSensors` and
-calls it for :data:`~roboloc.messages.MODEL_SENSOR_TYPES` records.
+none of them).  :class:`~roboloc.sensing.sensors.SensorPipeline` owns one :class:`ModelSensors` and
+calls it for :data:`~roboloc.sensing.messages.MODEL_SENSOR_TYPES` records.
 
 Checks, each a drop counted with its reason: the message type must fit the sensor kind; the stamp
 must be positive and newer than the previous one of the same sensor *and id* (one camera frame
 may see several landmarks at one stamp); values and variances must be finite, variances not
-negative (0 is raised to :data:`~roboloc.sensors.MIN_VARIANCE`), a range not negative; the id
-must be in the sensor's map ("unknown landmark id").
+negative (0 is raised to :data:`~roboloc.sensing.sensors.MIN_VARIANCE`), a range not negative;
+the id must be in the sensor's map ("unknown landmark id").
 
 The map's position uncertainty is added to the observation noise, propagated through the
 model's Jacobian with respect to the landmark at the current state estimate.
@@ -38,7 +38,7 @@ from roboloc.core.models import (
 )
 from roboloc.core.state import BiasState, wrap_angle
 from roboloc.diagnostics import Diagnostics
-from roboloc.messages import LandmarkObservationMsg, RangeObservationMsg, WheelSpeedsMsg
+from roboloc.sensing.messages import LandmarkObservationMsg, RangeObservationMsg, WheelSpeedsMsg
 
 __all__ = ["EXPECTED_MODEL_TYPES", "ModelSensors"]
 

@@ -1,7 +1,7 @@
 """What a live node needs beyond the offline runner: enable/toggle, reset, set_pose, TF outputs.
 
-:class:`LiveLocalizer` is a :class:`~roboloc.runner.Localizer` (the same configuration, sensor
-pipeline, fusion loop and filter) with the state a running node keeps, following the peer's
+:class:`LiveLocalizer` is a :class:`~roboloc.localize.runner.Localizer` (the same configuration,
+sensor pipeline, fusion loop and filter) with the state a running node keeps, following the peer's
 ``RosFilter``:
 
 * ``disabled_at_startup``: until :meth:`LiveLocalizer.enable`, ticks do nothing and incoming
@@ -39,7 +39,8 @@ from roboloc.core.state import ORIENTATION, POSITION, STATE_SIZE, Gaussian
 from roboloc.diagnostics import Diagnostics
 from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import Transform, TransformTree, matrix_from_rpy, rpy_from_matrix
-from roboloc.messages import (
+from roboloc.localize.runner import Localizer, StaticTf, settings_from
+from roboloc.sensing.messages import (
     ImuMsg,
     OdometryMsg,
     PoseMsg,
@@ -47,7 +48,6 @@ from roboloc.messages import (
     TwistMsg,
     TwistWithCovariance,
 )
-from roboloc.runner import Localizer, StaticTf, settings_from
 
 __all__ = [
     "DEFAULT_REORDER_WINDOW",
@@ -120,7 +120,7 @@ def warm_up(config: FilterConfig) -> None:
 
 
 class LiveLocalizer(Localizer):
-    """A :class:`~roboloc.runner.Localizer` with the peer's live services.
+    """A :class:`~roboloc.localize.runner.Localizer` with the peer's live services.
 
     Args:
         config: the validated filter configuration.

@@ -22,8 +22,8 @@ from roboloc.core.models import (
 from roboloc.core.state import STATE_SIZE, StateIndex
 from roboloc.errors import ConfigError
 from roboloc.io import open_log, write_records
-from roboloc.messages import LandmarkObservationMsg, RangeObservationMsg, WheelSpeedsMsg
-from roboloc.runner import Localizer, run_log
+from roboloc.localize.runner import Localizer, run_log
+from roboloc.sensing.messages import LandmarkObservationMsg, RangeObservationMsg, WheelSpeedsMsg
 from tests._records import NS_PER_S, T0_NS, odom_msg
 
 BEACONS = {"a": (0.0, 0.0), "b": (6.0, 0.0), "c": (6.0, 5.0), "d": (0.0, 5.0)}
