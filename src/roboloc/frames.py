@@ -10,6 +10,10 @@ Conventions, spelled out in names:
 
 Frame ids are normalised by :func:`normalize_frame_id`: ROS 1 bags often carry a leading ``/``
 (``/gps``), which tf2 rejects; roboloc drops it everywhere.
+
+A filter estimate becomes a pose in exactly one place, :func:`estimate_pose`: every output (TUM,
+bags, ROS messages, TF, the navsat transform, summaries) reads position, orientation, twist and
+their covariances through it, so it is the one function that knows the state layout.
 """
 
 from __future__ import annotations
@@ -25,11 +29,24 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from roboloc.core.state import (
+    ACCELERATION,
+    ANGULAR_VELOCITY,
+    LINEAR_VELOCITY,
+    ORIENTATION,
+    POSE,
+    POSITION,
+    TWIST,
+    Gaussian,
+)
 from roboloc.errors import FrameError
 
 __all__ = [
+    "EstimatedPose",
     "Transform",
     "TransformTree",
+    "estimate_pose",
+    "map_from_odom",
     "matrix_from_quaternion",
     "matrix_from_rpy",
     "normalize_frame_id",
@@ -38,6 +55,7 @@ __all__ = [
     "quaternion_from_rpy",
     "rpy_from_matrix",
     "rpy_from_quaternion",
+    "world_from_base",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -204,6 +222,80 @@ class Transform:
 _IDENTITY = Transform(np.eye(3), np.zeros(3))
 _IDENTITY.rotation.setflags(write=False)
 _IDENTITY.translation.setflags(write=False)
+
+
+@dataclass(frozen=True)
+class EstimatedPose:
+    """A filter estimate read as a pose, a twist and an acceleration, with covariance blocks.
+
+    ``position`` (metres) and ``rpy`` (roll, pitch, yaw in radians) are the pose of base_link in
+    the world frame; ``linear_velocity`` (m/s), ``angular_velocity`` (rad/s) and
+    ``linear_acceleration`` (m/s^2) are in base_link.  ``pose_covariance`` (6, 6) is over
+    x, y, z, roll, pitch, yaw, ``twist_covariance`` (6, 6) over the six velocities and
+    ``acceleration_covariance`` (3, 3) over ax, ay, az.  The arrays are the caller's own copies.
+    """
+
+    stamp: float
+    position: FloatArray
+    rpy: tuple[float, float, float]
+    linear_velocity: FloatArray
+    angular_velocity: FloatArray
+    linear_acceleration: FloatArray
+    pose_covariance: FloatArray
+    twist_covariance: FloatArray
+    acceleration_covariance: FloatArray
+
+    @property
+    def rotation(self) -> FloatArray:
+        """The 3x3 rotation ``world_from_base``."""
+        return matrix_from_rpy(*self.rpy)
+
+    @property
+    def q_xyzw(self) -> FloatArray:
+        """The orientation as a unit quaternion in ROS order (x, y, z, w)."""
+        return quaternion_from_rpy(*self.rpy)
+
+    @property
+    def world_from_base(self) -> Transform:
+        """The pose as the transform ``world_from_base`` (world_frame -> base_link)."""
+        return Transform(self.rotation, self.position.copy())
+
+
+def estimate_pose(estimate: Gaussian) -> EstimatedPose:
+    """The pose, twist and acceleration of a filter estimate (see :class:`EstimatedPose`).
+
+    This is the one function that reads the state layout for a pose; bias states after the
+    kinematic ones are ignored.
+    """
+    x, P = estimate.x, estimate.P
+    roll, pitch, yaw = (float(v) for v in x[ORIENTATION])
+    return EstimatedPose(
+        stamp=estimate.stamp,
+        position=np.array(x[POSITION], dtype=np.float64),
+        rpy=(roll, pitch, yaw),
+        linear_velocity=np.array(x[LINEAR_VELOCITY], dtype=np.float64),
+        angular_velocity=np.array(x[ANGULAR_VELOCITY], dtype=np.float64),
+        linear_acceleration=np.array(x[ACCELERATION], dtype=np.float64),
+        pose_covariance=np.array(P[POSE, POSE], dtype=np.float64),
+        twist_covariance=np.array(P[TWIST, TWIST], dtype=np.float64),
+        acceleration_covariance=np.array(P[ACCELERATION, ACCELERATION], dtype=np.float64),
+    )
+
+
+def world_from_base(estimate: Gaussian) -> Transform:
+    """The estimated pose as the transform ``world_from_base`` (world_frame -> base_link)."""
+    return estimate_pose(estimate).world_from_base
+
+
+def map_from_odom(estimate: Gaussian, odom_from_base: Transform) -> Transform:
+    """REP-105's map->odom: ``map_from_base @ base_from_odom`` for a filter in the map frame.
+
+    Args:
+        estimate: the filter's estimate, its pose in the map frame.
+        odom_from_base: the odom->base_link transform at the estimate's time (from the
+            odometry source, e.g. another filter with world_frame = odom).
+    """
+    return world_from_base(estimate) @ odom_from_base.inverse()
 
 
 def parse_static_transform_args(text: str) -> tuple[str, str, Transform]:

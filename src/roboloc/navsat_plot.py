@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from roboloc.errors import DataError
+from roboloc.frames import estimate_pose
 from roboloc.localize.chain import ChainResult
 from roboloc.sensing.messages import NAVSAT_STATUS_NO_FIX
 
@@ -71,7 +72,8 @@ def plot_gps_track(
     fused = np.array([s in fused_stamps for s in fix_stamps], dtype=bool)
     gated = np.array([s in gated_stamps for s in fix_stamps], dtype=bool)
     other = ~(fused | gated)
-    track = np.array([e.x[0:2] for e in result.filters[nav.target_filter].estimates])
+    estimates = result.filters[nav.target_filter].estimates
+    track = np.array([estimate_pose(e).position[0:2] for e in estimates])
 
     figure, axes = plt.subplots(figsize=(8, 8), dpi=110)
     if other.any():
@@ -83,7 +85,7 @@ def plot_gps_track(
         if name == nav.target_filter or not run.estimates or not result.map_from_odom:
             continue
         first = result.map_from_odom[0][1]
-        odom = np.array([first.apply(e.x[0:3])[:2] for e in run.estimates])
+        odom = np.array([first.apply(estimate_pose(e).position)[:2] for e in run.estimates])
         axes.plot(*odom.T, "--", lw=1, color="tab:green", label=f"{name} (dead reckoning)")
     axes.plot(*track.T, "-", lw=1.5, color="tab:orange", label=f"{nav.target_filter} estimate")
     axes.set_aspect("equal", adjustable="datalim")

@@ -11,14 +11,8 @@ import pytest
 from roboloc.config import FilterConfig
 from roboloc.core.state import Gaussian
 from roboloc.errors import ConfigError, DataError, FrameError
-from roboloc.frames import Transform, quaternion_from_rpy
-from roboloc.localize.live import (
-    SET_POSE_VARIANCE,
-    LiveLocalizer,
-    map_from_odom,
-    warm_up,
-    world_from_base,
-)
+from roboloc.frames import Transform, map_from_odom, quaternion_from_rpy, world_from_base
+from roboloc.localize.live import SET_POSE_VARIANCE, LiveLocalizer, warm_up
 from roboloc.localize.runner import Localizer
 from roboloc.sensing.messages import PoseMsg, PoseWithCovariance
 

@@ -13,7 +13,7 @@ from roboloc.core.state import STATE_SIZE, Gaussian
 from roboloc.errors import ConfigError, DataError
 from roboloc.frames import Transform, TransformTree, quaternion_from_rpy
 from roboloc.geo import LocalTangentPlane
-from roboloc.sensing.messages import NavSatFixMsg
+from roboloc.sensing.messages import NavSatFixMsg, TransformMsg
 from roboloc.sensing.navsat import NavSatTransform, course_yaw_offsets
 
 from .._records import NS_PER_S, T0_NS, imu_msg
@@ -265,6 +265,24 @@ def test_unknown_antenna_frame_is_assumed_at_the_origin_and_counted() -> None:
     out = nav.add_fix(fix_at(t_ns(0.1), frame_id="/antenna"))
     assert out is not None
     assert nav.stats.lever_arm_assumed_zero >= 1
+
+
+def test_lever_arm_from_tf_records_and_unknown_is_none() -> None:
+    nav = make()
+    assert nav.lever_arm_m() is None
+    nav.add_transforms(
+        [
+            TransformMsg(
+                t_ns(0.0),
+                "base_link",
+                "gps",
+                np.array([0.4, -0.1, 1.2]),
+                quaternion_from_rpy(0.0, 0.0, 0.5),
+                static=True,
+            )
+        ]
+    )
+    assert nav.lever_arm_m() == pytest.approx((0.4, -0.1, 1.2), abs=1e-12)
 
 
 def test_zero_altitude() -> None:

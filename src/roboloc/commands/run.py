@@ -12,7 +12,7 @@ from typing import TextIO
 from roboloc.config import load_filter_config
 from roboloc.config.navsat import is_chain_file
 from roboloc.errors import ConfigError, DataError, FrameError
-from roboloc.frames import parse_static_transform_args
+from roboloc.frames import estimate_pose, parse_static_transform_args
 from roboloc.io import write_estimates
 from roboloc.localize.runner import RunResult, StaticTf, run_log
 
@@ -80,12 +80,13 @@ def format_summary(result: RunResult, bias_names: Sequence[str] = ()) -> str:
         f"{result.fusion.lagged_dropped} lagged dropped, {result.fusion.replays} replays"
     )
     if result.final is not None:
-        x = result.final.x
+        pose = estimate_pose(result.final)
+        (px, py, pz), (roll, pitch, yaw) = pose.position, pose.rpy
         lines.append(
-            f"final t={result.final.stamp:.3f} s  x={x[0]:.4f} y={x[1]:.4f} z={x[2]:.4f}  "
-            f"roll={x[3]:.4f} pitch={x[4]:.4f} yaw={x[5]:.4f}"
+            f"final t={result.final.stamp:.3f} s  x={px:.4f} y={py:.4f} z={pz:.4f}  "
+            f"roll={roll:.4f} pitch={pitch:.4f} yaw={yaw:.4f}"
         )
-        P = result.final.P
+        x, P = result.final.x, result.final.P
         if x.shape[0] > 15:
             names = list(bias_names) + [f"x[{i}]" for i in range(15 + len(bias_names), x.shape[0])]
             lines.append(

@@ -24,19 +24,9 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from roboloc.core.state import (
-    ANGULAR_VELOCITY,
-    LINEAR_VELOCITY,
-    ORIENTATION,
-    POSE,
-    POSITION,
-    STATE_NAMES,
-    STATE_SIZE,
-    TWIST,
-    Gaussian,
-)
+from roboloc.core.state import STATE_NAMES, STATE_SIZE, Gaussian
 from roboloc.errors import DataError
-from roboloc.frames import quaternion_from_rpy
+from roboloc.frames import estimate_pose
 from roboloc.io._logwriter import staged_output, write_log_file, write_records
 from roboloc.sensing.messages import (
     OdometryMsg,
@@ -93,19 +83,14 @@ def _check_estimates(target: Path, estimates: Sequence[Gaussian]) -> None:
             )
 
 
-def _quaternion_xyzw(x: FloatArray) -> FloatArray:
-    roll, pitch, yaw = (float(v) for v in x[ORIENTATION])
-    return quaternion_from_rpy(roll, pitch, yaw)
-
-
 def _write_tum(staged: Path, estimates: Sequence[Gaussian], positions_only: bool) -> None:
     with staged.open("w", encoding="utf-8", newline="\n") as out:
         out.write(TUM_HEADER + "\n")
         if positions_only:
             out.write(TUM_POSITIONS_ONLY + "\n")
         for estimate in estimates:
-            x = np.asarray(estimate.x, dtype=np.float64)
-            values = [*x[POSITION].tolist(), *_quaternion_xyzw(x).tolist()]
+            pose = estimate_pose(estimate)
+            values = [*pose.position.tolist(), *pose.q_xyzw.tolist()]
             out.write(f"{estimate.stamp:.9f} " + " ".join(map(_number, values)) + "\n")
 
 
@@ -125,27 +110,26 @@ def _log_messages(
 ) -> Iterator[tuple[str, int, object]]:
     for estimate in estimates:
         stamp_ns = _stamp_ns(estimate.stamp)
-        x = np.asarray(estimate.x, dtype=np.float64)
-        P = np.asarray(estimate.P, dtype=np.float64)
-        q_xyzw = _quaternion_xyzw(x)
+        pose = estimate_pose(estimate)
+        q_xyzw = pose.q_xyzw
         odometry = OdometryMsg(
             stamp_ns=stamp_ns,
             frame_id=world_frame,
             child_frame_id=base_link_frame,
             pose=PoseWithCovariance(
-                position=x[POSITION].copy(), q_xyzw=q_xyzw, covariance=P[POSE, POSE].copy()
+                position=pose.position, q_xyzw=q_xyzw, covariance=pose.pose_covariance
             ),
             twist=TwistWithCovariance(
-                linear=x[LINEAR_VELOCITY].copy(),
-                angular=x[ANGULAR_VELOCITY].copy(),
-                covariance=P[TWIST, TWIST].copy(),
+                linear=pose.linear_velocity,
+                angular=pose.angular_velocity,
+                covariance=pose.twist_covariance,
             ),
         )
         transform = TransformMsg(
             stamp_ns=stamp_ns,
             parent_frame=world_frame,
             child_frame=base_link_frame,
-            translation=x[POSITION].copy(),
+            translation=pose.position.copy(),
             q_xyzw=q_xyzw,
             static=False,
         )

@@ -32,11 +32,11 @@ from roboloc.core.fusion import AnyMeasurement, OutcomeCallback
 from roboloc.core.measurement import Outcome
 from roboloc.core.state import Gaussian
 from roboloc.diagnostics import TopicStats
-from roboloc.errors import ConfigError, DataError, FrameError
-from roboloc.frames import Transform, TransformTree, matrix_from_rpy
+from roboloc.errors import ConfigError, DataError
+from roboloc.frames import Transform, TransformTree, estimate_pose, map_from_odom, world_from_base
 from roboloc.geo import geodesic_distance_m
 from roboloc.io import open_log
-from roboloc.localize.runner import Localizer, RunResult, StaticTf, replay_log
+from roboloc.localize.runner import Localizer, LogPass, RunResult, StaticTf, replay_log
 from roboloc.sensing.messages import (
     NAVSAT_STATUS_NO_FIX,
     ImuMsg,
@@ -52,19 +52,12 @@ __all__ = [
     "NavSatResult",
     "format_navsat_summary",
     "gps_residuals",
-    "pose_transform",
     "run_chain",
 ]
 
 
 def _topic_key(topic: str) -> str:
     return topic.strip().lstrip("/")
-
-
-def pose_transform(estimate: Gaussian) -> Transform:
-    """``world_from_base`` of an estimate (its position and roll, pitch, yaw)."""
-    x = estimate.x
-    return Transform(matrix_from_rpy(float(x[3]), float(x[4]), float(x[5])), np.array(x[0:3]))
 
 
 @dataclass
@@ -107,31 +100,20 @@ class ChainResult:
     notes: list[str] = field(default_factory=list)
 
 
-class _Node(Localizer):
-    """A Localizer that also keeps the outcome of every measurement of some topics."""
+@dataclass
+class _Track:
+    """What the chain keeps of one filter: its estimates and the outcomes of watched topics."""
 
-    def __init__(
-        self,
-        config: FilterConfig,
-        *,
-        static_transforms: Iterable[StaticTf],
-        on_outcome: OutcomeCallback | None = None,
-    ) -> None:
-        super().__init__(config, static_transforms=static_transforms, on_outcome=on_outcome)
-        self.watched: set[str] = set()
-        self.outcomes: list[tuple[float, str, float]] = []
-        self.estimates: list[Gaussian] = []
+    on_outcome: OutcomeCallback | None = None
+    watched: set[str] = field(default_factory=set)
+    estimates: list[Gaussian] = field(default_factory=list)
+    outcomes: list[tuple[float, str, float]] = field(default_factory=list)
 
-    def _count(self, measurement: AnyMeasurement, outcome: Outcome) -> None:
-        super()._count(measurement, outcome)
+    def outcome(self, measurement: AnyMeasurement, outcome: Outcome) -> None:
+        if self.on_outcome is not None:
+            self.on_outcome(measurement, outcome)
         if measurement.topic in self.watched:
             self.outcomes.append((measurement.stamp, outcome.status, outcome.nis))
-
-    def emit(self, estimate: Gaussian | None) -> None:
-        if estimate is not None and (
-            not self.estimates or estimate.stamp > self.estimates[-1].stamp
-        ):
-            self.estimates.append(estimate)
 
 
 def _gps_consumer(chain: ChainConfig) -> tuple[int, SensorConfig]:
@@ -215,13 +197,18 @@ def run_chain(
     started = time.perf_counter()
     statics: list[StaticTf] = [(s.parent, s.child, s.transform) for s in chain.static_transforms]
     statics.extend(static_transforms)
+    tracks = [
+        _Track(None if on_outcome is None else on_outcome(config.node_name))
+        for config in chain.filters
+    ]
     nodes = [
-        _Node(
+        Localizer(
             config,
             static_transforms=statics,
-            on_outcome=None if on_outcome is None else on_outcome(config.node_name),
+            on_outcome=track.outcome,
+            on_estimate=track.estimates.append,
         )
-        for config in chain.filters
+        for config, track in zip(chain.filters, tracks, strict=True)
     ]
     navsat: NavSatTransform | None = None
     target_index: int | None = None
@@ -241,13 +228,13 @@ def run_chain(
             base_link_frame=target_config.base_link_frame,
             tree=tree,
         )
-        nodes[target_index].watched.add(gps_input)
+        tracks[target_index].watched.add(gps_input)
     partner = None if target_index is None else _odom_partner(chain, chain.filters[target_index])
     internal = {_topic_key(gps_input)} if navsat is not None else set()
     fixes: list[NavSatFixMsg] = []
     gps_odometry: list[OdometryMsg] = []
     filtered: list[NavSatFixMsg] = []
-    map_from_odom: list[tuple[float, Transform]] = []
+    map_odom: list[tuple[float, Transform]] = []
     notes: list[str] = []
 
     with open_log(log_path) as log:
@@ -304,22 +291,18 @@ def run_chain(
                     continue
                 if t > now:
                     return
-                node = nodes[index]
-                estimate = node.tick(t)
-                node.emit(estimate)
+                estimate = nodes[index].tick(t)
                 next_ticks[index] = t + periods[index]
                 if index == target_index and estimate is not None:
                     if navsat is not None:
                         navsat.add_odometry(estimate)
-                    if partner is not None and nodes[partner].estimates:
-                        odom_est = nodes[partner].estimates[-1]
-                        map_from_odom.append(
-                            (t, pose_transform(estimate) @ pose_transform(odom_est).inverse())
-                        )
+                    if partner is not None and tracks[partner].estimates:
+                        odom_from_base = world_from_base(tracks[partner].estimates[-1])
+                        map_odom.append((t, map_from_odom(estimate, odom_from_base)))
 
         def handle(topic: str, record: object) -> None:
             for name, consumer in routes.get(topic, ()):
-                if isinstance(consumer, _Node):
+                if isinstance(consumer, Localizer):
                     consumer.handle(name, record)
                 elif isinstance(consumer, NavSatTransform):
                     _feed_navsat(consumer, name, topic, record, fixes, gps_odometry, nodes,
@@ -336,47 +319,26 @@ def run_chain(
     results: dict[str, RunResult] = {}
     wall = time.perf_counter() - started
     duration, count = done.data_duration_s, done.messages
-    for config, node in zip(chain.filters, nodes, strict=True):
+    # the chain reports the data span as each filter's log duration
+    span = LogPass(messages=count, data_duration_s=duration, log_duration_s=duration)
+    for config, node, track in zip(chain.filters, nodes, tracks, strict=True):
         final = node.finish()
-        node.emit(final)
-        if final is not None and not node.filter.is_finite():
-            raise DataError(
-                f"The state of {config.node_name} became non-finite; this is a bug, please "
-                "report it."
-            )
-        results[config.node_name] = RunResult(
-            estimates=node.estimates,
-            final=final,
-            topics=node.diagnostics.topics,
-            fusion=node.loop.stats,
-            log_duration_s=duration,
-            data_duration_s=duration,
-            wall_s=wall,
-            messages=count,
+        results[config.node_name] = node.run_result(
+            track.estimates, final, log_pass=span, wall_s=wall
         )
     nav_result = None
     if navsat is not None and target_index is not None:
-        lever: tuple[float, float, float] | None = None
-        try:
-            arm = navsat.tree.lookup(navsat.base_link_frame, navsat.gps_frame)
-            lever = (
-                float(arm.translation[0]),
-                float(arm.translation[1]),
-                float(arm.translation[2]),
-            )
-        except FrameError:
-            lever = None
         nav_result = NavSatResult(
             transform=navsat.transform,
             stats=navsat.stats,
             topics=navsat.diagnostics.topics,
             fixes=fixes,
             gps_odometry=gps_odometry,
-            outcomes=nodes[target_index].outcomes,
+            outcomes=tracks[target_index].outcomes,
             filtered_gps=filtered,
             target_filter=chain.filters[target_index].node_name,
             gps_frame=navsat.gps_frame,
-            lever_arm_m=lever,
+            lever_arm_m=navsat.lever_arm_m(),
         )
         if navsat.transform is None:
             notes.append("the navsat transform never found its datum/heading; no GPS was fused")
@@ -384,7 +346,7 @@ def run_chain(
     return ChainResult(
         filters=results,
         navsat=nav_result,
-        map_from_odom=map_from_odom,
+        map_from_odom=map_odom,
         data_duration_s=duration,
         wall_s=time.perf_counter() - started,
         messages=count,
@@ -399,12 +361,7 @@ def _add_transforms(
     for node in nodes:
         node.add_transforms(record)
     if navsat is not None:
-        for tf in record:
-            t = Transform.from_xyz_quaternion(tf.translation, tf.q_xyzw)
-            if tf.static:
-                navsat.tree.add_static(tf.parent_frame, tf.child_frame, t)
-            else:
-                navsat.tree.add_dynamic(tf.parent_frame, tf.child_frame, tf.stamp_ns * 1e-9, t)
+        navsat.add_transforms(record)
 
 
 def _feed_navsat(
@@ -477,7 +434,7 @@ def gps_residuals(result: ChainResult) -> GpsResiduals:
         k = int(np.searchsorted(stamps, stamp - 1e-9))
         if msg is None or k >= stamps.size:
             continue
-        r = estimates[k].x[0:2] - msg.pose.position[0:2]
+        r = estimate_pose(estimates[k]).position[0:2] - msg.pose.position[0:2]
         R = msg.pose.covariance[0:2, 0:2]
         maha.append(float(np.sqrt(r @ np.linalg.solve(R, r))))
         horiz.append(float(np.hypot(r[0], r[1])))

@@ -17,11 +17,13 @@ sensor pipeline, fusion loop and filter) with the state a running node keeps, fo
   stamped at or before the new pose are ignored.
 
 Messages that arrive late (after a newer one was fused) are put back in stamp order within a
-reorder window, and fused the peer's way, without prediction, beyond it (see :class:`_LiveLoop`).
+reorder window, and fused the peer's way, without prediction, beyond it (see
+:func:`live_settings`).
 
 It does no ROS I/O; the ROS 1 node (:mod:`roboloc.ros1`) converts messages and drives it.  The
-transform outputs of REP-105 are :func:`world_from_base` (world_frame = odom: the odom->base_link
-transform) and :func:`map_from_odom` (world_frame = map, from the current odom->base_link).
+transform outputs of REP-105 are :func:`roboloc.frames.world_from_base` (world_frame = odom: the
+odom->base_link transform) and :func:`roboloc.frames.map_from_odom` (world_frame = map, from the
+current odom->base_link).
 """
 
 from __future__ import annotations
@@ -34,11 +36,11 @@ import numpy as np
 
 from roboloc.config import FilterConfig
 from roboloc.core import _prep_kernels as _prep
-from roboloc.core.fusion import FusionLoop
+from roboloc.core.fusion import FusionSettings
 from roboloc.core.state import ORIENTATION, POSITION, STATE_SIZE, Gaussian
 from roboloc.diagnostics import Diagnostics
 from roboloc.errors import ConfigError, DataError, FrameError
-from roboloc.frames import Transform, TransformTree, matrix_from_rpy, rpy_from_matrix
+from roboloc.frames import Transform, TransformTree, rpy_from_matrix
 from roboloc.localize.runner import Localizer, StaticTf, settings_from
 from roboloc.sensing.messages import (
     ImuMsg,
@@ -53,9 +55,8 @@ __all__ = [
     "DEFAULT_REORDER_WINDOW",
     "SET_POSE_VARIANCE",
     "LiveLocalizer",
-    "map_from_odom",
+    "live_settings",
     "warm_up",
-    "world_from_base",
 ]
 
 #: Seconds within which a late message is fused in stamp order (see :class:`LiveLocalizer`).
@@ -71,23 +72,22 @@ _BAD_POSE = {
 }
 
 
-def world_from_base(estimate: Gaussian) -> Transform:
-    """The estimated pose as the transform ``world_from_base`` (world_frame -> base_link)."""
-    x = estimate.x
-    return Transform(
-        matrix_from_rpy(float(x[3]), float(x[4]), float(x[5])), np.array(x[POSITION], dtype=float)
-    )
+def live_settings(config: FilterConfig, reorder_window: float) -> FusionSettings:
+    """The fusion settings of a live filter: the configuration's, and without smoothing a
+    ``reorder_window``.
 
-
-def map_from_odom(estimate: Gaussian, odom_from_base: Transform) -> Transform:
-    """REP-105's map->odom: ``map_from_base @ base_from_odom`` for a filter in the map frame.
-
-    Args:
-        estimate: the filter's estimate, its pose in the map frame.
-        odom_from_base: the odom->base_link transform at the estimate's time (from the
-            odometry source, e.g. another filter with world_frame = odom).
+    Live, topics arrive with different transport delays (in test2.bag the odometry is logged up
+    to 32 ms after its stamp, the IMU on time), so without smoothing a message up to
+    ``reorder_window`` late is fused in stamp order by rewinding, and a later one the peer's way:
+    at once, correcting without predicting (counted in ``late_corrected``).  With
+    ``smooth_lagged_data`` the configured history applies, as offline.
     """
-    return world_from_base(estimate) @ odom_from_base.inverse()
+    settings = settings_from(config)
+    if config.smooth_lagged_data:
+        return settings
+    return dataclasses.replace(
+        settings, reorder_window=reorder_window, late_without_prediction=True
+    )
 
 
 def warm_up(config: FilterConfig) -> None:
@@ -147,16 +147,13 @@ class LiveLocalizer(Localizer):
                 f"The reorder window must be a finite number of seconds >= 0. Got {reorder_window}."
             )
         self.reorder_window = reorder_window
-        static = list(static_transforms)
-        super().__init__(config, static_transforms=static, diagnostics=diagnostics)
-        if tree is not None:
-            for spec in config.static_transforms:
-                tree.add_static(spec.parent, spec.child, spec.transform)
-            for parent, child, transform in static:
-                tree.add_static(parent, child, transform)
-            self.tree = tree
-            self.pipeline.tree = tree
-        self._restart_loop()
+        super().__init__(
+            config,
+            tree=tree,
+            static_transforms=static_transforms,
+            diagnostics=diagnostics,
+            settings=live_settings(config, reorder_window),
+        )
         self.enabled = not config.disabled_at_startup
         self.processing = True
         self.set_pose_time = -math.inf
@@ -179,9 +176,7 @@ class LiveLocalizer(Localizer):
 
     def reset(self) -> None:
         """Forget everything: queue, history, sensor references, filter (uninitialised)."""
-        self.pipeline.reset()
-        self.filter.reset()
-        self._restart_loop()
+        super().reset()
         self.set_pose_time = -math.inf
         self.latest = None
 
@@ -216,11 +211,8 @@ class LiveLocalizer(Localizer):
         P = np.eye(STATE_SIZE) * SET_POSE_VARIANCE
         mask = np.zeros(STATE_SIZE, dtype=np.bool_)
         _prep.rotate_block(world_from_frame.rotation, pose.pose.covariance, used, 0, P, mask)
-        self.pipeline.reset()
-        self.filter.set_state(x, P, stamp)
-        self._restart_loop()
+        self.latest = self.set_state(x, P, stamp)
         self.set_pose_time = stamp
-        self.latest = self.filter.estimate()
         return self.latest
 
     # -- driven by the node ----------------------------------------------------------------------
@@ -234,9 +226,7 @@ class LiveLocalizer(Localizer):
             return 0
         stamp_ns = getattr(record, "stamp_ns", None)
         if isinstance(stamp_ns, int) and 0 < stamp_ns * 1e-9 <= self.set_pose_time:
-            stats = self.diagnostics.stats(topic)
-            stats.read += 1
-            self.diagnostics.drop(
+            self.count_dropped(
                 topic,
                 "before set_pose",
                 f"stamp {stamp_ns * 1e-9:.3f} s is not after the pose set at "
@@ -251,36 +241,14 @@ class LiveLocalizer(Localizer):
             return None
         self.last_tick = now
         if not self.processing:
-            if self.filter.initialized and now > self.filter.last_measurement_time:
-                # the peer holds the state and moves its time along, so that switching back
-                # on does not predict across the pause
-                self.filter.last_measurement_time = now
-            self.latest = self.filter.estimate() if self.filter.initialized else None
+            self.latest = self.hold(now)
             return self.latest
         estimate = super().tick(now)
         if estimate is not None:
             self.latest = estimate
         return estimate
 
-    def _restart_loop(self) -> None:
-        """A fresh fusion loop from the filter's current state (keeping the counts).
-
-        Live, topics arrive with different transport delays (in test2.bag the odometry is
-        logged up to 32 ms after its stamp, the IMU on time), so without smoothing a message up
-        to ``reorder_window`` late is fused in stamp order by rewinding, and a later one the
-        peer's way: at once, correcting without predicting (counted in :attr:`late_corrected`).
-        With ``smooth_lagged_data`` the configured history applies, as offline.
-        """
-        old = self.loop
-        settings = settings_from(self.config)
-        if not self.config.smooth_lagged_data:
-            settings = dataclasses.replace(
-                settings, reorder_window=self.reorder_window, late_without_prediction=True
-            )
-        self.loop = FusionLoop(self.filter, settings, self._count)
-        self.loop.stats = old.stats
-
     @property
     def late_corrected(self) -> int:
         """Messages later than the reorder window, fused without prediction (the peer's way)."""
-        return self.loop.stats.late_corrected
+        return self.fusion_stats.late_corrected

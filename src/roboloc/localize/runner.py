@@ -8,13 +8,18 @@ bag is played.  The same :class:`~roboloc.core.fusion.FusionLoop`, filter classe
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from types import MappingProxyType
 
-from roboloc.config import FilterConfig
+import numpy as np
+import numpy.typing as npt
+
+from roboloc.config import FilterConfig, SensorConfig
 from roboloc.core.ekf import Ekf
 from roboloc.core.filter_base import KalmanFilter
 from roboloc.core.fusion import (
@@ -38,12 +43,23 @@ from roboloc.sensing.messages import (
     PoseMsg,
     TransformMsg,
     TwistMsg,
+    add_transforms_to_tree,
 )
 from roboloc.sensing.sensors import SensorPipeline
 
-__all__ = ["Localizer", "LogPass", "RunResult", "build_filter", "replay_log", "run_log"]
+__all__ = [
+    "Localizer",
+    "LogPass",
+    "RunResult",
+    "StaticTf",
+    "build_filter",
+    "replay_log",
+    "run_log",
+    "settings_from",
+]
 
 StaticTf = tuple[str, str, Transform]
+FloatArray = npt.NDArray[np.float64]
 _SENSOR_TYPES = (OdometryMsg, ImuMsg, PoseMsg, TwistMsg)
 
 
@@ -79,6 +95,7 @@ def build_filter(config: FilterConfig) -> KalmanFilter:
 
 
 def settings_from(config: FilterConfig) -> FusionSettings:
+    """The fusion loop's settings a configuration asks for (the offline runner's)."""
     return FusionSettings(
         frequency=config.frequency,
         sensor_timeout=config.sensor_timeout,
@@ -91,31 +108,52 @@ def settings_from(config: FilterConfig) -> FusionSettings:
 class Localizer:
     """One filter with its sensor pipeline, fusion loop and transform tree.
 
-    The glue both the offline runner and the live node drive: feed it messages with
-    :meth:`handle` and time with :meth:`tick`.  ``on_outcome(measurement, outcome)``, if given,
-    is called once per measurement after it is counted (fused, rejected, failed or dropped as
-    lagged), with the outcome's NIS: what an evaluation needs for NIS per sensor.
+    The glue the offline runner, the chain and the live node all drive: feed it messages with
+    :meth:`handle`, transforms with :meth:`add_transforms` and time with :meth:`tick`.
+
+    Args:
+        config: the validated filter configuration.
+        tree: where frames are looked up (a live node passes one backed by tf2).  The
+            configuration's static transforms, then ``static_transforms``, are added to it.
+            Default: a new :class:`~roboloc.frames.TransformTree`.
+        static_transforms: more fixed transforms ``(parent, child, parent_from_child)``.
+        diagnostics: where counts and warnings go.
+        settings: the fusion loop's timer and history settings; default: the configuration's
+            (:func:`settings_from`).
+        on_outcome: ``on_outcome(measurement, outcome)`` is called once per measurement after
+            it is counted (fused, rejected, failed or dropped as lagged), with the outcome's
+            NIS: what an evaluation needs for NIS per sensor.
+        on_estimate: ``on_estimate(estimate)`` is called with every estimate :meth:`tick` or
+            :meth:`finish` produces that is newer than the last one passed to it: the run's
+            estimate track.
     """
 
     def __init__(
         self,
         config: FilterConfig,
         *,
+        tree: TransformTree | None = None,
         static_transforms: Iterable[StaticTf] = (),
         diagnostics: Diagnostics | None = None,
+        settings: FusionSettings | None = None,
         on_outcome: OutcomeCallback | None = None,
+        on_estimate: Callable[[Gaussian], None] | None = None,
     ) -> None:
         self.config = config
-        self.on_outcome = on_outcome
+        self._on_outcome = on_outcome
+        self._on_estimate = on_estimate
+        self._last_estimate_stamp = -math.inf
         self.diagnostics = diagnostics if diagnostics is not None else Diagnostics()
-        self.tree = TransformTree()
+        self.tree = tree if tree is not None else TransformTree()
         for spec in config.static_transforms:
             self.tree.add_static(spec.parent, spec.child, spec.transform)
         for parent, child, transform in static_transforms:
             self.tree.add_static(parent, child, transform)
         self.filter = build_filter(config)
         self.pipeline = SensorPipeline(config, self.tree, self.diagnostics, lambda: self.filter.x)
-        self.loop = FusionLoop(self.filter, settings_from(config), self._count)
+        self.settings = settings if settings is not None else settings_from(config)
+        self.loop = FusionLoop(self.filter, self.settings, self._count)
+        self._earlier_stats = FusionStats()
 
     def _count(self, measurement: AnyMeasurement, outcome: Outcome) -> None:
         stats = self.diagnostics.stats(measurement.topic)
@@ -151,20 +189,59 @@ class Localizer:
                 "last fused measurement"
                 + ("" if self.config.smooth_lagged_data else " (smooth_lagged_data is off)"),
             )
-        if self.on_outcome is not None:
-            self.on_outcome(measurement, outcome)
+        if self._on_outcome is not None:
+            self._on_outcome(measurement, outcome)
 
+    def _emit(self, estimate: Gaussian | None) -> None:
+        if estimate is not None and estimate.stamp > self._last_estimate_stamp:
+            self._last_estimate_stamp = estimate.stamp
+            if self._on_estimate is not None:
+                self._on_estimate(estimate)
+
+    # -- read-only views ---------------------------------------------------------------------
     @property
     def topics(self) -> list[str]:
         return self.pipeline.topics
 
+    @property
+    def sensors_by_topic(self) -> Mapping[str, Sequence[SensorConfig]]:
+        """The configured sensors of each input topic, in configuration order."""
+        return MappingProxyType(self.pipeline.by_topic)
+
+    @property
+    def topic_stats(self) -> Mapping[str, TopicStats]:
+        """Per-topic counts: read, fused, rejected, dropped (and why)."""
+        return MappingProxyType(self.diagnostics.topics)
+
+    @property
+    def fusion_stats(self) -> FusionStats:
+        """The fusion loop's counts since construction (across :meth:`restart`), a snapshot."""
+        current = self.loop.stats
+        return FusionStats(
+            **{
+                f.name: getattr(self._earlier_stats, f.name) + getattr(current, f.name)
+                for f in dataclasses.fields(FusionStats)
+            }
+        )
+
+    @property
+    def initialized(self) -> bool:
+        """Whether the filter has a state (its first measurement, or a set state)."""
+        return self.filter.initialized
+
+    @property
+    def last_measurement_time(self) -> float:
+        """The time (seconds) of the filter's state."""
+        return self.filter.last_measurement_time
+
+    # -- inputs ------------------------------------------------------------------------------
     def add_transforms(self, transforms: Sequence[TransformMsg]) -> None:
-        for tf in transforms:
-            t = Transform.from_xyz_quaternion(tf.translation, tf.q_xyzw)
-            if tf.static:
-                self.tree.add_static(tf.parent_frame, tf.child_frame, t)
-            else:
-                self.tree.add_dynamic(tf.parent_frame, tf.child_frame, tf.stamp_ns * 1e-9, t)
+        add_transforms_to_tree(self.tree, transforms)
+
+    def count_dropped(self, topic: str, reason: str, message: str) -> None:
+        """Count a message of ``topic`` as read and dropped for ``reason`` (with a warning)."""
+        self.diagnostics.stats(topic).read += 1
+        self.diagnostics.drop(topic, reason, message)
 
     def handle(self, topic: str, record: object) -> int:
         """Convert a message into measurements and queue them; returns how many were queued."""
@@ -184,11 +261,78 @@ class Localizer:
         stats.measurements += len(measurements)
         return len(measurements)
 
+    # -- time --------------------------------------------------------------------------------
     def tick(self, now: float) -> Gaussian | None:
-        return self.loop.update(now)
+        """One timer tick at ``now``: fuse what is due; the estimate (None if uninitialised)."""
+        estimate = self.loop.update(now)
+        self._emit(estimate)
+        return estimate
+
+    def hold(self, now: float) -> Gaussian | None:
+        """Keep the state but move its time to ``now`` (the peer's filter while toggled off, so
+        that switching back on does not predict across the pause); the held estimate."""
+        if not self.filter.initialized:
+            return None
+        if now > self.filter.last_measurement_time:
+            self.filter.last_measurement_time = now
+        return self.filter.estimate()
 
     def finish(self) -> Gaussian | None:
-        return self.loop.drain()
+        """Fuse everything still queued (end of a log); the final estimate.
+
+        Raises:
+            DataError: the filter state became non-finite (a bug).
+        """
+        final = self.loop.drain()
+        self._emit(final)
+        if final is not None and not self.filter.is_finite():
+            name = f"{self.config.node_name} " if self.config.node_name else ""
+            raise DataError(
+                f"The state of the filter {name}became non-finite; this is a bug, please report it."
+            )
+        return final
+
+    # -- services ------------------------------------------------------------------------------
+    def restart(self) -> None:
+        """A fresh fusion loop (empty queue and history) from the filter's current state; the
+        counts carry on in :attr:`fusion_stats`."""
+        self._earlier_stats = self.fusion_stats
+        self.loop = FusionLoop(self.filter, self.settings, self._count)
+
+    def reset(self) -> None:
+        """Forget everything: queue, history, sensor references, filter (uninitialised)."""
+        self.pipeline.reset()
+        self.filter.reset()
+        self.restart()
+
+    def set_state(self, x: FloatArray, P: FloatArray, stamp: float) -> Gaussian:
+        """Put the filter at state ``x`` with covariance ``P`` at ``stamp`` seconds, forgetting
+        queue, history and sensor references; the new estimate."""
+        self.pipeline.reset()
+        self.filter.set_state(x, P, stamp)
+        self.restart()
+        return self.filter.estimate()
+
+    # -- results -------------------------------------------------------------------------------
+    def run_result(
+        self,
+        estimates: list[Gaussian],
+        final: Gaussian | None,
+        *,
+        log_pass: LogPass,
+        wall_s: float,
+    ) -> RunResult:
+        """What an offline run of this localizer produced and counted."""
+        return RunResult(
+            estimates=estimates,
+            final=final,
+            topics=self.diagnostics.topics,
+            fusion=self.fusion_stats,
+            log_duration_s=log_pass.log_duration_s,
+            data_duration_s=log_pass.data_duration_s,
+            wall_s=wall_s,
+            messages=log_pass.messages,
+        )
 
 
 @dataclass
@@ -287,21 +431,22 @@ def run_log(
         ConfigError: the configuration cannot be run (e.g. an unavailable filter type).
     """
     started = time.perf_counter()
-    localizer = Localizer(config, static_transforms=static_transforms, on_outcome=on_outcome)
-    period = 1.0 / config.frequency
     estimates: list[Gaussian] = []
+    localizer = Localizer(
+        config,
+        static_transforms=static_transforms,
+        on_outcome=on_outcome,
+        on_estimate=estimates.append,
+    )
+    period = 1.0 / config.frequency
     next_tick = math.inf
-
-    def emit(estimate: Gaussian | None) -> None:
-        if estimate is not None and (not estimates or estimate.stamp > estimates[-1].stamp):
-            estimates.append(estimate)
 
     def advance(clock: float, first: bool) -> None:
         nonlocal next_tick
         if first:
             next_tick = clock
         while next_tick <= clock:
-            emit(localizer.tick(next_tick))
+            localizer.tick(next_tick)
             next_tick += period
 
     with open_log(log_path) as log:
@@ -320,17 +465,6 @@ def run_log(
             progress=progress,
         )
     final = localizer.finish()
-    emit(final)
-    wall = time.perf_counter() - started
-    if final is not None and not localizer.filter.is_finite():
-        raise DataError("The filter state became non-finite; this is a bug, please report it.")
-    return RunResult(
-        estimates=estimates,
-        final=final,
-        topics=localizer.diagnostics.topics,
-        fusion=localizer.loop.stats,
-        log_duration_s=done.log_duration_s,
-        data_duration_s=done.data_duration_s,
-        wall_s=wall,
-        messages=done.messages,
+    return localizer.run_result(
+        estimates, final, log_pass=done, wall_s=time.perf_counter() - started
     )

@@ -23,9 +23,9 @@ from geometry_msgs.msg import (
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu
 
-from roboloc.core.state import ACCELERATION, ORIENTATION, POSE, POSITION, TWIST, Gaussian
+from roboloc.core.state import Gaussian
 from roboloc.diagnostics import TopicStats
-from roboloc.frames import Transform, quaternion_from_rpy
+from roboloc.frames import Transform, estimate_pose
 
 __all__ = [
     "MESSAGE_CLASSES",
@@ -55,21 +55,20 @@ def odometry_message(estimate: Gaussian, *, world_frame: str, child_frame: str) 
 
     The pose and twist covariances are the filter's 6x6 blocks, row-major, as the peer fills them.
     """
-    x, P = estimate.x, estimate.P
+    pose = estimate_pose(estimate)
     msg = Odometry()
     msg.header.stamp = ros_time(estimate.stamp)
     msg.header.frame_id = world_frame
     msg.child_frame_id = child_frame
     position = msg.pose.pose.position
-    position.x, position.y, position.z = (float(v) for v in x[POSITION])
-    q = quaternion_from_rpy(*(float(v) for v in x[ORIENTATION]))
+    position.x, position.y, position.z = (float(v) for v in pose.position)
     orientation = msg.pose.pose.orientation
-    orientation.x, orientation.y, orientation.z, orientation.w = (float(v) for v in q)
-    msg.pose.covariance = [float(v) for v in P[POSE, POSE].ravel()]
+    orientation.x, orientation.y, orientation.z, orientation.w = (float(v) for v in pose.q_xyzw)
+    msg.pose.covariance = [float(v) for v in pose.pose_covariance.ravel()]
     linear, angular = msg.twist.twist.linear, msg.twist.twist.angular
-    linear.x, linear.y, linear.z = (float(v) for v in x[6:9])
-    angular.x, angular.y, angular.z = (float(v) for v in x[9:12])
-    msg.twist.covariance = [float(v) for v in P[TWIST, TWIST].ravel()]
+    linear.x, linear.y, linear.z = (float(v) for v in pose.linear_velocity)
+    angular.x, angular.y, angular.z = (float(v) for v in pose.angular_velocity)
+    msg.twist.covariance = [float(v) for v in pose.twist_covariance.ravel()]
     return msg
 
 
@@ -79,13 +78,14 @@ def accel_message(estimate: Gaussian, *, frame: str) -> Any:
     The angular acceleration is not estimated: its values are 0 and its covariance block is 0,
     as the peer publishes it.
     """
+    pose = estimate_pose(estimate)
     msg = AccelWithCovarianceStamped()
     msg.header.stamp = ros_time(estimate.stamp)
     msg.header.frame_id = frame
     linear = msg.accel.accel.linear
-    linear.x, linear.y, linear.z = (float(v) for v in estimate.x[ACCELERATION])
+    linear.x, linear.y, linear.z = (float(v) for v in pose.linear_acceleration)
     covariance = np.zeros((6, 6))
-    covariance[:3, :3] = estimate.P[ACCELERATION, ACCELERATION]
+    covariance[:3, :3] = pose.acceleration_covariance
     msg.accel.covariance = [float(v) for v in covariance.ravel()]
     return msg
 

@@ -35,14 +35,9 @@ from std_srvs.srv import Empty, EmptyResponse
 from roboloc.config import FilterConfig, load_filter_config
 from roboloc.core.state import Gaussian
 from roboloc.errors import ConfigError, DataError, FrameError, RobolocError
+from roboloc.frames import estimate_pose, map_from_odom, world_from_base
 from roboloc.io import to_record
-from roboloc.localize.live import (
-    DEFAULT_REORDER_WINDOW,
-    LiveLocalizer,
-    map_from_odom,
-    warm_up,
-    world_from_base,
-)
+from roboloc.localize.live import DEFAULT_REORDER_WINDOW, LiveLocalizer, warm_up
 from roboloc.localize.runner import StaticTf
 from roboloc.sensing.messages import PoseMsg
 
@@ -88,10 +83,10 @@ class LocalizationNode:
         self._lock = threading.Lock()
         self.buffer = tf2_ros.Buffer(cache_time=rospy.Duration.from_sec(_TF_CACHE_S))
         self.listener = tf2_ros.TransformListener(self.buffer)
-        frames = Tf2Frames(self.buffer, timeout=config.transform_timeout, warn=_warn_throttled)
+        self.frames = Tf2Frames(self.buffer, timeout=config.transform_timeout, warn=_warn_throttled)
         self.localizer = LiveLocalizer(
             config,
-            tree=frames,
+            tree=self.frames,
             static_transforms=static_transforms,
             reorder_window=reorder_window,
         )
@@ -109,7 +104,7 @@ class LocalizationNode:
         self.diagnostics_pub = rospy.Publisher("/diagnostics", DiagnosticArray, queue_size=10)
         warm_up(config)
         self.subscribers = []
-        for topic, sensors in self.localizer.pipeline.by_topic.items():
+        for topic, sensors in self.localizer.sensors_by_topic.items():
             message_class = MESSAGE_CLASSES.get(sensors[0].kind)
             if message_class is None:
                 raise ConfigError(
@@ -161,8 +156,7 @@ class LocalizationNode:
             record = to_record(msg, msgtype, topic=topic)
         except DataError as err:
             with self._lock:
-                self.localizer.diagnostics.stats(topic).read += 1
-                self.localizer.diagnostics.drop(topic, "unreadable message", str(err))
+                self.localizer.count_dropped(topic, "unreadable message", str(err))
             return
         with self._lock:
             self.localizer.handle(topic, record)
@@ -235,7 +229,7 @@ class LocalizationNode:
                 stamp=stamp,
             )
         try:
-            odom_from_base = self.localizer.tree.lookup(
+            odom_from_base = self.frames.lookup(
                 c.odom_frame, c.base_link_frame_output, estimate.stamp
             )
         except FrameError as err:
@@ -261,10 +255,11 @@ class LocalizationNode:
         except (DataError, FrameError) as err:
             rospy.logerr("set_pose refused: %s", err)
             return None
-        x = estimate.x
+        pose = estimate_pose(estimate)
         rospy.loginfo(
             "Pose set to x=%.3f y=%.3f z=%.3f roll=%.3f pitch=%.3f yaw=%.3f at t=%.3f s",
-            *(float(v) for v in x[:6]),
+            *(float(v) for v in pose.position),
+            *pose.rpy,
             estimate.stamp,
         )
         return estimate
@@ -307,7 +302,7 @@ class LocalizationNode:
     # -- diagnostics ----------------------------------------------------------------------------
     def _on_diagnostics(self, event: Any) -> None:
         with self._lock:
-            topics = dict(self.localizer.diagnostics.topics)
+            topics = dict(self.localizer.topic_stats)
             warnings = []
             for topic, stats in topics.items():
                 now = (stats.rejected + stats.failed, stats.dropped_total)
@@ -318,12 +313,12 @@ class LocalizationNode:
                         "since the last report"
                     )
                 self._reported[topic] = now
-            fusion = self.localizer.loop.stats
+            fusion = self.localizer.fusion_stats
             state = {
                 "enabled": self.localizer.enabled,
                 "processing": self.localizer.processing,
-                "initialized": self.localizer.filter.initialized,
-                "last measurement time": f"{self.localizer.filter.last_measurement_time:.3f}",
+                "initialized": self.localizer.initialized,
+                "last measurement time": f"{self.localizer.last_measurement_time:.3f}",
                 "measurements processed": fusion.processed,
                 "lagged dropped": fusion.lagged_dropped,
                 "replays": fusion.replays,
@@ -343,13 +338,13 @@ class LocalizationNode:
         """Per topic read / fused / rejected / dropped (with reasons), and the fusion counts."""
         with self._lock:
             lines = [f"{self.name}: per-topic counts"]
-            for topic, st in sorted(self.localizer.diagnostics.topics.items()):
+            for topic, st in sorted(self.localizer.topic_stats.items()):
                 why = ", ".join(f"{reason}: {n}" for reason, n in st.dropped.most_common())
                 lines.append(
                     f"  {topic}: read {st.read}, fused {st.fused}, rejected {st.rejected}, "
                     f"dropped {st.dropped_total}" + (f" ({why})" if why else "")
                 )
-            f = self.localizer.loop.stats
+            f = self.localizer.fusion_stats
             lines.append(
                 f"  {f.processed} measurements processed, {f.lagged_dropped} lagged dropped, "
                 f"{f.replays} replays, {self.localizer.late_corrected} late measurements fused "

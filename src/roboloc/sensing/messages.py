@@ -9,10 +9,13 @@ Frame ids are stored as received; the pipeline normalises them.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+
+from roboloc.frames import Transform, TransformTree
 
 __all__ = [
     "MODEL_SENSOR_TYPES",
@@ -30,6 +33,7 @@ __all__ = [
     "TwistMsg",
     "TwistWithCovariance",
     "WheelSpeedsMsg",
+    "add_transforms_to_tree",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -106,6 +110,16 @@ class TransformMsg:
     translation: FloatArray
     q_xyzw: FloatArray
     static: bool
+
+
+def add_transforms_to_tree(tree: TransformTree, transforms: Iterable[TransformMsg]) -> None:
+    """Put TF records into a transform tree: static ones as static, the others at their stamp."""
+    for tf in transforms:
+        parent_from_child = Transform.from_xyz_quaternion(tf.translation, tf.q_xyzw)
+        if tf.static:
+            tree.add_static(tf.parent_frame, tf.child_frame, parent_from_child)
+        else:
+            tree.add_dynamic(tf.parent_frame, tf.child_frame, tf.stamp_ns * 1e-9, parent_from_child)
 
 
 @dataclass(frozen=True, slots=True)

@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,8 +54,10 @@ from roboloc.core.state import Gaussian, wrap_angle
 from roboloc.diagnostics import Diagnostics
 from roboloc.errors import DataError, FrameError
 from roboloc.frames import (
+    EstimatedPose,
     Transform,
     TransformTree,
+    estimate_pose,
     matrix_from_quaternion,
     matrix_from_rpy,
     normalize_frame_id,
@@ -68,7 +70,9 @@ from roboloc.sensing.messages import (
     NavSatFixMsg,
     OdometryMsg,
     PoseWithCovariance,
+    TransformMsg,
     TwistWithCovariance,
+    add_transforms_to_tree,
 )
 
 __all__ = [
@@ -180,6 +184,10 @@ class NavSatTransform:
         self._seen(estimate.stamp)
         self._odometry = estimate
         self._odometry_new = True
+
+    def add_transforms(self, transforms: Iterable[TransformMsg]) -> None:
+        """TF records (base_link -> antenna and -> IMU), static or at their stamp."""
+        add_transforms_to_tree(self.tree, transforms)
 
     def add_imu(self, msg: ImuMsg) -> None:
         """An IMU message; only its orientation is used, and only until the heading is known."""
@@ -351,11 +359,21 @@ class NavSatTransform:
             )
             return np.zeros(3)
 
-    def _robot_rotation(self) -> FloatArray:
-        if self._odometry is None:
-            return np.eye(3)
-        x = self._odometry.x
-        return matrix_from_rpy(float(x[3]), float(x[4]), float(x[5]))
+    def lever_arm_m(self) -> tuple[float, float, float] | None:
+        """The base_link -> antenna translation (metres) at the latest time, or None when the
+        transform is not known."""
+        try:
+            arm = self.tree.lookup(self.base_link_frame, self.gps_frame).translation
+        except FrameError:
+            return None
+        return float(arm[0]), float(arm[1]), float(arm[2])
+
+    def _robot_pose(self) -> EstimatedPose | None:
+        return None if self._odometry is None else estimate_pose(self._odometry)
+
+    @staticmethod
+    def _rotation(pose: EstimatedPose | None) -> FloatArray:
+        return np.eye(3) if pose is None else pose.rotation
 
     def _try_transform(self, msg: NavSatFixMsg, stamp: float) -> str | None:
         """Fix the transform from this fix if possible; else say what is still missing."""
@@ -363,24 +381,24 @@ class NavSatTransform:
         first = self._first_stamp if self._first_stamp is not None else stamp
         if stamp < first + c.delay:
             return "waiting for the delay"
-        if self._odometry is None:
+        pose = self._robot_pose()
+        if pose is None:
             return "waiting for the filter's odometry"
         source = c.heading_source
         if source == "datum":  # wait_for_datum without a datum: only set_datum fixes it
             return "waiting for a datum (the datum service)"
         lat, lon, alt = msg.latitude_deg, msg.longitude_deg, msg.altitude_m
-        odom = self._odometry.x
-        robot_world = np.array(odom[0:3], dtype=np.float64)
-        yaw_world = float(odom[5])
+        robot_world = pose.position
+        yaw_world = pose.rpy[2]
         lever = self._lever_arm(stamp)
         if source == "gps_course":
-            return self._course(msg, stamp, lever)
+            return self._course(msg, stamp, lever, pose)
         if source == "imu":
             if self._imu_world_from_base is None:
                 return "waiting for an IMU orientation"
             roll, pitch, imu_yaw = rpy_from_matrix(self._imu_world_from_base)
         else:  # odometry
-            roll, pitch, imu_yaw = float(odom[3]), float(odom[4]), yaw_world
+            roll, pitch, imu_yaw = pose.rpy
         self.grid = self._make_grid(lat, lon, alt)
         cart, _ = self.grid.from_geodetic(lat, lon, alt)
         heading = imu_yaw + self._heading_corrections(lat, lon)
@@ -391,15 +409,15 @@ class NavSatTransform:
         )
         return None
 
-    def _course(self, msg: NavSatFixMsg, stamp: float, lever: FloatArray) -> str | None:
+    def _course(
+        self, msg: NavSatFixMsg, stamp: float, lever: FloatArray, pose: EstimatedPose
+    ) -> str | None:
         """Collect (grid, world) antenna positions; align them once the antenna has moved."""
         lat, lon, alt = msg.latitude_deg, msg.longitude_deg, msg.altitude_m
         if self.grid is None:
             self.grid = self._make_grid(lat, lon, alt)
             self._course_datum = (lat, lon, alt)
-        assert self._odometry is not None
-        odom = self._odometry.x
-        antenna_world = np.asarray(odom[0:3], dtype=np.float64) + self._robot_rotation() @ lever
+        antenna_world = pose.position + pose.rotation @ lever
         cart, _ = self.grid.from_geodetic(lat, lon, alt)
         self._pairs.append((cart, antenna_world))
         first_cart = self._pairs[0][0]
@@ -424,7 +442,7 @@ class NavSatTransform:
             imu_heading = rpy_from_matrix(self._imu_world_from_base)[2] + self._heading_corrections(
                 lat, lon
             )
-            fit_heading = float(odom[5]) - yaw
+            fit_heading = pose.rpy[2] - yaw
             imu_offset = wrap_angle(fit_heading - imu_heading) + self.config.yaw_offset
         datum = self._course_datum if self._course_datum is not None else (lat, lon, alt)
         self._fix_transform(
@@ -448,16 +466,13 @@ class NavSatTransform:
         T = self.transform.world_from_cartesian
         cart, gamma = self.grid.from_geodetic(msg.latitude_deg, msg.longitude_deg, msg.altitude_m)
         antenna_world = T.apply(cart)
-        robot = antenna_world - self._robot_rotation() @ self._lever_arm(stamp)
+        pose = self._robot_pose()
+        robot = antenna_world - self._rotation(pose) @ self._lever_arm(stamp)
         if self.config.zero_altitude:
             robot[2] = 0.0
         radius = self.config.gps_jump_rejection_radius
         if math.isfinite(radius):
-            reference = (
-                np.asarray(self._odometry.x[0:3])
-                if self._odometry is not None
-                else self._last_accepted
-            )
+            reference = pose.position if pose is not None else self._last_accepted
             if reference is not None:
                 jump = float(np.hypot(robot[0] - reference[0], robot[1] - reference[1]))
                 if jump > radius:
@@ -498,16 +513,16 @@ class NavSatTransform:
         if not self._odometry_new:
             return None
         self._odometry_new = False
-        estimate = self._odometry
+        pose = estimate_pose(self._odometry)
         T = self.transform.world_from_cartesian
-        cart = T.inverse().apply(estimate.x[0:3])
+        cart = T.inverse().apply(pose.position)
         lat, lon, alt = self.grid.to_geodetic(cart)
         gamma = self.grid.convergence_rad(lat, lon)
         R = rotation_z(-gamma) @ T.rotation.T
-        cov = R @ np.asarray(estimate.P[0:3, 0:3]) @ R.T
+        cov = R @ pose.pose_covariance[0:3, 0:3] @ R.T
         self.stats.filtered_published += 1
         return NavSatFixMsg(
-            stamp_ns=round(estimate.stamp * 1e9),
+            stamp_ns=round(pose.stamp * 1e9),
             frame_id=self.gps_frame,
             status=_STATUS_GBAS_FIX,
             latitude_deg=lat,
