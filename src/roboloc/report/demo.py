@@ -43,6 +43,7 @@ from roboloc.eval.trajectory import Trajectory
 from roboloc.io import write_estimates
 from roboloc.localize.chain import ChainResult, run_chain
 from roboloc.localize.runner import RunResult, run_log
+from roboloc.report.html import write_html_report
 from roboloc.sensing.messages import NAVSAT_STATUS_NO_FIX
 from roboloc.sensing.sensors import TWO_D_VARIABLES
 from roboloc.sim import GpsFix, SimulatedRun, get_scenario, simulate, write_log
@@ -456,7 +457,5 @@ def run_demo(
         reports.append(evaluate_scenario(name, out, seed=seed, config_dir=config_dir, plots=plots))
     write_summary(out / "summary.json", reports)
     if plots:
-        from roboloc.report.html import write_html_report
-
         write_html_report(out / "report.html", reports, seed=seed)
     return reports

@@ -1,20 +1,34 @@
-"""One self-contained HTML report: every PNG embedded as base64, no external file or script."""
+"""One self-contained HTML report: every PNG embedded as base64, no external file or script.
+
+It knows the scenarios only through :class:`ReportSection` (what a scenario's report must offer:
+its summary and its plots), so it imports nothing of :mod:`roboloc.report.demo`, which calls it.
+"""
 
 from __future__ import annotations
 
 import base64
 import html
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from roboloc import __version__
 
-if TYPE_CHECKING:
-    from roboloc.report.demo import ScenarioReport
+__all__ = ["ReportSection", "embed_png", "write_html_report"]
 
-__all__ = ["embed_png", "write_html_report"]
+
+class ReportSection(Protocol):
+    """One scenario of the report (:class:`roboloc.report.demo.ScenarioReport` is one)."""
+
+    @property
+    def plots(self) -> Mapping[str, Path]:
+        """PNG files by key: ``trajectory_png``, ``errors_png``, ``nees_png``."""
+        ...
+
+    def to_dict(self) -> dict[str, Any]:
+        """The scenario's summary, as written to summary.json."""
+        ...
 
 _STYLE = """
 body { font-family: sans-serif; margin: 2em auto; max-width: 1100px; color: #222; }
@@ -105,7 +119,7 @@ def _measurements(summary: dict[str, Any]) -> str:
     return f"<table>{''.join(rows)}</table>"
 
 
-def _section(report: ScenarioReport, summary: dict[str, Any]) -> str:
+def _section(report: ReportSection, summary: dict[str, Any]) -> str:
     name = summary["name"]
     metrics = [
         ("duration [s]", summary["duration_s"]),
@@ -157,7 +171,7 @@ def _section(report: ScenarioReport, summary: dict[str, Any]) -> str:
 
 
 def write_html_report(
-    path: str | os.PathLike[str], reports: Sequence[ScenarioReport], *, seed: int
+    path: str | os.PathLike[str], reports: Sequence[ReportSection], *, seed: int
 ) -> None:
     """Write the demo report: an overview table, then each scenario's figures and plots."""
     summaries = [r.to_dict() for r in reports]
