@@ -38,6 +38,7 @@ from roboloc.core.models import (
 )
 from roboloc.core.state import BiasState, wrap_angle
 from roboloc.diagnostics import Diagnostics
+from roboloc.sensing._checks import DropError, check_stamp
 from roboloc.sensing.messages import LandmarkObservationMsg, RangeObservationMsg, WheelSpeedsMsg
 
 __all__ = ["EXPECTED_MODEL_TYPES", "ModelSensors"]
@@ -52,20 +53,13 @@ EXPECTED_MODEL_TYPES: dict[str, type] = {
 }
 
 
-class _DropError(Exception):
-    def __init__(self, reason: str, message: str) -> None:
-        super().__init__(message)
-        self.reason = reason
-        self.message = message
-
-
 def _check_values(values: tuple[float, ...], variances: tuple[float, ...]) -> None:
     if not all(math.isfinite(x) for x in values):
-        raise _DropError("non-finite value", "the reading has a NaN or infinite value")
+        raise DropError("non-finite value", "the reading has a NaN or infinite value")
     if not all(math.isfinite(x) for x in variances):
-        raise _DropError("non-finite covariance", "a variance is NaN or infinite")
+        raise DropError("non-finite covariance", "a variance is NaN or infinite")
     if any(x < 0.0 for x in variances):
-        raise _DropError("negative variance", f"a variance is negative ({min(variances):g})")
+        raise DropError("negative variance", f"a variance is negative ({min(variances):g})")
 
 
 class ModelSensors:
@@ -102,36 +96,26 @@ class ModelSensors:
         """Append the measurement of ``msg`` for ``sensor`` to ``out``, or count a drop."""
         try:
             out.append(self._build(sensor, topic, msg))
-        except _DropError as drop:
+        except DropError as drop:
             self.diagnostics.drop(topic, drop.reason, f"{sensor.name}: {drop.message}")
 
     # -- internals --------------------------------------------------------------------------------
     def _check_stamp(self, sensor: SensorConfig, key: str, stamp_ns: int) -> None:
-        if stamp_ns <= 0:
-            raise _DropError("zero timestamp", "the message has a zero or negative timestamp")
-        last = self._last_stamp.get((sensor.name, key))
-        if last is not None and stamp_ns <= last:
-            kind = "repeated timestamp" if stamp_ns == last else "timestamp went back"
-            what = f" for id {key!r}" if key else ""
-            raise _DropError(
-                kind,
-                f"stamp {stamp_ns * 1e-9:.9f} s{what} is not after the previous "
-                f"{last * 1e-9:.9f} s",
-            )
-        self._last_stamp[(sensor.name, key)] = stamp_ns
+        what = f" for id {key!r}" if key else ""
+        check_stamp(self._last_stamp, (sensor.name, key), stamp_ns, what=what)
 
     def _landmark(self, sensor: SensorConfig, lid: str) -> Landmark:
         landmarks = sensor.landmark_map
         if landmarks is None or lid not in landmarks:
             source = landmarks.source if landmarks is not None else "no map"
-            raise _DropError("unknown landmark id", f"id {lid!r} is not in the map {source}")
+            raise DropError("unknown landmark id", f"id {lid!r} is not in the map {source}")
         return landmarks[lid]
 
     def _build(self, sensor: SensorConfig, topic: str, msg: object) -> ModelMeasurement:
         expected = EXPECTED_MODEL_TYPES[sensor.kind]
         floor = self._min_variance
         if not isinstance(msg, expected):
-            raise _DropError(
+            raise DropError(
                 "wrong message type",
                 f"expected {expected.__name__} for a {sensor.kind} sensor, "
                 f"got {type(msg).__name__}",
@@ -165,7 +149,7 @@ class ModelSensors:
             R = R + self._map_noise(model, landmark)
             gate = sensor.pose_rejection_threshold
         else:  # pragma: no cover - EXPECTED_MODEL_TYPES holds only the three records
-            raise _DropError("unsupported type", f"{type(msg).__name__} messages")
+            raise DropError("unsupported type", f"{type(msg).__name__} messages")
         return ModelMeasurement(
             source=sensor.name,
             topic=topic,
@@ -218,4 +202,4 @@ class ModelSensors:
 
 def _check_range(value: float) -> None:
     if value < 0.0:
-        raise _DropError("negative range", f"the range {value:g} m is negative")
+        raise DropError("negative range", f"the range {value:g} m is negative")

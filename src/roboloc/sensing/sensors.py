@@ -39,6 +39,7 @@ from roboloc.frames import (
     normalize_frame_id,
     rpy_from_matrix,
 )
+from roboloc.sensing._checks import DropError, check_stamp
 from roboloc.sensing._model_sensors import EXPECTED_MODEL_TYPES, ModelSensors
 from roboloc.sensing.messages import (
     ImuMsg,
@@ -69,15 +70,6 @@ TWO_D_VARIABLES = (
 _TWO_D_VARIANCE = 1e-6
 
 
-class _DropError(Exception):
-    """A message part cannot be used; carries the reason key and a message."""
-
-    def __init__(self, reason: str, message: str) -> None:
-        super().__init__(message)
-        self.reason = reason
-        self.message = message
-
-
 _CODES = {
     _prep.BAD_VALUE: ("non-finite value", "has a NaN or infinite value"),
     _prep.BAD_COVARIANCE: ("non-finite covariance", "covariance has a NaN or infinite entry"),
@@ -91,7 +83,7 @@ _IMU_PARTS = ("orientation", "angular_velocity", "acceleration")
 def _raise_for(code: int, what: str) -> None:
     if code != _prep.OK:
         reason, text = _CODES[code]
-        raise _DropError(reason, f"{what} {text}")
+        raise DropError(reason, f"{what} {text}")
 
 
 class _Buffers:
@@ -217,7 +209,7 @@ class SensorPipeline:
         for sensor in self.by_topic.get(topic, ()):
             try:
                 self._check_stamp(sensor, msg)
-            except _DropError as drop:
+            except DropError as drop:
                 self.diagnostics.drop(topic, drop.reason, f"{sensor.name}: {drop.message}")
                 continue
             if isinstance(msg, ImuMsg):
@@ -226,7 +218,7 @@ class SensorPipeline:
             for part, build, threshold in self._parts(sensor, msg):
                 try:
                     built = build()
-                except _DropError as drop:
+                except DropError as drop:
                     self.diagnostics.drop(
                         topic, drop.reason, f"{sensor.name} {part}: {drop.message}"
                     )
@@ -240,22 +232,12 @@ class SensorPipeline:
     def _check_stamp(self, sensor: SensorConfig, msg: SensorMsg) -> None:
         expected = _EXPECTED[sensor.kind]
         if not isinstance(msg, expected):
-            raise _DropError(
+            raise DropError(
                 "wrong message type",
                 f"expected {expected.__name__} for a {sensor.kind} sensor, "
                 f"got {type(msg).__name__}",
             )
-        stamp_ns = msg.stamp_ns
-        if stamp_ns <= 0:
-            raise _DropError("zero timestamp", "the message has a zero or negative timestamp")
-        last = self._last_stamp.get(sensor.name)
-        if last is not None and stamp_ns <= last:
-            kind = "repeated timestamp" if stamp_ns == last else "timestamp went back"
-            raise _DropError(
-                kind,
-                f"stamp {stamp_ns * 1e-9:.9f} s is not after the previous {last * 1e-9:.9f} s",
-            )
-        self._last_stamp[sensor.name] = stamp_ns
+        check_stamp(self._last_stamp, sensor.name, msg.stamp_ns)
 
     def _parts(
         self, sensor: SensorConfig, msg: SensorMsg
@@ -292,7 +274,7 @@ class SensorPipeline:
         try:
             return self.tree.lookup(target, source, stamp)
         except FrameError as err:
-            raise _DropError("unknown frame", str(err)) from err
+            raise DropError("unknown frame", str(err)) from err
 
     def _imu(self, sensor: SensorConfig, topic: str, msg: ImuMsg, out: list[Measurement]) -> None:
         """The orientation, angular velocity and acceleration parts of an Imu, in one kernel."""
@@ -309,7 +291,7 @@ class SensorPipeline:
         stamp = msg.stamp_ns * 1e-9
         try:
             base_from_imu = self._lookup(self.base_link_frame, frame, stamp)
-        except _DropError as drop:
+        except DropError as drop:
             self.diagnostics.drop(topic, drop.reason, f"{sensor.name}: {drop.message}")
             return
         gravity_mode = 0
@@ -377,7 +359,7 @@ class SensorPipeline:
                 b.mask[3:6] = mask[3:6]
                 built = True
                 part = "orientation"
-        except _DropError as drop:
+        except DropError as drop:
             self.diagnostics.drop(topic, drop.reason, f"{sensor.name} orientation: {drop.message}")
             return
         if built:
@@ -514,4 +496,4 @@ def _rotation_of(q_xyzw: FloatArray, what: str) -> FloatArray:
     try:
         return matrix_from_quaternion(q_xyzw)
     except FrameError as err:
-        raise _DropError("invalid quaternion", f"{what}: {err}") from err
+        raise DropError("invalid quaternion", f"{what}: {err}") from err
