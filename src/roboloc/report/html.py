@@ -30,6 +30,7 @@ class ReportSection(Protocol):
         """The scenario's summary, as written to summary.json."""
         ...
 
+
 _STYLE = """
 body { font-family: sans-serif; margin: 2em auto; max-width: 1100px; color: #222; }
 table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }
