@@ -14,7 +14,7 @@ import pytest
 
 from roboloc.config import load_filter_config
 from roboloc.core.layout import OMNI_3D, PLANAR_ACCELERATION
-from roboloc.runner import run_log
+from roboloc.localize.runner import run_log
 from roboloc.sim import get_scenario, simulate, write_log
 
 CONFIGS = Path(__file__).resolve().parents[1] / "examples" / "sim"

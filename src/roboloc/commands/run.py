@@ -12,9 +12,9 @@ from typing import TextIO
 from roboloc.config import load_filter_config
 from roboloc.config.navsat import is_chain_file
 from roboloc.errors import ConfigError, DataError, FrameError
-from roboloc.frames import parse_static_transform_args
+from roboloc.frames import estimate_pose, parse_static_transform_args
 from roboloc.io import write_estimates
-from roboloc.runner import RunResult, StaticTf, run_log
+from roboloc.localize.runner import RunResult, StaticTf, run_log
 
 __all__ = ["add_arguments", "format_summary", "run"]
 
@@ -80,12 +80,13 @@ def format_summary(result: RunResult, bias_names: Sequence[str] = ()) -> str:
         f"{result.fusion.lagged_dropped} lagged dropped, {result.fusion.replays} replays"
     )
     if result.final is not None:
-        x = result.final.x
+        pose = estimate_pose(result.final)
+        (px, py, pz), (roll, pitch, yaw) = pose.position, pose.rpy
         lines.append(
-            f"final t={result.final.stamp:.3f} s  x={x[0]:.4f} y={x[1]:.4f} z={x[2]:.4f}  "
-            f"roll={x[3]:.4f} pitch={x[4]:.4f} yaw={x[5]:.4f}"
+            f"final t={result.final.stamp:.3f} s  x={px:.4f} y={py:.4f} z={pz:.4f}  "
+            f"roll={roll:.4f} pitch={pitch:.4f} yaw={yaw:.4f}"
         )
-        P = result.final.P
+        x, P = result.final.x, result.final.P
         if x.shape[0] > 15:
             names = list(bias_names) + [f"x[{i}]" for i in range(15 + len(bias_names), x.shape[0])]
             lines.append(
@@ -100,8 +101,8 @@ def format_summary(result: RunResult, bias_names: Sequence[str] = ()) -> str:
 
 def _run_chain(args: argparse.Namespace, static: list[StaticTf]) -> int:
     """A file with filters and a navsat transform (the peer's dual-EKF GPS setup)."""
-    from roboloc.chain import format_navsat_summary, run_chain
     from roboloc.config import load_chain_config
+    from roboloc.localize.chain import format_navsat_summary, run_chain
 
     chain = load_chain_config(args.config)
     progress = None if args.quiet else _Progress(sys.stderr)

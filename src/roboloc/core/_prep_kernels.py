@@ -3,7 +3,7 @@
 A message part is prepared into full-size buffers ``z`` (15,), ``Rm`` (15, 15) and ``mask``
 (15,) that the caller owns; :func:`compact` then extracts the fused variables.  Each check returns
 a code (``OK`` or one of the ``BAD_*`` codes) instead of raising, so the kernels stay compiled;
-:mod:`roboloc.sensors` maps codes to drop reasons.
+:mod:`roboloc.sensing.sensors` maps codes to drop reasons.
 
 The update-mask rotation is the peer's: a variable is fused after rotation when its row of
 ``R @ diag(mask)`` has a non-zero length.
