@@ -14,6 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from roboloc.core.ekf import Ekf
+from roboloc.core.layout import (
+    OMNI_3D,
+    OMNI_3D_ANGULAR_ACCELERATION,
+    PLANAR_ACCELERATION,
+    StateLayout,
+)
 from roboloc.core.measurement import Measurement
 from roboloc.core.motion import transition, transition_jacobian
 from roboloc.core.state import STATE_SIZE
@@ -50,6 +56,28 @@ def bench_roboloc(m: int) -> float:
     ekf = Ekf(process_noise=Q, initial_covariance=np.eye(STATE_SIZE))
     ekf.initialized = True
     meas = measurement(m)
+
+    def step() -> None:
+        ekf.predict(DT)
+        ekf.correct(meas)
+
+    return median_us(step)
+
+
+#: What wheel odometry gives a planar robot, and what two_d_mode adds to it (as zeros)
+TWIST = ("vx", "vy", "vyaw")
+PINNED = ("z", "roll", "pitch", "vz", "vroll", "vpitch", "az")
+
+
+def bench_layout(layout: StateLayout, names: tuple[str, ...]) -> float:
+    """predict + correct of a measurement of ``names`` on a filter of ``layout``."""
+    n = layout.size
+    ekf = Ekf(process_noise=np.eye(n) * 0.01, initial_covariance=np.eye(n), layout=layout)
+    ekf.initialized = True
+    idx = np.sort(layout.indices(names))
+    meas = Measurement.create(
+        "bench", "/bench", 0.0, idx, np.zeros(idx.size), np.eye(idx.size) * 0.01
+    )
 
     def step() -> None:
         ekf.predict(DT)
@@ -113,6 +141,15 @@ def main() -> int:
             "n/a" if theirs is None else f"{theirs:.1f}",
             target,
         ))  # fmt: skip
+    for label, layout, names in (
+        ("15 variables, two_d_mode: twist + 7 pinned zeros", OMNI_3D, TWIST + PINNED),
+        ("planar layout (8 variables): twist", PLANAR_ACCELERATION, TWIST),
+        ("15 variables: twist", OMNI_3D, TWIST),
+        ("18 variables (angular acceleration): twist", OMNI_3D_ANGULAR_ACCELERATION, TWIST),
+    ):
+        rows.append(
+            (f"predict+correct, {label} (median us)", f"{bench_layout(layout, names):.2f}", "", "")
+        )
     try:
         bag = bench_bag()
     except ImportError:

@@ -26,7 +26,7 @@ ALLOWED: dict[str, tuple[str, ...]] = {
     "roboloc.diagnostics": (),
     "roboloc.core": _FOUNDATION,
     "roboloc.geo": _FOUNDATION,
-    "roboloc.frames": (*_FOUNDATION, "roboloc.core.state"),
+    "roboloc.frames": (*_FOUNDATION, "roboloc.core.state", "roboloc.core.layout"),
     "roboloc.msg": (),
     "roboloc.config": (*_BASE,),
     "roboloc.sensing": (*_BASE, "roboloc.config"),

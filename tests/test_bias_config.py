@@ -226,7 +226,7 @@ def test_a_run_estimates_a_yaw_rate_bias_and_a_range_bias(
     sd = np.sqrt(np.diag(result.final.P))
     assert sd[config.bias_index("odom0_yaw_rate_bias")] < 0.1 / 5  # the prior's std was 0.1
     assert sd[config.bias_index("range0_bias")] < 1.0 / 10  # and 1
-    summary = format_summary(result, [b.name for b in config.bias_states])
+    summary = format_summary(result)
     pattern = r"estimated biases: odom0_yaw_rate_bias=0\.0\d+ \(std 0\.0\d+\), range0_bias=0\.3"
     assert re.search(pattern, summary)
     # without bias states: 15 variables and no bias line

@@ -222,6 +222,17 @@ def test_set_pose_sets_the_state_and_ignores_older_messages() -> None:
     assert after.x[0] == pytest.approx(2.0, abs=0.05)  # moved on from the set pose
 
 
+def test_set_pose_on_a_planar_state_takes_the_planar_part() -> None:
+    live = LiveLocalizer(
+        _config(state_variables=["x", "y", "yaw", "vx", "vy", "vyaw", "ax", "ay"], two_d_mode=True)
+    )
+    covariance = np.diag([0.1, 0.2, 0.3, 0.01, 0.02, 0.03])
+    estimate = live.set_pose(_pose(T0_NS, covariance=covariance))
+    assert estimate.layout.motion == ("x", "y", "yaw", "vx", "vy", "vyaw", "ax", "ay")
+    np.testing.assert_allclose(estimate.x, [2.0, -1.0, 0.3] + [0.0] * 5, atol=1e-12)
+    np.testing.assert_allclose(np.diag(estimate.P), [0.1, 0.2, 0.03] + [SET_POSE_VARIANCE] * 5)
+
+
 def test_set_pose_in_another_frame_is_transformed() -> None:
     live = LiveLocalizer(_config())
     live.tree.add_static(

@@ -11,6 +11,7 @@ from typing import TextIO
 
 from roboloc.config import load_filter_config
 from roboloc.config.navsat import is_chain_file
+from roboloc.core.layout import OMNI_3D
 from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import estimate_pose, parse_static_transform_args
 from roboloc.io import write_estimates
@@ -55,11 +56,11 @@ class _Progress:
         self.stream.flush()
 
 
-def format_summary(result: RunResult, bias_names: Sequence[str] = ()) -> str:
+def format_summary(result: RunResult) -> str:
     """The end-of-run table: per topic read / fused / rejected / dropped, then totals.
 
-    A final state with bias states after the 15 adds a line of their estimates and standard
-    deviations, labelled with ``bias_names`` (the configuration's bias states, in order).
+    The final state follows, named by its layout: the pose, the angular accelerations when the
+    state holds them, and the bias states by name with their standard deviations.
     """
     rows = [("topic", "read", "fused", "rejected", "dropped", "why dropped")]
     for topic, st in sorted(result.topics.items()):
@@ -79,23 +80,30 @@ def format_summary(result: RunResult, bias_names: Sequence[str] = ()) -> str:
         f"{result.fusion.processed} measurements processed, "
         f"{result.fusion.lagged_dropped} lagged dropped, {result.fusion.replays} replays"
     )
-    if result.final is not None:
-        pose = estimate_pose(result.final)
+    final = result.final
+    if final is not None:
+        pose = estimate_pose(final)
         (px, py, pz), (roll, pitch, yaw) = pose.position, pose.rpy
         lines.append(
-            f"final t={result.final.stamp:.3f} s  x={px:.4f} y={py:.4f} z={pz:.4f}  "
+            f"final t={final.stamp:.3f} s  x={px:.4f} y={py:.4f} z={pz:.4f}  "
             f"roll={roll:.4f} pitch={pitch:.4f} yaw={yaw:.4f}"
         )
-        x, P = result.final.x, result.final.P
-        if x.shape[0] > 15:
-            names = list(bias_names) + [f"x[{i}]" for i in range(15 + len(bias_names), x.shape[0])]
-            lines.append(
-                "estimated biases: "
-                + ", ".join(
-                    f"{names[i - 15]}={x[i]:.4f} (std {math.sqrt(max(P[i, i], 0.0)):.4f})"
-                    for i in range(15, x.shape[0])
-                )
+        layout = final.layout
+        if layout.motion != OMNI_3D.motion:
+            lines.append(f"state: {' '.join(layout.motion)}")
+        x, P = final.x, final.P
+
+        def named(indices: Sequence[int]) -> str:
+            names = layout.names
+            return ", ".join(
+                f"{names[i]}={x[i]:.4f} (std {math.sqrt(max(P[i, i], 0.0)):.4f})" for i in indices
             )
+
+        angular = layout.block("angular_acceleration")
+        if angular.size:
+            lines.append("angular acceleration: " + named([int(i) for i in angular]))
+        if layout.biases and x.shape[0] == layout.size:
+            lines.append("estimated biases: " + named([int(i) for i in layout.bias_indices]))
     return "\n".join(lines)
 
 
@@ -124,8 +132,7 @@ def _run_chain(args: argparse.Namespace, static: list[StaticTf]) -> int:
     if not args.quiet:
         for name, node_result in result.filters.items():
             print(f"== {name}")
-            names = [b.name for b in chain.filter(name).bias_states]
-            print(format_summary(node_result, names))
+            print(format_summary(node_result))
         print(format_navsat_summary(result))
         if args.output:
             print(
@@ -167,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
             base_link_frame=config.base_link_frame_output,
         )
     if not args.quiet:
-        print(format_summary(result, [b.name for b in config.bias_states]))
+        print(format_summary(result))
         if args.output:
             print(f"wrote {len(result.estimates)} estimates to {args.output}")
     return 0 if all(math.isfinite(v) for v in result.final.x) else 1

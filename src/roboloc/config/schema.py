@@ -431,10 +431,19 @@ class FilterConfig:
     @property
     def motion_initial_state(self) -> FloatArray:
         """``initial_state`` on the layout's motion variables (angular accelerations 0)."""
+        return self.vector_on_layout(self.initial_state)
+
+    def vector_on_layout(self, values: npt.ArrayLike) -> FloatArray:
+        """A vector of the peer's 15 variables on the layout's motion variables (the angular
+        accelerations, which the peer lacks, 0)."""
+        v = np.asarray(values, dtype=np.float64)
         peer = {n: i for i, n in enumerate(PEER_VARIABLES)}
-        return np.array(
-            [self.initial_state[peer[n]] if n in peer else 0.0 for n in self.layout.motion]
-        )
+        return np.array([v[peer[n]] if n in peer else 0.0 for n in self.layout.motion])
+
+    def matrix_on_layout(self, M: npt.ArrayLike, angular_variance: float) -> FloatArray:
+        """A 15x15 matrix of the peer's variables on the layout's motion variables, each
+        angular acceleration with ``angular_variance`` on the diagonal."""
+        return self._on_layout(np.asarray(M, dtype=np.float64), (angular_variance,) * 3)
 
     @property
     def bias_states(self) -> tuple[BiasState, ...]:

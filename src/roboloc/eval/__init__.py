@@ -31,6 +31,7 @@ from roboloc.eval.metrics import (
     position_errors,
     recovery_time,
     rpe,
+    signal_rmse,
 )
 from roboloc.eval.readers import read_trajectory
 from roboloc.eval.stats import (
@@ -67,5 +68,6 @@ __all__ = [
     "read_trajectory",
     "recovery_time",
     "rpe",
+    "signal_rmse",
     "umeyama",
 ]

@@ -38,6 +38,7 @@ __all__ = [
     "position_errors",
     "recovery_time",
     "rpe",
+    "signal_rmse",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -313,3 +314,28 @@ def ate_of(
     """:func:`ate` and the aligned estimate (for plots)."""
     result = ate(estimate, reference, align=align)
     return result, align_trajectory(estimate, result.alignment)
+
+
+def signal_rmse(
+    t_s: npt.ArrayLike, values: npt.ArrayLike, truth_t_s: npt.ArrayLike, truth: npt.ArrayLike
+) -> float:
+    """RMSE of an estimated signal (a rate, a speed) at times ``t_s`` against a sampled truth,
+    linearly interpolated at those times; times outside the truth's span are left out.
+
+    Raises:
+        DataError: if the lengths disagree or no time falls inside the truth's span.
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    tt = np.asarray(truth_t_s, dtype=np.float64)
+    tv = np.asarray(truth, dtype=np.float64)
+    if t.shape != v.shape or tt.shape != tv.shape or tt.ndim != 1:
+        raise DataError(
+            f"signal_rmse needs times and values of one length each. Got {t.shape}, {v.shape} "
+            f"and {tt.shape}, {tv.shape}."
+        )
+    inside = (t >= tt[0]) & (t <= tt[-1]) if tt.size else np.zeros(t.shape, dtype=bool)
+    if not np.any(inside):
+        raise DataError("signal_rmse: no estimate falls inside the truth's time span.")
+    error = v[inside] - np.interp(t[inside], tt, tv)
+    return float(np.sqrt(np.mean(error * error)))

@@ -211,7 +211,11 @@ class LiveLocalizer(Localizer):
         P = np.eye(STATE_SIZE) * SET_POSE_VARIANCE
         mask = np.zeros(STATE_SIZE, dtype=np.bool_)
         _prep.rotate_block(world_from_frame.rotation, pose.pose.covariance, used, 0, P, mask)
-        self.latest = self.set_state(x, P, stamp)
+        on_layout = (
+            self.config.vector_on_layout(x),
+            self.config.matrix_on_layout(P, SET_POSE_VARIANCE),
+        )
+        self.latest = self.set_state(*on_layout, stamp)
         self.set_pose_time = stamp
         return self.latest
 

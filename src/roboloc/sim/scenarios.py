@@ -47,11 +47,13 @@ from roboloc.sim.trajectory import (
 __all__ = [
     "DEFAULT_START_NS",
     "SCENARIOS",
+    "SPIN_UP_ANGULAR_ACCEL",
     "RandomWalk",
     "Scenario",
     "SimulatedRun",
     "get_scenario",
     "simulate",
+    "spin_up_scenario",
     "write_log",
 ]
 
@@ -88,6 +90,8 @@ class Scenario:
     ground_truth: GroundTruth = field(default_factory=GroundTruth)
     #: whether the shipped config's noise parameters are the simulator's true values
     noise_matches_filter: bool = False
+    #: how fast a scripted motion's yaw rate may change (rad/s^2)
+    max_angular_accel_radps2: float = 2.0
 
     def truth(self, rng: np.random.Generator) -> Truth:
         if isinstance(self.motion, RandomWalk):
@@ -100,7 +104,12 @@ class Scenario:
                 q_vx=walk.q_vx,
                 q_wz=walk.q_wz,
             )
-        return scripted_truth(self.motion, dt_s=self.truth_dt_s, base=self.base)
+        return scripted_truth(
+            self.motion,
+            dt_s=self.truth_dt_s,
+            base=self.base,
+            max_angular_accel_radps2=self.max_angular_accel_radps2,
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -179,6 +188,35 @@ CONSISTENCY_Q_VX = 0.004
 CONSISTENCY_Q_WZ = 0.0004
 #: Horizontal noise of the GPS of gps_navsat: its map-frame ATE must not exceed it.
 GPS_NAVSAT_SIGMA_M = 1.0
+
+#: How fast the spin_up scenario's yaw rate ramps (rad/s^2).
+SPIN_UP_ANGULAR_ACCEL = 0.25
+
+
+def spin_up_scenario(angular_accel_radps2: float = SPIN_UP_ANGULAR_ACCEL) -> Scenario:
+    """Driving slowly while the yaw rate ramps up to 1.5 rad/s, over to -1.5, to 1 and to 0 at
+    ``angular_accel_radps2``; the yaw rate is measured by the wheel odometry at 10 Hz only."""
+    return Scenario(
+        name="spin_up",
+        description=(
+            "The yaw rate ramps (a spin-up to 1.5 rad/s, over to -1.5, to 1 and down, at "
+            f"{angular_accel_radps2:g} rad/s^2) while the robot drives at 0.5 m/s; 10 Hz wheel "
+            "odometry (5 % speed scale error), no IMU: the state with angular acceleration "
+            "follows the ramps."
+        ),
+        motion=(
+            stop(1.0),
+            arc(14.0, 0.5, 1.5),
+            arc(14.0, 0.5, -1.5),
+            arc(14.0, 0.5, 1.0),
+            stop(8.0),
+        ),
+        max_angular_accel_radps2=angular_accel_radps2,
+        odometry=WheelOdometry(rate_hz=10.0, sigma_wz_radps=0.05, scale_vx=1.05),
+        imu=None,
+        fix=PositionFix(sigma_xy_m=0.5),
+    )
+
 
 _SCENARIO_LIST = (
     Scenario(
@@ -308,7 +346,9 @@ _SCENARIO_LIST = (
             multipath_offset_m=30.0,
         ),
     ),
+    spin_up_scenario(),
 )
+
 
 #: Every shipped scenario by name.
 SCENARIOS: Mapping[str, Scenario] = MappingProxyType({s.name: s for s in _SCENARIO_LIST})
