@@ -29,6 +29,7 @@ __all__ = [
     "TransformMsg",
     "TwistMsg",
     "TwistWithCovariance",
+    "VelocityCommandMsg",
     "WheelSpeedsMsg",
 ]
 
@@ -94,6 +95,22 @@ class TwistMsg:
     stamp_ns: int
     frame_id: str
     twist: TwistWithCovariance
+
+
+@dataclass(frozen=True, slots=True)
+class VelocityCommandMsg:
+    """geometry_msgs/Twist (``stamped`` false) or TwistStamped: a commanded body velocity.
+
+    ``linear`` (3,) in m/s and ``angular`` (3,) in rad/s, in the robot's body frame.  A plain
+    Twist has no header: ``stamp_ns`` is 0 and ``frame_id`` empty until a reader sets the
+    receive time (the offline runner uses the log time, the live node the clock).
+    """
+
+    stamp_ns: int
+    frame_id: str
+    linear: FloatArray
+    angular: FloatArray
+    stamped: bool
 
 
 @dataclass(frozen=True, slots=True)

@@ -2,19 +2,27 @@
 
 The clock is the data: it advances with the newest message stamp seen, and the fusion loop ticks
 at ``frequency`` Hz of that clock, exactly as the peer's timer does under ``use_sim_time`` when a
-bag is played.  The same :class:`~roboloc.core.fusion.FusionLoop`, filter classes and
+bag is played.  With ``use_control`` the commands on ``cmd_vel`` set the filter's control input
+as they come (the peer's ``controlCallback``); a plain geometry_msgs/Twist is timed by its log
+(receive) time, a TwistStamped (``stamped_control``) by its header.
+
+The same :class:`~roboloc.core.fusion.FusionLoop`, filter classes and
 :class:`~roboloc.sensors.SensorPipeline` serve the live node.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from roboloc.config import FilterConfig
+from roboloc.core.control import ControlInput
 from roboloc.core.ekf import Ekf
 from roboloc.core.filter_base import KalmanFilter
 from roboloc.core.fusion import (
@@ -25,11 +33,11 @@ from roboloc.core.fusion import (
     OutcomeCallback,
 )
 from roboloc.core.measurement import Outcome
-from roboloc.core.state import Gaussian
+from roboloc.core.state import STATE_NAMES, Gaussian
 from roboloc.core.ukf import Ukf
 from roboloc.diagnostics import Diagnostics, TopicStats
 from roboloc.errors import ConfigError, DataError
-from roboloc.frames import Transform, TransformTree
+from roboloc.frames import Transform, TransformTree, normalize_frame_id
 from roboloc.io import LogReader, open_log
 from roboloc.messages import (
     MODEL_SENSOR_TYPES,
@@ -38,13 +46,25 @@ from roboloc.messages import (
     PoseMsg,
     TransformMsg,
     TwistMsg,
+    VelocityCommandMsg,
 )
 from roboloc.sensors import SensorPipeline
 
-__all__ = ["Localizer", "LogPass", "RunResult", "build_filter", "replay_log", "run_log"]
+__all__ = [
+    "CONTROL_TOPIC",
+    "Localizer",
+    "LogPass",
+    "RunResult",
+    "build_filter",
+    "replay_log",
+    "run_log",
+]
 
 StaticTf = tuple[str, str, Transform]
 _SENSOR_TYPES = (OdometryMsg, ImuMsg, PoseMsg, TwistMsg)
+#: The peer's control topic (``cmd_vel`` in the node's namespace; ``/cmd_vel`` in a log).
+CONTROL_TOPIC = "/cmd_vel"
+_STATE_INDEX = {name: index for index, name in enumerate(STATE_NAMES)}
 
 
 def build_filter(config: FilterConfig) -> KalmanFilter:
@@ -95,6 +115,10 @@ class Localizer:
     :meth:`handle` and time with :meth:`tick`.  ``on_outcome(measurement, outcome)``, if given,
     is called once per measurement after it is counted (fused, rejected, failed or dropped as
     lagged), with the outcome's NIS: what an evaluation needs for NIS per sensor.
+
+    With ``config.control`` the filter carries a :class:`~roboloc.core.control.ControlInput`,
+    and commands on ``control_topic`` (counted as "fused" when they become the control input)
+    set it.
     """
 
     def __init__(
@@ -104,6 +128,7 @@ class Localizer:
         static_transforms: Iterable[StaticTf] = (),
         diagnostics: Diagnostics | None = None,
         on_outcome: OutcomeCallback | None = None,
+        control_topic: str = CONTROL_TOPIC,
     ) -> None:
         self.config = config
         self.on_outcome = on_outcome
@@ -114,6 +139,10 @@ class Localizer:
         for parent, child, transform in static_transforms:
             self.tree.add_static(parent, child, transform)
         self.filter = build_filter(config)
+        if config.control is not None:
+            self.filter.control = ControlInput(config.control, _STATE_INDEX)
+        self.control_topic = control_topic
+        self._base_link = normalize_frame_id(config.base_link_frame)
         self.pipeline = SensorPipeline(config, self.tree, self.diagnostics, lambda: self.filter.x)
         self.loop = FusionLoop(self.filter, settings_from(config), self._count)
 
@@ -156,7 +185,11 @@ class Localizer:
 
     @property
     def topics(self) -> list[str]:
-        return self.pipeline.topics
+        """The topics to read: the sensors', and the control topic with ``use_control``."""
+        topics = self.pipeline.topics
+        if self.filter.control is not None and self.control_topic not in topics:
+            topics.append(self.control_topic)
+        return topics
 
     def add_transforms(self, transforms: Sequence[TransformMsg]) -> None:
         for tf in transforms:
@@ -168,6 +201,9 @@ class Localizer:
 
     def handle(self, topic: str, record: object) -> int:
         """Convert a message into measurements and queue them; returns how many were queued."""
+        if topic == self.control_topic and self.filter.control is not None:
+            self._command(topic, record)
+            return 0
         stats = self.diagnostics.stats(topic)
         stats.read += 1
         measurements: Sequence[AnyMeasurement]
@@ -183,6 +219,48 @@ class Localizer:
             add(m)
         stats.measurements += len(measurements)
         return len(measurements)
+
+    def _command(self, topic: str, record: object) -> None:
+        """A commanded velocity becomes the control input, or is dropped with its reason."""
+        control = self.filter.control
+        stats = self.diagnostics.stats(topic)
+        stats.read += 1
+        if control is None:
+            return
+        drop = self.diagnostics.drop
+        if not isinstance(record, VelocityCommandMsg):
+            drop(topic, "unsupported type", f"{type(record).__name__} messages")
+            return
+        if record.stamped != control.settings.stamped:
+            given, wanted = (
+                ("TwistStamped", "Twist") if record.stamped else ("Twist", "TwistStamped")
+            )
+            drop(
+                topic,
+                "wrong message type",
+                f"a {given} command, but stamped_control is "
+                f"{str(control.settings.stamped).lower()} (expects {wanted})",
+            )
+            return
+        frame = normalize_frame_id(record.frame_id)
+        if frame not in ("", self._base_link):
+            drop(
+                topic,
+                "not in the body frame",
+                f"a command in frame {record.frame_id!r}; commands must be in the body frame "
+                f"{self._base_link!r}",
+            )
+            return
+        velocities = np.concatenate((record.linear, record.angular))
+        if not np.all(np.isfinite(velocities)):
+            drop(topic, "non-finite value", "the command has a NaN or infinite velocity")
+            return
+        if record.stamp_ns <= 0:
+            drop(topic, "zero timestamp", "the command has no (or a negative) time")
+            return
+        control.set_command(velocities, record.stamp_ns * 1e-9)
+        stats.measurements += 1
+        stats.fused += 1
 
     def tick(self, now: float) -> Gaussian | None:
         return self.loop.update(now)
@@ -234,7 +312,9 @@ def replay_log(
     message goes to ``transforms`` (and no further unless ``/tf`` is one of ``topics``); any
     other message first moves the data clock to its header stamp when that is later, calling
     ``advance(clock, first)`` (``first`` for the first stamp: start the timers there) so the
-    caller runs the timer ticks that are due, and then goes to ``handle(topic, record)``.
+    caller runs the timer ticks that are due, and then goes to ``handle(topic, record)``.  A
+    commanded velocity without a header (geometry_msgs/Twist) gets its log time as its stamp
+    first, so that it moves the clock like any other message (the peer times it on receipt).
     ``progress(done, total)`` is called every 500 messages and at the end.
     """
     wanted = list(topics)
@@ -246,7 +326,9 @@ def replay_log(
     first: float | None = None
     clock = -math.inf
     count = 0
-    for topic, _, record in log.messages(wanted):
+    for topic, log_ns, record in log.messages(wanted):
+        if isinstance(record, VelocityCommandMsg) and not record.stamped:
+            record = dataclasses.replace(record, stamp_ns=log_ns)
         if topic in ("/tf", "/tf_static"):
             if isinstance(record, list) and topic == "/tf":
                 transforms(record)
@@ -267,6 +349,22 @@ def replay_log(
         progress(count, total)
     duration = 0.0 if first is None else clock - first
     return LogPass(count, duration, log.duration_s)
+
+
+def _control_topic(config: FilterConfig, log: LogReader) -> str:
+    """The log's name of the control topic: ``/cmd_vel`` (ROS 1 and 2 logs) or ``cmd_vel``.
+
+    Raises:
+        DataError: when the log has neither.
+    """
+    for name in (CONTROL_TOPIC, CONTROL_TOPIC.lstrip("/")):
+        if name in log.topics:
+            return name
+    have = ", ".join(sorted(log.topics)) or "no topics"
+    raise DataError(
+        f"use_control is true in {config.source} but {log.path} has no {CONTROL_TOPIC} topic "
+        f"(the commanded velocities); it has: {have}."
+    )
 
 
 def run_log(
@@ -305,6 +403,8 @@ def run_log(
             next_tick += period
 
     with open_log(log_path) as log:
+        if localizer.filter.control is not None:
+            localizer.control_topic = _control_topic(config, log)
         missing = [t for t in localizer.topics if t not in log.topics]
         if missing:
             have = ", ".join(sorted(log.topics)) or "no topics"

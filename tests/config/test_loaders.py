@@ -113,14 +113,22 @@ def test_ros2_file_picks_the_filter_not_the_checker() -> None:
 
 @pytest.mark.integration
 @pytest.mark.parametrize("name", ["ekf_template.yaml", "ukf_template.yaml"])
-def test_templates_need_use_control(name: str, tmp_path: Path) -> None:
+def test_templates_with_and_without_use_control(name: str, tmp_path: Path) -> None:
     path = peer_file(name)
-    with pytest.raises(ConfigError, match="use_control is not supported by roboloc yet"):
-        load_filter_config(path)
+    controlled = load_filter_config(path)
+    control = controlled.control
+    assert control is not None and not controlled.inactive
+    assert control.axes == (True, False, False, False, False, True)
+    assert control.timeout == 0.2 and not control.stamped
+    assert control.acceleration_limits == (1.3, 0.0, 0.0, 0.0, 0.0, 3.4)
+    assert control.deceleration_limits == (1.3, 0.0, 0.0, 0.0, 0.0, 4.5)
+    assert control.acceleration_gains == (0.8, 0.0, 0.0, 0.0, 0.0, 0.9)
+    assert control.deceleration_gains == (1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
     text = path.read_text(encoding="utf-8")
     assert "\nuse_control: true\n" in text
     copy = write(tmp_path, name, text.replace("\nuse_control: true\n", "\nuse_control: false\n"))
     config = load_filter_config(copy)
+    assert config.control is None
     assert config.node_name == "" and config.filter_type == "ekf"  # a flat file cannot tell
     assert [s.name for s in config.sensors] == ["odom0", "odom1", "imu0", "pose0", "twist0"]
     assert config.sensor("odom0").pose_rejection_threshold == 5.0

@@ -265,7 +265,11 @@ def test_direct_construction_checks_shapes() -> None:
         ({"debug_out_file": 3}, r"'debug_out_file' parameter must be a string"),
         ({"diagnostic_period": -1}, r"'diagnostic_period' parameter must be at least 0"),
         ({"control_config": [True] * 5}, r"'control_config' parameter must be a list of 6"),
-        ({"use_control": True}, r"use_control is not supported by roboloc yet"),
+        (
+            {"use_control": True},
+            r"The 'control_config' parameter must be a list of 6 booleans .* when use_control "
+            r"is true\. Got none",
+        ),
         ({"use_control": "false"}, r"'use_control' parameter must be a boolean"),
     ],
 )

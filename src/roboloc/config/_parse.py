@@ -9,6 +9,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import cast
 
+from roboloc.core.control import CONTROL_NAMES, CONTROL_SIZE, ControlSettings
 from roboloc.core.state import BiasState
 from roboloc.errors import ConfigError
 from roboloc.frames import normalize_frame_id
@@ -43,7 +44,7 @@ YAW_RATE_BIAS_VARIANCE = 1e-4  # (rad/s)^2
 YAW_RATE_BIAS_NOISE = 1e-8  # (rad/s)^2/s
 _SENSOR_KEY = re.compile(r"^(odom|imu|pose|twist|range|landmark|wheels)(\d+)(?:_(.+))?$")
 _LIVE_PREFIXES = ("qos_overrides.",)
-_CONTROL_SIZE = 6  # vx, vy, vz, vroll, vpitch, vyaw
+_CONTROL_SIZE = CONTROL_SIZE  # vx, vy, vz, vroll, vpitch, vyaw
 # Names seen in the wild (the first even in the peer's documentation) that the peer never reads.
 _SUFFIX_ALIASES = {
     "angular_velocity_rejection_threshold": "twist_rejection_threshold",
@@ -88,18 +89,15 @@ def parse_filter_params(
         return p.get(key, default)
 
     chosen_type = _filter_type(where, p, filter_type)
-    if v.flag(where, "use_control", get("use_control", False)):
-        raise where.error(
-            "use_control is not supported by roboloc yet (the peer's control-input term "
-            "from cmd_vel is not implemented). Set use_control to false or remove it."
-        )
-    inactive = _control_settings(where, p)
+    use_control = v.flag(where, "use_control", get("use_control", False))
     live_only = _live_only(where, p)
 
     frequency = v.number(where, "frequency", get("frequency", 30.0), positive=True)
     sensor_timeout = v.number(
         where, "sensor_timeout", get("sensor_timeout", 1.0 / frequency), minimum=0.0
     )
+    control = _control(where, p, sensor_timeout) if use_control else None
+    inactive = {} if use_control else _control_settings(where, p)
     frames = _frames(where, p, live_only.get("tf_prefix", ""))
     process_noise = (
         v.covariance(where, "process_noise_covariance", p["process_noise_covariance"])
@@ -156,6 +154,7 @@ def parse_filter_params(
         kappa=real("kappa", 0.0),
         beta=real("beta", 2.0),
         sensors=_sensors(where, p, sensor_keys),
+        control=control,
         static_transforms=static_transforms,
         live_only=live_only,
         inactive=inactive,
@@ -241,6 +240,51 @@ def _control_settings(where: Where, params: Mapping[str, object]) -> dict[str, o
             )
             result[key] = tuple(float(x) for x in numbers)
     return result
+
+
+def _six_numbers(
+    where: Where, params: Mapping[str, object], key: str, default: tuple[float, ...]
+) -> tuple[float, ...]:
+    """Six finite numbers >= 0 (one per commanded variable), or ``default`` when absent."""
+    if key not in params:
+        return default
+    value = params[key]
+    numbers = v.number_vector(
+        where, key, value, (_CONTROL_SIZE,), f"a list of {_CONTROL_SIZE} numbers"
+    )
+    for index, number in enumerate(numbers):
+        if number < 0.0:
+            raise where.error(
+                f"The '{key}' parameter must be a list of {_CONTROL_SIZE} numbers >= 0; entry "
+                f"{index} ({CONTROL_NAMES[index]}) is {number:g}."
+            )
+    return tuple(float(x) for x in numbers)
+
+
+def _control(where: Where, params: Mapping[str, object], sensor_timeout: float) -> ControlSettings:
+    """The control term's settings with ``use_control: true``, defaults as the peer's."""
+    if "control_config" not in params:
+        raise where.error(
+            f"The 'control_config' parameter must be a list of {_CONTROL_SIZE} booleans (vx, vy, "
+            "vz, vroll, vpitch, vyaw) when use_control is true. Got none (the peer would run "
+            "without the control term)."
+        )
+    axes = v.bool_vector(where, "control_config", params["control_config"], _CONTROL_SIZE)
+    timeout = v.number(
+        where, "control_timeout", params.get("control_timeout", sensor_timeout), minimum=0.0
+    )
+    ones = (1.0,) * _CONTROL_SIZE
+    acceleration_limits = _six_numbers(where, params, "acceleration_limits", ones)
+    acceleration_gains = _six_numbers(where, params, "acceleration_gains", ones)
+    return ControlSettings(
+        axes=axes,
+        timeout=timeout,
+        acceleration_limits=acceleration_limits,
+        acceleration_gains=acceleration_gains,
+        deceleration_limits=_six_numbers(where, params, "deceleration_limits", acceleration_limits),
+        deceleration_gains=_six_numbers(where, params, "deceleration_gains", acceleration_gains),
+        stamped=v.flag(where, "stamped_control", params.get("stamped_control", False)),
+    )
 
 
 _LIVE_BOOLS = frozenset(

@@ -16,6 +16,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from roboloc.core.control import ControlSettings
 from roboloc.core.state import BiasState
 from roboloc.errors import ConfigError
 from roboloc.frames import Transform
@@ -192,7 +193,8 @@ CONTROL_KEYS: frozenset[str] = frozenset(
         "deceleration_gains",
     }
 )
-"""Settings of the peer's control-input term; accepted (checked) only while use_control is off."""
+"""Settings of the peer's control-input term: they become :attr:`FilterConfig.control` with
+``use_control: true``, and are checked and kept in :attr:`FilterConfig.inactive` without it."""
 
 LIVE_ONLY_KEYS: frozenset[str] = frozenset(
     {
@@ -333,6 +335,8 @@ class FilterConfig:
     kappa: float = 0.0
     beta: float = 2.0
     sensors: tuple[SensorConfig, ...] = ()
+    #: the control term (``use_control: true``): commanded velocities from ``cmd_vel``
+    control: ControlSettings | None = None
     static_transforms: tuple[StaticTransformSpec, ...] = ()
     live_only: Mapping[str, object] = field(default_factory=_empty_mapping)
     inactive: Mapping[str, object] = field(default_factory=_empty_mapping)

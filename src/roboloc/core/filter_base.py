@@ -8,6 +8,12 @@ covariance block) directly.
 A filter may carry bias states after the 15 (:class:`~roboloc.core.state.BiasState`): then
 ``x`` has ``n = 15 + k`` variables and ``P`` is (n, n); ``Q`` stays the 15x15 motion noise and
 each bias adds its own random-walk noise.  With no bias states nothing differs.
+
+A filter may also carry a control input (:attr:`KalmanFilter.control`, the peer's
+``use_control``): right before each prediction, in :meth:`KalmanFilter.process` and
+:meth:`KalmanFilter.predict_to`, it writes the commanded accelerations into the state
+(:meth:`~roboloc.core.control.ControlInput.apply`) and the filter's own prediction then carries
+them.  Without one (``None``, the default) the predictions are exactly those of before.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from roboloc.core.control import ControlCommand, ControlInput
 from roboloc.core.measurement import Measurement, Outcome
 from roboloc.core.models import ModelMeasurement
 from roboloc.core.state import STATE_SIZE, BiasState, Gaussian, wrap_angle
@@ -32,12 +39,18 @@ FloatArray = npt.NDArray[np.float64]
 
 @dataclass(frozen=True)
 class FilterSnapshot:
-    """Everything needed to put a filter back where it was (for lagged-data replay)."""
+    """Everything needed to put a filter back where it was (for lagged-data replay).
+
+    ``control`` is the command its control input held (``None`` without a control input or
+    before the first command); :meth:`KalmanFilter.restore` puts it back, and the fusion loop
+    re-applies the newest command after a replay.
+    """
 
     x: FloatArray
     P: FloatArray
     last_measurement_time: float
     initialized: bool
+    control: ControlCommand | None = None
 
 
 def check_bias_pairs(measurement: Measurement, n: int) -> None:
@@ -112,6 +125,8 @@ class KalmanFilter(ABC):
         self.dynamic_process_noise = dynamic_process_noise
         self.x = np.empty(n)
         self.P = np.empty((n, n))
+        #: the control input applied before each prediction (``None``: no control term)
+        self.control: ControlInput | None = None
         self.reset()
 
     @property
@@ -167,6 +182,8 @@ class KalmanFilter(ABC):
             return self.initialize(measurement)
         dt = measurement.stamp - self.last_measurement_time
         if dt > 0.0:
+            if self.control is not None:
+                self.control.apply(self.x, measurement.stamp, dt)
             self.predict(dt)
         outcome = self.correct(measurement)
         if dt >= 0.0:
@@ -197,12 +214,15 @@ class KalmanFilter(ABC):
         if self.initialized:
             dt = stamp - self.last_measurement_time
             if dt > 0.0:
+                if self.control is not None:
+                    self.control.apply(self.x, stamp, dt)
                 self.predict(dt)
                 self.last_measurement_time = stamp
 
     def snapshot(self) -> FilterSnapshot:
+        command = None if self.control is None else self.control.command
         return FilterSnapshot(
-            self.x.copy(), self.P.copy(), self.last_measurement_time, self.initialized
+            self.x.copy(), self.P.copy(), self.last_measurement_time, self.initialized, command
         )
 
     def restore(self, snapshot: FilterSnapshot) -> None:
@@ -210,6 +230,8 @@ class KalmanFilter(ABC):
         self.P[:] = snapshot.P
         self.last_measurement_time = snapshot.last_measurement_time
         self.initialized = snapshot.initialized
+        if self.control is not None:
+            self.control.command = snapshot.control
 
     def estimate(self, stamp: float | None = None) -> Gaussian:
         """A frozen copy of the current estimate (stamped with the last measurement time)."""

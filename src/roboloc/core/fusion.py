@@ -14,6 +14,10 @@ log's clock offline, the ROS clock live):
   ``late_without_prediction`` (the peer's behaviour when it does not smooth), corrected into the
   current state without predicting, and counted.
 
+With a control input on the filter (``use_control``), a replay re-fuses each measurement with
+the command it was first fused with (kept in its snapshot); the lagged one takes the command of
+the state it is fused into, and the newest command is back in force when the replay is done.
+
 A live node needs a small ``reorder_window`` even without smoothing: its topics arrive with
 different transport delays, so messages come slightly out of stamp order; a log replayed offline
 is already in order.
@@ -27,6 +31,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from roboloc.core.control import ControlCommand
 from roboloc.core.filter_base import FilterSnapshot, KalmanFilter
 from roboloc.core.measurement import Measurement, Outcome
 from roboloc.core.models import ModelMeasurement
@@ -74,6 +79,13 @@ class _Entry:
     after: FilterSnapshot
 
 
+@dataclass(frozen=True)
+class _Replay:
+    """A measurement queued again by a replay, with the command it was first fused with."""
+
+    command: ControlCommand | None
+
+
 class FusionLoop:
     """Fuses queued measurements into ``filter`` in stamp order, tick by tick.
 
@@ -91,8 +103,9 @@ class FusionLoop:
         self.settings = settings
         self.stats = FusionStats()
         self._on_outcome = on_outcome
-        # (stamp, sequence, measurement, replayed): a replayed one was reported when first fused
-        self._queue: list[tuple[float, int, AnyMeasurement, bool]] = []
+        # (stamp, sequence, measurement, replay): a replayed one (replay not None) was reported
+        # when first fused
+        self._queue: list[tuple[float, int, AnyMeasurement, _Replay | None]] = []
         self._seq = itertools.count()
         self._history: deque[_Entry] = deque()
         self._base = filter.snapshot()
@@ -103,7 +116,7 @@ class FusionLoop:
 
     def add(self, measurement: AnyMeasurement) -> None:
         """Queue a measurement; it is fused at the first tick at or after its stamp."""
-        heapq.heappush(self._queue, (measurement.stamp, next(self._seq), measurement, False))
+        heapq.heappush(self._queue, (measurement.stamp, next(self._seq), measurement, None))
 
     def reset(self) -> None:
         """Empty the queue and history and reset the filter (the peer's ``reset`` service)."""
@@ -140,8 +153,13 @@ class FusionLoop:
     def _integrate(self, now: float) -> None:
         keep_history = self.settings.replay_window > 0.0 or self.settings.smooth_lagged_data
         report = self._on_outcome
+        control = self.filter.control
+        live = None if control is None else control.command
         while self._queue and self._queue[0][0] <= now:
-            stamp, _, measurement, replayed = heapq.heappop(self._queue)
+            stamp, _, measurement, replay = heapq.heappop(self._queue)
+            replayed = replay is not None
+            if control is not None:
+                control.command = live if replay is None else replay.command
             if self.filter.initialized and stamp < self.filter.last_measurement_time:
                 if not (keep_history and self._revert_to(stamp)):
                     if self.settings.late_without_prediction:
@@ -162,6 +180,8 @@ class FusionLoop:
                 report(measurement, outcome)
             if keep_history:
                 self._history.append(_Entry(measurement, self.filter.snapshot()))
+        if control is not None:
+            control.command = live
         if keep_history:
             self._trim_history()
 
@@ -172,7 +192,8 @@ class FusionLoop:
         while self._history and self._history[-1].measurement.stamp > stamp:
             entry = self._history.pop()
             m = entry.measurement
-            heapq.heappush(self._queue, (m.stamp, next(self._seq), m, True))
+            replay = _Replay(entry.after.control)
+            heapq.heappush(self._queue, (m.stamp, next(self._seq), m, replay))
         snapshot = self._history[-1].after if self._history else self._base
         self.filter.restore(snapshot)
         self.stats.replays += 1

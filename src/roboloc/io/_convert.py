@@ -26,6 +26,7 @@ from roboloc.messages import (
     TransformMsg,
     TwistMsg,
     TwistWithCovariance,
+    VelocityCommandMsg,
     WheelSpeedsMsg,
 )
 
@@ -121,6 +122,29 @@ def _twist(msg: Any, static_tf: bool) -> TwistMsg:
     )
 
 
+def _velocity_command(msg: Any, static_tf: bool) -> VelocityCommandMsg:
+    """geometry_msgs/Twist: no header, so no stamp (0) and no frame."""
+    return VelocityCommandMsg(
+        stamp_ns=0,
+        frame_id="",
+        linear=_vector3(msg.linear),
+        angular=_vector3(msg.angular),
+        stamped=False,
+    )
+
+
+def _velocity_command_stamped(msg: Any, static_tf: bool) -> VelocityCommandMsg:
+    header = msg.header
+    twist = msg.twist
+    return VelocityCommandMsg(
+        stamp_ns=_stamp_ns(header.stamp),
+        frame_id=str(header.frame_id),
+        linear=_vector3(twist.linear),
+        angular=_vector3(twist.angular),
+        stamped=True,
+    )
+
+
 def _tf(msg: Any, static_tf: bool) -> list[TransformMsg]:
     records = []
     for t in msg.transforms:
@@ -196,6 +220,9 @@ _BY_TYPE: dict[str, Converter] = {
     "sensor_msgs/msg/NavSatFix": _navsat_fix,
     "geometry_msgs/msg/PoseWithCovarianceStamped": _pose,
     "geometry_msgs/msg/TwistWithCovarianceStamped": _twist,
+    # commanded velocities (the control input, cmd_vel)
+    "geometry_msgs/msg/Twist": _velocity_command,
+    "geometry_msgs/msg/TwistStamped": _velocity_command_stamped,
     "tf2_msgs/msg/TFMessage": _tf,
     # the transform message of ROS 1's deprecated tf package has the same layout
     "tf/msg/tfMessage": _tf,
@@ -239,6 +266,7 @@ def to_record(msg: object, msgtype: str, *, topic: str, static_tf: bool = False)
     Returns:
         An :class:`~roboloc.messages.OdometryMsg`, :class:`~roboloc.messages.ImuMsg`,
         :class:`~roboloc.messages.PoseMsg` or :class:`~roboloc.messages.TwistMsg`; a
+        :class:`~roboloc.messages.VelocityCommandMsg` for Twist and TwistStamped; a
         ``list[TransformMsg]`` for ``tf2_msgs/msg/TFMessage``; and ``msg`` itself, unchanged, for
         any other type.
 

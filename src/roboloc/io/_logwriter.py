@@ -54,6 +54,7 @@ from roboloc.messages import (
     TransformMsg,
     TwistMsg,
     TwistWithCovariance,
+    VelocityCommandMsg,
     WheelSpeedsMsg,
 )
 from roboloc.msg import LANDMARK_OBSERVATION, RANGE_OBSERVATION, WHEEL_SPEEDS, register_types
@@ -72,6 +73,8 @@ _NAVSAT_FIX = "sensor_msgs/msg/NavSatFix"
 _POSE = "geometry_msgs/msg/PoseWithCovarianceStamped"
 _TWIST = "geometry_msgs/msg/TwistWithCovarianceStamped"
 _TF = "tf2_msgs/msg/TFMessage"
+_COMMAND = "geometry_msgs/msg/Twist"
+_COMMAND_STAMPED = "geometry_msgs/msg/TwistStamped"
 _WRITE_ERRORS = (
     Rosbag1WriterError,
     Rosbag2WriterError,
@@ -196,6 +199,12 @@ class _MessageFactory:
                 header=self._stamped_header(record.stamp_ns, record.frame_id, topic),
                 twist=self._twist_with_covariance(record.twist),
             )
+        if isinstance(record, VelocityCommandMsg):
+            twist = self._twist(linear=self._vec(record.linear), angular=self._vec(record.angular))
+            if not record.stamped:
+                return _COMMAND, twist
+            header = self._stamped_header(record.stamp_ns, record.frame_id, topic)
+            return _COMMAND_STAMPED, self._types[_COMMAND_STAMPED](header=header, twist=twist)
         if isinstance(record, NavSatFixMsg):
             return _NAVSAT_FIX, self._navsat_fix(record, topic)
         if isinstance(record, RangeObservationMsg | LandmarkObservationMsg | WheelSpeedsMsg):
@@ -214,7 +223,7 @@ class _MessageFactory:
             return _TF, self._types[_TF](transforms=transforms)
         raise TypeError(
             f"{type(record).__name__} is not a record roboloc can write; expected OdometryMsg, "
-            "ImuMsg, PoseMsg, TwistMsg, NavSatFixMsg, RangeObservationMsg, "
+            "ImuMsg, PoseMsg, TwistMsg, VelocityCommandMsg, NavSatFixMsg, RangeObservationMsg, "
             "LandmarkObservationMsg, WheelSpeedsMsg or a list of TransformMsg"
         )
 
@@ -381,7 +390,8 @@ def write_records(
 ) -> None:
     """Write ``(topic, log_time_ns, record)`` items into a ROS log, all or nothing.
 
-    Records are those of :mod:`roboloc.messages` -- OdometryMsg, ImuMsg, PoseMsg, TwistMsg -- or a
+    Records are those of :mod:`roboloc.messages` -- OdometryMsg, ImuMsg, PoseMsg, TwistMsg,
+    VelocityCommandMsg (a Twist, or a TwistStamped when ``stamped``), ... -- or a
     ``list[TransformMsg]`` (one TFMessage).  The log time is the receive time; each message's
     header stamp comes from its record.  The kind of log follows the path: ``.bag`` (ROS 1),
     ``.mcap`` or ``.db3`` (one ROS 2 storage file), or no extension (a ROS 2 bag directory).
