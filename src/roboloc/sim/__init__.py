@@ -5,7 +5,8 @@ give the same log every time.  See docs/simulation.md.
 
 * :mod:`roboloc.sim.trajectory` -- truth: scripted segments (straight, stop, turn in place, arc,
   strafe, kidnap) or a random-acceleration walk;
-* :mod:`roboloc.sim.sensors` -- wheel odometry, IMU with AHRS, GPS-like position fix, truth;
+* :mod:`roboloc.sim.sensors` -- wheel odometry, IMU with AHRS, GPS-like position fix, truth,
+  velocity commands (``/cmd_vel``);
 * :mod:`roboloc.sim.gps` -- a GPS receiver publishing NavSatFix around a datum;
 * :mod:`roboloc.sim.scenarios` -- the shipped scenarios, :func:`simulate`, :func:`write_log`.
 """
@@ -23,7 +24,14 @@ from roboloc.sim.scenarios import (
     simulate,
     write_log,
 )
-from roboloc.sim.sensors import GroundTruth, Imu, PositionFix, SlipWindow, WheelOdometry
+from roboloc.sim.sensors import (
+    GroundTruth,
+    Imu,
+    PositionFix,
+    SlipWindow,
+    VelocityCommands,
+    WheelOdometry,
+)
 from roboloc.sim.trajectory import (
     Kidnap,
     KidnapEvent,
@@ -53,6 +61,7 @@ __all__ = [
     "SimulatedRun",
     "SlipWindow",
     "Truth",
+    "VelocityCommands",
     "WheelOdometry",
     "arc",
     "get_scenario",

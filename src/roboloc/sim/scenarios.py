@@ -26,6 +26,7 @@ from roboloc.sim.sensors import (
     Item,
     PositionFix,
     SlipWindow,
+    VelocityCommands,
     WheelOdometry,
     stamp_ns,
 )
@@ -73,6 +74,9 @@ class RandomWalk:
 class Scenario:
     """A robot, its motion and its sensors.  ``imu`` and ``fix`` may be absent.
 
+    ``commands`` (default none) adds the commanded velocities on ``/cmd_vel`` (for
+    ``use_control``); it draws nothing from the generator, so the other messages stay the same.
+
     ``noise_matches_filter`` marks the scenario whose shipped configuration uses the
     simulator's true noise values, so its NEES must be consistent.
     """
@@ -86,6 +90,7 @@ class Scenario:
     imu: Imu | None = field(default_factory=Imu)
     fix: PositionFix | None = field(default_factory=PositionFix)
     ground_truth: GroundTruth = field(default_factory=GroundTruth)
+    commands: VelocityCommands | None = None
     #: whether the shipped config's noise parameters are the simulator's true values
     noise_matches_filter: bool = False
 
@@ -143,6 +148,8 @@ def simulate(
         items.extend(scenario.imu.simulate(truth, rng, start_ns))
     if scenario.fix is not None:
         items.extend(scenario.fix.simulate(truth, rng, start_ns))
+    if scenario.commands is not None:
+        items.extend(scenario.commands.simulate(truth, rng, start_ns))
     # stable sort: receive order, ties in the order above (/tf_static first)
     items.sort(key=lambda item: item[1])
     return SimulatedRun(scenario, truth, tuple(items), start_ns)

@@ -14,6 +14,8 @@ Noise is drawn from the ``np.random.Generator`` passed in, nothing else is rando
 * :class:`PositionFix` -- a GPS-like absolute position as geometry_msgs/PoseWithCovarianceStamped
   in ``map``: white noise, outages and occasional multipath jumps.
 * :class:`GroundTruth` -- nav_msgs/Odometry of the true pose and twist, for evaluation.
+* :class:`VelocityCommands` -- the commanded body velocity of a scripted truth on ``/cmd_vel``
+  (geometry_msgs/Twist, or TwistStamped), the peer's control input; noise free.
 
 Covariances in the messages are what the sensor *claims* (``reported_*``, by default the true
 white-noise variances); biases, drift, scale errors, slip and multipath are not in them, as on a
@@ -37,6 +39,7 @@ from roboloc.messages import (
     PoseWithCovariance,
     TransformMsg,
     TwistWithCovariance,
+    VelocityCommandMsg,
 )
 from roboloc.sim.trajectory import Truth
 
@@ -46,6 +49,7 @@ __all__ = [
     "Item",
     "PositionFix",
     "SlipWindow",
+    "VelocityCommands",
     "WheelOdometry",
     "Window",
     "stamp_ns",
@@ -446,6 +450,48 @@ class GroundTruth:
                     angular=np.array([0.0, 0.0, truth.wz[k]]),
                     covariance=zero6,
                 ),
+            )
+            items.append((self.topic, stamp, msg))
+        return items
+
+
+@dataclass(frozen=True, kw_only=True)
+class VelocityCommands:
+    """The commands a controller sends: the scripted target velocity, on ``topic``.
+
+    A command is received when it is issued (its log time is the truth sample's time).  A plain
+    geometry_msgs/Twist (``stamped`` false) has no header, so that log time is its time; a
+    TwistStamped (``stamped`` true) carries the same time in its header, in ``frame_id``.
+    """
+
+    topic: str = "/cmd_vel"
+    rate_hz: float = 20.0
+    stamped: bool = False
+    frame_id: str = "base_link"
+
+    def simulate(self, truth: Truth, rng: np.random.Generator, start_ns: int) -> list[Item]:
+        """The command items; ``rng`` is not drawn from (commands are exact).
+
+        Raises:
+            ConfigError: for a truth without commands (a random walk) or a bad rate.
+        """
+        commands = truth.commands
+        if commands is None:
+            raise ConfigError(
+                "Velocity commands need a scripted truth (its segment targets); a random walk "
+                "has no commands."
+            )
+        stride = _stride(truth, self.rate_hz, "velocity commands")
+        items: list[Item] = []
+        for k in range(0, len(truth), stride):
+            stamp = stamp_ns(start_ns, float(truth.t[k]))
+            vx, vy, wz = (float(v) for v in commands[k])
+            msg = VelocityCommandMsg(
+                stamp_ns=stamp,
+                frame_id=self.frame_id if self.stamped else "",
+                linear=np.array([vx, vy, 0.0]),
+                angular=np.array([0.0, 0.0, wz]),
+                stamped=self.stamped,
             )
             items.append((self.topic, stamp, msg))
         return items

@@ -109,6 +109,9 @@ class Truth:
 
     ``yaw`` is continuous (not wrapped); ``ax``/``ay`` are the body-frame inertial acceleration
     (``dv/dt + w x v``), ``dwz`` the angular acceleration.  ``kidnaps`` lists the teleports.
+    ``commands`` (N, 3), for a scripted truth, is the commanded body velocity ``(vx, vy, wz)``
+    in force from each sample on (the segment's target, which the velocity approaches at the
+    acceleration limits); ``None`` for a random walk.
     """
 
     dt_s: float
@@ -123,6 +126,7 @@ class Truth:
     ay: FloatArray
     dwz: FloatArray
     kidnaps: tuple[KidnapEvent, ...] = ()
+    commands: FloatArray | None = None
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -230,7 +234,9 @@ def scripted_truth(
     events = tuple(
         KidnapEvent(float(t[k]), j.dx_m, j.dy_m, j.dyaw_rad) for k, j in sorted(jumps.items())
     )
-    return Truth(dt_s, t, x, y, yaw, vx, vy, wz, ax, ay, dwz, events)
+    commands = target.copy()
+    commands.setflags(write=False)
+    return Truth(dt_s, t, x, y, yaw, vx, vy, wz, ax, ay, dwz, events, commands)
 
 
 def random_walk_truth(
