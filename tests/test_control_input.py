@@ -18,6 +18,7 @@ import pytest
 
 from roboloc.errors import DataError
 from roboloc.io import open_log, write_records
+from roboloc.live import LiveLocalizer
 from roboloc.messages import (
     OdometryMsg,
     PoseWithCovariance,
@@ -294,3 +295,14 @@ def test_the_control_changes_the_estimate_of_the_stream() -> None:
     controlled = drive(Localizer(config(TWIST_PARAMS)), _stream())
     assert plain is not None and controlled is not None
     assert controlled.x[6] != plain.x[6]
+
+
+def test_the_live_localizer_takes_commands_while_disabled() -> None:
+    """The peer's control callback is not gated by ``enable``/``toggle``; neither is roboloc's."""
+    live = LiveLocalizer(config({**TWIST_PARAMS, "disabled_at_startup": True}))
+    live.handle("/cmd_vel", _twist_command(0.7, stamp_ns=T0_NS))
+    live.handle("/twist", twist_msg(T0_NS + 10 * MS, (0.5, 0, 0)))
+    control = live.filter.control
+    assert control is not None and control.command is not None
+    assert control.command.velocities[0] == 0.7
+    assert live.diagnostics.stats("/twist").dropped == {"filter disabled": 1}

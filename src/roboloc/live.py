@@ -225,7 +225,13 @@ class LiveLocalizer(Localizer):
 
     # -- driven by the node ----------------------------------------------------------------------
     def handle(self, topic: str, record: object) -> int:
-        """Queue a message's measurements, unless disabled, toggled off or older than set_pose."""
+        """Queue a message's measurements, unless disabled, toggled off or older than set_pose.
+
+        A command on the control topic always sets the control input, as the peer's
+        ``controlCallback`` does.
+        """
+        if topic == self.control_topic and self.filter.control is not None:
+            return super().handle(topic, record)
         if not (self.enabled and self.processing):
             stats = self.diagnostics.stats(topic)
             stats.read += 1

@@ -3,6 +3,8 @@
 Everything the filter does happens in the library; this module only moves data:
 
 * sensor callbacks: rospy message -> :func:`roboloc.io.to_record` -> ``LiveLocalizer.handle``;
+* with ``use_control``, ``cmd_vel`` (geometry_msgs/Twist, timed on receipt by the ROS clock, or
+  TwistStamped with ``stamped_control``) -> the filter's control input;
 * a ``rospy.Timer`` at ``frequency`` Hz of the ROS clock (``/clock`` under ``use_sim_time``):
   ``LiveLocalizer.tick(now)`` -> ``odometry/filtered`` (nav_msgs/Odometry), optionally
   ``accel/filtered``, and the REP-105 transform on ``/tf``;
@@ -18,6 +20,7 @@ The callbacks run on rospy's threads; one lock serialises every access to the lo
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import sys
@@ -28,7 +31,12 @@ from typing import Any
 import rospy
 import tf2_ros
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import AccelWithCovarianceStamped, PoseWithCovarianceStamped
+from geometry_msgs.msg import (
+    AccelWithCovarianceStamped,
+    PoseWithCovarianceStamped,
+    Twist,
+    TwistStamped,
+)
 from nav_msgs.msg import Odometry
 from std_srvs.srv import Empty, EmptyResponse
 
@@ -43,7 +51,7 @@ from roboloc.live import (
     warm_up,
     world_from_base,
 )
-from roboloc.messages import PoseMsg
+from roboloc.messages import PoseMsg, VelocityCommandMsg
 from roboloc.runner import StaticTf
 
 from ._frames import Tf2Frames
@@ -127,6 +135,17 @@ class LocalizationNode:
                     tcp_nodelay=any(s.nodelay for s in sensors),
                 )
             )
+        if config.control is not None:
+            command_class = TwistStamped if config.control.stamped else Twist
+            self.subscribers.append(
+                rospy.Subscriber(
+                    "cmd_vel",
+                    command_class,
+                    self.on_command,
+                    callback_args=command_class._type,
+                    queue_size=1,
+                )
+            )
         self.set_pose_sub = rospy.Subscriber(
             "set_pose", PoseWithCovarianceStamped, self._on_set_pose_topic, queue_size=1
         )
@@ -157,6 +176,13 @@ class LocalizationNode:
     def on_message(self, msg: Any, args: tuple[str, str]) -> None:
         """A sensor message: convert it and queue its measurements."""
         topic, msgtype = args
+        self._handle(topic, msg, msgtype)
+
+    def on_command(self, msg: Any, msgtype: str) -> None:
+        """A commanded velocity: it becomes the filter's control input (a Twist is timed now)."""
+        self._handle(self.localizer.control_topic, msg, msgtype)
+
+    def _handle(self, topic: str, msg: Any, msgtype: str) -> None:
         try:
             record = to_record(msg, msgtype, topic=topic)
         except DataError as err:
@@ -164,6 +190,8 @@ class LocalizationNode:
                 self.localizer.diagnostics.stats(topic).read += 1
                 self.localizer.diagnostics.drop(topic, "unreadable message", str(err))
             return
+        if isinstance(record, VelocityCommandMsg) and not record.stamped:
+            record = dataclasses.replace(record, stamp_ns=int(rospy.Time.now().to_nsec()))
         with self._lock:
             self.localizer.handle(topic, record)
 
