@@ -15,7 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
+from roboloc.cli import main
 from roboloc.errors import DataError
 from roboloc.io import open_log, write_records
 from roboloc.live import LiveLocalizer
@@ -306,3 +308,17 @@ def test_the_live_localizer_takes_commands_while_disabled() -> None:
     assert control is not None and control.command is not None
     assert control.command.velocities[0] == 0.7
     assert live.diagnostics.stats("/twist").dropped == {"filter disabled": 1}
+
+
+def test_cli_run_with_use_control(
+    steps_log: tuple[Path, SimulatedRun], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path, run = steps_log
+    cfg = tmp_path / "ekf.yaml"
+    cfg.write_text(yaml.safe_dump({**ODOM_VX_WZ, **CONTROL}))
+    assert main(["run", str(cfg), "--bag", str(path)]) == 0
+    rows = {line.split()[0]: line.split() for line in capsys.readouterr().out.splitlines()
+            if line.startswith("/")}  # fmt: skip
+    commands = sum(1 for topic, _, _ in run.items if topic == "/cmd_vel")
+    # read, fused, rejected, dropped
+    assert rows["/cmd_vel"][1:5] == [str(commands), str(commands), "0", "0"]
