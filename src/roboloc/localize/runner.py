@@ -201,6 +201,7 @@ class Localizer:
     # -- read-only views ---------------------------------------------------------------------
     @property
     def topics(self) -> list[str]:
+        """The configured input topics, in configuration order."""
         return self.pipeline.topics
 
     @property
@@ -236,6 +237,7 @@ class Localizer:
 
     # -- inputs ------------------------------------------------------------------------------
     def add_transforms(self, transforms: Sequence[TransformMsg]) -> None:
+        """TF records into the transform tree: static ones as static, others at their stamp."""
         add_transforms_to_tree(self.tree, transforms)
 
     def count_dropped(self, topic: str, reason: str, message: str) -> None:
