@@ -150,10 +150,10 @@ def write_estimates(
     ``positions_only`` (TUM only) adds the :data:`TUM_POSITIONS_ONLY` comment: the orientations
     written are placeholders, and roboloc's readers treat the file as positions only.
 
-    The pose comes from ``x[0:6]`` (quaternion from roll, pitch, yaw), the twist from ``x[6:12]``
-    with the covariance blocks ``P[0:6, 0:6]`` and ``P[6:12, 6:12]``; stamps are rounded to the
-    nearest nanosecond in logs.  An existing file at ``path`` is replaced; a failed write leaves
-    it untouched and leaves nothing new behind.
+    The pose (quaternion from roll, pitch, yaw), the twist and their covariance blocks come from
+    :func:`roboloc.frames.estimate_pose`; stamps are rounded to the nearest nanosecond in logs.  An
+    existing file at ``path`` is replaced; a failed write leaves it untouched and leaves nothing new
+    behind.
 
     Raises:
         DataError: for an unsupported extension (listing the supported ones), a missing output
