@@ -225,7 +225,8 @@ class Localizer:
     # -- read-only views ---------------------------------------------------------------------
     @property
     def topics(self) -> list[str]:
-        """The topics to read: the sensors', and the control topic with ``use_control``."""
+        """The input topics: the sensors' in configuration order, then the control topic with
+        ``use_control``."""
         topics = self.pipeline.topics
         if self.filter.control is not None and self.control_topic not in topics:
             topics.append(self.control_topic)
@@ -264,6 +265,7 @@ class Localizer:
 
     # -- inputs ------------------------------------------------------------------------------
     def add_transforms(self, transforms: Sequence[TransformMsg]) -> None:
+        """TF records into the transform tree: static ones as static, others at their stamp."""
         add_transforms_to_tree(self.tree, transforms)
 
     def count_dropped(self, topic: str, reason: str, message: str) -> None:
