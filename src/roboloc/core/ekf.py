@@ -85,6 +85,7 @@ class _Steps:
         self.model = Omnidirectional(layout)
         self.ws = _Workspace(layout.size, m)
         self.density = np.zeros((layout.size, layout.size))
+        self._density_of: tuple[FloatArray | None, FloatArray | None] = (None, None)
 
     def predict(
         self,
@@ -101,12 +102,15 @@ class _Steps:
         elif self.peer_motion:
             _predict_augmented(x, P, dt, Q, dyn, bias_noise, ws)
         else:
-            m = self.layout.motion_size
-            D = self.density
-            D[:m, :m] = Q
-            k = self.layout.bias_indices
-            D[k, k] = bias_noise
-            self.model.predict(x, P, dt, D, dynamic=dyn)
+            self.model.predict(x, P, dt, self._density(Q, bias_noise), dynamic=dyn)
+
+    def _density(self, Q: FloatArray, bias_noise: FloatArray) -> FloatArray:
+        """The (n, n) noise density of ``Q`` and ``bias_noise``, rebuilt only when another
+        array is passed (a filter's own ``Q`` and ``bias_noise`` are fixed once it exists)."""
+        if Q is not self._density_of[0] or bias_noise is not self._density_of[1]:
+            self.density = self.model.noise_density(Q, bias_noise)
+            self._density_of = (Q, bias_noise)
+        return self.density
 
     def correct(self, x: FloatArray, P: FloatArray, m: Measurement) -> Outcome:
         """A direct measurement: the compiled sparse kernel, or the dense update if it reads

@@ -198,12 +198,18 @@ class _Layout:
         self.model = Omnidirectional(layout)
         self.angles = layout.angles
         self.emb = np.zeros((2, 18))
+        self._density: FloatArray = np.zeros((0, 0))
+        self._density_of: tuple[FloatArray | None, FloatArray | None] = (None, None)
 
     def density(self, Q: FloatArray, bias_noise: FloatArray) -> FloatArray:
-        """The (n, n) noise per second the prediction adds."""
+        """The (n, n) noise per second the prediction adds, rebuilt only when another array is
+        passed (a filter's own ``Q`` and ``bias_noise`` are fixed once it exists)."""
         if self.peer and not self.layout.biases:
             return Q
-        return self.model.noise_density(Q, bias_noise)
+        if Q is not self._density_of[0] or bias_noise is not self._density_of[1]:
+            self._density = self.model.noise_density(Q, bias_noise)
+            self._density_of = (Q, bias_noise)
+        return self._density
 
 
 def _predict(
