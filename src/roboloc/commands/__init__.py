@@ -13,6 +13,7 @@ __all__ = ["COMMANDS"]
 #: (command name, module under roboloc.commands, one-line help)
 COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("run", "run", "fuse the sensors of a recorded log (ROS 1 .bag, ROS 2 .db3 or .mcap)"),
+    ("smooth", "smooth", "fuse a recorded log, then smooth it over the whole log (RTS)"),
     ("simulate", "simulate", "simulate a robot's sensors into a ROS log"),
     ("eval", "eval", "evaluate an estimated trajectory against ground truth"),
     ("demo", "demo", "simulate, fuse, evaluate and report the shipped scenarios"),

@@ -248,3 +248,32 @@ def predict_layout_inplace(
             P[i, j] += q
     _symmetrize_and_flush(P)
     return cap_angle_variances_at(P, angles)
+
+
+@njit(cache=True, error_model="numpy")
+def layout_jacobian(
+    x: np.ndarray, dt: float, at: np.ndarray, pattern: np.ndarray, ws: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """The transition Jacobian (n, n) of a layout's state ``x`` over ``dt`` into ``ws[1]``
+    (identity on bias states; ``ws`` as for :func:`predict_layout_inplace`, ``ws[1]`` zero
+    outside the pattern)."""
+    n = x.shape[0]
+    m = at.shape[0]
+    J18 = ws[0]
+    J = ws[1]
+    s = ws[3, 0]
+    g = ws[4, 0]
+    for i in range(_F):
+        s[i] = 0.0
+    for i in range(m):
+        s[at[i]] = x[i]
+    omni_step(s, dt, J18, g)
+    for i in range(m):
+        a = at[i]
+        for c in range(pattern.shape[1]):
+            k = pattern[i, c]
+            if k < 0:
+                break
+            J[i, k] = J18[a, at[k]] if k < m else 0.0
+    for i in range(m, n):
+        J[i, i] = 1.0

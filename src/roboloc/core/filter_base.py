@@ -32,6 +32,7 @@ from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
 from roboloc.core.measurement import Measurement, Outcome
 from roboloc.core.models import ModelMeasurement
 from roboloc.core.process import Omnidirectional
+from roboloc.core.smoother import StepRecorder
 from roboloc.core.state import Gaussian, wrap_angle
 from roboloc.errors import ConfigError, DataError
 
@@ -176,6 +177,8 @@ class KalmanFilter(ABC):
         self.P = np.empty((n, n))
         #: the control input applied before each prediction (``None``: no control term)
         self.control: ControlInput | None = None
+        #: records the forward pass for smoothing (:class:`~roboloc.core.smoother.StepRecorder`)
+        self.observer: StepRecorder | None = None
         self.reset()
 
     @property
@@ -191,6 +194,8 @@ class KalmanFilter(ABC):
         self.P[:] = self._P0
         self.initialized = False
         self.last_measurement_time = 0.0
+        if self.observer is not None:
+            self.observer.restarted()
 
     # -- the filter-specific steps ------------------------------------------------------------
     @abstractmethod
@@ -234,7 +239,7 @@ class KalmanFilter(ABC):
         if dt > 0.0:
             if self.control is not None:
                 self.control.apply(self.x, measurement.stamp, dt)
-            self.predict(dt)
+            self._observed_predict(dt)
         outcome = self.correct(measurement)
         if dt >= 0.0:
             self.last_measurement_time = measurement.stamp
@@ -268,8 +273,24 @@ class KalmanFilter(ABC):
             if dt > 0.0:
                 if self.control is not None:
                     self.control.apply(self.x, stamp, dt)
-                self.predict(dt)
+                self._observed_predict(dt)
                 self.last_measurement_time = stamp
+
+    @property
+    def prediction_applied(self) -> bool:
+        """Whether the last :meth:`predict` changed the state (a UKF may refuse a step)."""
+        return True
+
+    def _observed_predict(self, dt: float) -> None:
+        """:meth:`predict`, told to the :attr:`observer` (if any) when it was applied."""
+        observer = self.observer
+        if observer is None:
+            self.predict(dt)
+            return
+        t0, x0, P0 = self.last_measurement_time, self.x.copy(), self.P.copy()
+        self.predict(dt)
+        if self.prediction_applied:
+            observer.predicted(t0, dt, x0, P0, self.x, self.P)
 
     def snapshot(self) -> FilterSnapshot:
         command = None if self.control is None else self.control.command
@@ -284,6 +305,8 @@ class KalmanFilter(ABC):
         self.initialized = snapshot.initialized
         if self.control is not None:
             self.control.command = snapshot.control
+        if self.observer is not None:
+            self.observer.restored(snapshot.last_measurement_time)
 
     def estimate(self, stamp: float | None = None) -> Gaussian:
         """A frozen copy of the current estimate (stamped with the last measurement time)."""

@@ -53,6 +53,10 @@ class ProcessModel(ABC):
         """Advance ``x`` and ``P`` in place by ``dt`` with noise density ``Q`` (n, n, from
         :meth:`noise_density`); angle variances capped.  Returns how many were capped."""
 
+    def jacobian_into(self, x: FloatArray, dt: float, out: FloatArray) -> None:
+        """:meth:`jacobian` written into ``out`` (n, n); a model may do it without allocating."""
+        out[:, :] = self.jacobian(x, dt)
+
     def noise_density(self, Q: FloatArray, bias_noise: FloatArray) -> FloatArray:
         """The noise per second (n, n): ``Q`` on the motion block, each bias state's random-walk
         variance on its diagonal entry."""
@@ -106,6 +110,7 @@ class Omnidirectional(ProcessModel):
         )
         size = max(n, len(MOTION_VARIABLES))
         self._ws = np.zeros((5, size, size))
+        self._jacobian_ws = np.zeros((5, size, size))
         self._J15 = np.zeros((m, m)) if self.peer else np.zeros((0, 0))
         self._work15 = np.zeros((m, m)) if self.peer else np.zeros((0, 0))
 
@@ -114,6 +119,13 @@ class Omnidirectional(ProcessModel):
 
     def jacobian(self, x: FloatArray, dt: float) -> FloatArray:
         return transition_jacobian(x, dt, self.layout)
+
+    def jacobian_into(self, x: FloatArray, dt: float, out: FloatArray) -> None:
+        """The compiled Jacobian (:func:`roboloc.core._motion_kernels.layout_jacobian`)."""
+        ws = self._jacobian_ws
+        _motion_kernels.layout_jacobian(x, dt, self.at, self.pattern, ws)
+        n = self.layout.size
+        out[:, :] = ws[1, :n, :n]
 
     def predict(
         self, x: FloatArray, P: FloatArray, dt: float, Q: FloatArray, *, dynamic: bool

@@ -460,6 +460,10 @@ class Ukf(KalmanFilter):
             self.x, self.P, measurement, self.weights, self.stats, self.layout.angles
         )
 
+    @property
+    def prediction_applied(self) -> bool:
+        return not self._predict_failed
+
     def process(self, measurement: Measurement | ModelMeasurement) -> Outcome:
         self._predict_failed = False
         before = self.last_measurement_time

@@ -35,6 +35,7 @@ from roboloc.core.fusion import (
     OutcomeCallback,
 )
 from roboloc.core.measurement import Outcome
+from roboloc.core.smoother import StepRecorder
 from roboloc.core.state import Gaussian
 from roboloc.core.ukf import Ukf
 from roboloc.diagnostics import Diagnostics, TopicStats
@@ -142,6 +143,8 @@ class Localizer:
         control_topic: where the commanded velocities arrive (``use_control``); commands on
             it set the filter's :class:`~roboloc.core.control.ControlInput` (counted as
             "fused" when they do).
+        observer: records the filter's forward pass for smoothing
+            (:class:`~roboloc.core.smoother.StepRecorder`).
     """
 
     def __init__(
@@ -155,6 +158,7 @@ class Localizer:
         on_outcome: OutcomeCallback | None = None,
         on_estimate: Callable[[Gaussian], None] | None = None,
         control_topic: str = CONTROL_TOPIC,
+        observer: StepRecorder | None = None,
     ) -> None:
         self.config = config
         self._on_outcome = on_outcome
@@ -167,6 +171,7 @@ class Localizer:
         for parent, child, transform in static_transforms:
             self.tree.add_static(parent, child, transform)
         self.filter = build_filter(config)
+        self.filter.observer = observer
         if config.control is not None:
             layout = self.filter.layout
             self.filter.control = ControlInput(
@@ -515,11 +520,13 @@ def run_log(
     static_transforms: Iterable[StaticTf] = (),
     progress: Callable[[int, int], None] | None = None,
     on_outcome: OutcomeCallback | None = None,
+    observer: StepRecorder | None = None,
 ) -> RunResult:
     """Fuse the configured sensor topics of a log; return every tick's estimate and the last.
 
     ``on_outcome(measurement, outcome)`` is called once per measurement with what the filter did
     with it (see :class:`Localizer`); :class:`roboloc.eval.nis.OutcomeCollector` collects them.
+    ``observer`` records the forward pass (for :func:`roboloc.localize.smooth.smooth_log`).
 
     Raises:
         DataError: the log cannot be read, or a configured topic is not in it.
@@ -536,6 +543,7 @@ def run_log(
             on_outcome=on_outcome,
             on_estimate=estimates.append,
             control_topic=CONTROL_TOPIC if config.control is None else _control_topic(config, log),
+            observer=observer,
         )
 
         def advance(clock: float, first: bool) -> None:

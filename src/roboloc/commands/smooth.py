@@ -1,0 +1,65 @@
+"""``roboloc smooth CONFIG --bag LOG``: the offline runner, then an RTS backward pass."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from roboloc.config import load_filter_config
+from roboloc.config.navsat import is_chain_file
+from roboloc.errors import ConfigError
+from roboloc.io import write_estimates
+from roboloc.localize.smooth import SMOOTHING_METHODS, smooth_log
+
+from .run import _check_arguments, _Progress, format_summary
+from .run import add_arguments as add_run_arguments
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_run_arguments(parser)
+    parser.description = (
+        "Run the filter described by CONFIG over a log, then smooth it backward over the whole "
+        "log (Rauch-Tung-Striebel): same config, sensors, outputs and summary as 'roboloc run'."
+    )
+    parser.add_argument(
+        "--method",
+        choices=SMOOTHING_METHODS,
+        default="rts",
+        help="the smoother (rts: the filter's own forward pass and an RTS backward pass)",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.node is None and is_chain_file(args.config):
+        raise ConfigError(
+            f"{args.config} holds several filters and a navsat transform; roboloc smooth runs one "
+            "filter. Pick it with --node NAME."
+        )
+    config = load_filter_config(args.config, node=args.node)
+    static = _check_arguments(args)
+    progress = None if args.quiet else _Progress(sys.stderr)
+    result = smooth_log(
+        config, args.bag, method=args.method, static_transforms=static, progress=progress
+    )
+    if args.output:
+        write_estimates(
+            args.output,
+            result.estimates,
+            world_frame=config.world_frame,
+            base_link_frame=config.base_link_frame_output,
+        )
+    if not args.quiet:
+        print(format_summary(result))
+        info = result.extra.get("smoothing")
+        if isinstance(info, dict):
+            print(
+                f"smoothed ({info['method']}): {info['steps']} steps in {info['segments']} "
+                f"segment(s), backward pass {info['backward_s']:.2f} s"
+            )
+        if args.output:
+            print(f"wrote {len(result.estimates)} smoothed estimates to {args.output}")
+    final = result.final
+    return 0 if final is not None and all(math.isfinite(v) for v in final.x) else 1

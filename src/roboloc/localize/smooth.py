@@ -1,0 +1,98 @@
+"""Offline smoothing: the filter's forward pass over a log, then a backward pass.
+
+:func:`smooth_log` runs :func:`~roboloc.localize.runner.run_log` with a
+:class:`~roboloc.core.smoother.StepRecorder` on the filter, then the Rauch-Tung-Striebel backward
+pass (:func:`~roboloc.core.smoother.rts_smooth`) over every segment between resets, and returns
+the run's estimates with their smoothed means and covariances: the same stamps, layout, summary
+counts and outputs as ``roboloc run``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Iterable
+from typing import Literal
+
+from roboloc.config import FilterConfig
+from roboloc.core.process import Omnidirectional
+from roboloc.core.smoother import SmoothedState, StepRecorder, rts_smooth
+from roboloc.core.state import Gaussian
+from roboloc.errors import ConfigError, DataError
+from roboloc.localize.runner import RunResult, StaticTf, run_log
+
+__all__ = ["SMOOTHING_METHODS", "SmoothingMethod", "smooth_log"]
+
+SmoothingMethod = Literal["rts"]
+SMOOTHING_METHODS: tuple[SmoothingMethod, ...] = ("rts",)
+
+
+def smooth_log(
+    config: FilterConfig,
+    log_path: str | os.PathLike[str],
+    *,
+    method: str = "rts",
+    static_transforms: Iterable[StaticTf] = (),
+    progress: Callable[[int, int], None] | None = None,
+) -> RunResult:
+    """Fuse a log forward and smooth it backward; the run's estimates, smoothed.
+
+    ``extra["smoothing"]`` of the result holds the method, the number of recorded steps and
+    segments, the wall time of the backward pass and how many estimates had no recorded state
+    to smooth (they keep their filtered values; 0 unless a replay rewound past them).
+
+    Raises:
+        ConfigError: for a method other than those of :data:`SMOOTHING_METHODS`.
+        DataError: as :func:`run_log`, and when no measurement could be fused.
+    """
+    if method not in SMOOTHING_METHODS:
+        raise ConfigError(
+            f"The smoothing method must be one of {', '.join(SMOOTHING_METHODS)}. Got {method!r}."
+        )
+    recorder = StepRecorder()
+    result = run_log(
+        config, log_path, static_transforms=static_transforms, progress=progress, observer=recorder
+    )
+    final = result.final
+    if final is None:
+        raise DataError(
+            f"No measurement of {log_path} could be fused, so there is nothing to smooth."
+        )
+    started = time.perf_counter()
+    recorder.finish(final.stamp, final.x, final.P)
+    model = Omnidirectional(final.layout)
+    smoothed: dict[float, SmoothedState] = {}
+    for segment in recorder.segments:
+        for state in rts_smooth(segment, model):
+            smoothed[state.stamp] = state
+    estimates: list[Gaussian] = []
+    unsmoothed = 0
+    for estimate in result.estimates:
+        found = smoothed.get(estimate.stamp)
+        if found is None:
+            unsmoothed += 1
+            estimates.append(estimate)
+            continue
+        estimates.append(Gaussian(estimate.stamp, found.x, found.P, estimate.layout))
+    last = smoothed.get(final.stamp)
+    smoothed_final = final if last is None else Gaussian(final.stamp, last.x, last.P, final.layout)
+    backward_s = time.perf_counter() - started
+    extra = dict(result.extra)
+    extra["smoothing"] = {
+        "method": method,
+        "steps": recorder.steps,
+        "segments": sum(1 for s in recorder.segments if s.steps),
+        "backward_s": backward_s,
+        "unsmoothed_estimates": unsmoothed,
+    }
+    return RunResult(
+        estimates=estimates,
+        final=smoothed_final,
+        topics=result.topics,
+        fusion=result.fusion,
+        log_duration_s=result.log_duration_s,
+        data_duration_s=result.data_duration_s,
+        wall_s=result.wall_s + backward_s,
+        messages=result.messages,
+        extra=extra,
+    )
