@@ -4,7 +4,8 @@ Prints one table (dataset, filter, ATE RMSE, max error, RPE over 1 s, mean NEES 
 time of the run, the bias states' final estimates).  Each dataset is converted with its loader's
 default configuration into a temporary folder; the ATE is roboloc.eval's, without alignment,
 over the span the truth covers.  "Dead reckoning" is the same configuration with only the
-odometry / wheel sensor; "no bias states" the configuration with its bias estimation turned off.
+odometry / wheel sensor; "no bias states" the configuration with its bias estimation turned off;
+"+ RTS smoother" the same filter with ``roboloc smooth``'s backward pass.
 Nothing is asserted.
 Run: ``.venv/bin/python benchmarks/bench_datasets.py``.
 """
@@ -25,6 +26,7 @@ from roboloc.datasets import Conversion, convert_labyrinth, convert_mrclam, conv
 from roboloc.errors import RobolocError
 from roboloc.eval import Trajectory, evaluate, read_trajectory
 from roboloc.localize.runner import RunResult, run_log
+from roboloc.localize.smooth import smooth_log
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 #: name, source, converter, truth association tolerance (s)
@@ -61,22 +63,32 @@ def _without_bias_states(config: FilterConfig) -> FilterConfig:
     return dataclasses.replace(config, sensors=sensors)
 
 
+_POSE = ("x", "y", "z", "roll", "pitch", "yaw")
+
+
 def _trajectory(run: RunResult) -> Trajectory:
     stamps = np.array([g.stamp for g in run.estimates])
-    positions = np.array([g.x[0:3] for g in run.estimates])
-    yaw = np.array([g.x[5] for g in run.estimates])
+    poses = [g.select(_POSE) for g in run.estimates]
+    positions = np.array([x[0:3] for x, _ in poses])
+    yaw = np.array([x[5] for x, _ in poses])
     zero = np.zeros_like(yaw)
     q = np.column_stack((zero, zero, np.sin(yaw / 2), np.cos(yaw / 2)))
-    cov = np.zeros((len(stamps), 6, 6))
-    for i, g in enumerate(run.estimates):
-        cov[i] = g.P[0:6, 0:6]
+    cov = np.array([P for _, P in poses])
     return Trajectory.create(stamps, positions, q, covariance=cov, name="estimate")
 
 
-def _row(name: str, label: str, config: FilterConfig, conv: Conversion, max_dt: float) -> str:
+def _row(
+    name: str,
+    label: str,
+    config: FilterConfig,
+    conv: Conversion,
+    max_dt: float,
+    *,
+    smooth: bool = False,
+) -> str:
     started = time.perf_counter()
     try:
-        run = run_log(config, conv.log)
+        run = smooth_log(config, conv.log) if smooth else run_log(config, conv.log)
     except RobolocError as err:
         return f"| {name} | {label} | failed: {err} | | | | | |"
     wall = time.perf_counter() - started
@@ -87,8 +99,10 @@ def _row(name: str, label: str, config: FilterConfig, conv: Conversion, max_dt: 
     nees_text = f"{float(np.mean(nees)):.2f}" if nees is not None else "-"
     biases = "-"
     if run.final is not None and config.bias_states:
-        x = run.final.x
-        biases = ", ".join(f"{b.name} {x[15 + i]:.4f}" for i, b in enumerate(config.bias_states))
+        final = run.final
+        biases = ", ".join(
+            f"{b.name} {final.x[final.layout.index(b.name)]:.4f}" for b in config.bias_states
+        )
     return (
         f"| {name} | {label} | {result.ate.rmse:.3f} | {result.ate.max:.3f} | {rpe_text} | "
         f"{nees_text} | {wall:.2f} s | {biases} |"
@@ -114,6 +128,8 @@ def main() -> int:
             for filter_type in types:
                 chosen = dataclasses.replace(config, filter_type=filter_type)
                 print(_row(name, filter_type.upper(), chosen, conv, max_dt), flush=True)
+                label = f"{filter_type.upper()} + RTS smoother"
+                print(_row(name, label, chosen, conv, max_dt, smooth=True), flush=True)
             if config.bias_states:
                 for filter_type in types:
                     label = f"{filter_type.upper()}, no bias states"
