@@ -17,16 +17,25 @@ import roboloc
 SRC = Path(roboloc.__file__).resolve().parent
 
 _FOUNDATION = ("roboloc.errors",)
-_BASE = (*_FOUNDATION, "roboloc.core", "roboloc.frames", "roboloc.geo", "roboloc.diagnostics")
+_PEER = "roboloc.peer"
+_BASE = (
+    *_FOUNDATION,
+    _PEER,
+    "roboloc.core",
+    "roboloc.frames",
+    "roboloc.geo",
+    "roboloc.diagnostics",
+)
 _RECORDS = "roboloc.sensing.messages"
 
 #: layer -> what it may import besides itself (module names or package prefixes).
 ALLOWED: dict[str, tuple[str, ...]] = {
     "roboloc.errors": (),
     "roboloc.diagnostics": (),
+    "roboloc.peer": (),
     "roboloc.core": _FOUNDATION,
     "roboloc.geo": _FOUNDATION,
-    "roboloc.frames": (*_FOUNDATION, "roboloc.core.state", "roboloc.core.layout"),
+    "roboloc.frames": (*_FOUNDATION, _PEER, "roboloc.core.state", "roboloc.core.layout"),
     "roboloc.msg": (),
     "roboloc.config": (*_BASE,),
     "roboloc.sensing": (*_BASE, "roboloc.config"),

@@ -15,9 +15,10 @@ from roboloc.core.control import CONTROL_NAMES, CONTROL_SIZE, ControlSettings
 from roboloc.core.layout import MOTION_VARIABLES, BiasState, StateLayout
 from roboloc.errors import ConfigError
 from roboloc.frames import normalize_frame_id
+from roboloc.peer import PEER_INDEX, PEER_SIZE
 
 from . import _values as v
-from ._values import STATE_SIZE, Where
+from ._values import Where
 from .maps import LandmarkMap, load_landmark_map
 from .schema import (
     CONTROL_KEYS,
@@ -27,10 +28,7 @@ from .schema import (
     DEFAULT_PROCESS_NOISE_COVARIANCE,
     FILTER_KEYS,
     LIVE_ONLY_KEYS,
-    MODEL_SENSOR_KINDS,
     PEER_VARIABLES,
-    SENSOR_KINDS,
-    SENSOR_SUFFIXES,
     TWO_D_PINNED_VARIABLES,
     FilterConfig,
     FilterType,
@@ -38,6 +36,7 @@ from .schema import (
     SensorKind,
     StaticTransformSpec,
 )
+from .sensor_kinds import SENSOR_KINDS, SENSOR_TABLE, SensorKindSpec
 
 __all__ = ["parse_filter_params"]
 
@@ -48,7 +47,16 @@ RANGE_SCALE_VARIANCE = 0.01  # (a std of 10 %)
 RANGE_SCALE_NOISE = 1e-8  # 1/s
 YAW_RATE_BIAS_VARIANCE = 1e-4  # (rad/s)^2
 YAW_RATE_BIAS_NOISE = 1e-8  # (rad/s)^2/s
-_SENSOR_KEY = re.compile(r"^(odom|imu|pose|twist|range|landmark|wheels)(\d+)(?:_(.+))?$")
+#: ``<kind><N>`` and ``<kind><N>_<suffix>`` for every kind of the table (longest name first)
+_SENSOR_KEY = re.compile(
+    "^(" + "|".join(re.escape(k) for k in sorted(SENSOR_KINDS, key=len, reverse=True)) + ")"
+    r"(\d+)(?:_(.+))?$"
+)
+#: What a required suffix of a sensor gives, for the message when it is missing.
+_REQUIRED_WHAT = {
+    "map": "the file of the landmark or beacon positions",
+    "track": "the distance between the wheels in metres",
+}
 _LIVE_PREFIXES = ("qos_overrides.",)
 _CONTROL_SIZE = CONTROL_SIZE  # vx, vy, vz, vroll, vpitch, vyaw
 # Names seen in the wild (the first even in the peer's documentation) that the peer never reads.
@@ -118,9 +126,9 @@ def parse_filter_params(
     initial_state = v.number_vector(
         where,
         "initial_state",
-        get("initial_state", [0.0] * STATE_SIZE),
-        (STATE_SIZE,),
-        f"a list of {STATE_SIZE} numbers",
+        get("initial_state", [0.0] * PEER_SIZE),
+        (PEER_SIZE,),
+        f"a list of {PEER_SIZE} numbers",
     )
 
     def flag(key: str, default: bool = False) -> bool:
@@ -257,10 +265,10 @@ def _check_keys(where: Where, params: Mapping[str, object]) -> dict[tuple[str, i
                 f"Unknown parameter '{key}' in {where}.{hint} "
                 "See docs/config.md for the parameters roboloc accepts."
             )
-        kind = cast(SensorKind, match.group(1))
+        kind = match.group(1)
         index, suffix = int(match.group(2)), match.group(3) or ""
-        if suffix and suffix not in SENSOR_SUFFIXES[kind]:
-            valid = SENSOR_SUFFIXES[kind]
+        valid = SENSOR_TABLE[kind].suffixes
+        if suffix and suffix not in valid:
             alias = _SUFFIX_ALIASES.get(suffix)
             best = alias if alias in valid else _closest(suffix, valid, 0.4)
             hint = f" Did you mean '{kind}{index}_{best}'?" if best else ""
@@ -445,8 +453,7 @@ def _sensors(
 ) -> tuple[SensorConfig, ...]:
     order: dict[str, int] = {kind: position for position, kind in enumerate(SENSOR_KINDS)}
     result = []
-    for kind_name, index in sorted(sensor_keys, key=lambda item: (order[item[0]], item[1])):
-        kind = cast(SensorKind, kind_name)
+    for kind, index in sorted(sensor_keys, key=lambda item: (order[item[0]], item[1])):
         result.append(_sensor(where, params, kind, f"{kind}{index}"))
     return tuple(result)
 
@@ -464,13 +471,22 @@ def _sensor(
         key = f"{name}_{suffix}"
         return v.number(where, key, params.get(key, float("inf")), minimum=0.0, allow_inf=True)
 
-    if kind in MODEL_SENSOR_KINDS:
-        return _model_sensor(where, params, kind, name)
+    spec = SENSOR_TABLE[kind]
+    if spec.model:
+        return _model_sensor(where, params, spec, name)
+    suffixes = spec.suffixes
+
+    def option(suffix: str) -> bool:
+        return flag(suffix) if suffix in suffixes else False
+
+    def gate(suffix: str | None) -> float:
+        return threshold(suffix) if suffix is not None else float("inf")
+
     topic = v.text(where, name, params[name], what="a topic name (a string)")
     update_vector = (
-        v.bool_vector(where, f"{name}_config", params[f"{name}_config"], STATE_SIZE)
+        v.bool_vector(where, f"{name}_config", params[f"{name}_config"], PEER_SIZE)
         if f"{name}_config" in params
-        else (False,) * STATE_SIZE
+        else (False,) * PEER_SIZE
     )
     yaw_rate_bias = (
         _bias_state(
@@ -482,21 +498,18 @@ def _sensor(
             defaults=(YAW_RATE_BIAS_VARIANCE, YAW_RATE_BIAS_NOISE),
             fixed=False,
         )
-        if kind in ("odom", "twist")
+        if "estimate_yaw_rate_bias" in suffixes
         else (0.0, None)
     )
-    if yaw_rate_bias[1] is not None and not update_vector[11]:
+    if yaw_rate_bias[1] is not None and not update_vector[PEER_INDEX["vyaw"]]:
         raise where.error(
             f"The sensor '{name}' estimates a yaw-rate bias ('{name}_estimate_yaw_rate_bias') "
             f"but does not fuse vyaw: set entry 12 (vyaw) of '{name}_config' to true."
         )
-    differential = flag("differential") if kind != "twist" else False
-    relative = flag("relative") if kind != "twist" else False
+    differential = option("differential")
+    relative = option("relative")
     if differential and relative:
         relative = False  # the peer warns and uses differential mode
-    single = kind in ("pose", "twist")
-    pose_key = "rejection_threshold" if single else "pose_rejection_threshold"
-    twist_key = "rejection_threshold" if single else "twist_rejection_threshold"
     return SensorConfig(
         name=name,
         kind=kind,
@@ -504,15 +517,11 @@ def _sensor(
         update_vector=update_vector,
         differential=differential,
         relative=relative,
-        pose_rejection_threshold=threshold(pose_key) if kind != "twist" else float("inf"),
-        twist_rejection_threshold=threshold(twist_key) if kind != "pose" else float("inf"),
-        linear_acceleration_rejection_threshold=(
-            threshold("linear_acceleration_rejection_threshold") if kind == "imu" else float("inf")
-        ),
-        remove_gravitational_acceleration=(
-            flag("remove_gravitational_acceleration") if kind == "imu" else False
-        ),
-        pose_use_child_frame=flag("pose_use_child_frame") if kind in ("odom", "pose") else False,
+        pose_rejection_threshold=gate(spec.pose_threshold),
+        twist_rejection_threshold=gate(spec.twist_threshold),
+        linear_acceleration_rejection_threshold=gate(spec.acceleration_threshold),
+        remove_gravitational_acceleration=option("remove_gravitational_acceleration"),
+        pose_use_child_frame=option("pose_use_child_frame"),
         queue_size=v.integer(where, f"{name}_queue_size", get("queue_size", 1)),
         nodelay=flag("nodelay"),
         yaw_rate_bias_state=yaw_rate_bias[1],
@@ -523,13 +532,13 @@ def _per_beacon(
     where: Where,
     params: Mapping[str, object],
     name: str,
-    kind: SensorKind,
+    spec: SensorKindSpec,
     offset: tuple[float, BiasState | None],
     landmark_map: LandmarkMap | None,
 ) -> tuple[tuple[float, BiasState | None], tuple[BiasState, ...]]:
     """With ``<name>_bias_per_beacon: true`` the range offset becomes one state per beacon."""
     key = f"{name}_bias_per_beacon"
-    if kind != "range" or not v.flag(where, key, params.get(key, False)):
+    if "bias_per_beacon" not in spec.suffixes or not v.flag(where, key, params.get(key, False)):
         return offset, ()
     value, state = offset
     if state is None or landmark_map is None:
@@ -594,7 +603,7 @@ def _map_path(where: Where, key: str, value: object) -> Path:
 
 
 def _model_sensor(
-    where: Where, params: Mapping[str, object], kind: SensorKind, name: str
+    where: Where, params: Mapping[str, object], spec: SensorKindSpec, name: str
 ) -> SensorConfig:
     """A range, landmark or wheels sensor (roboloc's extensions; see docs/config.md)."""
 
@@ -606,15 +615,15 @@ def _model_sensor(
         return v.number(where, key(suffix), value, positive=True, allow_inf=True)
 
     topic = v.text(where, name, params[name], what="a topic name (a string)")
+    suffixes = spec.suffixes
+    for needed in sorted(spec.required):
+        if key(needed) not in params:
+            what = _REQUIRED_WHAT.get(needed, "see docs/config.md")
+            raise where.error(f"The sensor '{name}' needs a '{key(needed)}' parameter: {what}.")
     landmark_map = None
     lever_arm = (0.0, 0.0, 0.0)
     track = 0.0
-    if kind in ("range", "landmark"):
-        if key("map") not in params:
-            raise where.error(
-                f"The sensor '{name}' needs a '{key('map')}' parameter: the file of the "
-                "landmark or beacon positions."
-            )
+    if "map" in suffixes:
         try:
             landmark_map = load_landmark_map(_map_path(where, key("map"), params[key("map")]))
         except ConfigError as err:
@@ -624,14 +633,10 @@ def _model_sensor(
                 where, key("lever_arm"), params[key("lever_arm")], (3,), "a list of 3 numbers"
             )
             lever_arm = (float(arm[0]), float(arm[1]), float(arm[2]))
-    else:
-        if key("track") not in params:
-            raise where.error(
-                f"The sensor '{name}' needs a '{key('track')}' parameter: the distance between "
-                "the wheels in metres."
-            )
+    if "track" in suffixes:
         track = v.number(where, key("track"), params[key("track")], positive=True)
-    gate = threshold("rejection_threshold")
+    pose_gate = threshold(spec.pose_threshold) if spec.pose_threshold else math.inf
+    twist_gate = threshold(spec.twist_threshold) if spec.twist_threshold else math.inf
     range_bias = (
         _bias_state(
             where,
@@ -641,10 +646,10 @@ def _model_sensor(
             flag_suffix="estimate_bias",
             defaults=(RANGE_BIAS_VARIANCE, RANGE_BIAS_NOISE),
         )
-        if kind == "range"
+        if "estimate_bias" in suffixes
         else (0.0, None)
     )
-    range_bias, beacon_biases = _per_beacon(where, params, name, kind, range_bias, landmark_map)
+    range_bias, beacon_biases = _per_beacon(where, params, name, spec, range_bias, landmark_map)
     range_scale = (
         _bias_state(
             where,
@@ -655,15 +660,15 @@ def _model_sensor(
             defaults=(RANGE_SCALE_VARIANCE, RANGE_SCALE_NOISE),
             fixed=False,
         )
-        if kind == "range"
+        if "estimate_scale" in suffixes
         else (0.0, None)
     )
     return SensorConfig(
         name=name,
-        kind=kind,
+        kind=spec.kind,
         topic=topic,
-        pose_rejection_threshold=gate if kind != "wheels" else math.inf,
-        twist_rejection_threshold=gate if kind == "wheels" else math.inf,
+        pose_rejection_threshold=pose_gate,
+        twist_rejection_threshold=twist_gate,
         queue_size=v.integer(where, key("queue_size"), params.get(key("queue_size"), 1)),
         nodelay=v.flag(where, key("nodelay"), params.get(key("nodelay"), False)),
         landmark_map=landmark_map,
@@ -675,7 +680,7 @@ def _model_sensor(
         scale_state=range_scale[1],
         planar=(
             v.flag(where, key("planar"), params.get(key("planar"), False))
-            if kind == "range"
+            if "planar" in suffixes
             else False
         ),
         track=track,

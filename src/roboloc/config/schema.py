@@ -20,9 +20,16 @@ from roboloc.core.control import ControlSettings
 from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
 from roboloc.errors import ConfigError
 from roboloc.frames import Transform
+from roboloc.peer import PEER_INDEX, PEER_SIZE, PEER_VARIABLES
 
-from ._values import STATE_SIZE
 from .maps import LandmarkMap
+from .sensor_kinds import (
+    MODEL_SENSOR_KINDS,
+    SENSOR_KINDS,
+    SENSOR_SUFFIXES,
+    SENSOR_TABLE,
+    YAW_RATE_BIAS_SUFFIXES,
+)
 
 __all__ = [
     "CONTROL_KEYS",
@@ -46,111 +53,9 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
-SensorKind = Literal["odom", "imu", "pose", "twist", "range", "landmark", "wheels"]
+#: The name of a sensor kind: a key of :data:`~roboloc.config.sensor_kinds.SENSOR_TABLE`.
+SensorKind = str
 FilterType = Literal["ekf", "ukf"]
-
-SENSOR_KINDS: tuple[SensorKind, ...] = (
-    "odom",
-    "imu",
-    "pose",
-    "twist",
-    "range",
-    "landmark",
-    "wheels",
-)
-"""Sensor kinds in the order :attr:`FilterConfig.sensors` lists them."""
-
-MODEL_SENSOR_KINDS: frozenset[SensorKind] = frozenset({"range", "landmark", "wheels"})
-"""roboloc's extensions (the peer has none of them): sensors fused through a measurement model
-of :mod:`roboloc.core.models` -- ranges to beacons, range and bearing to landmarks, wheel speeds.
-"""
-
-YAW_RATE_BIAS_SUFFIXES = (
-    "estimate_yaw_rate_bias",
-    "yaw_rate_bias",
-    "yaw_rate_bias_variance",
-    "yaw_rate_bias_noise",
-)
-"""roboloc's suffixes (not the peer's) of odom and twist sensors for a yaw-rate bias state."""
-
-SENSOR_SUFFIXES: Mapping[SensorKind, frozenset[str]] = MappingProxyType(
-    {
-        "odom": frozenset(
-            {
-                "config",
-                "differential",
-                "relative",
-                "pose_rejection_threshold",
-                "twist_rejection_threshold",
-                "pose_use_child_frame",
-                "queue_size",
-                "nodelay",
-                *YAW_RATE_BIAS_SUFFIXES,
-            }
-        ),
-        "imu": frozenset(
-            {
-                "config",
-                "differential",
-                "relative",
-                "pose_rejection_threshold",
-                "twist_rejection_threshold",
-                "linear_acceleration_rejection_threshold",
-                "remove_gravitational_acceleration",
-                "queue_size",
-                "nodelay",
-            }
-        ),
-        "pose": frozenset(
-            {
-                "config",
-                "differential",
-                "relative",
-                "rejection_threshold",
-                "pose_use_child_frame",
-                "queue_size",
-                "nodelay",
-            }
-        ),
-        "twist": frozenset(
-            {"config", "rejection_threshold", "queue_size", "nodelay", *YAW_RATE_BIAS_SUFFIXES}
-        ),
-        "range": frozenset(
-            {
-                "map",
-                "rejection_threshold",
-                "robust_threshold",
-                "lever_arm",
-                "bias",
-                "estimate_bias",
-                "bias_per_beacon",
-                "bias_variance",
-                "bias_noise",
-                "estimate_scale",
-                "scale",
-                "scale_variance",
-                "scale_noise",
-                "planar",
-                "queue_size",
-                "nodelay",
-            }
-        ),
-        "landmark": frozenset(
-            {
-                "map",
-                "rejection_threshold",
-                "robust_threshold",
-                "lever_arm",
-                "queue_size",
-                "nodelay",
-            }
-        ),
-        "wheels": frozenset(
-            {"track", "rejection_threshold", "robust_threshold", "queue_size", "nodelay"}
-        ),
-    }
-)
-"""For each sensor kind, the suffixes ``<kind><N>_<suffix>`` the peer reads."""
 
 FILTER_KEYS: frozenset[str] = frozenset(
     {
@@ -190,9 +95,6 @@ FILTER_KEYS: frozenset[str] = frozenset(
 )
 """Node-wide keys that become fields of :class:`FilterConfig`."""
 
-#: The variables of robot_localization's 15-entry vectors and matrices (``<sensor>_config``,
-#: ``initial_state``, ``process_noise_covariance``, ...), in their order.
-PEER_VARIABLES: tuple[str, ...] = OMNI_3D.motion
 #: The variables two_d_mode pins to zero (measured as 0 alongside every measurement).
 TWO_D_PINNED_VARIABLES: tuple[str, ...] = ("z", "roll", "pitch", "vz", "vroll", "vpitch", "az")
 #: Default per-second variance of each angular acceleration (rad^2 s^-4 per s).
@@ -239,7 +141,7 @@ DEFAULT_PROCESS_NOISE_COVARIANCE: FloatArray = np.diag(
     [0.05, 0.05, 0.06, 0.03, 0.03, 0.06, 0.025, 0.025, 0.04, 0.01, 0.01, 0.02, 0.01, 0.01, 0.015]
 )
 DEFAULT_PROCESS_NOISE_COVARIANCE.setflags(write=False)
-DEFAULT_INITIAL_ESTIMATE_COVARIANCE: FloatArray = 1e-9 * np.eye(STATE_SIZE)
+DEFAULT_INITIAL_ESTIMATE_COVARIANCE: FloatArray = 1e-9 * np.eye(PEER_SIZE)
 DEFAULT_INITIAL_ESTIMATE_COVARIANCE.setflags(write=False)
 
 
@@ -271,7 +173,7 @@ class SensorConfig:
     name: str
     kind: SensorKind
     topic: str
-    update_vector: tuple[bool, ...] = (False,) * STATE_SIZE
+    update_vector: tuple[bool, ...] = (False,) * PEER_SIZE
     differential: bool = False
     relative: bool = False
     pose_rejection_threshold: float = math.inf
@@ -298,9 +200,14 @@ class SensorConfig:
     yaw_rate_bias_state: BiasState | None = None
 
     def __post_init__(self) -> None:
-        if len(self.update_vector) != STATE_SIZE:
+        if self.kind not in SENSOR_TABLE:
             raise ConfigError(
-                f"The update vector of sensor '{self.name}' must have {STATE_SIZE} entries. "
+                f"The 'kind' field of sensor '{self.name}' must be one of "
+                f"{', '.join(SENSOR_TABLE)}. Got {self.kind!r}."
+            )
+        if len(self.update_vector) != PEER_SIZE:
+            raise ConfigError(
+                f"The update vector of sensor '{self.name}' must have {PEER_SIZE} entries. "
                 f"Got {len(self.update_vector)}."
             )
 
@@ -345,7 +252,7 @@ class FilterConfig:
     initial_estimate_covariance: FloatArray = field(
         default_factory=lambda: DEFAULT_INITIAL_ESTIMATE_COVARIANCE
     )
-    initial_state: FloatArray = field(default_factory=lambda: np.zeros(STATE_SIZE))
+    initial_state: FloatArray = field(default_factory=lambda: np.zeros(PEER_SIZE))
     gravitational_acceleration: float = 9.80665
     reset_on_time_jump: bool = False
     disabled_at_startup: bool = False
@@ -368,7 +275,7 @@ class FilterConfig:
     inactive: Mapping[str, object] = field(default_factory=_empty_mapping)
 
     def __post_init__(self) -> None:
-        n = STATE_SIZE
+        n = PEER_SIZE
         for name, shape in (
             ("process_noise_covariance", (n, n)),
             ("initial_estimate_covariance", (n, n)),
@@ -398,7 +305,7 @@ class FilterConfig:
         angular accelerations (which the peer lacks) on the diagonal from ``angular``."""
         names = self.layout.motion
         out = np.zeros((len(names), len(names)))
-        peer = {n: i for i, n in enumerate(PEER_VARIABLES)}
+        peer = PEER_INDEX
         for a, na in enumerate(names):
             for b, nb in enumerate(names):
                 if na in peer and nb in peer:
@@ -441,7 +348,7 @@ class FilterConfig:
         """A vector of the peer's 15 variables on the layout's motion variables (the angular
         accelerations, which the peer lacks, 0)."""
         v = np.asarray(values, dtype=np.float64)
-        peer = {n: i for i, n in enumerate(PEER_VARIABLES)}
+        peer = PEER_INDEX
         return np.array([v[peer[n]] if n in peer else 0.0 for n in self.layout.motion])
 
     def matrix_on_layout(self, M: npt.ArrayLike, angular_variance: float) -> FloatArray:

@@ -42,6 +42,7 @@ from roboloc.diagnostics import Diagnostics
 from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import Transform, TransformTree, rpy_from_matrix
 from roboloc.localize.runner import Localizer, StaticTf, settings_from
+from roboloc.sensing.kinds import RECORD_OF_KIND
 from roboloc.sensing.messages import (
     ImuMsg,
     OdometryMsg,
@@ -95,7 +96,10 @@ def warm_up(config: FilterConfig) -> None:
 
     The kernels are compiled (or loaded from numba's cache) on first use, which takes from a
     fraction of a second to seconds; a live node calls this before it subscribes, so that its
-    first messages are not held up (and dropped from full subscriber queues) meanwhile.
+    first messages are not held up (and dropped from full subscriber queues) meanwhile.  Each
+    sensor gets a probe of the record its kind reads
+    (:data:`~roboloc.sensing.kinds.RECORD_OF_KIND`) when there is one here: the four records
+    the pipeline measures directly; the model sensors are not probed.
     """
     probe = Localizer(config)
     world, base = config.world_frame, config.base_link_frame
@@ -105,14 +109,14 @@ def warm_up(config: FilterConfig) -> None:
     twist = TwistWithCovariance(zero3, zero3, eye6)
     for k in range(3):
         stamp_ns = (k + 1) * 10_000_000
-        records: dict[str, object] = {
-            "odom": OdometryMsg(stamp_ns, world, base, pose, twist),
-            "imu": ImuMsg(stamp_ns, base, unit_q, eye3, zero3, eye3, zero3, eye3),
-            "pose": PoseMsg(stamp_ns, world, pose),
-            "twist": TwistMsg(stamp_ns, base, twist),
+        probes: dict[type, object] = {
+            OdometryMsg: OdometryMsg(stamp_ns, world, base, pose, twist),
+            ImuMsg: ImuMsg(stamp_ns, base, unit_q, eye3, zero3, eye3, zero3, eye3),
+            PoseMsg: PoseMsg(stamp_ns, world, pose),
+            TwistMsg: TwistMsg(stamp_ns, base, twist),
         }
         for sensor in config.sensors:
-            record = records.get(sensor.kind)
+            record = probes.get(RECORD_OF_KIND[sensor.kind])
             if record is not None:
                 probe.handle(sensor.topic, record)
         probe.tick(stamp_ns * 1e-9)

@@ -19,6 +19,7 @@ import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
+from typing import cast
 
 import numpy as np
 import numpy.typing as npt
@@ -41,13 +42,10 @@ from roboloc.diagnostics import Diagnostics, TopicStats
 from roboloc.errors import ConfigError, DataError
 from roboloc.frames import Transform, TransformTree, normalize_frame_id
 from roboloc.io import LogReader, open_log
+from roboloc.sensing.kinds import DIRECT_RECORD_TYPES, MODEL_RECORD_TYPES
 from roboloc.sensing.messages import (
-    MODEL_SENSOR_TYPES,
-    ImuMsg,
-    OdometryMsg,
-    PoseMsg,
+    SensorMsg,
     TransformMsg,
-    TwistMsg,
     VelocityCommandMsg,
     add_transforms_to_tree,
 )
@@ -67,7 +65,6 @@ __all__ = [
 
 StaticTf = tuple[str, str, Transform]
 FloatArray = npt.NDArray[np.float64]
-_SENSOR_TYPES = (OdometryMsg, ImuMsg, PoseMsg, TwistMsg)
 #: The peer's control topic (``cmd_vel`` in the node's namespace; ``/cmd_vel`` in a log).
 CONTROL_TOPIC = "/cmd_vel"
 
@@ -281,13 +278,13 @@ class Localizer:
         stats = self.diagnostics.stats(topic)
         stats.read += 1
         measurements: Sequence[AnyMeasurement]
-        if isinstance(record, MODEL_SENSOR_TYPES):
+        if isinstance(record, MODEL_RECORD_TYPES):
             measurements = self.pipeline.convert_model(topic, record)
-        elif not isinstance(record, _SENSOR_TYPES):
+        elif not isinstance(record, DIRECT_RECORD_TYPES):
             self.diagnostics.drop(topic, "unsupported type", f"{type(record).__name__} messages")
             return 0
-        else:
-            measurements = self.pipeline.convert(topic, record)
+        else:  # a record of a kind the pipeline measures directly (sensing.kinds)
+            measurements = self.pipeline.convert(topic, cast(SensorMsg, record))
         add = self.loop.add
         for m in measurements:
             add(m)

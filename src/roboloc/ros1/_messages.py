@@ -2,8 +2,9 @@
 
 Incoming messages go through :func:`roboloc.io.to_record` (it reads rospy's ``secs``/``nsecs``
 stamps and ``_type`` names); this module holds the other direction: the filtered odometry,
-acceleration, transforms and diagnostics the node publishes, and the message classes of each
-sensor kind.  Importing it needs Debian's rospy message packages.
+acceleration, transforms and diagnostics the node publishes, and the message class of each
+sensor kind (the kind's ROS message type in :data:`~roboloc.config.sensor_kinds.SENSOR_TABLE`,
+matched to the rospy classes here).  Importing it needs Debian's rospy message packages.
 """
 
 from __future__ import annotations
@@ -23,26 +24,60 @@ from geometry_msgs.msg import (
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu
 
+from roboloc.config import SensorConfig
+from roboloc.config.sensor_kinds import SENSOR_TABLE
 from roboloc.core.state import Gaussian
 from roboloc.diagnostics import TopicStats
+from roboloc.errors import ConfigError
 from roboloc.frames import Transform, estimate_pose
 
 __all__ = [
     "MESSAGE_CLASSES",
+    "ROS1_SENSOR_CLASSES",
     "accel_message",
     "diagnostics_message",
+    "message_class",
     "odometry_message",
     "ros_time",
     "transform_message",
 ]
 
-#: The message class a sensor of each kind subscribes with.
-MESSAGE_CLASSES: Mapping[str, Any] = {
-    "odom": Odometry,
-    "imu": Imu,
-    "pose": PoseWithCovarianceStamped,
-    "twist": TwistWithCovarianceStamped,
+
+def _ros2_name(message_class: Any) -> str:
+    """rospy's ``_type`` (``nav_msgs/Odometry``) in the table's spelling (``nav_msgs/msg/...``)."""
+    package, _, name = str(message_class._type).partition("/")
+    return f"{package}/msg/{name}"
+
+
+#: The rospy classes of the sensor messages the live node can subscribe to, by ROS 2 type name.
+#: roboloc's own types (``roboloc_msgs``) are not built for ROS 1 and are not among them.
+ROS1_SENSOR_CLASSES: Mapping[str, Any] = {
+    _ros2_name(c): c for c in (Odometry, Imu, PoseWithCovarianceStamped, TwistWithCovarianceStamped)
 }
+
+#: The message class a sensor of each kind subscribes with (the kinds that have one).
+MESSAGE_CLASSES: Mapping[str, Any] = {
+    spec.kind: ROS1_SENSOR_CLASSES[spec.message_type]
+    for spec in SENSOR_TABLE.values()
+    if spec.message_type in ROS1_SENSOR_CLASSES
+}
+
+
+def message_class(sensor: SensorConfig, topic: str) -> Any:
+    """The rospy class ``sensor`` subscribes to ``topic`` with.
+
+    Raises:
+        ConfigError: for a kind whose message type has no ROS 1 class.
+    """
+    found = MESSAGE_CLASSES.get(sensor.kind)
+    if found is None:
+        supported = ", ".join(f"{kind}N" for kind in MESSAGE_CLASSES)
+        raise ConfigError(
+            f"The live ROS 1 node cannot subscribe to sensor '{sensor.name}' ({topic}): "
+            f"{sensor.kind} sensors have no ROS 1 message type yet "
+            f"({SENSOR_TABLE[sensor.kind].message_type}). Supported: {supported}."
+        )
+    return found
 
 
 def ros_time(seconds: float) -> Any:

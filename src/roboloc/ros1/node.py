@@ -42,7 +42,7 @@ from std_srvs.srv import Empty, EmptyResponse
 
 from roboloc.config import FilterConfig, load_filter_config
 from roboloc.core.state import Gaussian
-from roboloc.errors import ConfigError, DataError, FrameError, RobolocError
+from roboloc.errors import DataError, FrameError, RobolocError
 from roboloc.frames import estimate_pose, map_from_odom, world_from_base
 from roboloc.io import to_record
 from roboloc.localize.live import DEFAULT_REORDER_WINDOW, LiveLocalizer, warm_up
@@ -51,9 +51,9 @@ from roboloc.sensing.messages import PoseMsg, VelocityCommandMsg
 
 from ._frames import Tf2Frames
 from ._messages import (
-    MESSAGE_CLASSES,
     accel_message,
     diagnostics_message,
+    message_class,
     odometry_message,
     transform_message,
 )
@@ -113,19 +113,13 @@ class LocalizationNode:
         warm_up(config)
         self.subscribers = []
         for topic, sensors in self.localizer.sensors_by_topic.items():
-            message_class = MESSAGE_CLASSES.get(sensors[0].kind)
-            if message_class is None:
-                raise ConfigError(
-                    f"The live ROS 1 node cannot subscribe to sensor '{sensors[0].name}' "
-                    f"({topic}): {sensors[0].kind} sensors have no ROS 1 message type yet. "
-                    "Supported: odomN, imuN, poseN, twistN."
-                )
+            subscribed = message_class(sensors[0], topic)
             self.subscribers.append(
                 rospy.Subscriber(
                     topic,
-                    message_class,
+                    subscribed,
                     self.on_message,
-                    callback_args=(topic, message_class._type),
+                    callback_args=(topic, subscribed._type),
                     queue_size=max(s.queue_size for s in sensors),
                     tcp_nodelay=any(s.nodelay for s in sensors),
                 )

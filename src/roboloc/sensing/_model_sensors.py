@@ -2,7 +2,7 @@
 
 The sensor kinds fused through :mod:`roboloc.core.models` (roboloc's extensions; the peer has
 none of them).  :class:`~roboloc.sensing.sensors.SensorPipeline` owns one :class:`ModelSensors` and
-calls it for :data:`~roboloc.sensing.messages.MODEL_SENSOR_TYPES` records.
+calls it for :data:`~roboloc.sensing.kinds.MODEL_RECORD_TYPES` records.
 
 Checks, each a drop counted with its reason: the message type must fit the sensor kind; the stamp
 must be positive and newer than the previous one of the same sensor *and id* (one camera frame
@@ -29,6 +29,7 @@ import numpy.typing as npt
 
 from roboloc.config import SensorConfig
 from roboloc.config.maps import Landmark
+from roboloc.config.sensor_kinds import SENSOR_TABLE
 from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
 from roboloc.core.models import (
     DiffDriveWheelSpeeds,
@@ -40,18 +41,12 @@ from roboloc.core.models import (
 from roboloc.core.state import wrap_angle
 from roboloc.diagnostics import Diagnostics
 from roboloc.sensing._checks import DropError, check_stamp
+from roboloc.sensing.kinds import RECORD_OF_KIND
 from roboloc.sensing.messages import LandmarkObservationMsg, RangeObservationMsg, WheelSpeedsMsg
 
-__all__ = ["EXPECTED_MODEL_TYPES", "ModelSensors"]
+__all__ = ["ModelSensors"]
 
 FloatArray = npt.NDArray[np.float64]
-
-#: The record each model sensor kind reads.
-EXPECTED_MODEL_TYPES: dict[str, type] = {
-    "range": RangeObservationMsg,
-    "landmark": LandmarkObservationMsg,
-    "wheels": WheelSpeedsMsg,
-}
 
 
 def _check_values(values: tuple[float, ...], variances: tuple[float, ...]) -> None:
@@ -116,7 +111,7 @@ class ModelSensors:
         return landmarks[lid]
 
     def _build(self, sensor: SensorConfig, topic: str, msg: object) -> ModelMeasurement:
-        expected = EXPECTED_MODEL_TYPES[sensor.kind]
+        expected = RECORD_OF_KIND[sensor.kind]
         floor = self._min_variance
         if not isinstance(msg, expected):
             raise DropError(
@@ -134,27 +129,24 @@ class ModelSensors:
             self._models[(sensor.name, "")] = model
             z = np.array([msg.left, msg.right])
             R = np.diag([max(msg.left_variance, floor), max(msg.right_variance, floor)])
-            gate = sensor.twist_rejection_threshold
         elif isinstance(msg, RangeObservationMsg):
             _check_values((msg.range,), (msg.variance,))
             _check_range(msg.range)
             landmark = self._landmark(sensor, msg.id)
             self._check_stamp(sensor, msg.id, msg.stamp_ns)
-            model = self._model(sensor, landmark)
+            model = self._model(sensor, landmark, bearing=False)
             z = np.array([msg.range])
             R = np.array([[max(msg.variance, floor)]]) + self._map_noise(model, landmark)
-            gate = sensor.pose_rejection_threshold
         elif isinstance(msg, LandmarkObservationMsg):
             _check_values((msg.range, msg.bearing), (msg.range_variance, msg.bearing_variance))
             _check_range(msg.range)
             landmark = self._landmark(sensor, msg.id)
             self._check_stamp(sensor, msg.id, msg.stamp_ns)
-            model = self._model(sensor, landmark)
+            model = self._model(sensor, landmark, bearing=True)
             z = np.array([msg.range, wrap_angle(msg.bearing)])
             R = np.diag([max(msg.range_variance, floor), max(msg.bearing_variance, floor)])
             R = R + self._map_noise(model, landmark)
-            gate = sensor.pose_rejection_threshold
-        else:  # pragma: no cover - EXPECTED_MODEL_TYPES holds only the three records
+        else:  # pragma: no cover - the table's model kinds read only these three records
             raise DropError("unsupported type", f"{type(msg).__name__} messages")
         return ModelMeasurement(
             source=sensor.name,
@@ -163,24 +155,28 @@ class ModelSensors:
             model=model,
             z=z,
             R=R,
-            threshold=gate,
+            threshold=_gate(sensor),
             robust_threshold=sensor.robust_threshold,
         )
 
-    def _model(self, sensor: SensorConfig, landmark: Landmark) -> MeasurementModel:
+    def _model(
+        self, sensor: SensorConfig, landmark: Landmark, *, bearing: bool
+    ) -> MeasurementModel:
+        """The model of ``sensor`` seeing ``landmark``: range and bearing with ``bearing``,
+        else a range to a beacon (with the sensor's bias and scale states)."""
         key = (sensor.name, landmark.id)
         model = self._models.get(key)
         if model is None:
             position = np.array(landmark.position, dtype=np.float64)
             lever = np.array(sensor.lever_arm, dtype=np.float64)
-            if sensor.kind == "range" and sensor.beacon_bias_states:
+            if not bearing and sensor.beacon_bias_states:
                 offset: BiasState | None = sensor.beacon_bias_states[
                     tuple(sensor.landmark_map or ()).index(landmark.id)
                 ]
             else:
                 offset = sensor.bias_state
             scale = sensor.scale_state
-            if sensor.kind == "range" and (offset is not None or scale is not None):
+            if not bearing and (offset is not None or scale is not None):
                 model = RangeToBeacon(
                     position,
                     lever=lever,
@@ -190,7 +186,7 @@ class ModelSensors:
                     scale_index=None if scale is None else self._bias_indices[scale.name],
                     layout=self._layout,
                 )
-            elif sensor.kind == "range":
+            elif not bearing:
                 model = RangeToBeacon(
                     position,
                     lever=lever,
@@ -216,6 +212,13 @@ class ModelSensors:
             if i >= 0:
                 J_l[:, k] = -J[:, i]
         return (J_l * std**2) @ J_l.T
+
+
+def _gate(sensor: SensorConfig) -> float:
+    """The rejection threshold of a model sensor: the one its kind's table entry names."""
+    if SENSOR_TABLE[sensor.kind].pose_threshold is not None:
+        return sensor.pose_rejection_threshold
+    return sensor.twist_rejection_threshold
 
 
 def _check_range(value: float) -> None:

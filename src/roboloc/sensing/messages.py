@@ -9,8 +9,9 @@ Frame ids are stored as received; the pipeline normalises them.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 import numpy.typing as npt
@@ -18,9 +19,9 @@ import numpy.typing as npt
 from roboloc.frames import Transform, TransformTree
 
 __all__ = [
-    "MODEL_SENSOR_TYPES",
     "NAVSAT_COVARIANCE_TYPES",
     "NAVSAT_STATUS_NO_FIX",
+    "SENSOR_RECORD_TYPES",
     "ImuMsg",
     "LandmarkObservationMsg",
     "NavSatFixMsg",
@@ -176,9 +177,6 @@ class WheelSpeedsMsg:
     right_variance: float
 
 
-#: Records that measurement models consume (range, range-bearing, wheel speeds).
-MODEL_SENSOR_TYPES = (RangeObservationMsg, LandmarkObservationMsg, WheelSpeedsMsg)
-
 #: sensor_msgs/NavSatStatus: no fix (the fix fields are meaningless).
 NAVSAT_STATUS_NO_FIX = -1
 #: sensor_msgs/NavSatFix position_covariance_type: unknown, approximated, diagonal known, known.
@@ -206,3 +204,17 @@ class NavSatFixMsg:
 
 
 SensorMsg = OdometryMsg | ImuMsg | PoseMsg | TwistMsg
+
+#: The record of each ROS message type a sensor's topic may carry, by the type's ROS 2 name
+#: (the names the sensor-kind table, :mod:`roboloc.config.sensor_kinds`, gives).
+SENSOR_RECORD_TYPES: Mapping[str, type] = MappingProxyType(
+    {
+        "nav_msgs/msg/Odometry": OdometryMsg,
+        "sensor_msgs/msg/Imu": ImuMsg,
+        "geometry_msgs/msg/PoseWithCovarianceStamped": PoseMsg,
+        "geometry_msgs/msg/TwistWithCovarianceStamped": TwistMsg,
+        "roboloc_msgs/msg/RangeObservation": RangeObservationMsg,
+        "roboloc_msgs/msg/LandmarkObservation": LandmarkObservationMsg,
+        "roboloc_msgs/msg/WheelSpeeds": WheelSpeedsMsg,
+    }
+)

@@ -26,6 +26,7 @@ import numpy as np
 import numpy.typing as npt
 
 from roboloc.config import FilterConfig, SensorConfig
+from roboloc.config.sensor_kinds import MODEL_SENSOR_KINDS
 from roboloc.core import _prep_kernels as _prep
 from roboloc.core.measurement import Measurement
 from roboloc.core.models import ModelMeasurement
@@ -40,7 +41,8 @@ from roboloc.frames import (
     rpy_from_matrix,
 )
 from roboloc.sensing._checks import DropError, check_stamp
-from roboloc.sensing._model_sensors import EXPECTED_MODEL_TYPES, ModelSensors
+from roboloc.sensing._model_sensors import ModelSensors
+from roboloc.sensing.kinds import RECORD_OF_KIND
 from roboloc.sensing.messages import (
     ImuMsg,
     OdometryMsg,
@@ -203,10 +205,10 @@ class SensorPipeline:
         """
         out: list[ModelMeasurement] = []
         for sensor in self.by_topic.get(topic, ()):
-            if sensor.kind in EXPECTED_MODEL_TYPES:
+            if sensor.kind in MODEL_SENSOR_KINDS:
                 self._model_sensors.convert(sensor, topic, msg, out)
             else:
-                expected = _EXPECTED[sensor.kind]
+                expected = RECORD_OF_KIND[sensor.kind]
                 self.diagnostics.drop(
                     topic,
                     "wrong message type",
@@ -246,7 +248,7 @@ class SensorPipeline:
         return out
 
     def _check_stamp(self, sensor: SensorConfig, msg: SensorMsg) -> None:
-        expected = _EXPECTED[sensor.kind]
+        expected = RECORD_OF_KIND[sensor.kind]
         if not isinstance(msg, expected):
             raise DropError(
                 "wrong message type",
@@ -494,13 +496,6 @@ class SensorPipeline:
         )
 
 
-_EXPECTED: dict[str, type] = {
-    "odom": OdometryMsg,
-    "imu": ImuMsg,
-    "pose": PoseMsg,
-    "twist": TwistMsg,
-    **EXPECTED_MODEL_TYPES,
-}
 _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)
 
