@@ -29,18 +29,18 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from roboloc.core.layout import OMNI_3D
-from roboloc.core.state import (
-    ACCELERATION,
-    ANGULAR_VELOCITY,
-    LINEAR_VELOCITY,
-    ORIENTATION,
-    POSE,
-    POSITION,
-    TWIST,
-    Gaussian,
-)
+from roboloc.core.state import Gaussian
 from roboloc.errors import FrameError
+from roboloc.peer import (
+    PEER_ACCELERATION,
+    PEER_ANGULAR_VELOCITY,
+    PEER_LINEAR_VELOCITY,
+    PEER_ORIENTATION,
+    PEER_POSE,
+    PEER_POSITION,
+    PEER_TWIST,
+    PEER_VARIABLES,
+)
 
 __all__ = [
     "EstimatedPose",
@@ -263,7 +263,7 @@ class EstimatedPose:
 
 
 #: The variables an :class:`EstimatedPose` is read from (the peer's 15, in its order).
-_POSE_VARIABLES = OMNI_3D.motion
+_POSE_VARIABLES = PEER_VARIABLES
 
 
 def estimate_pose(estimate: Gaussian) -> EstimatedPose:
@@ -274,17 +274,17 @@ def estimate_pose(estimate: Gaussian) -> EstimatedPose:
     and pitch of a planar state, say) reads as 0 with zero variance, bias states are ignored.
     """
     x, P = estimate.select(_POSE_VARIABLES)
-    roll, pitch, yaw = (float(v) for v in x[ORIENTATION])
+    roll, pitch, yaw = (float(v) for v in x[PEER_ORIENTATION])
     return EstimatedPose(
         stamp=estimate.stamp,
-        position=np.array(x[POSITION], dtype=np.float64),
+        position=np.array(x[PEER_POSITION], dtype=np.float64),
         rpy=(roll, pitch, yaw),
-        linear_velocity=np.array(x[LINEAR_VELOCITY], dtype=np.float64),
-        angular_velocity=np.array(x[ANGULAR_VELOCITY], dtype=np.float64),
-        linear_acceleration=np.array(x[ACCELERATION], dtype=np.float64),
-        pose_covariance=np.array(P[POSE, POSE], dtype=np.float64),
-        twist_covariance=np.array(P[TWIST, TWIST], dtype=np.float64),
-        acceleration_covariance=np.array(P[ACCELERATION, ACCELERATION], dtype=np.float64),
+        linear_velocity=np.array(x[PEER_LINEAR_VELOCITY], dtype=np.float64),
+        angular_velocity=np.array(x[PEER_ANGULAR_VELOCITY], dtype=np.float64),
+        linear_acceleration=np.array(x[PEER_ACCELERATION], dtype=np.float64),
+        pose_covariance=np.array(P[PEER_POSE, PEER_POSE], dtype=np.float64),
+        twist_covariance=np.array(P[PEER_TWIST, PEER_TWIST], dtype=np.float64),
+        acceleration_covariance=np.array(P[PEER_ACCELERATION, PEER_ACCELERATION], dtype=np.float64),
     )
 
 

@@ -21,9 +21,9 @@ import numpy as np
 import numpy.typing as npt
 
 from roboloc.errors import ConfigError
+from roboloc.peer import PEER_SIZE
 
 __all__ = [
-    "STATE_SIZE",
     "Where",
     "bool_vector",
     "covariance",
@@ -34,9 +34,6 @@ __all__ = [
     "number_vector",
     "text",
 ]
-
-STATE_SIZE = 15
-"""Length of the peer's state: x, y, z, roll, pitch, yaw, their rates, and ax, ay, az."""
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -171,7 +168,7 @@ def covariance(where: Where, key: str, value: object) -> FloatArray:
     (smallest eigenvalue at least -1e-9 times the largest).  The result is made exactly
     symmetric and read-only.
     """
-    n = STATE_SIZE
+    n = PEER_SIZE
     expected = f"a list of {n} (the diagonal) or {n * n} (a full {n}x{n} matrix, row-major) numbers"
     flat = number_vector(where, key, value, (n, n * n), expected)
     matrix = np.diag(flat) if flat.size == n else flat.reshape(n, n)

@@ -25,9 +25,10 @@ import numpy.typing as npt
 import yaml
 
 from roboloc.config.maps import Landmark
-from roboloc.core.state import STATE_SIZE, Gaussian
+from roboloc.core.state import Gaussian
 from roboloc.errors import DataError
 from roboloc.io import write_estimates, write_records
+from roboloc.peer import PEER_INDEX, PEER_SIZE, PEER_VARIABLES
 
 __all__ = [
     "NOISE_FLOOR",
@@ -133,8 +134,8 @@ def planar_process_noise(
     :func:`velocity_noise`) carries the robot's acceleration and the acceleration states stay
     near zero instead of wandering.
     """
-    f = NOISE_FLOOR
-    return [position, position, f, f, f, yaw, vx, vy, f, f, f, vyaw, f, f, f]
+    planar = {"x": position, "y": position, "yaw": yaw, "vx": vx, "vy": vy, "vyaw": vyaw}
+    return [planar.get(name, NOISE_FLOOR) for name in PEER_VARIABLES]
 
 
 def truth_at(truth: FloatArray, t: float) -> tuple[float, float, float]:
@@ -159,11 +160,12 @@ def _map_text(landmarks: Sequence[Landmark], header: str) -> str:
 
 
 def _truth_estimates(truth: FloatArray) -> list[Gaussian]:
-    zeros = np.zeros((STATE_SIZE, STATE_SIZE))
+    zeros = np.zeros((PEER_SIZE, PEER_SIZE))
     out = []
+    ix, iy, iyaw = (PEER_INDEX[n] for n in ("x", "y", "yaw"))
     for t, x, y, yaw in truth:
-        state = np.zeros(STATE_SIZE)
-        state[0], state[1], state[5] = x, y, math.remainder(float(yaw), 2.0 * math.pi)
+        state = np.zeros(PEER_SIZE)
+        state[ix], state[iy], state[iyaw] = x, y, math.remainder(float(yaw), 2.0 * math.pi)
         out.append(Gaussian(float(t), state, zeros))
     return out
 

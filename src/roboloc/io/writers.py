@@ -26,11 +26,11 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from roboloc.core.layout import OMNI_3D
 from roboloc.core.state import Gaussian
 from roboloc.errors import DataError
 from roboloc.frames import estimate_pose
 from roboloc.io._logwriter import staged_output, write_log_file, write_records
+from roboloc.peer import PEER_VARIABLES
 from roboloc.sensing.messages import (
     OdometryMsg,
     PoseWithCovariance,
@@ -57,7 +57,7 @@ ODOMETRY_TOPIC = "/odometry/filtered"
 TUM_HEADER = "# timestamp tx ty tz qx qy qz qw"
 #: The TUM comment line that marks a trajectory of positions only (a truth without heading).
 TUM_POSITIONS_ONLY = "# roboloc: positions only, the quaternions are placeholders"
-_POSE_VARIABLES = OMNI_3D.motion  # what TUM and Odometry carry: a layout's missing ones are 0
+_POSE_VARIABLES = PEER_VARIABLES  # what TUM and Odometry carry: a layout's missing ones are 0
 
 
 def _csv_header(names: Sequence[str]) -> str:

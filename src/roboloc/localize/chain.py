@@ -37,6 +37,8 @@ from roboloc.frames import Transform, TransformTree, estimate_pose, map_from_odo
 from roboloc.geo import geodesic_distance_m
 from roboloc.io import open_log
 from roboloc.localize.runner import Localizer, LogPass, RunResult, StaticTf, replay_log
+from roboloc.peer import PEER_POSITION
+from roboloc.sensing.kinds import RECORD_OF_KIND
 from roboloc.sensing.messages import (
     NAVSAT_STATUS_NO_FIX,
     ImuMsg,
@@ -140,17 +142,18 @@ def _gps_consumer(chain: ChainConfig) -> tuple[int, SensorConfig]:
         )
     index, sensor = found[0]
     node = chain.filters[index].node_name
-    if sensor.kind != "odom":
+    if RECORD_OF_KIND[sensor.kind] is not OdometryMsg:
+        readers = ", ".join(f"{k}N" for k, r in RECORD_OF_KIND.items() if r is OdometryMsg)
         raise ConfigError(
             f"{chain.source} (node {node}): '{sensor.topic}' carries nav_msgs/Odometry; it must "
-            f"be an odomN input, not {sensor.name}."
+            f"be an input that reads it ({readers}), not {sensor.name}."
         )
     if sensor.differential:
         raise ConfigError(
             f"{chain.source} (node {node}): {sensor.name}_differential must be false for the "
             "GPS odometry (a differential GPS pose discards what GPS is for)."
         )
-    if any(sensor.update_vector[3:]):
+    if any(sensor.update_vector[PEER_POSITION.stop :]):
         raise ConfigError(
             f"{chain.source} (node {node}): {sensor.name}_config fuses more than x, y, z from "
             f"'{sensor.topic}', but GPS odometry carries only a position."

@@ -37,11 +37,12 @@ import numpy as np
 from roboloc.config import FilterConfig
 from roboloc.core import _prep_kernels as _prep
 from roboloc.core.fusion import FusionSettings
-from roboloc.core.state import ORIENTATION, POSITION, STATE_SIZE, Gaussian
+from roboloc.core.state import Gaussian
 from roboloc.diagnostics import Diagnostics
 from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import Transform, TransformTree, rpy_from_matrix
 from roboloc.localize.runner import Localizer, StaticTf, settings_from
+from roboloc.peer import PEER_ORIENTATION, PEER_POSE, PEER_POSITION, PEER_SIZE
 from roboloc.sensing.kinds import RECORD_OF_KIND
 from roboloc.sensing.messages import (
     ImuMsg,
@@ -198,7 +199,7 @@ class LiveLocalizer(Localizer):
         if stamp is None or not math.isfinite(stamp):
             raise DataError("A set_pose message needs a stamp (or a current time).")
         values = np.concatenate((pose.pose.position, np.zeros(3)))
-        used = np.ones(6, dtype=np.bool_)
+        used = np.ones(6, dtype=np.bool_)  # the message's 6x6 pose covariance, all of it
         code = _prep.check_block(values, pose.pose.covariance, used)
         if code != _prep.OK:
             raise DataError(f"The set_pose pose {_BAD_POSE[code]}; it was ignored.")
@@ -209,12 +210,15 @@ class LiveLocalizer(Localizer):
         frame = pose.frame_id or self.config.world_frame
         world_from_frame = self.tree.lookup(self.config.world_frame, frame, stamp)
         in_world = world_from_frame @ measured
-        x = np.zeros(STATE_SIZE)
-        x[POSITION] = in_world.translation
-        x[ORIENTATION] = rpy_from_matrix(in_world.rotation)
-        P = np.eye(STATE_SIZE) * SET_POSE_VARIANCE
-        mask = np.zeros(STATE_SIZE, dtype=np.bool_)
-        _prep.rotate_block(world_from_frame.rotation, pose.pose.covariance, used, 0, P, mask)
+        # the pose as the peer's 15 quantities, then put on the filter's layout
+        x = np.zeros(PEER_SIZE)
+        x[PEER_POSITION] = in_world.translation
+        x[PEER_ORIENTATION] = rpy_from_matrix(in_world.rotation)
+        P = np.eye(PEER_SIZE) * SET_POSE_VARIANCE
+        mask = np.zeros(PEER_SIZE, dtype=np.bool_)
+        _prep.rotate_block(
+            world_from_frame.rotation, pose.pose.covariance, used, PEER_POSE.start, P, mask
+        )
         on_layout = (
             self.config.vector_on_layout(x),
             self.config.matrix_on_layout(P, SET_POSE_VARIANCE),

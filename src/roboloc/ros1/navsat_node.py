@@ -40,11 +40,20 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, NavSatFix
 
 from roboloc.config import Datum, NavSatConfig, load_navsat_file
-from roboloc.core.state import STATE_SIZE, Gaussian
+from roboloc.core.state import Gaussian
 from roboloc.errors import DataError, FrameError, RobolocError
 from roboloc.frames import Transform, normalize_frame_id
 from roboloc.io import to_record
 from roboloc.localize.runner import StaticTf
+from roboloc.peer import (
+    PEER_ANGULAR_VELOCITY,
+    PEER_LINEAR_VELOCITY,
+    PEER_ORIENTATION,
+    PEER_POSE,
+    PEER_POSITION,
+    PEER_SIZE,
+    PEER_TWIST,
+)
 from roboloc.sensing.messages import ImuMsg, NavSatFixMsg, OdometryMsg
 from roboloc.sensing.navsat import NavSatTransform
 
@@ -88,14 +97,14 @@ def estimate_from_odometry(record: OdometryMsg) -> Gaussian:
         world_from_base = Transform.from_xyz_quaternion(pose.position, pose.q_xyzw)
     except FrameError as err:
         raise DataError(f"the odometry has an invalid orientation: {err}") from err
-    x = np.zeros(STATE_SIZE)
-    x[0:3] = pose.position
-    x[3:6] = world_from_base.rpy
-    x[6:9] = twist.linear
-    x[9:12] = twist.angular
-    P = np.zeros((STATE_SIZE, STATE_SIZE))
-    P[0:6, 0:6] = pose.covariance
-    P[6:12, 6:12] = np.nan_to_num(twist.covariance)
+    x = np.zeros(PEER_SIZE)
+    x[PEER_POSITION] = pose.position
+    x[PEER_ORIENTATION] = world_from_base.rpy
+    x[PEER_LINEAR_VELOCITY] = twist.linear
+    x[PEER_ANGULAR_VELOCITY] = twist.angular
+    P = np.zeros((PEER_SIZE, PEER_SIZE))
+    P[PEER_POSE, PEER_POSE] = pose.covariance
+    P[PEER_TWIST, PEER_TWIST] = np.nan_to_num(twist.covariance)
     return Gaussian(record.stamp_ns * 1e-9, x, P)
 
 

@@ -26,11 +26,11 @@ import numpy as np
 import numpy.typing as npt
 
 from roboloc.config import FilterConfig, SensorConfig
+from roboloc.config.schema import TWO_D_PINNED_VARIABLES
 from roboloc.config.sensor_kinds import MODEL_SENSOR_KINDS
 from roboloc.core import _prep_kernels as _prep
 from roboloc.core.measurement import Measurement
 from roboloc.core.models import ModelMeasurement
-from roboloc.core.state import STATE_SIZE, StateIndex
 from roboloc.diagnostics import Diagnostics
 from roboloc.errors import FrameError
 from roboloc.frames import (
@@ -39,6 +39,16 @@ from roboloc.frames import (
     matrix_from_quaternion,
     normalize_frame_id,
     rpy_from_matrix,
+)
+from roboloc.peer import (
+    PEER_ACCELERATION,
+    PEER_ANGULAR_VELOCITY,
+    PEER_INDEX,
+    PEER_ORIENTATION,
+    PEER_POSE,
+    PEER_POSITION,
+    PEER_SIZE,
+    PEER_TWIST,
 )
 from roboloc.sensing._checks import DropError, check_stamp
 from roboloc.sensing._model_sensors import ModelSensors
@@ -59,16 +69,9 @@ BoolArray = npt.NDArray[np.bool_]
 
 #: Variances below this are raised to it, as the peer does, so the gain cannot blow up.
 MIN_VARIANCE = 1e-9
-#: In two_d_mode these variables are measured as 0 with variance 1e-6 alongside every part.
-TWO_D_VARIABLES = (
-    StateIndex.Z,
-    StateIndex.ROLL,
-    StateIndex.PITCH,
-    StateIndex.VZ,
-    StateIndex.VROLL,
-    StateIndex.VPITCH,
-    StateIndex.AZ,
-)
+#: In two_d_mode these variables are measured as 0 with variance 1e-6 alongside every part
+#: (their indices among a message's 15 quantities).
+TWO_D_VARIABLES: tuple[int, ...] = tuple(PEER_INDEX[n] for n in TWO_D_PINNED_VARIABLES)
 _TWO_D_VARIANCE = 1e-6
 
 
@@ -92,9 +95,9 @@ class _Buffers:
     """Full-size scratch buffers a part is prepared into before compaction."""
 
     def __init__(self) -> None:
-        self.z = np.zeros(STATE_SIZE)
-        self.R = np.zeros((STATE_SIZE, STATE_SIZE))
-        self.mask = np.zeros(STATE_SIZE, dtype=np.bool_)
+        self.z = np.zeros(PEER_SIZE)
+        self.R = np.zeros((PEER_SIZE, PEER_SIZE))
+        self.mask = np.zeros(PEER_SIZE, dtype=np.bool_)
         self.dirty = False
 
     def clear(self) -> _Buffers:
@@ -157,7 +160,11 @@ class SensorPipeline:
             for s in config.sensors
         }
         self._imu_uses = {
-            name: (bool(uv[3:6].any()), bool(uv[9:12].any()), bool(uv[12:15].any()))
+            name: (
+                bool(uv[PEER_ORIENTATION].any()),
+                bool(uv[PEER_ANGULAR_VELOCITY].any()),
+                bool(uv[PEER_ACCELERATION].any()),
+            )
             for name, uv in self._update_vectors.items()
         }
         self._last_stamp: dict[str, int] = {}
@@ -266,24 +273,24 @@ class SensorPipeline:
         parts: list[tuple[str, Callable[[], bool | None], float]] = []
         pose_t, twist_t = sensor.pose_rejection_threshold, sensor.twist_rejection_threshold
         if isinstance(msg, OdometryMsg):
-            if uv[:6].any():
+            if uv[PEER_POSE].any():
                 parts.append(("pose", lambda: self._pose(
                     sensor, msg.frame_id, msg.child_frame_id, msg.pose, uv, stamp
                 ), pose_t))  # fmt: skip
-            if uv[6:12].any():
+            if uv[PEER_TWIST].any():
                 parts.append(("twist", lambda: self._twist(
                     msg.child_frame_id, msg.twist.linear, msg.twist.angular,
-                    msg.twist.covariance, uv[6:12], stamp, "twist",
+                    msg.twist.covariance, uv[PEER_TWIST], stamp, "twist",
                 ), twist_t))  # fmt: skip
         elif isinstance(msg, PoseMsg):
-            if uv[:6].any():
+            if uv[PEER_POSE].any():
                 parts.append(("pose", lambda: self._pose(
                     sensor, msg.frame_id, "", msg.pose, uv, stamp
                 ), pose_t))  # fmt: skip
-        elif isinstance(msg, TwistMsg) and uv[6:12].any():
+        elif isinstance(msg, TwistMsg) and uv[PEER_TWIST].any():
             parts.append(("twist", lambda: self._twist(
                 msg.frame_id, msg.twist.linear, msg.twist.angular,
-                msg.twist.covariance, uv[6:12], stamp, "twist",
+                msg.twist.covariance, uv[PEER_TWIST], stamp, "twist",
             ), twist_t))  # fmt: skip
         return parts
 
@@ -356,25 +363,29 @@ class SensorPipeline:
         stamp = msg.stamp_ns * 1e-9
         try:
             _raise_for(
-                _prep.check_block(_ZERO3, msg.orientation_covariance, uv[3:6]), "orientation"
+                _prep.check_block(_ZERO3, msg.orientation_covariance, uv[PEER_ORIENTATION]),
+                "orientation",
             )
             world_from_imu = _rotation_of(msg.q_xyzw, "orientation")
             body = Transform(world_from_imu @ base_from_imu.T, _ZERO3)
             cov6 = np.zeros((6, 6))
-            mask = np.zeros(STATE_SIZE, dtype=np.bool_)
-            _prep.rotate_block(base_from_imu, msg.orientation_covariance, uv[3:6], 3, cov6, mask)
+            mask = np.zeros(PEER_SIZE, dtype=np.bool_)
+            _prep.rotate_block(
+                base_from_imu, msg.orientation_covariance, uv[PEER_ORIENTATION],
+                PEER_ORIENTATION.start, cov6, mask,
+            )  # fmt: skip
             if sensor.differential:
-                used = np.zeros(STATE_SIZE, dtype=np.bool_)
-                used[:6] = mask[:6]
+                used = np.zeros(PEER_SIZE, dtype=np.bool_)
+                used[PEER_POSE] = mask[PEER_POSE]
                 built = self._differential(sensor, self.base_link_frame, body, cov6, used, stamp)
                 part = "orientation_rate"
             else:
                 initial = self._initial_pose.setdefault(sensor.name, body)
                 relative = initial.inverse() @ body
                 b = self._buf.clear()
-                b.z[3:6] = rpy_from_matrix(relative.rotation)
-                b.R[3:6, 3:6] = cov6[3:, 3:]
-                b.mask[3:6] = mask[3:6]
+                b.z[PEER_ORIENTATION] = rpy_from_matrix(relative.rotation)
+                b.R[PEER_ORIENTATION, PEER_ORIENTATION] = cov6[PEER_ORIENTATION, PEER_ORIENTATION]
+                b.mask[PEER_ORIENTATION] = mask[PEER_ORIENTATION]
                 built = True
                 part = "orientation"
         except DropError as drop:
@@ -416,14 +427,14 @@ class SensorPipeline:
         uv: BoolArray,
         stamp: float,
     ) -> bool | None:
-        used6 = uv[:6]
+        used6 = uv[PEER_POSE]
         values = np.concatenate((pose.position, _ZERO3))
         _raise_for(_prep.check_block(values, pose.covariance, used6), "pose")
-        if used6[3:].any() or float(np.linalg.norm(pose.q_xyzw)) > 0.0:
+        if used6[PEER_ORIENTATION].any() or float(np.linalg.norm(pose.q_xyzw)) > 0.0:
             rotation = _rotation_of(pose.q_xyzw, "pose orientation")
         else:
             rotation = np.eye(3)  # an all-zero quaternion is tolerated when orientation is unused
-        position = np.where(used6[:3] | np.isfinite(pose.position), pose.position, 0.0)
+        position = np.where(used6[PEER_POSITION] | np.isfinite(pose.position), pose.position, 0.0)
         measured = Transform(rotation, position)
         if sensor.differential:
             return self._differential(sensor, child_frame_id, measured, pose.covariance, uv, stamp)
@@ -437,9 +448,11 @@ class SensorPipeline:
             measured = initial.inverse() @ measured
         result = world_from_frame @ measured
         b = self._buf.clear()
-        b.z[0:3] = result.translation
-        b.z[3:6] = rpy_from_matrix(result.rotation)
-        _prep.rotate_block(world_from_frame.rotation, pose.covariance, used6, 0, b.R, b.mask)
+        b.z[PEER_POSITION] = result.translation
+        b.z[PEER_ORIENTATION] = rpy_from_matrix(result.rotation)
+        _prep.rotate_block(
+            world_from_frame.rotation, pose.covariance, used6, PEER_POSE.start, b.R, b.mask
+        )
         return True
 
     def _differential(
@@ -469,7 +482,7 @@ class SensorPipeline:
             delta.translation / dt,
             np.array(rpy_from_matrix(delta.rotation)) / dt,
             (covariance + prev_cov) * dt,
-            uv[0:6],
+            uv[PEER_POSE],
             stamp,
             "differential pose",
         )
