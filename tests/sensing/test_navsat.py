@@ -333,6 +333,26 @@ def test_repeated_and_backward_stamps() -> None:
     assert dropped["repeated timestamp"] == 1 and dropped["timestamp went back"] == 1
 
 
+def test_odometry_frames_replace_the_given_ones_and_empty_keeps_them() -> None:
+    nav = make()
+    nav.add_odometry(estimate(1000.0), world_frame="/odom", base_link_frame="robot/base")
+    assert (nav.world_frame, nav.base_link_frame) == ("odom", "robot/base")
+    nav.add_odometry(estimate(1000.1), world_frame="", base_link_frame="")
+    assert (nav.world_frame, nav.base_link_frame) == ("odom", "robot/base")
+    assert nav.diagnostics.topics == {}  # no topic given: nothing counted
+
+
+def test_inputs_are_counted_through_the_transform() -> None:
+    nav = make()
+    nav.count_read("odometry/filtered")
+    nav.add_odometry(estimate(1000.0), topic="odometry/filtered")
+    nav.count_read(nav.gps_topic)
+    nav.count_dropped(nav.gps_topic, "unreadable message", "navsat: bad")
+    odometry, gps = nav.diagnostics.stats("odometry/filtered"), nav.diagnostics.stats(nav.gps_topic)
+    assert (odometry.read, odometry.fused, odometry.dropped_total) == (1, 1, 0)
+    assert (gps.read, gps.fused, dict(gps.dropped)) == (1, 0, {"unreadable message": 1})
+
+
 def test_a_jump_beyond_the_radius_is_rejected_and_counted() -> None:
     nav = make({"gps_jump_rejection_radius": 10.0})
     nav.add_imu(imu_msg(t_ns(0.0)))

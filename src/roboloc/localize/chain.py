@@ -382,10 +382,9 @@ def _feed_navsat(
         if isinstance(record, ImuMsg):
             navsat.add_imu(record)
         return
-    stats = navsat.diagnostics.stats(navsat.gps_topic)
-    stats.read += 1
+    navsat.count_read(navsat.gps_topic)
     if not isinstance(record, NavSatFixMsg):
-        navsat.diagnostics.drop(
+        navsat.count_dropped(
             navsat.gps_topic, "unsupported type", f"{type(record).__name__} messages on {topic}"
         )
         return

@@ -42,7 +42,7 @@ from sensor_msgs.msg import Imu, NavSatFix
 from roboloc.config import Datum, NavSatConfig, load_navsat_file
 from roboloc.core.state import Gaussian
 from roboloc.errors import DataError, FrameError, RobolocError
-from roboloc.frames import Transform, normalize_frame_id
+from roboloc.frames import Transform
 from roboloc.io import to_record
 from roboloc.localize.runner import StaticTf
 from roboloc.peer import (
@@ -209,8 +209,8 @@ class NavSatNode:
             return to_record(msg, msgtype, topic=topic)
         except DataError as err:
             with self._lock:
-                self.navsat.diagnostics.stats(topic).read += 1
-                self.navsat.diagnostics.drop(topic, "unreadable message", str(err))
+                self.navsat.count_read(topic)
+                self.navsat.count_dropped(topic, "unreadable message", str(err))
             return None
 
     def on_odometry(self, msg: Any) -> None:
@@ -220,27 +220,27 @@ class NavSatNode:
         if not isinstance(record, OdometryMsg):
             return
         with self._lock:
-            stats = self.navsat.diagnostics.stats(topic)
-            stats.read += 1
+            self.navsat.count_read(topic)
             try:
                 estimate = estimate_from_odometry(record)
             except DataError as err:
-                self.navsat.diagnostics.drop(topic, "non-finite value", f"navsat: {err}")
+                self.navsat.count_dropped(topic, "non-finite value", f"navsat: {err}")
                 return
             if record.stamp_ns <= 0:
-                self.navsat.diagnostics.drop(topic, "zero timestamp", "navsat: odometry stamp 0")
+                self.navsat.count_dropped(topic, "zero timestamp", "navsat: odometry stamp 0")
                 return
-            world = normalize_frame_id(record.frame_id) or self.navsat.world_frame
-            base = normalize_frame_id(record.child_frame_id) or self.navsat.base_link_frame
-            self.navsat.world_frame, self.navsat.base_link_frame = world, base
-            self.navsat.add_odometry(estimate)
-            stats.fused += 1
+            self.navsat.add_odometry(
+                estimate,
+                world_frame=record.frame_id,
+                base_link_frame=record.child_frame_id,
+                topic=topic,
+            )
 
     def on_imu(self, msg: Any) -> None:
         record = self._record(msg, "sensor_msgs/Imu", self.config.imu_topic)
         if isinstance(record, ImuMsg):
             with self._lock:
-                self.navsat.diagnostics.stats(self.navsat.imu_topic).read += 1
+                self.navsat.count_read(self.navsat.imu_topic)
                 self.navsat.add_imu(record)
 
     def on_fix(self, msg: Any) -> None:
@@ -249,7 +249,7 @@ class NavSatNode:
         if not isinstance(record, NavSatFixMsg):
             return
         with self._lock:
-            self.navsat.diagnostics.stats(self.navsat.gps_topic).read += 1
+            self.navsat.count_read(self.navsat.gps_topic)
             had_transform = self.navsat.transform is not None
             measurement = self.navsat.add_fix(record)
             if not had_transform and self.navsat.transform is not None:

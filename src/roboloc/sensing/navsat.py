@@ -179,11 +179,39 @@ class NavSatTransform:
         if self._first_stamp is None:
             self._first_stamp = stamp
 
-    def add_odometry(self, estimate: Gaussian) -> None:
-        """The latest estimate of the filter the GPS feeds (the peer's ``odometry/filtered``)."""
+    def add_odometry(
+        self,
+        estimate: Gaussian,
+        *,
+        world_frame: str = "",
+        base_link_frame: str = "",
+        topic: str = "",
+    ) -> None:
+        """The latest estimate of the filter the GPS feeds (the peer's ``odometry/filtered``).
+
+        ``world_frame`` and ``base_link_frame``, when not empty, are the frames of the odometry
+        message the estimate came in: the peer takes the filter's frames from that message, so
+        they replace the ones given so far.  ``topic``, when not empty, is the topic it came on;
+        the estimate is counted there as used.
+        """
+        if world_frame:
+            self.world_frame = normalize_frame_id(world_frame)
+        if base_link_frame:
+            self.base_link_frame = normalize_frame_id(base_link_frame)
         self._seen(estimate.stamp)
         self._odometry = estimate
         self._odometry_new = True
+        if topic:
+            self.diagnostics.stats(topic).fused += 1
+
+    def count_read(self, topic: str) -> None:
+        """Count a message received on ``topic`` before it is handled (by a node or the chain;
+        ``add_imu`` and ``add_fix`` count only what becomes of it)."""
+        self.diagnostics.stats(topic).read += 1
+
+    def count_dropped(self, topic: str, reason: str, message: str) -> None:
+        """Count a received message of ``topic`` as dropped for ``reason``, with a warning."""
+        self.diagnostics.drop(topic, reason, message)
 
     def add_transforms(self, transforms: Iterable[TransformMsg]) -> None:
         """TF records (base_link -> antenna and -> IMU), static or at their stamp."""
