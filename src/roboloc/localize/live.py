@@ -37,11 +37,13 @@ import numpy as np
 from roboloc.config import FilterConfig
 from roboloc.core import _prep_kernels as _prep
 from roboloc.core.fusion import FusionSettings
-from roboloc.core.state import ORIENTATION, POSITION, STATE_SIZE, Gaussian
+from roboloc.core.state import Gaussian
 from roboloc.diagnostics import Diagnostics
 from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import Transform, TransformTree, rpy_from_matrix
 from roboloc.localize.runner import Localizer, StaticTf, settings_from
+from roboloc.peer import PEER_ORIENTATION, PEER_POSE, PEER_POSITION, PEER_SIZE
+from roboloc.sensing.kinds import RECORD_OF_KIND
 from roboloc.sensing.messages import (
     ImuMsg,
     OdometryMsg,
@@ -95,7 +97,10 @@ def warm_up(config: FilterConfig) -> None:
 
     The kernels are compiled (or loaded from numba's cache) on first use, which takes from a
     fraction of a second to seconds; a live node calls this before it subscribes, so that its
-    first messages are not held up (and dropped from full subscriber queues) meanwhile.
+    first messages are not held up (and dropped from full subscriber queues) meanwhile.  Each
+    sensor gets a probe of the record its kind reads
+    (:data:`~roboloc.sensing.kinds.RECORD_OF_KIND`) when there is one here: the four records
+    the pipeline measures directly; the model sensors are not probed.
     """
     probe = Localizer(config)
     world, base = config.world_frame, config.base_link_frame
@@ -105,14 +110,14 @@ def warm_up(config: FilterConfig) -> None:
     twist = TwistWithCovariance(zero3, zero3, eye6)
     for k in range(3):
         stamp_ns = (k + 1) * 10_000_000
-        records: dict[str, object] = {
-            "odom": OdometryMsg(stamp_ns, world, base, pose, twist),
-            "imu": ImuMsg(stamp_ns, base, unit_q, eye3, zero3, eye3, zero3, eye3),
-            "pose": PoseMsg(stamp_ns, world, pose),
-            "twist": TwistMsg(stamp_ns, base, twist),
+        probes: dict[type, object] = {
+            OdometryMsg: OdometryMsg(stamp_ns, world, base, pose, twist),
+            ImuMsg: ImuMsg(stamp_ns, base, unit_q, eye3, zero3, eye3, zero3, eye3),
+            PoseMsg: PoseMsg(stamp_ns, world, pose),
+            TwistMsg: TwistMsg(stamp_ns, base, twist),
         }
         for sensor in config.sensors:
-            record = records.get(sensor.kind)
+            record = probes.get(RECORD_OF_KIND[sensor.kind])
             if record is not None:
                 probe.handle(sensor.topic, record)
         probe.tick(stamp_ns * 1e-9)
@@ -194,7 +199,7 @@ class LiveLocalizer(Localizer):
         if stamp is None or not math.isfinite(stamp):
             raise DataError("A set_pose message needs a stamp (or a current time).")
         values = np.concatenate((pose.pose.position, np.zeros(3)))
-        used = np.ones(6, dtype=np.bool_)
+        used = np.ones(6, dtype=np.bool_)  # the message's 6x6 pose covariance, all of it
         code = _prep.check_block(values, pose.pose.covariance, used)
         if code != _prep.OK:
             raise DataError(f"The set_pose pose {_BAD_POSE[code]}; it was ignored.")
@@ -205,12 +210,15 @@ class LiveLocalizer(Localizer):
         frame = pose.frame_id or self.config.world_frame
         world_from_frame = self.tree.lookup(self.config.world_frame, frame, stamp)
         in_world = world_from_frame @ measured
-        x = np.zeros(STATE_SIZE)
-        x[POSITION] = in_world.translation
-        x[ORIENTATION] = rpy_from_matrix(in_world.rotation)
-        P = np.eye(STATE_SIZE) * SET_POSE_VARIANCE
-        mask = np.zeros(STATE_SIZE, dtype=np.bool_)
-        _prep.rotate_block(world_from_frame.rotation, pose.pose.covariance, used, 0, P, mask)
+        # the pose as the peer's 15 quantities, then put on the filter's layout
+        x = np.zeros(PEER_SIZE)
+        x[PEER_POSITION] = in_world.translation
+        x[PEER_ORIENTATION] = rpy_from_matrix(in_world.rotation)
+        P = np.eye(PEER_SIZE) * SET_POSE_VARIANCE
+        mask = np.zeros(PEER_SIZE, dtype=np.bool_)
+        _prep.rotate_block(
+            world_from_frame.rotation, pose.pose.covariance, used, PEER_POSE.start, P, mask
+        )
         on_layout = (
             self.config.vector_on_layout(x),
             self.config.matrix_on_layout(P, SET_POSE_VARIANCE),
