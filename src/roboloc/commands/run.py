@@ -14,7 +14,7 @@ from roboloc.config.navsat import is_chain_file
 from roboloc.core.layout import OMNI_3D
 from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import estimate_pose, parse_static_transform_args
-from roboloc.io import write_estimates
+from roboloc.io import SalvageReport, write_estimates
 from roboloc.localize.runner import RunResult, StaticTf, run_log
 
 __all__ = ["add_arguments", "format_summary", "run"]
@@ -80,6 +80,11 @@ def format_summary(result: RunResult) -> str:
         f"{result.fusion.processed} measurements processed, "
         f"{result.fusion.lagged_dropped} lagged dropped, {result.fusion.replays} replays"
     )
+    salvage = result.extra.get("salvage")
+    if isinstance(salvage, SalvageReport):
+        lines.append(f"damaged log: {salvage.describe()}")
+    if result.extra.get("read_error"):
+        lines.append(f"reading stopped early: {result.extra['read_error']}")
     final = result.final
     if final is not None:
         pose = estimate_pose(final)

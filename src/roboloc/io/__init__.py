@@ -2,7 +2,8 @@
 
 Reading: :func:`open_log` returns a :class:`LogReader` whose ``messages(topics)`` yields
 ``(topic, log_time_ns, record)`` with the records of :mod:`roboloc.sensing.messages`;
-:func:`to_record` is the converter it uses, public for the live node.  Writing:
+:func:`to_record` is the converter it uses, public for the live node; ``open_log(path,
+salvage=True)`` reads a damaged log up to its last whole message (:class:`SalvageReport`).  Writing:
 :func:`write_estimates` (TUM, CSV, bag, MCAP), :func:`write_records` (records into a bag, MCAP,
 ``.db3`` or bag directory) and :func:`read_tum`.
 """
@@ -10,7 +11,8 @@ Reading: :func:`open_log` returns a :class:`LogReader` whose ``messages(topics)`
 from __future__ import annotations
 
 from roboloc.io._convert import CONVERTED_TYPES, to_record
-from roboloc.io.reader import TF_TOPICS, LogReader, TopicInfo, open_log
+from roboloc.io._salvage import SalvageReport
+from roboloc.io.reader import TF_TOPICS, LogReader, TopicInfo, UndecodableCallback, open_log
 from roboloc.io.writers import (
     ESTIMATE_SUFFIXES,
     ODOMETRY_TOPIC,
@@ -27,7 +29,9 @@ __all__ = [
     "TF_TOPICS",
     "TUM_POSITIONS_ONLY",
     "LogReader",
+    "SalvageReport",
     "TopicInfo",
+    "UndecodableCallback",
     "open_log",
     "read_tum",
     "to_record",

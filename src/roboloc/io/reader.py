@@ -14,14 +14,23 @@ Accepted paths:
   types are then taken from ROS 2 Humble).
 
 Message types come out in ROS 2 spelling (``nav_msgs/msg/Odometry``) for ROS 1 bags too.
+
+Damaged logs: by default a log rosbags cannot open is an error.  With ``salvage=True`` a ROS 1
+bag, MCAP file or ``.db3`` that is cut short (a power cut) or has bad bytes is read up to the
+last whole message instead (:mod:`roboloc.io._salvage`: the records are walked without the
+index, as ``rosbag reindex`` does), a warning says what was lost, and :attr:`LogReader.salvage`
+holds the :class:`~roboloc.io.SalvageReport`.  A single message that cannot be decoded is
+skipped and reported to the ``on_undecodable`` callback of :meth:`LogReader.messages`.
 """
 
 from __future__ import annotations
 
 import functools
+import logging
 import os
+import sqlite3
 import struct
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType, TracebackType
@@ -37,12 +46,18 @@ from rosbags.typesys import Stores, TypesysError, get_typestore
 from roboloc.errors import DataError
 from roboloc.io._convert import converter_for
 from roboloc.io._ros1fast import ROS1_DECODERS
+from roboloc.io._salvage import SalvagedLog, SalvageReport, salvage_log
 
 if TYPE_CHECKING:
     from rosbags.interfaces import Connection
     from rosbags.typesys.store import Typestore
 
-__all__ = ["TF_TOPICS", "LogReader", "TopicInfo", "open_log"]
+__all__ = ["TF_TOPICS", "LogReader", "TopicInfo", "UndecodableCallback", "open_log"]
+
+_LOG = logging.getLogger("roboloc")
+
+#: ``on_undecodable(topic, index, reason)``: a message that cannot be decoded, skipped.
+UndecodableCallback = Callable[[str, int, str], None]
 
 #: Topics that :meth:`LogReader.messages` always includes when the log has them.
 TF_TOPICS: tuple[str, ...] = ("/tf", "/tf_static")
@@ -65,6 +80,8 @@ _READ_ERRORS = (
 _DESERIALIZE_ERRORS = (SerdeError, struct.error, IndexError, ValueError, TypeError, KeyError)
 _CONVERT_ERRORS = (AttributeError, TypeError, ValueError)
 _DIRECT_ERRORS = (struct.error, ValueError)  # UnicodeDecodeError is a ValueError
+# what a salvage read of a file that is no log at all raises
+_SALVAGE_ERRORS = (*_READ_ERRORS, sqlite3.DatabaseError, TypesysError)
 
 
 @dataclass(frozen=True)
@@ -122,15 +139,20 @@ class LogReader:
         topics: every topic of the log by name.
         start_ns, end_ns: log time (ns) of the first and the last message (0 for an empty log).
         duration_s: ``end_ns - start_ns`` in seconds.
+        salvage: with ``salvage=True``, what a damaged log lost (None for an intact log).
+        read_error: with ``salvage=True``, why reading stopped early, if it did ("" if not).
     """
 
-    def __init__(self, path: str | os.PathLike[str]) -> None:
+    def __init__(self, path: str | os.PathLike[str], *, salvage: bool = False) -> None:
         self.path = Path(path)
         self.topics: Mapping[str, TopicInfo] = MappingProxyType({})
         self.start_ns = 0
         self.end_ns = 0
         self.duration_s = 0.0
-        self._reader: AnyReader | None = None
+        self.salvage_damaged = salvage
+        self.salvage: SalvageReport | None = None
+        self.read_error = ""
+        self._reader: AnyReader | SalvagedLog | None = None
 
     @property
     def is_open(self) -> bool:
@@ -141,11 +163,30 @@ class LogReader:
 
         Raises:
             DataError: naming the path when it is missing, of an unknown kind, or not a readable
-                log (damaged, truncated, or some other file).
+                log (damaged, truncated, or some other file; with ``salvage=True``: when not
+                even a salvage read finds its start).
         """
         if self._reader is not None:
             return
         target = _resolve(self.path)
+        try:
+            reader = self._open_intact(target)
+        except DataError as err:
+            if not self.salvage_damaged:
+                raise
+            self._reader = self._open_salvaged(target, err)
+            return
+        try:
+            self._load_summary(reader)
+        except _READ_ERRORS as err:
+            reader.close()
+            raise DataError(f"Cannot read the log {self.path}: {err}") from err
+        except BaseException:
+            reader.close()
+            raise
+        self._reader = reader
+
+    def _open_intact(self, target: Path) -> AnyReader:
         try:
             # ROS 2 logs without definitions (.db3 of Humble and older) get Humble's; a ROS 1
             # bag always carries its definitions
@@ -157,17 +198,23 @@ class LogReader:
             reader.open()
         except _READ_ERRORS as err:
             raise DataError(f"Cannot read the log {self.path}: {err}") from err
-        try:
-            self._load_summary(reader)
-        except _READ_ERRORS as err:
-            reader.close()
-            raise DataError(f"Cannot read the log {self.path}: {err}") from err
-        except BaseException:
-            reader.close()
-            raise
-        self._reader = reader
+        return reader
 
-    def _load_summary(self, reader: AnyReader) -> None:
+    def _open_salvaged(self, target: Path, cause: DataError) -> SalvagedLog:
+        try:
+            salvaged = salvage_log(target)
+        except _SALVAGE_ERRORS as err:
+            raise DataError(f"{cause} (a salvage read failed too: {err})") from err
+        try:
+            self._load_summary(salvaged)
+        except BaseException:
+            salvaged.close()
+            raise
+        self.salvage = salvaged.report
+        _LOG.warning("%s (rosbags: %s)", salvaged.report.describe(), cause.__cause__ or cause)
+        return salvaged
+
+    def _load_summary(self, reader: AnyReader | SalvagedLog) -> None:
         topics: dict[str, TopicInfo] = {}
         for name, info in sorted(reader.topics.items()):
             msgtype = info.msgtype
@@ -205,7 +252,9 @@ class LogReader:
         state = "open" if self.is_open else "closed"
         return f"LogReader({str(self.path)!r}, {state}, {len(self.topics)} topics)"
 
-    def messages(self, topics: Iterable[str]) -> Iterator[tuple[str, int, object]]:
+    def messages(
+        self, topics: Iterable[str], *, on_undecodable: UndecodableCallback | None = None
+    ) -> Iterator[tuple[str, int, object]]:
         """Yield ``(topic, log_time_ns, record)`` in log (receive) order.
 
         The requested topics are read together with ``/tf`` and ``/tf_static`` when the log has
@@ -214,10 +263,16 @@ class LogReader:
         TFMessage a ``list[TransformMsg]`` (``static=True`` on ``/tf_static``), and any other type
         stays the deserialized rosbags object.
 
+        ``on_undecodable(topic, index, reason)``, when given, is called for each message that
+        cannot be deserialized or converted (flipped bits, a wrong length), and the message is
+        skipped; without it such a message is an error.  With ``salvage=True`` a log whose
+        reading fails part way (a chunk that no longer decompresses) ends there, with a warning
+        and :attr:`read_error` set, instead of raising.
+
         Raises:
             DataError: at once when a requested topic is not in the log or the log is closed;
                 during iteration, naming the topic and the message's index in it, when a message
-                cannot be deserialized or converted.
+                cannot be deserialized or converted and there is no ``on_undecodable``.
         """
         reader = self._reader
         if reader is None:
@@ -231,15 +286,29 @@ class LogReader:
             raise DataError(f"{subject} not in {self.path}; it has: {have}")
         selected = set(requested).union(t for t in TF_TOPICS if t in self.topics)
         connections = [c for c in reader.connections if c.topic in selected]
-        return self._iterate(reader, connections)
+        return self._iterate(reader, connections, on_undecodable)
 
     def _bad_message(self, index: int, topic: str, msgtype: str, err: Exception) -> DataError:
         return DataError(
             f"Message {index} on topic '{topic}' in {self.path} cannot be read as {msgtype}: {err}"
         )
 
+    def _undecodable(
+        self,
+        on_undecodable: UndecodableCallback | None,
+        error: tuple[int, str, str, Exception],
+    ) -> None:
+        """Report a message that cannot be decoded, or raise when nobody takes the report."""
+        index, topic, msgtype, err = error
+        if on_undecodable is None:
+            raise self._bad_message(index, topic, msgtype, err) from err
+        on_undecodable(topic, index, f"cannot be read as {msgtype}: {err}")
+
     def _iterate(
-        self, reader: AnyReader, connections: list[Connection]
+        self,
+        reader: AnyReader | SalvagedLog,
+        connections: list[Connection],
+        on_undecodable: UndecodableCallback | None,
     ) -> Iterator[tuple[str, int, object]]:
         if not connections:
             return
@@ -262,18 +331,20 @@ class LogReader:
                 index = counts[topic]
                 counts[topic] = index + 1
                 decode = direct.get(connection.id)
+                msgtype = connection.msgtype
                 if decode is not None:
                     try:
                         record = decode(raw)
                     except _DIRECT_ERRORS as err:
-                        raise self._bad_message(index, topic, connection.msgtype, err) from err
+                        self._undecodable(on_undecodable, (index, topic, msgtype, err))
+                        continue
                     yield topic, log_ns, record
                     continue
-                msgtype = connection.msgtype
                 try:
                     msg = deserialize(raw, msgtype)
                 except _DESERIALIZE_ERRORS as err:
-                    raise self._bad_message(index, topic, msgtype, err) from err
+                    self._undecodable(on_undecodable, (index, topic, msgtype, err))
+                    continue
                 converter = converter_for(msgtype)
                 if converter is None:
                     yield topic, log_ns, msg
@@ -281,20 +352,28 @@ class LogReader:
                 try:
                     record = converter(msg, topic == "/tf_static")
                 except _CONVERT_ERRORS as err:
-                    raise self._bad_message(index, topic, msgtype, err) from err
+                    self._undecodable(on_undecodable, (index, topic, msgtype, err))
+                    continue
                 yield topic, log_ns, record
-        except _READ_ERRORS as err:
-            raise DataError(f"Cannot read the log {self.path}: {err}") from err
+        except (*_READ_ERRORS, sqlite3.DatabaseError) as err:
+            if not self.salvage_damaged:
+                raise DataError(f"Cannot read the log {self.path}: {err}") from err
+            self.read_error = str(err)
+            _LOG.warning(
+                "%s: reading stopped part way, the rest of the log is lost: %s", self.path, err
+            )
 
 
-def open_log(path: str | os.PathLike[str]) -> LogReader:
+def open_log(path: str | os.PathLike[str], *, salvage: bool = False) -> LogReader:
     """Open a ROS log (see the module docstring for the accepted paths) and return its reader.
 
-    Use it as a context manager: ``with open_log(path) as log: ...``.
+    Use it as a context manager: ``with open_log(path) as log: ...``.  With ``salvage=True`` a
+    damaged log (cut short, bad bytes) is read up to its last whole message (see
+    :class:`LogReader`).
 
     Raises:
         DataError: naming the path when it cannot be opened.
     """
-    reader = LogReader(path)
+    reader = LogReader(path, salvage=salvage)
     reader.open()
     return reader

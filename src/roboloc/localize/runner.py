@@ -38,7 +38,7 @@ from roboloc.core.measurement import Outcome
 from roboloc.core.state import Gaussian
 from roboloc.core.ukf import Ukf
 from roboloc.diagnostics import Diagnostics, TopicStats
-from roboloc.errors import ConfigError, DataError
+from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import Transform, TransformTree, normalize_frame_id
 from roboloc.io import LogReader, open_log
 from roboloc.sensing.messages import (
@@ -265,8 +265,25 @@ class Localizer:
 
     # -- inputs ------------------------------------------------------------------------------
     def add_transforms(self, transforms: Sequence[TransformMsg]) -> None:
-        """TF records into the transform tree: static ones as static, others at their stamp."""
-        add_transforms_to_tree(self.tree, transforms)
+        """TF records into the transform tree: static ones as static, others at their stamp.
+
+        A bad transform (a non-finite translation, a quaternion that is not a rotation, an
+        empty frame id, a frame linked to itself) is dropped and counted as "bad transform" on
+        ``/tf`` or ``/tf_static``, one count per transform; the others of the message are used.
+        """
+        for tf in transforms:
+            problem = _transform_problem(tf)
+            if problem is None:
+                try:
+                    add_transforms_to_tree(self.tree, (tf,))
+                    continue
+                except FrameError as err:
+                    problem = str(err)
+            self.diagnostics.drop(
+                "/tf_static" if tf.static else "/tf",
+                "bad transform",
+                f"the transform {tf.parent_frame!r} -> {tf.child_frame!r}: {problem}",
+            )
 
     def count_dropped(self, topic: str, reason: str, message: str) -> None:
         """Count a message of ``topic`` as read and dropped for ``reason`` (with a warning)."""
@@ -410,6 +427,15 @@ class Localizer:
         )
 
 
+def _transform_problem(tf: TransformMsg) -> str | None:
+    """What makes a TF record unusable before the tree sees it (None: nothing)."""
+    if not np.all(np.isfinite(tf.translation)):
+        return "its translation is not finite"
+    if not normalize_frame_id(tf.parent_frame) or not normalize_frame_id(tf.child_frame):
+        return "a frame id is empty"
+    return None
+
+
 @dataclass
 class RunResult:
     """What a run produced and counted."""
@@ -446,6 +472,7 @@ def replay_log(
     advance: Callable[[float, bool], None],
     handle: Callable[[str, object], object],
     progress: Callable[[int, int], None] | None = None,
+    dropped: Callable[[str, str, str], None] | None = None,
 ) -> LogPass:
     """Play ``topics`` of an open log in data time: the one reading loop of every offline run.
 
@@ -456,18 +483,24 @@ def replay_log(
     caller runs the timer ticks that are due, and then goes to ``handle(topic, record)``.  A
     commanded velocity without a header (geometry_msgs/Twist) gets its log time as its stamp
     first, so that it moves the clock like any other message (the peer times it on receipt).
-    ``progress(done, total)`` is called every 500 messages and at the end.
+    ``progress(done, total)`` is called every 500 messages and at the end.  With
+    ``dropped(topic, reason, message)`` a message that cannot be decoded is skipped and counted
+    there as "undecodable"; without it, it is an error.
     """
     wanted = list(topics)
     total = sum(log.topics[t].count for t in wanted if t in log.topics)
+    undecodable = None if dropped is None else _undecodable_counter(dropped, skip=())
     if "/tf_static" in log.topics:
-        for _, _, record in log.messages(["/tf_static"]):
+        for _, _, record in log.messages(["/tf_static"], on_undecodable=undecodable):
             if isinstance(record, list):
                 transforms(record)
+    if dropped is not None and "/tf_static" not in wanted:
+        # the first pass counted /tf_static's undecodable messages already
+        undecodable = _undecodable_counter(dropped, skip=("/tf_static",))
     first: float | None = None
     clock = -math.inf
     count = 0
-    for topic, log_ns, record in log.messages(wanted):
+    for topic, log_ns, record in log.messages(wanted, on_undecodable=undecodable):
         if isinstance(record, VelocityCommandMsg) and not record.stamped:
             record = dataclasses.replace(record, stamp_ns=log_ns)
         if topic in ("/tf", "/tf_static"):
@@ -490,6 +523,18 @@ def replay_log(
         progress(count, total)
     duration = 0.0 if first is None else clock - first
     return LogPass(count, duration, log.duration_s)
+
+
+def _undecodable_counter(
+    dropped: Callable[[str, str, str], None], *, skip: tuple[str, ...]
+) -> Callable[[str, int, str], None]:
+    """An ``on_undecodable`` for :meth:`LogReader.messages` that counts into ``dropped``."""
+
+    def count(topic: str, index: int, reason: str) -> None:
+        if topic not in skip:
+            dropped(topic, "undecodable", f"message {index} {reason}")
+
+    return count
 
 
 def _control_topic(config: FilterConfig, log: LogReader) -> str:
@@ -521,15 +566,21 @@ def run_log(
     ``on_outcome(measurement, outcome)`` is called once per measurement with what the filter did
     with it (see :class:`Localizer`); :class:`roboloc.eval.nis.OutcomeCollector` collects them.
 
+    A damaged log is salvaged (read up to its last whole message; ``extra["salvage"]`` of the
+    result holds the :class:`~roboloc.io.SalvageReport`, ``extra["read_error"]`` why reading
+    stopped early), messages that cannot be decoded are counted as "undecodable" and bad
+    transforms as "bad transform" in the per-topic drops.
+
     Raises:
-        DataError: the log cannot be read, or a configured topic is not in it.
+        DataError: the log cannot be read even in part, or a configured topic is not in it.
         ConfigError: the configuration cannot be run (e.g. an unavailable filter type).
     """
     started = time.perf_counter()
     estimates: list[Gaussian] = []
     period = 1.0 / config.frequency
     next_tick = math.inf
-    with open_log(log_path) as log:
+    # a damaged log (cut short, bad bytes) is read up to its last whole message
+    with open_log(log_path, salvage=True) as log:
         localizer = Localizer(
             config,
             static_transforms=static_transforms,
@@ -559,8 +610,14 @@ def run_log(
             advance=advance,
             handle=localizer.handle,
             progress=progress,
+            dropped=localizer.count_dropped,
         )
     final = localizer.finish()
-    return localizer.run_result(
+    result = localizer.run_result(
         estimates, final, log_pass=done, wall_s=time.perf_counter() - started
     )
+    if log.salvage is not None:
+        result.extra["salvage"] = log.salvage
+    if log.read_error:
+        result.extra["read_error"] = log.read_error
+    return result
