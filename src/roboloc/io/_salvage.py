@@ -2,8 +2,9 @@
 
 :func:`salvage_log` is what :class:`~roboloc.io.LogReader` falls back to (with ``salvage=True``)
 when rosbags cannot open a log.  ROS 1 bags and MCAP files are walked record by record by
-:mod:`roboloc.io._scan`; a ROS 2 ``.db3`` is asked, through sqlite itself, for every row it
-can still give, in row order, up to the first page it cannot read.  The result,
+:mod:`roboloc.io._scan`; a ROS 2 ``.db3`` is asked, through sqlite itself (by apsw, seeing the
+file up to its last whole page), for every row it can still give, in row order, up to the first
+page it cannot read.  The result,
 :class:`SalvagedLog`, offers the part of rosbags' ``AnyReader`` interface the reader uses
 (connections, topics, typestore, ``messages``) plus a :class:`SalvageReport` of what was lost.
 
@@ -13,13 +14,14 @@ Messages come out in log-time order (ties in file order), as rosbags yields them
 from __future__ import annotations
 
 import mmap
-import sqlite3
+import struct
 from collections import Counter
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import apsw
 import yaml
 from rosbags.interfaces import (
     Connection,
@@ -125,7 +127,7 @@ class SalvagedLog:
         is2: bool,
         connections: list[Connection],
         entries: list[tuple[int, int, int, object]],
-        fetch: Scan | sqlite3.Connection,
+        fetch: Scan | apsw.Connection,
         report: SalvageReport,
         closers: Iterable[object] = (),
     ) -> None:
@@ -227,11 +229,79 @@ def _salvage_scan(path: Path, *, is2: bool) -> SalvagedLog:
     )
 
 
+class _WholePages(apsw.VFS):
+    """A read-only view of one sqlite file that ends at its last whole page.
+
+    sqlite reads a page cut off by a power cut as if its missing bytes were zeros, which
+    yields rows with wrong values; with the file ending before that page, sqlite reports the
+    page as missing instead and the rows in it are lost, not garbled.
+    """
+
+    def __init__(self, path: Path, limit: int) -> None:
+        self.path = path
+        self.limit = limit
+        self.vfs_name = f"roboloc-whole-pages-{id(self)}"
+        super().__init__(self.vfs_name, "")
+
+    def xOpen(self, name: str | apsw.URIFilename | None, flags: list[int]) -> apsw.VFSFile:  # noqa: N802 (apsw names)
+        return _WholePagesFile(self, name, flags)
+
+
+class _WholePagesFile(apsw.VFSFile):
+    def __init__(
+        self, vfs: _WholePages, name: str | apsw.URIFilename | None, flags: list[int]
+    ) -> None:
+        self._limit = vfs.limit
+        self._file = vfs.path.open("rb")
+
+    def xRead(self, amount: int, offset: int) -> bytes:  # noqa: N802 (apsw names)
+        if offset >= self._limit:
+            return b""
+        self._file.seek(offset)
+        return self._file.read(min(amount, self._limit - offset))
+
+    def xFileSize(self) -> int:  # noqa: N802 (apsw names)
+        return self._limit
+
+    def xClose(self) -> None:  # noqa: N802 (apsw names)
+        self._file.close()
+
+    def xDeviceCharacteristics(self) -> int:  # noqa: N802 (apsw names)
+        return 0
+
+    def xSectorSize(self) -> int:  # noqa: N802 (apsw names)
+        return 0
+
+    def xFileControl(self, op: int, ptr: int) -> bool:  # noqa: N802 (apsw names)
+        return False
+
+    def xLock(self, level: int) -> None:  # noqa: N802 (apsw names)
+        return None
+
+    def xUnlock(self, level: int) -> None:  # noqa: N802 (apsw names)
+        return None
+
+    def xCheckReservedLock(self) -> bool:  # noqa: N802 (apsw names)
+        return False
+
+
+def _page_size(path: Path) -> int:
+    with path.open("rb") as handle:
+        header = handle.read(18)
+    if len(header) < 18 or not header.startswith(b"SQLite format 3\x00"):
+        raise ValueError(f"{path.name} is not an sqlite database")
+    (size,) = struct.unpack_from(">H", header, 16)
+    return 65536 if size == 1 else size
+
+
 def _salvage_sqlite(path: Path) -> SalvagedLog:
     """The rows a damaged ROS 2 ``.db3`` still gives, in row order up to the first bad page."""
-    # immutable: never write, lock or look for a journal; writable_schema lets sqlite open a
-    # file shorter than its header says (a cut-off database), without writing anything
-    db = sqlite3.connect(f"file:{path}?mode=ro&immutable=1", uri=True)
+    size = path.stat().st_size
+    page = _page_size(path)
+    vfs = _WholePages(path, size - size % page)
+    # writable_schema lets sqlite open a file shorter than its header says (cut off); the
+    # connection is read-only and the view never writes
+    db = apsw.Connection(str(path), flags=apsw.SQLITE_OPEN_READONLY, vfs=vfs.vfs_name)
     try:
         db.execute("PRAGMA writable_schema=ON")
         connections = _sqlite_connections(db)
@@ -245,19 +315,19 @@ def _salvage_sqlite(path: Path) -> SalvagedLog:
                     problem = f"row {row_id} of the messages table is garbled"
                     break
                 entries.append((stamp, int(row_id), topic_id, int(row_id)))
-        except sqlite3.DatabaseError as err:
+        except apsw.Error as err:
             problem = f"sqlite: {err}"
         try:
-            (total,) = db.execute("SELECT count(*) FROM messages").fetchone()
+            (total,) = next(iter(db.execute("SELECT count(*) FROM messages")))
             lost: int | None = int(total) - len(entries)
-        except sqlite3.DatabaseError:
+        except apsw.Error:
             lost = None
     except BaseException:
         db.close()
+        vfs.unregister()
         raise
     known_ids = {c.id for c in connections}
     entries = [e for e in entries if e[2] in known_ids]
-    size = path.stat().st_size
     report = SalvageReport(
         path=path,
         size_bytes=size,
@@ -268,11 +338,26 @@ def _salvage_sqlite(path: Path) -> SalvagedLog:
         problem=problem or "sqlite cannot open it as a whole",
     )
     return SalvagedLog(
-        is2=True, connections=connections, entries=entries, fetch=db, report=report, closers=[db]
+        is2=True,
+        connections=connections,
+        entries=entries,
+        fetch=db,
+        report=report,
+        closers=[_Closer(db, vfs)],
     )
 
 
-def _sqlite_connections(db: sqlite3.Connection) -> list[Connection]:
+@dataclass(frozen=True)
+class _Closer:
+    db: apsw.Connection
+    vfs: _WholePages
+
+    def close(self) -> None:
+        self.db.close()
+        self.vfs.unregister()
+
+
+def _sqlite_connections(db: apsw.Connection) -> list[Connection]:
     definitions: dict[str, tuple[str, str]] = {}
     tables = {row[0] for row in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
     if "message_definitions" in tables:
@@ -316,7 +401,7 @@ def salvage_log(path: Path) -> SalvagedLog:
 
     Raises:
         ValueError: the file is not a log of a kind salvage reads, or nothing in it is usable;
-        OSError, sqlite3.DatabaseError: as opening it raises them.
+        OSError, apsw.Error: as opening it raises them.
     """
     target = _storage_file(path) if path.is_dir() else path
     if target.suffix == ".db3":

@@ -28,7 +28,6 @@ from __future__ import annotations
 import functools
 import logging
 import os
-import sqlite3
 import struct
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
@@ -36,6 +35,7 @@ from pathlib import Path
 from types import MappingProxyType, TracebackType
 from typing import TYPE_CHECKING
 
+import apsw
 import yaml
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag1 import ReaderError as Rosbag1ReaderError
@@ -81,7 +81,7 @@ _DESERIALIZE_ERRORS = (SerdeError, struct.error, IndexError, ValueError, TypeErr
 _CONVERT_ERRORS = (AttributeError, TypeError, ValueError)
 _DIRECT_ERRORS = (struct.error, ValueError)  # UnicodeDecodeError is a ValueError
 # what a salvage read of a file that is no log at all raises
-_SALVAGE_ERRORS = (*_READ_ERRORS, sqlite3.DatabaseError, TypesysError)
+_SALVAGE_ERRORS = (*_READ_ERRORS, apsw.Error, TypesysError)
 
 
 @dataclass(frozen=True)
@@ -355,7 +355,7 @@ class LogReader:
                     self._undecodable(on_undecodable, (index, topic, msgtype, err))
                     continue
                 yield topic, log_ns, record
-        except (*_READ_ERRORS, sqlite3.DatabaseError) as err:
+        except (*_READ_ERRORS, apsw.Error) as err:
             if not self.salvage_damaged:
                 raise DataError(f"Cannot read the log {self.path}: {err}") from err
             self.read_error = str(err)

@@ -178,6 +178,7 @@ class Localizer:
         self.settings = settings if settings is not None else settings_from(config)
         self.loop = FusionLoop(self.filter, self.settings, self._count)
         self._earlier_stats = FusionStats()
+        self._bad_transforms: set[tuple[bool, int, str, str]] = set()
 
     def _count(self, measurement: AnyMeasurement, outcome: Outcome) -> None:
         stats = self.diagnostics.stats(measurement.topic)
@@ -270,6 +271,8 @@ class Localizer:
         A bad transform (a non-finite translation, a quaternion that is not a rotation, an
         empty frame id, a frame linked to itself) is dropped and counted as "bad transform" on
         ``/tf`` or ``/tf_static``, one count per transform; the others of the message are used.
+        The same bad transform given again (:func:`replay_log` hands ``/tf`` over in its
+        ``/tf_static`` pass too) is not counted twice.
         """
         for tf in transforms:
             problem = _transform_problem(tf)
@@ -279,6 +282,10 @@ class Localizer:
                     continue
                 except FrameError as err:
                     problem = str(err)
+            key = (tf.static, tf.stamp_ns, tf.parent_frame, tf.child_frame)
+            if key in self._bad_transforms:
+                continue
+            self._bad_transforms.add(key)
             self.diagnostics.drop(
                 "/tf_static" if tf.static else "/tf",
                 "bad transform",
@@ -489,14 +496,14 @@ def replay_log(
     """
     wanted = list(topics)
     total = sum(log.topics[t].count for t in wanted if t in log.topics)
-    undecodable = None if dropped is None else _undecodable_counter(dropped, skip=())
+    # the first pass reads /tf too (TF_TOPICS are always read) and counts only /tf_static's
+    # undecodable messages, the second pass the others
+    first_pass = None if dropped is None else _undecodable_counter(dropped, static=True)
+    undecodable = None if dropped is None else _undecodable_counter(dropped, static=False)
     if "/tf_static" in log.topics:
-        for _, _, record in log.messages(["/tf_static"], on_undecodable=undecodable):
+        for _, _, record in log.messages(["/tf_static"], on_undecodable=first_pass):
             if isinstance(record, list):
                 transforms(record)
-    if dropped is not None and "/tf_static" not in wanted:
-        # the first pass counted /tf_static's undecodable messages already
-        undecodable = _undecodable_counter(dropped, skip=("/tf_static",))
     first: float | None = None
     clock = -math.inf
     count = 0
@@ -526,12 +533,13 @@ def replay_log(
 
 
 def _undecodable_counter(
-    dropped: Callable[[str, str, str], None], *, skip: tuple[str, ...]
+    dropped: Callable[[str, str, str], None], *, static: bool
 ) -> Callable[[str, int, str], None]:
-    """An ``on_undecodable`` for :meth:`LogReader.messages` that counts into ``dropped``."""
+    """An ``on_undecodable`` for :meth:`LogReader.messages` that counts into ``dropped`` the
+    messages of ``/tf_static`` (``static``) or those of every other topic."""
 
     def count(topic: str, index: int, reason: str) -> None:
-        if topic not in skip:
+        if (topic == "/tf_static") == static:
             dropped(topic, "undecodable", f"message {index} {reason}")
 
     return count
