@@ -1,13 +1,10 @@
-"""Compiled (numba, cached) predict and correct kernels of the EKF, in place, allocation-free.
+"""Compiled (numba, cached) predict kernels of the EKF, in place, allocation-free.
 
 Every kernel writes into arrays its caller owns: the filter keeps the workspaces, so the
-per-measurement path allocates nothing.  The kernels exploit the structure of the problem:
-
-* the measurement matrix H is a selection of state rows, so ``H P H'`` is ``P[idx][:, idx]`` and
-  ``P H'`` is ``P[:, idx]``; no H is ever formed;
-* the innovation covariance (at most 15x15) is factored with an in-kernel Cholesky;
-* the covariance update is the Joseph form ``(I - K H) P (I - K H)' + K R K'``, evaluated as
-  ``A - (A[:, idx] - K R) K'`` with ``A = P - K P[idx, :]``.
+per-measurement path allocates nothing.  The prediction exploits the fixed sparsity of the
+peer's transition Jacobian.  The update (:func:`correct_inplace`, :func:`correct_layout_inplace`,
+:func:`dense_correct_inplace`) is the one linear update of :mod:`roboloc.core._update_kernels`,
+re-exported here.
 
 Each function is also callable uncompiled through ``.py_func``; the tests check that the two
 agree and that both match a textbook dense implementation.
@@ -20,14 +17,29 @@ import math
 import numpy as np
 from numba import njit
 
+from roboloc.core._update_kernels import (
+    ACCEPTED,
+    NON_FINITE,
+    NOT_POSITIVE_DEFINITE,
+    REJECTED,
+    SUBNORMAL_FLUSH,
+    _wrap,
+    cholesky,
+    correct_inplace,
+    correct_layout_inplace,
+    dense_correct_inplace,
+)
+
 __all__ = [
     "ACCEPTED",
     "ANGLE_VARIANCE_CAP",
+    "NON_FINITE",
     "NOT_POSITIVE_DEFINITE",
     "REJECTED",
     "SUBNORMAL_FLUSH",
     "cap_angle_variances",
     "cap_angle_variances_at",
+    "cholesky",
     "correct_inplace",
     "correct_layout_inplace",
     "dense_correct_inplace",
@@ -35,29 +47,11 @@ __all__ = [
     "predict_motion_inplace",
 ]
 
-ACCEPTED = 0
-REJECTED = 1
-NOT_POSITIVE_DEFINITE = 2
-
-# Covariance entries smaller than this are set to zero: they would decay into subnormal floats
-# (below 2.2e-308) when a state is never observed, and arithmetic on subnormals is 2-17x slower.
-SUBNORMAL_FLUSH = 1e-280
-
 #: Largest variance kept for roll, pitch and yaw (rad^2): a standard deviation of pi already
 #: means "no idea" (and, in the UKF, beyond it sigma points would wrap around the circle).
 ANGLE_VARIANCE_CAP = math.pi * math.pi
 
-_TWO_PI = 2.0 * math.pi
 _N = 15
-
-
-@njit(cache=True, error_model="numpy")
-def _wrap(angle: float) -> float:  # pragma: no cover - compiled
-    while angle > math.pi:
-        angle -= _TWO_PI
-    while angle < -math.pi:
-        angle += _TWO_PI
-    return angle
 
 
 @njit(cache=True, error_model="numpy")
@@ -167,30 +161,6 @@ def increment(s: np.ndarray, dt: float, out: np.ndarray) -> None:  # pragma: no 
     t = np.empty(8)
     _trig(s, t)
     _increment_trig(s, t, dt, out)
-
-
-@njit(cache=True, error_model="numpy")
-def cholesky(A: np.ndarray, m: int, L: np.ndarray) -> bool:  # pragma: no cover - compiled
-    """Lower Cholesky factor of the leading ``m x m`` block of ``A`` (lower triangle read).
-
-    Returns False on a pivot that is not positive and finite (``L`` is then garbage).
-    """
-    for j in range(m):
-        s = A[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 0.0 or not math.isfinite(s):
-            return False
-        d = math.sqrt(s)
-        L[j, j] = d
-        for i in range(j + 1, m):
-            t = A[i, j]
-            for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t / d
-        for i in range(j):
-            L[i, j] = 0.0
-    return True
 
 
 # Columns that can be non-zero in each row of the transition Jacobian (padded with -1).
@@ -387,309 +357,3 @@ def predict_inplace(
     """
     predict_motion_inplace(x, P, dt, Q, dynamic_noise, J, work)
     cap_angle_variances(P, _N)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _is_angle(i: int, angles: np.ndarray) -> bool:  # pragma: no cover - compiled
-    for a in angles:  # noqa: SIM110 - a plain loop compiles to the fastest code
-        if a == i:
-            return True
-    return False
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def unpack_innovation_at(
-    packed: np.ndarray,
-    x: np.ndarray,
-    idx: np.ndarray,
-    R: np.ndarray,
-    y: np.ndarray,
-    angles: np.ndarray,
-) -> int:  # pragma: no cover - compiled
-    """Unpack ``[m, indices, z, R]`` into ``idx`` and ``R`` and the innovation ``y = z - x[idx]``
-    (wrapped where the index is one of ``angles``); returns ``m``."""
-    m = int(packed[0])
-    z_at = 1 + m
-    r_at = 1 + 2 * m
-    for k in range(m):
-        idx[k] = int(packed[1 + k])
-    for a in range(m):
-        for b in range(m):
-            R[a, b] = packed[r_at + a * m + b]
-    for k in range(m):
-        i = idx[k]
-        v = packed[z_at + k] - x[i]
-        y[k] = _wrap(v) if _is_angle(i, angles) else v
-    return m
-
-
-_PEER_ANGLES = np.array([3, 4, 5], dtype=np.int64)
-
-
-@njit(cache=True, error_model="numpy")
-def unpack_innovation(
-    packed: np.ndarray, x: np.ndarray, idx: np.ndarray, R: np.ndarray, y: np.ndarray
-) -> int:  # pragma: no cover - compiled
-    """:func:`unpack_innovation_at` for the peer's state (roll, pitch, yaw at 3, 4, 5)."""
-    return unpack_innovation_at(packed, x, idx, R, y, _PEER_ANGLES)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _correct(
-    x: np.ndarray,
-    P: np.ndarray,
-    packed: np.ndarray,
-    threshold: float,
-    idx: np.ndarray,
-    R: np.ndarray,
-    L: np.ndarray,
-    rows: np.ndarray,
-    K: np.ndarray,
-    A: np.ndarray,
-    y: np.ndarray,
-    out_nis: np.ndarray,
-    n: int,
-    angles: np.ndarray,
-) -> int:  # pragma: no cover - compiled
-    """:func:`correct_inplace` for a state of ``n`` variables with ``angles`` wrapped."""
-    m = unpack_innovation_at(packed, x, idx, R, y, angles)
-    # rows = P[idx, :]
-    for k in range(m):
-        for j in range(n):
-            rows[k, j] = P[idx[k], j]
-    # S = P[idx][:, idx] + R, factored in place: S = L L'
-    for a in range(m):
-        for b in range(m):
-            L[a, b] = 0.5 * (rows[a, idx[b]] + rows[b, idx[a]]) + 0.5 * (R[a, b] + R[b, a])
-    if not cholesky(L, m, L):
-        out_nis[0] = math.nan
-        return NOT_POSITIVE_DEFINITE
-    # NIS = |L^-1 y|^2
-    nis = 0.0
-    for i in range(m):
-        s = y[i]
-        for k in range(i):
-            s -= L[i, k] * A[0, k]
-        s /= L[i, i]
-        A[0, i] = s  # scratch
-        nis += s * s
-    out_nis[0] = nis
-    if nis >= threshold * threshold:
-        return REJECTED
-    # K' = S^-1 rows (m x 15), by forward and back substitution on whole rows
-    Kt = K  # K is used as its transpose: Kt[k, :] is column k of the gain
-    for i in range(m):
-        for j in range(n):
-            Kt[i, j] = rows[i, j]
-        for k in range(i):
-            lik = L[i, k]
-            for j in range(n):
-                Kt[i, j] -= lik * Kt[k, j]
-        d = 1.0 / L[i, i]
-        for j in range(n):
-            Kt[i, j] *= d
-    for i in range(m - 1, -1, -1):
-        for k in range(i + 1, m):
-            lki = L[k, i]
-            for j in range(n):
-                Kt[i, j] -= lki * Kt[k, j]
-        d = 1.0 / L[i, i]
-        for j in range(n):
-            Kt[i, j] *= d
-    # state
-    for k in range(m):
-        yk = y[k]
-        for i in range(n):
-            x[i] += Kt[k, i] * yk
-    for a in angles:
-        x[a] = _wrap(x[a])
-    # A = P - K rows
-    for i in range(n):
-        for j in range(n):
-            A[i, j] = P[i, j]
-        for k in range(m):
-            kik = Kt[k, i]
-            for j in range(n):
-                A[i, j] -= kik * rows[k, j]
-    # C = A[:, idx] - K R, stored transposed in rows: rows[k, i] = C[i, k]
-    for k in range(m):
-        for i in range(n):
-            rows[k, i] = A[i, idx[k]]
-        for b in range(m):
-            rbk = R[b, k]
-            for i in range(n):
-                rows[k, i] -= Kt[b, i] * rbk
-    # P = A - C K', symmetric: the upper triangle is computed and mirrored
-    for i in range(n):
-        for j in range(i, n):
-            P[i, j] = A[i, j]
-        for k in range(m):
-            cik = rows[k, i]
-            for j in range(i, n):
-                P[i, j] -= cik * Kt[k, j]
-    for i in range(n):
-        for j in range(i, n):
-            v = P[i, j]
-            if abs(v) < SUBNORMAL_FLUSH:
-                v = 0.0
-            P[i, j] = v
-            P[j, i] = v
-    return ACCEPTED
-
-
-@njit(cache=True, error_model="numpy")
-def correct_inplace(
-    x: np.ndarray,
-    P: np.ndarray,
-    packed: np.ndarray,
-    threshold: float,
-    idx: np.ndarray,
-    R: np.ndarray,
-    L: np.ndarray,
-    rows: np.ndarray,
-    K: np.ndarray,
-    A: np.ndarray,
-    y: np.ndarray,
-    out_nis: np.ndarray,
-) -> int:  # pragma: no cover - compiled
-    """Fuse one packed measurement ``[m, indices, z, R]`` (see ``pack_measurement``).
-
-    Workspaces: ``idx`` (15,) int64, ``R``, ``L``, ``rows``, ``K``, ``A`` (15, 15), ``y`` (15,).
-    The squared Mahalanobis distance (NIS) is written to ``out_nis[0]``.  Returns ACCEPTED,
-    REJECTED (NIS >= threshold^2; state untouched) or NOT_POSITIVE_DEFINITE (state untouched).
-    """
-    return _correct(x, P, packed, threshold, idx, R, L, rows, K, A, y, out_nis, _N, _PEER_ANGLES)
-
-
-@njit(cache=True, error_model="numpy")
-def correct_layout_inplace(
-    x: np.ndarray,
-    P: np.ndarray,
-    packed: np.ndarray,
-    threshold: float,
-    angles: np.ndarray,
-    idx: np.ndarray,
-    R: np.ndarray,
-    L: np.ndarray,
-    rows: np.ndarray,
-    K: np.ndarray,
-    A: np.ndarray,
-    y: np.ndarray,
-    out_nis: np.ndarray,
-) -> int:  # pragma: no cover - compiled
-    """:func:`correct_inplace` for a state of any layout: ``x`` (n,), ``P`` (n, n), the state
-    indices of its angles in ``angles``; the workspaces are (n,) and (n, n)."""
-    n = x.shape[0]
-    return _correct(x, P, packed, threshold, idx, R, L, rows, K, A, y, out_nis, n, angles)
-
-
-@njit(cache=True, error_model="numpy")
-def _lower_solve(L: np.ndarray, m: int, b: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``b <- L^-1 b`` for the leading ``m x m`` lower-triangular block of ``L``."""
-    for a in range(m):
-        t = b[a]
-        for c in range(a):
-            t -= L[a, c] * b[c]
-        b[a] = t / L[a, a]
-
-
-@njit(cache=True, error_model="numpy")
-def _matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
-    """``A @ B`` by plain loops (any layout, so ``X.T`` views work; small matrices)."""
-    p, q = A.shape
-    r = B.shape[1]
-    out = np.empty((p, r))
-    for i in range(p):
-        for j in range(r):
-            acc = 0.0
-            for k in range(q):
-                acc += A[i, k] * B[k, j]
-            out[i, j] = acc
-    return out
-
-
-@njit(cache=True, error_model="numpy")
-def _innovation_factor(
-    H: np.ndarray, PHt: np.ndarray, R: np.ndarray, scale: float, L: np.ndarray
-) -> bool:  # pragma: no cover - compiled
-    """``L``: the Cholesky factor of ``S = H P H' + scale R`` (symmetrised), from ``PHt = P H'``."""
-    m = H.shape[0]
-    S = _matmul(H, PHt)
-    for a in range(m):
-        for b in range(a, m):
-            v = 0.5 * (S[a, b] + S[b, a]) + 0.5 * scale * (R[a, b] + R[b, a])
-            S[a, b] = v
-            S[b, a] = v
-    return cholesky(S, m, L)
-
-
-@njit(cache=True, error_model="numpy")
-def dense_correct_inplace(
-    x: np.ndarray,
-    P: np.ndarray,
-    H: np.ndarray,
-    y: np.ndarray,
-    R: np.ndarray,
-    threshold: float,
-    robust_threshold: float,
-    nis_out: np.ndarray,
-    angles: np.ndarray,
-) -> int:  # pragma: no cover - compiled
-    """Dense EKF update of ``x`` (n,), ``P`` (n, n) by ``H`` (m, n), innovation ``y``, noise ``R``.
-
-    Gated (NIS ``>= threshold^2``: REJECTED), robust (NIS above ``robust_threshold^2``: ``R``
-    scaled by ``sqrt(NIS) / robust_threshold``, the Huber step of
-    :func:`roboloc.core.models.huber_noise_scale`), Joseph form
-    ``P = (I - K H) P (I - K H)' + K R K'``, the ``angles`` (state indices) wrapped, ``P``
-    symmetrised and flushed.  ``nis_out[0]`` gets the NIS (NaN when ``S`` cannot be
-    factored).  Returns ACCEPTED, REJECTED, or NOT_POSITIVE_DEFINITE (``S`` not positive
-    definite, or a result that is not finite); ``x`` and ``P`` change only on ACCEPTED.
-    """
-    m, n = H.shape
-    nis_out[0] = math.nan
-    PHt = _matmul(P, H.T)
-    L = np.empty((m, m))
-    if not _innovation_factor(H, PHt, R, 1.0, L):
-        return NOT_POSITIVE_DEFINITE
-    v = y.copy()
-    _lower_solve(L, m, v)
-    nis = 0.0
-    for a in range(m):
-        nis += v[a] * v[a]
-    nis_out[0] = nis
-    if not math.isfinite(nis):
-        return NOT_POSITIVE_DEFINITE
-    if nis >= threshold * threshold:
-        return REJECTED
-    scale = 1.0
-    if nis > robust_threshold * robust_threshold:  # the robust update: inflate R
-        scale = math.sqrt(nis) / robust_threshold
-        if not _innovation_factor(H, PHt, R, scale, L):
-            return NOT_POSITIVE_DEFINITE
-    # K = P H' S^-1, row by row: K[i] = L'^-1 L^-1 PHt[i]
-    K = np.empty((n, m))
-    row = np.empty(m)
-    for i in range(n):
-        for a in range(m):
-            row[a] = PHt[i, a]
-        _lower_solve(L, m, row)
-        for a in range(m - 1, -1, -1):  # back substitution with L'
-            t = row[a]
-            for c in range(a + 1, m):
-                t -= L[c, a] * row[c]
-            row[a] = t / L[a, a]
-        for a in range(m):
-            K[i, a] = row[a]
-    xn = x + _matmul(K, y.reshape((m, 1)))[:, 0]
-    for a in angles:
-        xn[a] = _wrap(xn[a])
-    A = -_matmul(K, H)  # I - K H
-    for i in range(n):
-        A[i, i] += 1.0
-    Pn = _matmul(_matmul(A, P), A.T) + scale * _matmul(_matmul(K, R), K.T)
-    if not (np.all(np.isfinite(xn)) and np.all(np.isfinite(Pn))):
-        return NOT_POSITIVE_DEFINITE
-    _symmetrize_and_flush(Pn)
-    x[:] = xn
-    P[:, :] = Pn
-    return ACCEPTED

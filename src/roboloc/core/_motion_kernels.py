@@ -22,7 +22,8 @@ import math
 import numpy as np
 from numba import njit
 
-from roboloc.core._kernels import _symmetrize_and_flush, _wrap, cap_angle_variances_at
+from roboloc.core._kernels import _symmetrize_and_flush, cap_angle_variances_at
+from roboloc.core._update_kernels import _wrap
 
 __all__ = ["FULL_PATTERN", "omni_increment", "omni_step", "predict_layout_inplace"]
 

@@ -39,20 +39,26 @@ import numpy as np
 from numba import njit
 
 from roboloc.core._kernels import (
-    _PEER_ANGLES,
     ANGLE_VARIANCE_CAP,
     _increment_trig,
-    _is_angle,
     _symmetrize_and_flush,
     _trig,
-    _wrap,
     cap_angle_variances,
     cap_angle_variances_at,
-    cholesky,
     increment,
-    unpack_innovation_at,
 )
 from roboloc.core._motion_kernels import omni_increment
+from roboloc.core._update_kernels import (
+    _PEER_ANGLES,
+    ACCEPTED,
+    NON_FINITE,
+    NOT_POSITIVE_DEFINITE,
+    REJECTED,
+    _wrap,
+    cholesky,
+    direct_innovation,
+    linear_update,
+)
 
 __all__ = [
     "ACCEPTED",
@@ -72,10 +78,10 @@ __all__ = [
     "predict_layout_inplace",
 ]
 
-ACCEPTED = 0  # predict: done; correct: fused
-REJECTED = 1  # correct only: NIS >= threshold^2, state untouched
-NOT_POSITIVE_DEFINITE = 2  # correct only: innovation covariance not positive definite
-NON_FINITE = 3  # the result was not finite; state untouched
+# The update's codes (ACCEPTED: predict done, correct fused; REJECTED: correct only, NIS >=
+# threshold^2; NOT_POSITIVE_DEFINITE: correct only, S not positive definite; NON_FINITE: the
+# result was not finite) are those of roboloc.core._update_kernels; the state is untouched in
+# all but ACCEPTED and ACCEPTED_NEEDS_REPAIR.
 NEEDS_REPAIR = 4  # P could not be factored on entry; nothing done
 ACCEPTED_NEEDS_REPAIR = 5  # done, but the new P could not be factored
 
@@ -135,6 +141,15 @@ def _commit(
         x[i] = xn[i]
         for j in range(n):
             P[i, j] = Pn[i, j]
+    return _refactor(P, L, Pf, n)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _refactor(
+    P: np.ndarray, L: np.ndarray, Pf: np.ndarray, n: int
+) -> int:  # pragma: no cover - compiled
+    """Factor the new ``P`` into ``L`` (and copy it into ``Pf``): ACCEPTED, or
+    ACCEPTED_NEEDS_REPAIR when it cannot be factored."""
     if cholesky(P, n, L):
         for i in range(n):
             for j in range(n):
@@ -300,70 +315,6 @@ def predict_inplace(
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _gain_update(
-    x: np.ndarray,
-    P: np.ndarray,
-    m: int,
-    threshold: float,
-    mats: np.ndarray,
-    vecs: np.ndarray,
-    n: int,
-    angles: np.ndarray,
-) -> int:  # pragma: no cover - compiled
-    """The Kalman update from the innovation ``y``, ``S`` and ``Bt = Pxz'`` already in place.
-
-    With ``S = Ls Ls'``, ``v = Ls^-1 y`` and ``Bt <- Ls^-1 Pxz'``: NIS ``= |v|^2``,
-    ``x += Bt' v`` (``K y``) and ``P -= Bt' Bt`` (``K S K'``, symmetric by construction).
-    """
-    L = mats[_L]
-    Pf = mats[_PF]
-    Pn = mats[_PN]
-    S = mats[_S]
-    Ls = mats[_LS]
-    Bt = mats[_BT]
-    xn = vecs[_XN]
-    y = vecs[_Y]
-    v = vecs[_V]
-    if not cholesky(S, m, Ls):
-        return NOT_POSITIVE_DEFINITE
-    nis = 0.0
-    for a in range(m):
-        t = y[a]
-        for b in range(a):
-            t -= Ls[a, b] * v[b]
-        t /= Ls[a, a]
-        v[a] = t
-        nis += t * t
-    vecs[_OUT, 0] = nis
-    if not nis < threshold * threshold:
-        return NON_FINITE if math.isnan(nis) else REJECTED
-    for a in range(m):
-        for b in range(a):
-            lab = Ls[a, b]
-            for i in range(n):
-                Bt[a, i] -= lab * Bt[b, i]
-        d = 1.0 / Ls[a, a]
-        for i in range(n):
-            Bt[a, i] *= d
-    for i in range(n):
-        acc = 0.0
-        for a in range(m):
-            acc += Bt[a, i] * v[a]
-        xn[i] = x[i] + acc
-    for a in angles:
-        xn[a] = _wrap(xn[a])
-    for i in range(n):
-        for j in range(i, n):
-            acc = 0.0
-            for a in range(m):
-                acc += Bt[a, i] * Bt[a, j]
-            Pn[i, j] = P[i, j] - acc
-            Pn[j, i] = Pn[i, j]
-    _symmetrize_and_flush(Pn)
-    return _commit(x, P, xn, Pn, L, Pf, n)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
 def _correct(
     x: np.ndarray,
     P: np.ndarray,
@@ -375,43 +326,25 @@ def _correct(
     n: int,
     angles: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
-    """:func:`correct_inplace` for a state of ``n`` variables with ``angles`` wrapped."""
+    """:func:`correct_inplace` for a state of ``n`` variables with ``angles`` wrapped: the
+    linear update of :mod:`roboloc.core._update_kernels`, then the factor of the new ``P``."""
     L = mats[_L]
     Pf = mats[_PF]
     R = mats[_R]
-    S = mats[_S]
-    Bt = mats[_BT]
-    y = vecs[_Y]
     rows = idx[0]
     bias = idx[1]
-    vecs[_OUT, 0] = math.nan
+    y = vecs[_Y]
     if not _ensure_factor(P, L, Pf, n):
+        vecs[_OUT, 0] = math.nan
         return NEEDS_REPAIR
-    m = unpack_innovation_at(packed, x, rows, R, y, angles)
-    # Bt = H P: row a is P[i_a, :] (+ P[b_a, :])
-    for a in range(m):
-        i = rows[a]
-        b = bias[a]
-        if b < 0:
-            for j in range(n):
-                Bt[a, j] = P[i, j]
-        else:
-            for j in range(n):
-                Bt[a, j] = P[i, j] + P[b, j]
-            v = y[a] - x[b]
-            y[a] = _wrap(v) if _is_angle(i, angles) else v
-    # S = H P H' + R = Bt H' + R, symmetrised
-    for a in range(m):
-        for c in range(a, m):
-            hac = Bt[a, rows[c]]
-            if bias[c] >= 0:
-                hac += Bt[a, bias[c]]
-            hca = Bt[c, rows[a]]
-            if bias[a] >= 0:
-                hca += Bt[c, bias[a]]
-            S[a, c] = 0.5 * (hac + hca) + 0.5 * (R[a, c] + R[c, a])
-            S[c, a] = S[a, c]
-    return _gain_update(x, P, m, threshold, mats, vecs, n, angles)
+    m = direct_innovation(packed, x, rows, bias, R, y, angles)
+    status = linear_update(
+        x, P, m, rows, bias, L, False, y, R, threshold, math.inf, mats[_LS], mats[_BT],
+        mats[_S], mats[_PN], vecs[_OUT], n, angles,
+    )  # fmt: skip
+    if status != ACCEPTED:
+        return status
+    return _refactor(P, L, Pf, n)
 
 
 @njit(cache=True, error_model="numpy")
@@ -434,7 +367,9 @@ def correct_inplace(
     and the unscented transform of a linear function is exact: the symmetric sigma points
     ``x +- gamma L[:, j]`` give the predicted measurement ``H x`` (also as a circular mean: the
     angle deviations cancel in pairs), ``Pzz = H P H'`` and ``Pxz = P H'``.  The kernel takes
-    these closed forms instead of summing 2n sigma points to the same values with more rounding.
+    these closed forms instead of summing 2n sigma points to the same values with more rounding:
+    it is the EKF's linear update (:func:`roboloc.core._update_kernels.linear_update`, Joseph
+    form), after which the cached factor of ``P`` is renewed.
     The squared Mahalanobis distance goes to ``vecs[OUT, 0]``.  Returns ACCEPTED,
     ACCEPTED_NEEDS_REPAIR, REJECTED (NIS >= threshold^2), NOT_POSITIVE_DEFINITE, NON_FINITE or
     NEEDS_REPAIR; in all but the first two the state is untouched.

@@ -4,24 +4,25 @@
 :func:`ekf_correct` are the same steps as pure functions (they copy their inputs).
 
 The state is that of a :class:`~roboloc.core.layout.StateLayout` (the peer's 15 variables by
-default).  Over the peer's layout the prediction and the update of a direct measurement run the
-hand-unrolled 15-variable kernels of :mod:`roboloc.core._kernels`; over any other layout the
-layout-driven kernels (:mod:`roboloc.core._motion_kernels`,
-:func:`roboloc.core._kernels.correct_layout_inplace`) do the same steps.
+default).  Over the peer's layout the prediction runs the hand-unrolled 15-variable kernel of
+:mod:`roboloc.core._kernels`; over any other layout the layout-driven kernel
+(:mod:`roboloc.core._motion_kernels`) does the same step.
+
+Every update is the one linear update of :mod:`roboloc.core._update_kernels` (Joseph form,
+gated, angles wrapped, committed only when finite): a direct measurement as a selection of state
+rows (specialised for the peer's 15 variables), each row plus at most one bias state when the
+measurement has bias pairs, so that the biases learn through their correlations; a model
+measurement (ranges, bearings) with the dense ``H`` of its Jacobian and its robust (Huber)
+threshold.  The measurement picks which (:class:`~roboloc.core.measurement.Observation`).
 
 With bias states (:class:`~roboloc.core.layout.BiasState`) over the peer's motion variables,
 the prediction runs the compiled 15-variable kernel on the motion block, carries the
 cross-covariance with the kernel's Jacobian (``P[:m, m:] = J P[:m, m:]``) and adds each bias's
-random-walk noise; over another layout the layout kernel moves all n variables at once.  A
-measurement that reads bias states is a dense Joseph-form update over all n variables
-(compiled, :func:`roboloc.core._kernels.dense_correct_inplace`), so that the biases learn
-through their correlations.  Model measurements (ranges, bearings) take the same dense update
-with their Jacobian.
+random-walk noise; over another layout the layout kernel moves all n variables at once.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -35,10 +36,9 @@ from roboloc.core.filter_base import (
     layout_for_state,
 )
 from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
-from roboloc.core.measurement import Measurement, Outcome
+from roboloc.core.measurement import Measurement, Observation, Outcome
 from roboloc.core.models import ModelMeasurement
 from roboloc.core.process import Omnidirectional
-from roboloc.core.state import wrap_angle
 from roboloc.errors import DataError
 
 __all__ = ["Ekf", "ekf_correct", "ekf_predict"]
@@ -49,6 +49,7 @@ _STATUS_BY_CODE = {
     _kernels.ACCEPTED: "fused",
     _kernels.REJECTED: "rejected",
     _kernels.NOT_POSITIVE_DEFINITE: "failed",
+    _kernels.NON_FINITE: "failed",
 }
 _STATUS = tuple(_STATUS_BY_CODE[code] for code in range(len(_STATUS_BY_CODE)))
 
@@ -67,6 +68,8 @@ class _Workspace:
         self.y = np.zeros(n)
         self.nis = np.zeros(1)
         self.idx = np.zeros(n, dtype=np.int64)
+        #: the bias state each row reads (-1: none); all -1 between corrections
+        self.bias = np.full(n, -1, dtype=np.int64)
         self.R = np.zeros((n, n))
         self.x15 = np.zeros(m)
         self.P15 = np.zeros((m, m))
@@ -109,21 +112,30 @@ class _Steps:
             self.model.predict(x, P, dt, D, dynamic=dyn)
 
     def correct(self, x: FloatArray, P: FloatArray, m: Measurement) -> Outcome:
-        """A direct measurement: the compiled sparse kernel, or the dense update if it reads
-        bias states."""
+        """A direct measurement: the linear update of selected state rows, each plus its bias
+        state when the measurement has bias pairs."""
         check_indices(m, self.layout)
-        if m.biases:
-            return _correct_direct_dense(x, P, m, self.layout)
         ws = self.ws
+        if m.biases:
+            check_bias_pairs(m, self.layout)
+            m.bias_columns(ws.bias)
+            try:
+                return self._correct_rows(x, P, m)
+            finally:
+                ws.bias[:] = -1
         if self.peer:
             status = _kernels.correct_inplace(
                 x, P, m.packed, m.threshold, ws.idx, ws.R, ws.L, ws.rows, ws.K, ws.A, ws.y, ws.nis
             )
-        else:
-            status = _kernels.correct_layout_inplace(
-                x, P, m.packed, m.threshold, self.angles, ws.idx, ws.R, ws.L, ws.rows, ws.K,
-                ws.A, ws.y, ws.nis,
-            )  # fmt: skip
+            return Outcome(_STATUS[status], ws.nis.item(0))
+        return self._correct_rows(x, P, m)
+
+    def _correct_rows(self, x: FloatArray, P: FloatArray, m: Measurement) -> Outcome:
+        ws = self.ws
+        status = _kernels.correct_layout_inplace(
+            x, P, m.packed, m.threshold, self.angles, ws.idx, ws.bias, ws.R, ws.L, ws.rows, ws.K,
+            ws.A, ws.y, ws.nis,
+        )  # fmt: skip
         return Outcome(_STATUS[status], ws.nis.item(0))
 
     def correct_model(self, x: FloatArray, P: FloatArray, m: ModelMeasurement) -> Outcome:
@@ -196,31 +208,24 @@ class Ekf(KalmanFilter):
     def predict(self, dt: float) -> None:
         self._steps.predict(self.x, self.P, dt, self.Q, self.dynamic_process_noise, self.bias_noise)
 
-    def correct(self, measurement: Measurement | ModelMeasurement) -> Outcome:
-        if isinstance(measurement, Measurement):
-            return self._steps.correct(self.x, self.P, measurement)
+    def fuse_direct(self, measurement: Measurement) -> Outcome:
+        return self._steps.correct(self.x, self.P, measurement)
+
+    def fuse_model(self, measurement: ModelMeasurement) -> Outcome:
         return self._steps.correct_model(self.x, self.P, measurement)
 
 
-def _correct_direct_dense(
-    x: FloatArray, P: FloatArray, m: Measurement, layout: StateLayout
-) -> Outcome:
-    """A direct measurement (plus its bias states) as a dense Joseph-form update over all n."""
-    idx = m.indices
-    n = x.shape[0]
-    check_bias_pairs(m, layout)
-    angles = layout.angles
-    H = np.zeros((idx.shape[0], n))
-    H[np.arange(idx.shape[0]), idx] = 1.0
-    predicted = x[idx].copy()
-    for row, bias_index in m.biases:
-        H[row, bias_index] = 1.0
-        predicted[row] += x[bias_index]
-    y = m.z - predicted
-    for k, i in enumerate(idx):
-        if i in angles:
-            y[k] = wrap_angle(float(y[k]))
-    return _joseph(x, P, H, y, np.array(m.R), m.threshold, math.inf, angles)
+class _PureFuser:
+    """The EKF's updates on given arrays (a :class:`~roboloc.core.measurement.Fuser`)."""
+
+    def __init__(self, steps: _Steps, x: FloatArray, P: FloatArray) -> None:
+        self.steps, self.x, self.P = steps, x, P
+
+    def fuse_direct(self, measurement: Measurement) -> Outcome:
+        return self.steps.correct(self.x, self.P, measurement)
+
+    def fuse_model(self, measurement: ModelMeasurement) -> Outcome:
+        return self.steps.correct_model(self.x, self.P, measurement)
 
 
 def _joseph(
@@ -233,10 +238,8 @@ def _joseph(
     robust_threshold: float,
     angles: npt.NDArray[np.int64],
 ) -> Outcome:
-    """The dense EKF update ``x += K y``, Joseph-form ``P``, gated and robust, in place.
-
-    Compiled (:func:`roboloc.core._kernels.dense_correct_inplace`); ``x`` and ``P`` change only
-    when the measurement is fused.
+    """The linear update with a dense ``H`` (``x += K y``, Joseph-form ``P``, gated and robust)
+    in place; ``x`` and ``P`` change only when the measurement is fused.
     """
     nis = np.empty(1)
     status = _kernels.dense_correct_inplace(
@@ -285,15 +288,12 @@ def ekf_predict(
 def ekf_correct(
     x: FloatArray,
     P: FloatArray,
-    measurement: Measurement | ModelMeasurement,
+    measurement: Observation,
     *,
     layout: StateLayout | None = None,
 ) -> tuple[FloatArray, FloatArray, Outcome]:
     """Pure EKF correction: returns new ``(x, P, outcome)``, inputs untouched."""
     x2, P2 = np.array(x, dtype=np.float64), np.array(P, dtype=np.float64)
     steps = _Steps(layout_for_state(x2.shape[0], layout))
-    if isinstance(measurement, Measurement):
-        outcome = steps.correct(x2, P2, measurement)
-    else:
-        outcome = steps.correct_model(x2, P2, measurement)
+    outcome = measurement.fuse(_PureFuser(steps, x2, P2))
     return x2, P2, outcome

@@ -23,17 +23,20 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from roboloc.core.control import ControlCommand, ControlInput
 from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
-from roboloc.core.measurement import Measurement, Outcome
-from roboloc.core.models import ModelMeasurement
+from roboloc.core.measurement import Measurement, Observation, Outcome
 from roboloc.core.process import Omnidirectional
 from roboloc.core.state import Gaussian, wrap_angle
 from roboloc.errors import ConfigError, DataError
+
+if TYPE_CHECKING:
+    from roboloc.core.models import ModelMeasurement
 
 __all__ = [
     "FilterSnapshot",
@@ -63,19 +66,27 @@ class FilterSnapshot:
 
 
 def check_bias_pairs(measurement: Measurement, layout: StateLayout) -> None:
-    """A measurement's bias pairs must name its rows and bias states of ``layout``.
+    """A measurement's bias pairs must name its rows, each at most once, and bias states of
+    ``layout`` (a row reads its variable plus at most one bias state).
 
     Raises:
         DataError: naming the measurement's source and the pair that does not fit.
     """
     m = measurement.size
     n = layout.size
+    seen: set[int] = set()
     for row, index in measurement.biases:
         if not (layout.motion_size <= index < n and 0 <= row < m):
             raise DataError(
                 f"{measurement.source}: the bias pair (row {row}, state {index}) does not fit "
                 f"a measurement of {m} variables and a filter of {n} state variables."
             )
+        if row in seen:
+            raise DataError(
+                f"{measurement.source}: the bias pairs must name each row at most once. "
+                f"Got row {row} twice in {list(measurement.biases)}."
+            )
+        seen.add(row)
 
 
 def check_indices(measurement: Measurement, layout: StateLayout) -> None:
@@ -127,7 +138,8 @@ class KalmanFilter(ABC):
     ``initial_covariance`` and ``initial_state`` are over them.  ``n`` is their number plus the
     number of ``biases`` (bias states, appended in their order, each starting at its initial
     value and variance, uncorrelated with the rest).  Subclasses implement :meth:`predict` and
-    :meth:`correct`.
+    :meth:`fuse_direct` and :meth:`fuse_model` (the updates a measurement asks for, see
+    :class:`~roboloc.core.measurement.Observation`).
     """
 
     def __init__(
@@ -198,21 +210,33 @@ class KalmanFilter(ABC):
         """Advance the state by ``dt`` > 0 seconds."""
 
     @abstractmethod
-    def correct(self, measurement: Measurement | ModelMeasurement) -> Outcome:
-        """Fuse one measurement at the current state time."""
+    def fuse_direct(self, measurement: Measurement) -> Outcome:
+        """Fuse a direct measurement (and its bias pairs) at the current state time."""
+
+    @abstractmethod
+    def fuse_model(self, measurement: ModelMeasurement) -> Outcome:
+        """Fuse a reading of a measurement model at the current state time."""
+
+    def correct(self, measurement: Observation) -> Outcome:
+        """Fuse one measurement at the current state time (its kind picks the update)."""
+        return measurement.fuse(self)
 
     # -- shared logic ---------------------------------------------------------------------------
-    def initialize(self, measurement: Measurement | ModelMeasurement) -> Outcome:
+    def initialize(self, measurement: Observation) -> Outcome:
         """Set the measured variables and their covariance block from ``measurement``.
 
         A model measurement (a range, a bearing) cannot set state variables directly: the
         filter starts from its initial state and covariance and fuses it normally.
         """
-        if isinstance(measurement, ModelMeasurement):
-            self.initialized = True
-            self.last_measurement_time = measurement.stamp
-            outcome = self.correct(measurement)
-            return Outcome("initialized", outcome.nis) if outcome.status == "fused" else outcome
+        return measurement.fuse(_Initializer(self))
+
+    def _initialize_model(self, measurement: ModelMeasurement) -> Outcome:
+        self.initialized = True
+        self.last_measurement_time = measurement.stamp
+        outcome = self.correct(measurement)
+        return Outcome("initialized", outcome.nis) if outcome.status == "fused" else outcome
+
+    def _initialize_direct(self, measurement: Measurement) -> Outcome:
         idx = measurement.indices
         check_indices(measurement, self.layout)
         self._check_bias_rows(measurement)
@@ -226,7 +250,7 @@ class KalmanFilter(ABC):
         self.last_measurement_time = measurement.stamp
         return Outcome("initialized")
 
-    def process(self, measurement: Measurement | ModelMeasurement) -> Outcome:
+    def process(self, measurement: Observation) -> Outcome:
         """Predict to the measurement's time (if it is newer) and correct."""
         if not self.initialized:
             return self.initialize(measurement)
@@ -260,6 +284,13 @@ class KalmanFilter(ABC):
         self.P[:m, :m] = Pm
         self.initialized = True
         self.last_measurement_time = stamp
+
+    def hold_until(self, stamp: float) -> None:
+        """Move the filter's time forward to ``stamp`` without predicting (no-op if not
+        initialised or not later): the state is held, as the peer's filter is while toggled
+        off, so that the next measurement does not predict across the pause."""
+        if self.initialized and stamp > self.last_measurement_time:
+            self.last_measurement_time = stamp
 
     def predict_to(self, stamp: float) -> None:
         """Predict forward to ``stamp`` (no-op if not initialised or not later)."""
@@ -300,3 +331,17 @@ class KalmanFilter(ABC):
     def _check_finite_dt(self, dt: float) -> None:
         if not math.isfinite(dt) or dt < 0.0:
             raise ValueError(f"A prediction step must be a finite, non-negative time. Got {dt}.")
+
+
+class _Initializer:
+    """The first measurement's update (a :class:`~roboloc.core.measurement.Fuser`): a direct
+    measurement sets its variables, a model reading is fused from the initial state."""
+
+    def __init__(self, filt: KalmanFilter) -> None:
+        self._filter = filt
+
+    def fuse_direct(self, measurement: Measurement) -> Outcome:
+        return self._filter._initialize_direct(measurement)
+
+    def fuse_model(self, measurement: ModelMeasurement) -> Outcome:
+        return self._filter._initialize_model(measurement)

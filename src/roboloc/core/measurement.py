@@ -1,9 +1,23 @@
-"""Measurement records as the filters consume them: which state variables, values, noise."""
+"""Measurement records as the filters consume them, and the protocol between the two.
+
+A filter fuses anything that is an :class:`Observation`: a record with a source, a topic, a
+stamp and a gate that names, through :meth:`Observation.fuse`, the kind of update it needs from
+a :class:`Fuser` (a filter, or a step of one).  Two kinds exist:
+
+* :class:`Measurement`: a direct measurement of state variables (packed indices, values and
+  noise, plus bias pairs): ``Fuser.fuse_direct``, the linear update;
+* :class:`~roboloc.core.models.ModelMeasurement`: a reading of a measurement model (``h``, its
+  Jacobian, its residual, which outputs are angles): ``Fuser.fuse_model``.
+
+So a filter never asks which class a measurement is: the measurement picks the method, the
+filter does the work.
+"""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -11,7 +25,10 @@ import numpy.typing as npt
 from roboloc.core.layout import OMNI_3D, StateLayout
 from roboloc.errors import DataError
 
-__all__ = ["Measurement", "Outcome", "pack_measurement"]
+if TYPE_CHECKING:
+    from roboloc.core.models import ModelMeasurement
+
+__all__ = ["Fuser", "Measurement", "Observation", "Outcome", "pack_measurement"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -106,6 +123,17 @@ class Measurement:
         m = self.size
         return self.packed[1 + 2 * m :].reshape(m, m)
 
+    def fuse(self, fuser: Fuser) -> Outcome:
+        """A direct measurement takes the fuser's linear update of state variables."""
+        return fuser.fuse_direct(self)
+
+    def bias_columns(self, out: IntArray) -> None:
+        """Write the bias pairs into ``out`` (at least m,): ``out[row]`` is the bias state the
+        reading of ``row`` includes, -1 for a row without one (the rest is left as it is)."""
+        out[: self.size] = -1
+        for row, index in self.biases:
+            out[row] = index
+
     def is_angle(self, layout: StateLayout = OMNI_3D) -> npt.NDArray[np.bool_]:
         """Which rows measure an angle of ``layout`` (default: the peer's 15 variables)."""
         return np.isin(self.indices, layout.angles)
@@ -128,3 +156,35 @@ class Outcome:
 
     status: str
     nis: float = math.nan
+
+
+class Fuser(Protocol):
+    """What a filter offers a measurement: one update per kind of measurement."""
+
+    def fuse_direct(self, measurement: Measurement) -> Outcome:
+        """Fuse a direct measurement of state variables (and its bias pairs)."""
+        ...
+
+    def fuse_model(self, measurement: ModelMeasurement) -> Outcome:
+        """Fuse a reading of a measurement model."""
+        ...
+
+
+class Observation(Protocol):
+    """What a filter needs of every measurement: who sent it, when, its gate, and its kind."""
+
+    @property
+    def source(self) -> str: ...
+
+    @property
+    def topic(self) -> str: ...
+
+    @property
+    def stamp(self) -> float: ...
+
+    @property
+    def threshold(self) -> float: ...
+
+    def fuse(self, fuser: Fuser) -> Outcome:
+        """Call the ``fuser``'s update for this kind of measurement and return its outcome."""
+        ...

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -26,6 +27,9 @@ import numpy.typing as npt
 from roboloc.core.layout import OMNI_3D, StateLayout
 from roboloc.core.state import wrap_angle
 from roboloc.errors import DataError
+
+if TYPE_CHECKING:
+    from roboloc.core.measurement import Fuser, Outcome
 
 __all__ = [
     "DiffDriveWheelSpeeds",
@@ -372,3 +376,8 @@ class ModelMeasurement:
             raise DataError(f"{self.source}: the noise must be symmetric with positive variances.")
         object.__setattr__(self, "z", z)
         object.__setattr__(self, "R", R)
+
+    def fuse(self, fuser: Fuser) -> Outcome:
+        """A model reading takes the fuser's update through the model (see
+        :class:`~roboloc.core.measurement.Observation`)."""
+        return fuser.fuse_model(self)

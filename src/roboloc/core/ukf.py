@@ -40,7 +40,7 @@ from roboloc.core.filter_base import (
     layout_for_state,
 )
 from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
-from roboloc.core.measurement import Measurement, Outcome
+from roboloc.core.measurement import Measurement, Observation, Outcome
 from roboloc.core.models import ModelMeasurement, huber_noise_scale
 from roboloc.core.process import Omnidirectional
 from roboloc.core.state import wrap_angle
@@ -248,12 +248,12 @@ def _predict(
 def _correct(
     x: FloatArray, P: FloatArray, m: Measurement, ws: _Workspace, stats: UkfStats, lay: _Layout
 ) -> Outcome:
-    """A direct measurement through the kernel; its bias pairs must have been checked."""
+    """A direct measurement through the kernel (the linear update); its bias pairs must have
+    been checked."""
     if not m.biases:
         return _correct_kernel(x, P, m, ws, stats, lay)
     bias_of_row = ws.idx[1]
-    for row, index in m.biases:
-        bias_of_row[row] = index
+    m.bias_columns(bias_of_row)
     try:
         return _correct_kernel(x, P, m, ws, stats, lay)
     finally:
@@ -441,20 +441,25 @@ class Ukf(KalmanFilter):
         )
         self._predict_failed = not ok
 
-    def correct(self, measurement: Measurement | ModelMeasurement) -> Outcome:
+    def correct(self, measurement: Observation) -> Outcome:
+        """Fuse one measurement ("failed" right after a failed prediction)."""
         if self._predict_failed:
             self._predict_failed = False
             return Outcome("failed")
-        if isinstance(measurement, Measurement):
-            check_indices(measurement, self.layout)
-            if measurement.biases:
-                self._check_bias_rows(measurement)
-            return _correct(self.x, self.P, measurement, self._ws, self.stats, self._lay)
+        return measurement.fuse(self)
+
+    def fuse_direct(self, measurement: Measurement) -> Outcome:
+        check_indices(measurement, self.layout)
+        if measurement.biases:
+            self._check_bias_rows(measurement)
+        return _correct(self.x, self.P, measurement, self._ws, self.stats, self._lay)
+
+    def fuse_model(self, measurement: ModelMeasurement) -> Outcome:
         return _correct_model(
             self.x, self.P, measurement, self.weights, self.stats, self.layout.angles
         )
 
-    def process(self, measurement: Measurement | ModelMeasurement) -> Outcome:
+    def process(self, measurement: Observation) -> Outcome:
         self._predict_failed = False
         before = self.last_measurement_time
         failures = self.stats.failed_predictions
@@ -531,22 +536,49 @@ def ukf_predict(
     return x2, P2
 
 
+class _PureFuser:
+    """The UKF's updates on given arrays (a :class:`~roboloc.core.measurement.Fuser`)."""
+
+    def __init__(
+        self, x: FloatArray, P: FloatArray, layout: StateLayout, weights: SigmaWeights
+    ) -> None:
+        self.x, self.P, self.layout, self.weights = x, P, layout, weights
+
+    def fuse_direct(self, measurement: Measurement) -> Outcome:
+        check_indices(measurement, self.layout)
+        check_bias_pairs(measurement, self.layout)
+        ws, lay = _Workspace(self.x.shape[0]), _Layout(self.layout)
+        return _correct(self.x, self.P, measurement, ws, UkfStats(), lay)
+
+    def fuse_model(self, measurement: ModelMeasurement) -> Outcome:
+        angles = self.layout.angles
+        return _correct_model(self.x, self.P, measurement, self.weights, UkfStats(), angles)
+
+
 def ukf_correct(
-    x: FloatArray, P: FloatArray, measurement: Measurement, *, layout: StateLayout | None = None
+    x: FloatArray,
+    P: FloatArray,
+    measurement: Observation,
+    *,
+    layout: StateLayout | None = None,
+    alpha: float = 0.001,
+    kappa: float = 0.0,
+    beta: float = 2.0,
 ) -> tuple[FloatArray, FloatArray, Outcome]:
     """Pure UKF correction: returns new ``(x, P, outcome)``, inputs untouched.
 
     ``layout`` names the variables of ``x`` (as in :func:`ukf_predict`); the measurement's
     bias pairs may read its bias states.  The update of a measurement of state variables does
     not depend on ``alpha``, ``kappa`` or ``beta`` (the unscented transform of a linear
-    function is exact for any sigma points).
+    function is exact for any sigma points); that of a model reading takes its sigma points
+    from them.
 
     Raises:
         DataError: if the shapes of ``x`` and ``P`` do not fit, or a bias pair names no bias
             state of ``x`` or no row of the measurement.
+        ConfigError: if ``alpha``, ``kappa`` or ``beta`` are not valid sigma-point parameters.
     """
     x2, P2, lay = _copies(x, P, layout)
-    check_indices(measurement, lay)
-    check_bias_pairs(measurement, lay)
-    outcome = _correct(x2, P2, measurement, _Workspace(x2.shape[0]), UkfStats(), _Layout(lay))
+    sw = SigmaWeights.create(alpha, kappa, beta, n=x2.shape[0])
+    outcome = measurement.fuse(_PureFuser(x2, P2, lay, sw))
     return x2, P2, outcome

@@ -348,8 +348,7 @@ class Localizer:
         that switching back on does not predict across the pause); the held estimate."""
         if not self.filter.initialized:
             return None
-        if now > self.filter.last_measurement_time:
-            self.filter.last_measurement_time = now
+        self.filter.hold_until(now)
         return self.filter.estimate()
 
     def finish(self) -> Gaussian | None:

@@ -1,0 +1,464 @@
+"""The one linear Kalman update of roboloc (numba, cached), and its entry points.
+
+Both filters fuse a linear measurement ``z = H x + v`` (``v ~ N(0, R)``) with the same body,
+:func:`linear_update`: the innovation covariance ``S = H P H' + R`` factored in place (an
+in-kernel Cholesky), the gate on the NIS ``y' S^-1 y`` against ``threshold^2``, the robust
+(Huber) inflation of ``R`` above ``robust_threshold^2``, the gain ``K = P H' S^-1`` by forward
+and back substitution, the Joseph form ``P = (I - K H) P (I - K H)' + K R K'`` evaluated as
+``A - (A H' - K R) K'`` with ``A = P - K H P``, the layout's angles wrapped, ``P`` symmetrised
+and its subnormal entries flushed; ``x`` and ``P`` are written only when the result is finite.
+
+``H`` comes in one of two forms, fixed at each call site (the body is inlined there, so the
+compiler drops the other form's code):
+
+* *selection*: row ``a`` reads the state variable ``idx[a]``, plus the bias state ``bias[a]``
+  when that is not -1 (a direct measurement and its bias pairs); no ``H`` is formed, ``H P`` is
+  a copy of rows of ``P``;
+* *dense*: ``H`` (m, n) given (a measurement model's Jacobian).
+
+The entry points: :func:`correct_inplace` (the peer's 15 variables: the body inlined with the
+constant size 15, so its loops unroll), :func:`correct_layout_inplace` (any layout, bias pairs),
+:func:`dense_correct_inplace` (a dense ``H``); the UKF's :func:`roboloc.core._ukf_kernels.
+correct_inplace` inlines the same body for its direct measurements.  Each is also callable
+uncompiled through ``.py_func``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "ACCEPTED",
+    "NON_FINITE",
+    "NOT_POSITIVE_DEFINITE",
+    "REJECTED",
+    "SUBNORMAL_FLUSH",
+    "cholesky",
+    "correct_inplace",
+    "correct_layout_inplace",
+    "dense_correct_inplace",
+    "direct_innovation",
+    "linear_update",
+    "unpack_innovation",
+    "unpack_innovation_at",
+]
+
+ACCEPTED = 0
+REJECTED = 1  # NIS >= threshold^2; state untouched
+NOT_POSITIVE_DEFINITE = 2  # S could not be factored; state untouched
+NON_FINITE = 3  # the NIS or the result was not finite; state untouched
+
+# Covariance entries smaller than this are set to zero: they would decay into subnormal floats
+# (below 2.2e-308) when a state is never observed, and arithmetic on subnormals is 2-17x slower.
+SUBNORMAL_FLUSH = 1e-280
+
+_TWO_PI = 2.0 * math.pi
+_N = 15
+_PEER_ANGLES = np.array([3, 4, 5], dtype=np.int64)
+_NO_BIAS = np.full(_N, -1, dtype=np.int64)
+
+
+@njit(cache=True, error_model="numpy")
+def _wrap(angle: float) -> float:  # pragma: no cover - compiled
+    while angle > math.pi:
+        angle -= _TWO_PI
+    while angle < -math.pi:
+        angle += _TWO_PI
+    return angle
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _is_angle(i: int, angles: np.ndarray) -> bool:  # pragma: no cover - compiled
+    for a in angles:  # noqa: SIM110 - a plain loop compiles to the fastest code
+        if a == i:
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
+def cholesky(A: np.ndarray, m: int, L: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """Lower Cholesky factor of the leading ``m x m`` block of ``A`` (lower triangle read).
+
+    Returns False on a pivot that is not positive and finite (``L`` is then garbage).
+    """
+    for j in range(m):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0 or not math.isfinite(s):
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, m):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / d
+        for i in range(j):
+            L[i, j] = 0.0
+    return True
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def unpack_innovation_at(
+    packed: np.ndarray,
+    x: np.ndarray,
+    idx: np.ndarray,
+    R: np.ndarray,
+    y: np.ndarray,
+    angles: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """Unpack ``[m, indices, z, R]`` into ``idx`` and ``R`` and the innovation ``y = z - x[idx]``
+    (wrapped where the index is one of ``angles``); returns ``m``."""
+    m = int(packed[0])
+    z_at = 1 + m
+    r_at = 1 + 2 * m
+    for k in range(m):
+        idx[k] = int(packed[1 + k])
+    for a in range(m):
+        for b in range(m):
+            R[a, b] = packed[r_at + a * m + b]
+    for k in range(m):
+        i = idx[k]
+        v = packed[z_at + k] - x[i]
+        y[k] = _wrap(v) if _is_angle(i, angles) else v
+    return m
+
+
+@njit(cache=True, error_model="numpy")
+def unpack_innovation(
+    packed: np.ndarray, x: np.ndarray, idx: np.ndarray, R: np.ndarray, y: np.ndarray
+) -> int:  # pragma: no cover - compiled
+    """:func:`unpack_innovation_at` for the peer's state (roll, pitch, yaw at 3, 4, 5)."""
+    return unpack_innovation_at(packed, x, idx, R, y, _PEER_ANGLES)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def direct_innovation(
+    packed: np.ndarray,
+    x: np.ndarray,
+    idx: np.ndarray,
+    bias: np.ndarray,
+    R: np.ndarray,
+    y: np.ndarray,
+    angles: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """:func:`unpack_innovation_at`, then ``y[a] -= x[bias[a]]`` for each row with a bias state
+    (``bias[a] >= 0``; the reading is the variable plus its bias), wrapped again for an angle."""
+    m = unpack_innovation_at(packed, x, idx, R, y, angles)
+    for a in range(m):
+        b = bias[a]
+        if b >= 0:
+            v = y[a] - x[b]
+            y[a] = _wrap(v) if _is_angle(idx[a], angles) else v
+    return m
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _h_times(
+    M: np.ndarray,
+    m: int,
+    idx: np.ndarray,
+    bias: np.ndarray,
+    H: np.ndarray,
+    dense: bool,
+    n: int,
+    out: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """``out[:m, :n] = H M`` for an (n, n) ``M``."""
+    for a in range(m):
+        if dense:
+            for j in range(n):
+                out[a, j] = 0.0
+            for k in range(n):
+                h = H[a, k]
+                if h != 0.0:
+                    for j in range(n):
+                        out[a, j] += h * M[k, j]
+        else:
+            i = idx[a]
+            b = bias[a]
+            if b < 0:
+                for j in range(n):
+                    out[a, j] = M[i, j]
+            else:
+                for j in range(n):
+                    out[a, j] = M[i, j] + M[b, j]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _times_ht(
+    M: np.ndarray,
+    r: int,
+    c: int,
+    idx: np.ndarray,
+    bias: np.ndarray,
+    H: np.ndarray,
+    dense: bool,
+    n: int,
+) -> float:  # pragma: no cover - compiled
+    """``(M H')[r, c]``: row ``r`` of ``M`` (any number of columns n) against row ``c`` of H."""
+    if dense:
+        acc = 0.0
+        for k in range(n):
+            acc += M[r, k] * H[c, k]
+        return acc
+    v: float = M[r, idx[c]]
+    b = bias[c]
+    if b >= 0:
+        v += M[r, b]
+    return v
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _factor_innovation(
+    rows: np.ndarray,
+    R: np.ndarray,
+    m: int,
+    idx: np.ndarray,
+    bias: np.ndarray,
+    H: np.ndarray,
+    dense: bool,
+    n: int,
+    L: np.ndarray,
+) -> bool:  # pragma: no cover - compiled
+    """``L``: the Cholesky factor of ``S = H P H' + R`` (symmetrised), from ``rows = H P``."""
+    for a in range(m):
+        for c in range(a, m):
+            hac = _times_ht(rows, a, c, idx, bias, H, dense, n)
+            hca = _times_ht(rows, c, a, idx, bias, H, dense, n)
+            v = 0.5 * (hac + hca) + 0.5 * (R[a, c] + R[c, a])
+            L[a, c] = v
+            L[c, a] = v
+    return cholesky(L, m, L)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def linear_update(
+    x: np.ndarray,
+    P: np.ndarray,
+    m: int,
+    idx: np.ndarray,
+    bias: np.ndarray,
+    H: np.ndarray,
+    dense: bool,
+    y: np.ndarray,
+    R: np.ndarray,
+    threshold: float,
+    robust_threshold: float,
+    L: np.ndarray,
+    rows: np.ndarray,
+    Kt: np.ndarray,
+    A: np.ndarray,
+    out_nis: np.ndarray,
+    n: int,
+    angles: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """The linear update of ``x`` (n,), ``P`` (n, n) by an innovation ``y`` (m,), noise ``R``.
+
+    ``H`` is a selection (``idx``, ``bias``; ``dense`` False) or dense (``H``; ``dense`` True),
+    see the module docstring; the arrays of the other form are not read.  ``R`` (m, m) is
+    scaled in place by the robust step.  Workspaces: ``L`` (m, m), ``rows`` and ``Kt`` (m, n),
+    ``A`` (n, n).  ``out_nis[0]`` gets the NIS (NaN when ``S`` cannot be factored).  Returns
+    ACCEPTED, REJECTED, NOT_POSITIVE_DEFINITE or NON_FINITE; ``x`` and ``P`` change only on
+    ACCEPTED.
+    """
+    out_nis[0] = math.nan
+    _h_times(P, m, idx, bias, H, dense, n, rows)  # rows = H P
+    if not _factor_innovation(rows, R, m, idx, bias, H, dense, n, L):
+        return NOT_POSITIVE_DEFINITE
+    # NIS = |L^-1 y|^2 (A[0] is scratch until A is formed)
+    nis = 0.0
+    for i in range(m):
+        s = y[i]
+        for k in range(i):
+            s -= L[i, k] * A[0, k]
+        s /= L[i, i]
+        A[0, i] = s
+        nis += s * s
+    out_nis[0] = nis
+    if not math.isfinite(nis):
+        return NON_FINITE
+    if nis >= threshold * threshold:
+        return REJECTED
+    if nis > robust_threshold * robust_threshold:  # the robust (Huber) step: inflate R
+        scale = math.sqrt(nis) / robust_threshold
+        for a in range(m):
+            for c in range(m):
+                R[a, c] *= scale
+        if not _factor_innovation(rows, R, m, idx, bias, H, dense, n, L):
+            return NOT_POSITIVE_DEFINITE
+    # K' = S^-1 rows (m x n), by forward and back substitution on whole rows
+    for i in range(m):
+        for j in range(n):
+            Kt[i, j] = rows[i, j]
+        for k in range(i):
+            lik = L[i, k]
+            for j in range(n):
+                Kt[i, j] -= lik * Kt[k, j]
+        d = 1.0 / L[i, i]
+        for j in range(n):
+            Kt[i, j] *= d
+    for i in range(m - 1, -1, -1):
+        for k in range(i + 1, m):
+            lki = L[k, i]
+            for j in range(n):
+                Kt[i, j] -= lki * Kt[k, j]
+        d = 1.0 / L[i, i]
+        for j in range(n):
+            Kt[i, j] *= d
+    # A = P - K rows
+    for i in range(n):
+        for j in range(n):
+            A[i, j] = P[i, j]
+        for k in range(m):
+            kik = Kt[k, i]
+            for j in range(n):
+                A[i, j] -= kik * rows[k, j]
+    # C = A H' - K R, stored transposed in rows: rows[k, i] = C[i, k]
+    for k in range(m):
+        for i in range(n):
+            rows[k, i] = _times_ht(A, i, k, idx, bias, H, dense, n)
+        for b in range(m):
+            rbk = R[b, k]
+            for i in range(n):
+                rows[k, i] -= Kt[b, i] * rbk
+    # the new P = A - C K' (symmetric: its upper triangle, in A)
+    for i in range(n):
+        for k in range(m):
+            cik = rows[k, i]
+            for j in range(i, n):
+                A[i, j] -= cik * Kt[k, j]
+    # commit only a finite result: the new x[i] = x[i] + sum_k K[i, k] y[k]
+    for i in range(n):
+        v = x[i]
+        for k in range(m):
+            v += Kt[k, i] * y[k]
+        if not math.isfinite(v):
+            return NON_FINITE
+        for j in range(i, n):
+            if not math.isfinite(A[i, j]):
+                return NON_FINITE
+    for k in range(m):
+        yk = y[k]
+        for i in range(n):
+            x[i] += Kt[k, i] * yk
+    for a in angles:
+        x[a] = _wrap(x[a])
+    for i in range(n):
+        for j in range(i, n):
+            v = A[i, j]
+            if abs(v) < SUBNORMAL_FLUSH:
+                v = 0.0
+            P[i, j] = v
+            P[j, i] = v
+    return ACCEPTED
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _ekf_status(status: int) -> int:  # pragma: no cover - compiled
+    """The EKF's codes: a result that is not finite is reported as NOT_POSITIVE_DEFINITE."""
+    return NOT_POSITIVE_DEFINITE if status == NON_FINITE else status
+
+
+@njit(cache=True, error_model="numpy")
+def correct_inplace(
+    x: np.ndarray,
+    P: np.ndarray,
+    packed: np.ndarray,
+    threshold: float,
+    idx: np.ndarray,
+    R: np.ndarray,
+    L: np.ndarray,
+    rows: np.ndarray,
+    K: np.ndarray,
+    A: np.ndarray,
+    y: np.ndarray,
+    out_nis: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """Fuse one packed measurement ``[m, indices, z, R]`` (see ``pack_measurement``) into the
+    peer's 15-variable state.
+
+    Workspaces: ``idx`` (15,) int64, ``R``, ``L``, ``rows``, ``K``, ``A`` (15, 15), ``y`` (15,).
+    The squared Mahalanobis distance (NIS) is written to ``out_nis[0]``.  Returns ACCEPTED,
+    REJECTED (NIS >= threshold^2) or NOT_POSITIVE_DEFINITE (``S`` not positive definite, or a
+    result that is not finite); the state changes only on ACCEPTED.
+    """
+    m = unpack_innovation_at(packed, x, idx, R, y, _PEER_ANGLES)
+    status = linear_update(
+        x, P, m, idx, _NO_BIAS, L, False, y, R, threshold, math.inf, L, rows, K, A, out_nis,
+        _N, _PEER_ANGLES,
+    )  # fmt: skip
+    return _ekf_status(status)
+
+
+@njit(cache=True, error_model="numpy")
+def correct_layout_inplace(
+    x: np.ndarray,
+    P: np.ndarray,
+    packed: np.ndarray,
+    threshold: float,
+    angles: np.ndarray,
+    idx: np.ndarray,
+    bias: np.ndarray,
+    R: np.ndarray,
+    L: np.ndarray,
+    rows: np.ndarray,
+    K: np.ndarray,
+    A: np.ndarray,
+    y: np.ndarray,
+    out_nis: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """:func:`correct_inplace` for a state of any layout: ``x`` (n,), ``P`` (n, n), the state
+    indices of its angles in ``angles``; the workspaces are (n,) and (n, n).
+
+    ``bias`` (at least m,) int64: ``bias[a]`` is the bias state that the reading of row ``a``
+    includes, or -1 for none (the caller checks the pairs; the kernel does not).
+    """
+    n = x.shape[0]
+    m = direct_innovation(packed, x, idx, bias, R, y, angles)
+    status = linear_update(
+        x, P, m, idx, bias, L, False, y, R, threshold, math.inf, L, rows, K, A, out_nis, n,
+        angles,
+    )  # fmt: skip
+    return _ekf_status(status)
+
+
+@njit(cache=True, error_model="numpy")
+def dense_correct_inplace(
+    x: np.ndarray,
+    P: np.ndarray,
+    H: np.ndarray,
+    y: np.ndarray,
+    R: np.ndarray,
+    threshold: float,
+    robust_threshold: float,
+    nis_out: np.ndarray,
+    angles: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """The update of ``x`` (n,), ``P`` (n, n) by a dense ``H`` (m, n), innovation ``y``, noise
+    ``R`` (neither changed): :func:`linear_update`, with its own workspaces.
+
+    Gated (NIS ``>= threshold^2``: REJECTED), robust (NIS above ``robust_threshold^2``: ``R``
+    scaled by ``sqrt(NIS) / robust_threshold``, the Huber step of
+    :func:`roboloc.core.models.huber_noise_scale`).  Returns ACCEPTED, REJECTED, or
+    NOT_POSITIVE_DEFINITE (``S`` not positive definite, or a result that is not finite).
+    """
+    m, n = H.shape
+    Rw = np.empty((m, m))
+    for a in range(m):
+        for c in range(m):
+            Rw[a, c] = R[a, c]
+    L = np.empty((m, m))
+    rows = np.empty((m, n))
+    Kt = np.empty((m, n))
+    A = np.empty((n, n))
+    no_rows = np.empty(0, dtype=np.int64)
+    status = linear_update(
+        x, P, m, no_rows, no_rows, H, True, y, Rw, threshold, robust_threshold, L, rows, Kt, A,
+        nis_out, n, angles,
+    )  # fmt: skip
+    return _ekf_status(status)
