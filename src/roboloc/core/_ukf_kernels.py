@@ -23,9 +23,10 @@ exact algebraic rearrangements that need no large weight:
 The kernels take their scratch arrays packed into a few arrays (see :data:`MATS`, :data:`VECS`),
 because each array argument costs a noticeable fraction of a microsecond to pass into numba.
 Workspaces are sized from ``n``: ``mats`` (MATS, n, n), ``Dt`` (1, n, 2n), ``vecs`` (VECS, n).
-Each public kernel inlines its body twice, once for the constant ``n = 15`` (loop bounds known to
-the compiler, which unrolls and vectorises them: no bias states cost nothing) and once for any
-``n``.
+Each public kernel inlines its body for the constant ``n = 15`` (loop bounds known to the
+compiler, which unrolls and vectorises them: no bias states cost nothing) and once for any ``n``
+(the prediction in the same function; the correction in a function of its own, because a second
+inlined copy of the larger update body slows the first).
 Every kernel computes into scratch arrays and writes ``x`` and ``P`` only when the result is
 finite, so a failure leaves the caller's state as it was.  The Cholesky factor of ``P`` is kept
 with a copy of the ``P`` it factors; a step refactors only when ``P`` was changed from outside.
@@ -376,7 +377,8 @@ def correct_inplace(
     """
     if x.shape[0] == _M:  # a constant size: the compiler unrolls the 15-variable loops
         return _correct(x, P, packed, threshold, mats, vecs, idx, _M, _PEER_ANGLES)
-    return _correct(x, P, packed, threshold, mats, vecs, idx, x.shape[0], _PEER_ANGLES)
+    # any other size in a function of its own: a second inlined copy here would slow the first
+    return correct_layout_inplace(x, P, packed, threshold, mats, vecs, idx, _PEER_ANGLES)
 
 
 @njit(cache=True, error_model="numpy")

@@ -190,30 +190,6 @@ def _h_times(
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _times_ht(
-    M: np.ndarray,
-    r: int,
-    c: int,
-    idx: np.ndarray,
-    bias: np.ndarray,
-    H: np.ndarray,
-    dense: bool,
-    n: int,
-) -> float:  # pragma: no cover - compiled
-    """``(M H')[r, c]``: row ``r`` of ``M`` (any number of columns n) against row ``c`` of H."""
-    if dense:
-        acc = 0.0
-        for k in range(n):
-            acc += M[r, k] * H[c, k]
-        return acc
-    v: float = M[r, idx[c]]
-    b = bias[c]
-    if b >= 0:
-        v += M[r, b]
-    return v
-
-
-@njit(cache=True, error_model="numpy", inline="always")
 def _factor_innovation(
     rows: np.ndarray,
     R: np.ndarray,
@@ -223,17 +199,34 @@ def _factor_innovation(
     H: np.ndarray,
     dense: bool,
     n: int,
+    S: np.ndarray,
     L: np.ndarray,
 ) -> bool:  # pragma: no cover - compiled
-    """``L``: the Cholesky factor of ``S = H P H' + R`` (symmetrised), from ``rows = H P``."""
+    """``S = H P H' + R`` (symmetrised, from ``rows = H P``) and ``L``, its Cholesky factor.
+
+    ``L`` first holds ``T = rows H'``, a column at a time (the column's form read once)."""
+    for c in range(m):
+        if dense:
+            for a in range(m):
+                acc = 0.0
+                for k in range(n):
+                    acc += rows[a, k] * H[c, k]
+                L[a, c] = acc
+        else:
+            col = idx[c]
+            b = bias[c]
+            if b < 0:
+                for a in range(m):
+                    L[a, c] = rows[a, col]
+            else:
+                for a in range(m):
+                    L[a, c] = rows[a, col] + rows[a, b]
     for a in range(m):
         for c in range(a, m):
-            hac = _times_ht(rows, a, c, idx, bias, H, dense, n)
-            hca = _times_ht(rows, c, a, idx, bias, H, dense, n)
-            v = 0.5 * (hac + hca) + 0.5 * (R[a, c] + R[c, a])
-            L[a, c] = v
-            L[c, a] = v
-    return cholesky(L, m, L)
+            v = 0.5 * (L[a, c] + L[c, a]) + 0.5 * (R[a, c] + R[c, a])
+            S[a, c] = v
+            S[c, a] = v
+    return cholesky(S, m, L)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -268,16 +261,16 @@ def linear_update(
     """
     out_nis[0] = math.nan
     _h_times(P, m, idx, bias, H, dense, n, rows)  # rows = H P
-    if not _factor_innovation(rows, R, m, idx, bias, H, dense, n, L):
+    if not _factor_innovation(rows, R, m, idx, bias, H, dense, n, A, L):  # S in A[:m, :m]
         return NOT_POSITIVE_DEFINITE
-    # NIS = |L^-1 y|^2 (A[0] is scratch until A is formed)
+    # NIS = |L^-1 y|^2 (Kt[0] is scratch until the gain is formed)
     nis = 0.0
     for i in range(m):
         s = y[i]
         for k in range(i):
-            s -= L[i, k] * A[0, k]
+            s -= L[i, k] * Kt[0, k]
         s /= L[i, i]
-        A[0, i] = s
+        Kt[0, i] = s
         nis += s * s
     out_nis[0] = nis
     if not math.isfinite(nis):
@@ -289,7 +282,7 @@ def linear_update(
         for a in range(m):
             for c in range(m):
                 R[a, c] *= scale
-        if not _factor_innovation(rows, R, m, idx, bias, H, dense, n, L):
+        if not _factor_innovation(rows, R, m, idx, bias, H, dense, n, A, L):
             return NOT_POSITIVE_DEFINITE
     # K' = S^-1 rows (m x n), by forward and back substitution on whole rows
     for i in range(m):
@@ -310,28 +303,25 @@ def linear_update(
         d = 1.0 / L[i, i]
         for j in range(n):
             Kt[i, j] *= d
-    # A = P - K rows
-    for i in range(n):
-        for j in range(n):
-            A[i, j] = P[i, j]
-        for k in range(m):
-            kik = Kt[k, i]
-            for j in range(n):
-                A[i, j] -= kik * rows[k, j]
-    # C = A H' - K R, stored transposed in rows: rows[k, i] = C[i, k]
-    for k in range(m):
-        for i in range(n):
-            rows[k, i] = _times_ht(A, i, k, idx, bias, H, dense, n)
+    # Joseph: (I - K H) P (I - K H)' + K R K' = P - K H P - P H' K' + K S K' = P + G K' + K G'
+    # with G = K S / 2 - P H', for any K; G' (m x n) in place of rows = H P, S still in A[:m, :m]
+    for a in range(m):
         for b in range(m):
-            rbk = R[b, k]
+            hs = 0.5 * A[a, b]
             for i in range(n):
-                rows[k, i] -= Kt[b, i] * rbk
-    # the new P = A - C K' (symmetric: its upper triangle, in A)
+                rows[a, i] -= hs * Kt[b, i]
+    for a in range(m):
+        for i in range(n):
+            rows[a, i] = -rows[a, i]
+    # the new P, its upper triangle, in A
     for i in range(n):
-        for k in range(m):
-            cik = rows[k, i]
+        for j in range(i, n):
+            A[i, j] = P[i, j]
+        for a in range(m):
+            gi = rows[a, i]
+            ki = Kt[a, i]
             for j in range(i, n):
-                A[i, j] -= cik * Kt[k, j]
+                A[i, j] += gi * Kt[a, j] + ki * rows[a, j]
     # commit only a finite result: the new x[i] = x[i] + sum_k K[i, k] y[k]
     for i in range(n):
         v = x[i]
