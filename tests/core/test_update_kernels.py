@@ -421,3 +421,17 @@ def test_hold_until_moves_time_forward_without_predicting() -> None:
         assert filt.last_measurement_time == 3.0
         np.testing.assert_array_equal(filt.x, x)
         np.testing.assert_array_equal(filt.P, P)
+
+
+def test_the_dense_kernel_takes_more_readings_than_state_variables() -> None:
+    rng = np.random.default_rng(13)
+    x, P = rng.normal(size=2), _spd(rng, 2)
+    H, y, R = rng.normal(size=(3, 2)), np.array([0.1, -0.3, 0.2]), np.diag([0.5, 0.4, 0.3])
+    x2, P2, nis = x.copy(), P.copy(), np.zeros(1)
+    no_angles = np.zeros(0, dtype=np.int64)
+    status = _kernels.dense_correct_inplace(x2, P2, H, y, R, math.inf, math.inf, nis, no_angles)
+    want_x, want_P, want_nis = _textbook(x, P, H, y, R, no_angles)
+    assert status == _kernels.ACCEPTED
+    assert nis[0] == pytest.approx(want_nis, rel=1e-12)
+    np.testing.assert_allclose(x2, want_x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(P2, want_P, rtol=0, atol=1e-12)

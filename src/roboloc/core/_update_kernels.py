@@ -5,8 +5,10 @@ Both filters fuse a linear measurement ``z = H x + v`` (``v ~ N(0, R)``) with th
 in-kernel Cholesky), the gate on the NIS ``y' S^-1 y`` against ``threshold^2``, the robust
 (Huber) inflation of ``R`` above ``robust_threshold^2``, the gain ``K = P H' S^-1`` by forward
 and back substitution, the Joseph form ``P = (I - K H) P (I - K H)' + K R K'`` evaluated as
-``A - (A H' - K R) K'`` with ``A = P - K H P``, the layout's angles wrapped, ``P`` symmetrised
-and its subnormal entries flushed; ``x`` and ``P`` are written only when the result is finite.
+``P + G K' + K G'`` with ``G = K S / 2 - P H'`` (equal to it for any gain ``K``, symmetric by
+construction, and cheaper than forming ``I - K H``), the layout's angles wrapped, ``P``
+symmetrised and its subnormal entries flushed; ``x`` and ``P`` are written only when the result
+is finite.
 
 ``H`` comes in one of two forms, fixed at each call site (the body is inlined there, so the
 compiler drops the other form's code):
@@ -255,9 +257,10 @@ def linear_update(
     ``H`` is a selection (``idx``, ``bias``; ``dense`` False) or dense (``H``; ``dense`` True),
     see the module docstring; the arrays of the other form are not read.  ``R`` (m, m) is
     scaled in place by the robust step.  Workspaces: ``L`` (m, m), ``rows`` and ``Kt`` (m, n),
-    ``A`` (n, n).  ``out_nis[0]`` gets the NIS (NaN when ``S`` cannot be factored).  Returns
-    ACCEPTED, REJECTED, NOT_POSITIVE_DEFINITE or NON_FINITE; ``x`` and ``P`` change only on
-    ACCEPTED.
+    ``A`` (n, n); ``A[:m, :m]`` holds ``S`` and ``Kt[0, :m]`` is scratch for the NIS, so with
+    ``m > n`` they need ``max(m, n)`` columns.  ``out_nis[0]`` gets the NIS (NaN when ``S``
+    cannot be factored).  Returns ACCEPTED, REJECTED, NOT_POSITIVE_DEFINITE or NON_FINITE;
+    ``x`` and ``P`` change only on ACCEPTED.
     """
     out_nis[0] = math.nan
     _h_times(P, m, idx, bias, H, dense, n, rows)  # rows = H P
@@ -438,14 +441,15 @@ def dense_correct_inplace(
     NOT_POSITIVE_DEFINITE (``S`` not positive definite, or a result that is not finite).
     """
     m, n = H.shape
+    w = max(m, n)  # S lives in A[:m, :m] and Kt[0, :m] is scratch
     Rw = np.empty((m, m))
     for a in range(m):
         for c in range(m):
             Rw[a, c] = R[a, c]
     L = np.empty((m, m))
     rows = np.empty((m, n))
-    Kt = np.empty((m, n))
-    A = np.empty((n, n))
+    Kt = np.empty((m, w))
+    A = np.empty((w, w))
     no_rows = np.empty(0, dtype=np.int64)
     status = linear_update(
         x, P, m, no_rows, no_rows, H, True, y, Rw, threshold, robust_threshold, L, rows, Kt, A,
