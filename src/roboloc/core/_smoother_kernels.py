@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
-from roboloc.core._kernels import _wrap, cholesky
+from roboloc.core._update_kernels import _wrap, cholesky
 
 __all__ = ["rts_step"]
 
