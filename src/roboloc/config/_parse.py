@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import cast
 
 import numpy as np
+import numpy.typing as npt
 
 from roboloc.core.control import CONTROL_NAMES, CONTROL_SIZE, ControlSettings
 from roboloc.core.layout import MOTION_VARIABLES, BiasState, StateLayout
@@ -17,6 +18,16 @@ from roboloc.errors import ConfigError
 from roboloc.frames import normalize_frame_id
 
 from . import _values as v
+from ._limits import (
+    MAX_COVARIANCE_MAGNITUDE,
+    MAX_DURATION,
+    MAX_FREQUENCY,
+    MAX_GRAVITY,
+    MAX_STATE_MAGNITUDE,
+    MAX_UKF_ALPHA,
+    MAX_UKF_KAPPA_BETA,
+    MIN_FREQUENCY,
+)
 from ._values import STATE_SIZE, Where
 from .maps import LandmarkMap, load_landmark_map
 from .schema import (
@@ -98,20 +109,41 @@ def parse_filter_params(
     use_control = v.flag(where, "use_control", get("use_control", False))
     live_only = _live_only(where, p)
 
-    frequency = v.number(where, "frequency", get("frequency", 30.0), positive=True)
+    frequency = v.number(
+        where,
+        "frequency",
+        get("frequency", 30.0),
+        positive=True,
+        minimum=MIN_FREQUENCY,
+        maximum=MAX_FREQUENCY,
+    )
     sensor_timeout = v.number(
-        where, "sensor_timeout", get("sensor_timeout", 1.0 / frequency), minimum=0.0
+        where,
+        "sensor_timeout",
+        get("sensor_timeout", 1.0 / frequency),
+        minimum=0.0,
+        maximum=MAX_DURATION,
     )
     control = _control(where, p, sensor_timeout) if use_control else None
     inactive = {} if use_control else _control_settings(where, p)
     frames = _frames(where, p, live_only.get("tf_prefix", ""))
     process_noise = (
-        v.covariance(where, "process_noise_covariance", p["process_noise_covariance"])
+        v.covariance(
+            where,
+            "process_noise_covariance",
+            p["process_noise_covariance"],
+            magnitude=MAX_COVARIANCE_MAGNITUDE,
+        )
         if "process_noise_covariance" in p
         else DEFAULT_PROCESS_NOISE_COVARIANCE
     )
     initial_covariance = (
-        v.covariance(where, "initial_estimate_covariance", p["initial_estimate_covariance"])
+        v.covariance(
+            where,
+            "initial_estimate_covariance",
+            p["initial_estimate_covariance"],
+            magnitude=MAX_COVARIANCE_MAGNITUDE,
+        )
         if "initial_estimate_covariance" in p
         else DEFAULT_INITIAL_ESTIMATE_COVARIANCE
     )
@@ -121,13 +153,16 @@ def parse_filter_params(
         get("initial_state", [0.0] * STATE_SIZE),
         (STATE_SIZE,),
         f"a list of {STATE_SIZE} numbers",
+        magnitude=MAX_STATE_MAGNITUDE,
     )
 
     def flag(key: str, default: bool = False) -> bool:
         return v.flag(where, key, get(key, default))
 
-    def real(key: str, default: float, *, minimum: float | None = None) -> float:
-        return v.number(where, key, get(key, default), minimum=minimum)
+    def real(
+        key: str, default: float, *, minimum: float | None = None, maximum: float | None = None
+    ) -> float:
+        return v.number(where, key, get(key, default), minimum=minimum, maximum=maximum)
 
     two_d_mode = flag("two_d_mode")
     sensors = _sensors(where, p, sensor_keys)
@@ -144,24 +179,28 @@ def parse_filter_params(
         base_link_frame=frames["base_link_frame"],
         world_frame=frames["world_frame"],
         base_link_frame_output=frames["base_link_frame_output"],
-        transform_time_offset=real("transform_time_offset", 0.0),
-        transform_timeout=real("transform_timeout", 0.0, minimum=0.0),
+        transform_time_offset=real(
+            "transform_time_offset", 0.0, minimum=-MAX_DURATION, maximum=MAX_DURATION
+        ),
+        transform_timeout=real("transform_timeout", 0.0, minimum=0.0, maximum=MAX_DURATION),
         publish_tf=flag("publish_tf", True),
         publish_acceleration=flag("publish_acceleration"),
         permit_corrected_publication=flag("permit_corrected_publication"),
         smooth_lagged_data=flag("smooth_lagged_data"),
-        history_length=real("history_length", 0.0, minimum=0.0),
+        history_length=real("history_length", 0.0, minimum=0.0, maximum=MAX_DURATION),
         predict_to_current_time=flag("predict_to_current_time"),
         dynamic_process_noise_covariance=flag("dynamic_process_noise_covariance"),
         process_noise_covariance=process_noise,
         initial_estimate_covariance=initial_covariance,
         initial_state=initial_state,
-        gravitational_acceleration=real("gravitational_acceleration", 9.80665, minimum=0.0),
+        gravitational_acceleration=real(
+            "gravitational_acceleration", 9.80665, minimum=0.0, maximum=MAX_GRAVITY
+        ),
         reset_on_time_jump=flag("reset_on_time_jump"),
         disabled_at_startup=flag("disabled_at_startup"),
-        alpha=v.number(where, "alpha", get("alpha", 0.001), positive=True),
-        kappa=real("kappa", 0.0),
-        beta=real("beta", 2.0),
+        alpha=v.number(where, "alpha", get("alpha", 0.001), positive=True, maximum=MAX_UKF_ALPHA),
+        kappa=real("kappa", 0.0, minimum=-MAX_UKF_KAPPA_BETA, maximum=MAX_UKF_KAPPA_BETA),
+        beta=real("beta", 2.0, minimum=-MAX_UKF_KAPPA_BETA, maximum=MAX_UKF_KAPPA_BETA),
         state_variables=state_variables,
         angular_acceleration_process_noise=_three_variances(
             where, p, "angular_acceleration_process_noise", DEFAULT_ANGULAR_ACCELERATION_NOISE
@@ -226,7 +265,12 @@ def _three_variances(
     if key not in params:
         return (default, default, default)
     values = v.number_vector(
-        where, key, params[key], (1, 3), "a list of 1 or 3 non-negative numbers"
+        where,
+        key,
+        params[key],
+        (1, 3),
+        "a list of 1 or 3 non-negative numbers",
+        magnitude=MAX_COVARIANCE_MAGNITUDE,
     )
     if np.any(values < 0.0):
         raise where.error(
@@ -307,15 +351,20 @@ def _control_settings(where: Where, params: Mapping[str, object]) -> dict[str, o
         if key == "stamped_control":
             result[key] = v.flag(where, key, value)
         elif key == "control_timeout":
-            result[key] = v.number(where, key, value, minimum=0.0)
+            result[key] = v.number(where, key, value, minimum=0.0, maximum=MAX_DURATION)
         elif key == "control_config":
             result[key] = v.bool_vector(where, key, value, _CONTROL_SIZE)
         else:
-            numbers = v.number_vector(
-                where, key, value, (_CONTROL_SIZE,), f"a list of {_CONTROL_SIZE} numbers"
-            )
-            result[key] = tuple(float(x) for x in numbers)
+            result[key] = tuple(float(x) for x in _six_vector(where, key, value))
     return result
+
+
+def _six_vector(where: Where, key: str, value: object) -> npt.NDArray[np.float64]:
+    """Six finite numbers, one per commanded variable, each within the state's bound."""
+    expected = f"a list of {_CONTROL_SIZE} numbers"
+    return v.number_vector(
+        where, key, value, (_CONTROL_SIZE,), expected, magnitude=MAX_STATE_MAGNITUDE
+    )
 
 
 def _six_numbers(
@@ -325,9 +374,7 @@ def _six_numbers(
     if key not in params:
         return default
     value = params[key]
-    numbers = v.number_vector(
-        where, key, value, (_CONTROL_SIZE,), f"a list of {_CONTROL_SIZE} numbers"
-    )
+    numbers = _six_vector(where, key, value)
     for index, number in enumerate(numbers):
         if number < 0.0:
             raise where.error(
@@ -347,7 +394,11 @@ def _control(where: Where, params: Mapping[str, object], sensor_timeout: float) 
         )
     axes = v.bool_vector(where, "control_config", params["control_config"], _CONTROL_SIZE)
     timeout = v.number(
-        where, "control_timeout", params.get("control_timeout", sensor_timeout), minimum=0.0
+        where,
+        "control_timeout",
+        params.get("control_timeout", sensor_timeout),
+        minimum=0.0,
+        maximum=MAX_DURATION,
     )
     ones = (1.0,) * _CONTROL_SIZE
     acceleration_limits = _six_numbers(where, params, "acceleration_limits", ones)
@@ -389,7 +440,7 @@ def _live_only(where: Where, params: Mapping[str, object]) -> dict[str, object]:
                 )
             result[key] = value.strip()
         elif key in LIVE_ONLY_KEYS:  # the diagnostic periods
-            result[key] = v.number(where, key, value, minimum=0.0)
+            result[key] = v.number(where, key, value, minimum=0.0, maximum=MAX_DURATION)
         elif key.startswith(_LIVE_PREFIXES):
             result[key] = value
     return result
@@ -563,7 +614,13 @@ def _bias_state(
     def key(suffix: str) -> str:
         return f"{name}_{suffix}"
 
-    value = v.number(where, key(what), params.get(key(what), 0.0))
+    value = v.number(
+        where,
+        key(what),
+        params.get(key(what), 0.0),
+        minimum=-MAX_STATE_MAGNITUDE,
+        maximum=MAX_STATE_MAGNITUDE,
+    )
     estimate = v.flag(where, key(flag_suffix), params.get(key(flag_suffix), False))
     if not estimate:
         for suffix in (*(() if fixed else (what,)), f"{what}_variance", f"{what}_noise"):
@@ -575,10 +632,14 @@ def _bias_state(
         return value, None
     variance = v.number(
         where, key(f"{what}_variance"), params.get(key(f"{what}_variance"), defaults[0]),
-        positive=True,
+        positive=True, maximum=MAX_COVARIANCE_MAGNITUDE,
     )  # fmt: skip
     noise = v.number(
-        where, key(f"{what}_noise"), params.get(key(f"{what}_noise"), defaults[1]), minimum=0.0
+        where,
+        key(f"{what}_noise"),
+        params.get(key(f"{what}_noise"), defaults[1]),
+        minimum=0.0,
+        maximum=MAX_COVARIANCE_MAGNITUDE,
     )
     return value, BiasState(key(what), initial=value, variance=variance, noise=noise)
 
@@ -621,7 +682,12 @@ def _model_sensor(
             raise where.error(f"The '{key('map')}' parameter: {err}") from err
         if key("lever_arm") in params:
             arm = v.number_vector(
-                where, key("lever_arm"), params[key("lever_arm")], (3,), "a list of 3 numbers"
+                where,
+                key("lever_arm"),
+                params[key("lever_arm")],
+                (3,),
+                "a list of 3 numbers",
+                magnitude=MAX_STATE_MAGNITUDE,
             )
             lever_arm = (float(arm[0]), float(arm[1]), float(arm[2]))
     else:
@@ -630,7 +696,9 @@ def _model_sensor(
                 f"The sensor '{name}' needs a '{key('track')}' parameter: the distance between "
                 "the wheels in metres."
             )
-        track = v.number(where, key("track"), params[key("track")], positive=True)
+        track = v.number(
+            where, key("track"), params[key("track")], positive=True, maximum=MAX_STATE_MAGNITUDE
+        )
     gate = threshold("rejection_threshold")
     range_bias = (
         _bias_state(

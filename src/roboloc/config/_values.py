@@ -89,20 +89,32 @@ def number(
     value: object,
     *,
     minimum: float | None = None,
+    maximum: float | None = None,
     positive: bool = False,
     allow_inf: bool = False,
 ) -> float:
-    """A real parameter; ints are accepted.  ``minimum`` is inclusive, ``positive`` means > 0."""
+    """A real parameter; ints are accepted.  ``minimum`` and ``maximum`` are inclusive,
+    ``positive`` means > 0."""
     if not _is_number(value):
         raise where.error(f"The '{key}' parameter must be a number. Got {describe(value)}.")
-    result = float(value)  # type: ignore[arg-type]
+    result = _to_float(value)
     if math.isnan(result) or (math.isinf(result) and not (allow_inf and result > 0)):
         raise where.error(f"The '{key}' parameter must be a finite number. Got {result}.")
     if positive and not result > 0.0:
         raise where.error(f"The '{key}' parameter must be greater than 0. Got {result:g}.")
     if minimum is not None and result < minimum:
         raise where.error(f"The '{key}' parameter must be at least {minimum:g}. Got {result:g}.")
+    if maximum is not None and result > maximum:
+        raise where.error(f"The '{key}' parameter must be at most {maximum:g}. Got {result:g}.")
     return result
+
+
+def _to_float(value: object) -> float:
+    """``float(value)`` for a number; an int beyond the float range becomes infinity."""
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except OverflowError:  # an int of more than 308 digits
+        return math.inf if value > 0 else -math.inf  # type: ignore[operator]
 
 
 def integer(where: Where, key: str, value: object, *, minimum: int = 0) -> int:
@@ -145,9 +157,18 @@ def bool_vector(where: Where, key: str, value: object, size: int) -> tuple[bool,
 
 
 def number_vector(
-    where: Where, key: str, value: object, sizes: Sequence[int], expected: str
+    where: Where,
+    key: str,
+    value: object,
+    sizes: Sequence[int],
+    expected: str,
+    *,
+    magnitude: float | None = None,
 ) -> FloatArray:
-    """A list of finite numbers whose length is one of ``sizes``; ``expected`` words it."""
+    """A list of finite numbers whose length is one of ``sizes``; ``expected`` words it.
+
+    With ``magnitude``, no entry may be larger than it in absolute value.
+    """
     items = _sequence(where, key, value, expected)
     if len(items) not in sizes:
         raise where.error(f"The '{key}' parameter must be {expected}. Got {len(items)} values.")
@@ -156,24 +177,33 @@ def number_vector(
             raise where.error(
                 f"The '{key}' parameter must be {expected}; entry {index} is {describe(item)}."
             )
-        if not math.isfinite(float(item)):  # type: ignore[arg-type]
+        number = _to_float(item)
+        if not math.isfinite(number):
+            shown = item if isinstance(item, float) else describe(item).removeprefix("the ")
             raise where.error(
-                f"The '{key}' parameter must be {expected}; entry {index} is {item}, "
+                f"The '{key}' parameter must be {expected}; entry {index} is {shown}, "
                 "which is not finite."
             )
-    return np.array([float(item) for item in items], dtype=np.float64)  # type: ignore[arg-type]
+        if magnitude is not None and abs(number) > magnitude:
+            raise where.error(
+                f"The '{key}' parameter must be {expected}, each at most {magnitude:g} in "
+                f"magnitude; entry {index} is {number:g}."
+            )
+    return np.array([_to_float(item) for item in items], dtype=np.float64)
 
 
-def covariance(where: Where, key: str, value: object) -> FloatArray:
+def covariance(
+    where: Where, key: str, value: object, *, magnitude: float | None = None
+) -> FloatArray:
     """A 15x15 covariance given as 15 numbers (its diagonal) or 225 (row-major).
 
     The matrix must be symmetric (to 1e-9 of its largest entry) and positive semi-definite
-    (smallest eigenvalue at least -1e-9 times the largest).  The result is made exactly
-    symmetric and read-only.
+    (smallest eigenvalue at least -1e-9 times the largest); with ``magnitude``, no entry may be
+    larger than it.  The result is made exactly symmetric and read-only.
     """
     n = STATE_SIZE
     expected = f"a list of {n} (the diagonal) or {n * n} (a full {n}x{n} matrix, row-major) numbers"
-    flat = number_vector(where, key, value, (n, n * n), expected)
+    flat = number_vector(where, key, value, (n, n * n), expected, magnitude=magnitude)
     matrix = np.diag(flat) if flat.size == n else flat.reshape(n, n)
     scale = float(np.max(np.abs(matrix)))
     tolerance = 1e-9 * scale

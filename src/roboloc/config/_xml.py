@@ -12,6 +12,12 @@ What is understood, in document order (a later value of a parameter replaces an 
 
 ``<include>`` is an error: roboloc reads one file.  ``<test>``, ``<remap>``, ``<env>``,
 ``<machine>`` do not affect the filter and are skipped.
+
+The reading is bounded (:mod:`roboloc.config._limits`): the file, and every file it names, must
+be a regular file of at most ``MAX_FILE_BYTES``; elements nest at most ``MAX_NESTING_DEPTH``
+deep; a substituted attribute grows to at most ``MAX_SUBSTITUTED_LENGTH`` characters; and XML
+entity declarations (``<!ENTITY``), which roslaunch files do not use and which can expand a
+small file a hundredfold, are refused.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from pathlib import Path
 from roboloc.errors import ConfigError, FrameError
 from roboloc.frames import parse_static_transform_args
 
+from ._limits import MAX_NESTING_DEPTH, MAX_SUBSTITUTED_LENGTH
 from ._yaml import load_yaml_text, read_text
 from .schema import FilterType, StaticTransformSpec
 
@@ -41,6 +48,7 @@ FILTER_NODE_TYPES: Mapping[str, FilterType] = {
 
 _STATIC_TF_PACKAGES = frozenset({"tf", "tf2_ros"})
 _SUBSTITUTION = re.compile(r"\$\((\w+)((?:\s+[^()\s]+)*)\s*\)")
+_ENTITY_DECLARATION = re.compile(r"<!ENTITY\b")
 
 
 @dataclass(frozen=True)
@@ -99,7 +107,19 @@ class _Reader:
 
     # -- substitutions ----------------------------------------------------------------------
     def subst(self, text: str, what: str) -> str:
+        grown = [len(text)]  # the length of the result so far, checked at each replacement
+
         def replace(match: re.Match[str]) -> str:
+            value = substitute(match)
+            grown[0] += len(value) - len(match.group(0))
+            if grown[0] > MAX_SUBSTITUTED_LENGTH:
+                raise self.error(
+                    f"{what[:80]} grows to more than {MAX_SUBSTITUTED_LENGTH} characters "
+                    "through its substitutions (args that repeat other args)."
+                )
+            return value
+
+        def substitute(match: re.Match[str]) -> str:
             command, rest = match.group(1), match.group(2).split()
             if command == "arg" and len(rest) == 1:
                 if rest[0] not in self.args:
@@ -342,11 +362,30 @@ def read_launch_file(path: str | os.PathLike[str]) -> LaunchContents:
     """
     reader = _Reader(Path(path))
     text = read_text(path, what="launch file")
+    if _ENTITY_DECLARATION.search(text):
+        raise reader.error(
+            "it declares XML entities (<!ENTITY ...>), which roslaunch files do not need and "
+            "roboloc does not read."
+        )
     try:
         root = ET.fromstring(text)
     except ET.ParseError as err:
         raise ConfigError(f"{path} is not valid XML: {err}.") from err
     if root.tag != "launch":
         raise reader.error(f"the root element must be <launch>. Got <{root.tag}>.")
+    _check_depth(reader, root)
     reader.walk(root, "/")
     return LaunchContents(reader)
+
+
+def _check_depth(reader: _Reader, root: ET.Element) -> None:
+    """Refuse elements nested deeper than :data:`MAX_NESTING_DEPTH` (walked without recursion,
+    before :meth:`_Reader.walk` recurses)."""
+    stack = [(root, 1)]
+    while stack:
+        element, depth = stack.pop()
+        if depth > MAX_NESTING_DEPTH:
+            raise reader.error(
+                f"its elements nest deeper than {MAX_NESTING_DEPTH} levels (<{element.tag}>)."
+            )
+        stack.extend((child, depth + 1) for child in element)

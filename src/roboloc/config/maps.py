@@ -22,6 +22,8 @@ from pathlib import Path
 
 from roboloc.errors import ConfigError
 
+from ._limits import MAX_STATE_MAGNITUDE
+from ._values import describe
 from ._yaml import load_yaml_text, read_text
 
 __all__ = ["Landmark", "LandmarkMap", "load_landmark_map", "parse_landmark_map"]
@@ -62,20 +64,31 @@ class LandmarkMap(Mapping[str, Landmark]):
 def _numbers(where: str, value: object, sizes: tuple[int, ...], what: str) -> list[float]:
     if not isinstance(value, list | tuple) or len(value) not in sizes:
         raise ConfigError(f"{where}: the {what} must be a list of {' or '.join(map(str, sizes))} "
-                          f"numbers. Got {value!r}.")  # fmt: skip
+                          f"numbers. Got {describe(value)}.")  # fmt: skip
     result = []
     for item in value:
         if isinstance(item, bool) or not isinstance(item, int | float):
             raise ConfigError(f"{where}: the {what} must hold numbers. Got {item!r}.")
-        if not math.isfinite(float(item)):
-            raise ConfigError(f"{where}: the {what} must be finite. Got {item!r}.")
-        result.append(float(item))
+        try:
+            number = float(item)
+        except OverflowError:  # an int of more than 308 digits
+            number = math.inf
+        if not math.isfinite(number):
+            raise ConfigError(f"{where}: the {what} must be finite. Got {str(item)[:40]}.")
+        if abs(number) > MAX_STATE_MAGNITUDE:
+            raise ConfigError(
+                f"{where}: the {what} must be at most {MAX_STATE_MAGNITUDE:g} m in magnitude. "
+                f"Got {number:g}."
+            )
+        result.append(number)
     return result
 
 
 def _landmark(source: str, key: object, value: object) -> Landmark:
     if isinstance(key, bool) or not isinstance(key, str | int):
-        raise ConfigError(f"{source}: landmark ids must be strings or integers. Got {key!r}.")
+        raise ConfigError(
+            f"{source}: landmark ids must be strings or integers. Got {describe(key)}."
+        )
     lid = str(key).strip()
     if not lid:
         raise ConfigError(f"{source}: a landmark id is empty.")

@@ -33,6 +33,7 @@ from roboloc.errors import ConfigError, FrameError
 from roboloc.frames import parse_static_transform_args
 
 from . import _values as v
+from ._limits import MAX_DURATION, MAX_FREQUENCY, MAX_STATE_MAGNITUDE, MIN_FREQUENCY
 from ._parse import parse_filter_params
 from ._values import Where
 from ._xml import read_launch_file
@@ -196,7 +197,9 @@ def _datum(where: Where, value: object) -> Datum:
     if not isinstance(value, (list, tuple)) or len(value) not in (3, 5):
         shown = f"{len(value)} values" if isinstance(value, (list, tuple)) else v.describe(value)
         raise where.error(f"The 'datum' parameter must be {expected}. Got {shown}.")
-    numbers = v.number_vector(where, "datum", list(value[:3]), (3,), expected)
+    numbers = v.number_vector(
+        where, "datum", list(value[:3]), (3,), expected, magnitude=MAX_STATE_MAGNITUDE
+    )
     lat, lon, yaw = (float(x) for x in numbers)
     if not -90.0 <= lat <= 90.0:
         raise where.error(f"The 'datum' latitude must be in [-90, 90] degrees. Got {lat:g}.")
@@ -282,10 +285,19 @@ def parse_navsat_params(
     return NavSatConfig(
         node_name=node_name,
         source=source,
-        frequency=real("frequency", 10.0, positive=True),
-        delay=real("delay", 0.0, minimum=0.0),
-        magnetic_declination_radians=real("magnetic_declination_radians", 0.0),
-        yaw_offset=real("yaw_offset", 0.0),
+        frequency=real(
+            "frequency", 10.0, positive=True, minimum=MIN_FREQUENCY, maximum=MAX_FREQUENCY
+        ),
+        delay=real("delay", 0.0, minimum=0.0, maximum=MAX_DURATION),
+        magnetic_declination_radians=real(
+            "magnetic_declination_radians",
+            0.0,
+            minimum=-MAX_STATE_MAGNITUDE,
+            maximum=MAX_STATE_MAGNITUDE,
+        ),
+        yaw_offset=real(
+            "yaw_offset", 0.0, minimum=-MAX_STATE_MAGNITUDE, maximum=MAX_STATE_MAGNITUDE
+        ),
         zero_altitude=flag("zero_altitude"),
         publish_filtered_gps=flag("publish_filtered_gps"),
         use_odometry_yaw=use_odometry_yaw,
@@ -299,7 +311,7 @@ def parse_navsat_params(
             "broadcast_cartesian_transform_as_parent_frame",
             "broadcast_utm_transform_as_parent_frame",
         ),
-        transform_timeout=real("transform_timeout", 0.0, minimum=0.0),
+        transform_timeout=real("transform_timeout", 0.0, minimum=0.0, maximum=MAX_DURATION),
         earth_frame_id=earth_frame_id,
         broadcast_earth_transform=flag("broadcast_earth_transform"),
         gps_topic=_topic(where, p, "gps_topic", "gps/fix"),
@@ -307,7 +319,9 @@ def parse_navsat_params(
         gps_odometry_topic=_topic(where, p, "gps_odometry_topic", "odometry/gps"),
         filtered_gps_topic=_topic(where, p, "filtered_gps_topic", "gps/filtered"),
         use_gps_course=use_gps_course,
-        gps_course_min_distance=real("gps_course_min_distance", 10.0, positive=True),
+        gps_course_min_distance=real(
+            "gps_course_min_distance", 10.0, positive=True, maximum=MAX_STATE_MAGNITUDE
+        ),
         gps_jump_rejection_radius=real(
             "gps_jump_rejection_radius", math.inf, positive=True, allow_inf=True
         ),
