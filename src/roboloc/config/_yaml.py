@@ -60,6 +60,19 @@ class _RosLoader(yaml.SafeLoader):
                 _mark(event),
             )
 
+    def fetch_flow_collection_start(self, TokenClass: type[yaml.Token]) -> None:
+        # The scanner keeps every open "[" or "{" as a possible simple key and walks them all
+        # at each token, which is quadratic in the depth: 4,000 levels took 7 s, and
+        # "[" * 100_000 would take over an hour before the composer could see its depth.
+        if self.flow_level >= MAX_NESTING_DEPTH:
+            raise _LimitError(
+                None,
+                None,
+                f"it nests deeper than {MAX_NESTING_DEPTH} levels",
+                self.get_mark(),
+            )
+        super().fetch_flow_collection_start(TokenClass)
+
     def compose_node(self, parent: Node | None, index: int) -> Node | None:
         event: yaml.Event = self.peek_event()  # type: ignore[no-untyped-call]
         if isinstance(event, yaml.AliasEvent):
