@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= out
 
-.PHONY: demo test lint setup clean bench
+.PHONY: demo test lint setup clean bench fuzz
 
 $(BIN)/roboloc: pyproject.toml
 	$(PY) -m venv --system-site-packages $(VENV)
@@ -24,6 +24,13 @@ lint: setup
 
 test: setup lint
 	$(BIN)/python -m pytest --cov=roboloc --cov-report=term
+
+# The config fuzz tests with 10,000 examples each instead of make test's 200 (a few minutes per
+# test); FUZZ_SEED picks the examples, so a run can be repeated.
+FUZZ_SEED ?= 13
+fuzz: setup
+	ROBOLOC_HYPOTHESIS_PROFILE=fuzz $(BIN)/python -m pytest tests/config/test_fuzz.py -q \
+		-p no:cacheprovider --hypothesis-seed=$(FUZZ_SEED) --hypothesis-show-statistics
 
 bench: setup
 	$(BIN)/python benchmarks/bench_core.py

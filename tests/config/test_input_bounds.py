@@ -167,7 +167,9 @@ def test_aliases_within_the_bound_are_read() -> None:
     assert load_yaml_text(text, source="t") == {"a": [1.0, 2.0], "b": [1.0, 2.0], "c": [1.0, 2.0]}
     # the bound counts expanded nodes: 1 root + 3 keys + 3 lists of 2 = 13 here
     many = "x: &x [" + ", ".join(["0"] * 999) + "]\n" + "".join(f"k{k}: *x\n" for k in range(60))
-    with pytest.raises(ConfigError, match=f"more than {MAX_YAML_NODES} nodes.*line 50"):
+    # 1,002 nodes on line 1 and 1,001 (a key and 1,000 by the alias) on each line after it
+    line = 2 + (MAX_YAML_NODES - 1002) // 1001
+    with pytest.raises(ConfigError, match=f"more than {MAX_YAML_NODES} nodes.*line {line},"):
         load_yaml_text(many, source="many.yaml")
 
 
@@ -185,7 +187,7 @@ def test_yaml_nested_1000_deep_is_a_config_error(tmp_path: Path) -> None:
         error = within_budget(lambda load=load: load(path))  # type: ignore[misc]
         assert isinstance(error, ConfigError)
         assert f"nests deeper than {MAX_NESTING_DEPTH} levels" in str(error)
-    block = "".join(f"{'  ' * k}k{k}:\n" for k in range(1000)) + "  " * 1000 + "v: 1\n"
+    block = "".join(f"{' ' * k}k{k}:\n" for k in range(1000)) + " " * 1000 + "v: 1\n"
     with pytest.raises(ConfigError, match="nests deeper than 64 levels at line 64"):
         load_filter_config(write(tmp_path, "block.yaml", block))
 

@@ -24,16 +24,18 @@ __all__ = [
     "MIN_FREQUENCY",
 ]
 
-MAX_FILE_BYTES = 1 << 20
-"""Largest parameter, launch, text or map file read (1 MiB).  The peer's largest template is
-18 kB; PyYAML's pure-Python reader takes about a second per MiB of plain text, and a file
-must be a regular file so that /dev/zero or a fifo cannot be read forever."""
+MAX_FILE_BYTES = 512 * 1024
+"""Largest parameter, launch, text or map file read (512 KiB).  The peer's largest template is
+18 kB; PyYAML's pure-Python reader takes 2-4 s per MiB of dense YAML on a busy 2-core machine,
+so this keeps any file near 2 s.  It must also be a regular file, so that /dev/zero or a fifo
+cannot be read forever."""
 
-MAX_YAML_NODES = 50_000
+MAX_YAML_NODES = 25_000
 """Most YAML nodes one document may hold, counted after alias expansion (``*a`` counts as
-every node of what ``&a`` names).  A peer config has under 1,000; reading costs about 50 us per
-node, so this keeps the worst document near 2-3 s and stops "billion laughs" documents, whose
-few bytes expand to billions of nodes that every later walk over the parameters would visit."""
+every node of what ``&a`` names).  A peer config has under 1,000 and a map of 4,000 landmarks
+about 20,000; reading costs 40-80 us per node, so this keeps the worst document near 2 s and
+stops "billion laughs" documents, whose few bytes expand to billions of nodes that every later
+walk over the parameters would visit."""
 
 MAX_NESTING_DEPTH = 64
 """Deepest nesting of YAML collections or launch-file elements.  Real files nest under 10

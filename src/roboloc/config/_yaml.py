@@ -166,7 +166,7 @@ def _read_bounded(path: str | os.PathLike[str], what: str) -> bytes:
     if len(data) > MAX_FILE_BYTES:
         raise ConfigError(
             f"Cannot read the {what} '{path}': it is larger than {MAX_FILE_BYTES} bytes "
-            f"({MAX_FILE_BYTES >> 20} MiB), the limit for configuration files."
+            f"({MAX_FILE_BYTES // 1024} KiB), the limit for configuration files."
         )
     return data
 
@@ -199,8 +199,9 @@ def load_yaml_text(text: str, *, source: str, first_line: int = 1) -> object:
             beyond the bounds (too many nodes after alias expansion, too deep, a recursive
             alias).
     """
-    loader = _RosLoader(text)
+    loader = None
     try:
+        loader = _RosLoader(text)  # checks the characters: a ReaderError for "\x1f"
         return loader.get_single_data()
     except yaml.MarkedYAMLError as err:
         mark = err.problem_mark or err.context_mark
@@ -209,12 +210,13 @@ def load_yaml_text(text: str, *, source: str, first_line: int = 1) -> object:
         if isinstance(err, _LimitError):
             raise ConfigError(f"{source} cannot be read: {problem}{where}.") from err
         raise ConfigError(f"{source} is not valid YAML: {problem}{where}.") from err
-    except yaml.YAMLError as err:
-        raise ConfigError(f"{source} is not valid YAML: {err}.") from err
+    except yaml.YAMLError as err:  # a ReaderError: a character YAML does not allow
+        raise ConfigError(f"{source} is not valid YAML: {' '.join(str(err).split())}.") from err
     except _CONVERSION_ERRORS as err:  # from the constructor's loop over nested collections
         raise ConfigError(f"{source} is not valid YAML: {err}.") from err
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def load_yaml_file(path: str | os.PathLike[str]) -> object:
