@@ -62,6 +62,7 @@ UNBUILDABLE = {
     "2001-12-14t21:59:43.10+99:99": "a timestamp",  # an offset beyond a day
     "!!bool x": "a boolean",
     "!!int foo": "an integer",
+    "!!timestamp x": "a timestamp",  # an AttributeError: no match to read the fields of
     "1" * 5000: "an integer",  # beyond Python's 4,300-digit conversion limit
 }
 

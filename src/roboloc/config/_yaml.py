@@ -32,8 +32,9 @@ from ._limits import MAX_FILE_BYTES, MAX_NESTING_DEPTH, MAX_YAML_NODES
 __all__ = ["exponent_floats", "load_yaml_file", "load_yaml_text", "read_text"]
 
 # Python errors a constructor of PyYAML raises for a scalar it cannot convert (int("") for
-# "0x_", datetime(2001, 13, 45), a dict lookup for "!!bool x", int() past 4,300 digits).
-_CONVERSION_ERRORS = (ValueError, TypeError, KeyError, OverflowError, IndexError)
+# "0x_", datetime(2001, 13, 45), a dict lookup for "!!bool x", int() past 4,300 digits, a failed
+# regular-expression match for "!!timestamp x").
+_CONVERSION_ERRORS = (ValueError, TypeError, KeyError, OverflowError, IndexError, AttributeError)
 
 
 class _LimitError(ComposerError):
