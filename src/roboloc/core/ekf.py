@@ -81,6 +81,7 @@ class _Steps:
     def __init__(self, layout: StateLayout) -> None:
         self.layout = layout
         self.angles = layout.angles
+        self.size = layout.size
         m = layout.motion_size
         #: the peer's 15 motion variables: its hand-unrolled kernels
         self.peer_motion = layout.motion == OMNI_3D.motion
@@ -118,7 +119,9 @@ class _Steps:
     def correct(self, x: FloatArray, P: FloatArray, m: Measurement) -> Outcome:
         """A direct measurement: the linear update of selected state rows, each plus its bias
         state when the measurement has bias pairs."""
-        check_indices(m, self.layout)
+        packed = m.packed
+        if packed[int(packed[0])] >= self.size:  # its last index is its largest
+            check_indices(m, self.layout)  # raises, naming the index and the layout
         ws = self.ws
         if m.biases:
             check_bias_pairs(m, self.layout)
