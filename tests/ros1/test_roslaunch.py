@@ -273,9 +273,13 @@ def test_roslaunch_runs_the_peer_bag2_launch_file(peer_data: Path, tmp_path: Pat
         launch = procs.start("roslaunch", ["roslaunch", str(launch_file)])
         try:
             wait_for("the probe's subscription", lambda: _probe_subscribed(uri), timeout=30.0)
+            # the node's executable is a shell script that execs roboloc: wait until it has
+            # (under load the script itself can be seen first)
             wait_for(
                 f"roslaunch to start /{NODE}",
-                lambda: any(NODE in c for c in _children(launch.pid).values()),
+                lambda: any(
+                    NODE in c and "roboloc ros1" in c for c in _children(launch.pid).values()
+                ),
                 timeout=30.0,
             )
             kids.update(_children(launch.pid))
