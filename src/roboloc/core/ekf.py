@@ -131,11 +131,16 @@ class _Steps:
             finally:
                 ws.bias[:] = -1
         if self.peer:
-            status = _kernels.correct_inplace(
-                x, P, m.packed, m.threshold, ws.idx, ws.R, ws.L, ws.rows, ws.K, ws.A, ws.y, ws.nis
-            )
-            return Outcome(_STATUS[status], ws.nis.item(0))
+            return self.correct_peer(x, P, m)
         return self._correct_rows(x, P, m)
+
+    def correct_peer(self, x: FloatArray, P: FloatArray, m: Measurement) -> Outcome:
+        """The peer's 15 variables, no bias pairs, indices checked: its unrolled kernel."""
+        ws = self.ws
+        status = _kernels.correct_inplace(
+            x, P, m.packed, m.threshold, ws.idx, ws.R, ws.L, ws.rows, ws.K, ws.A, ws.y, ws.nis
+        )
+        return Outcome(_STATUS[status], ws.nis.item(0))
 
     def _correct_rows(self, x: FloatArray, P: FloatArray, m: Measurement) -> Outcome:
         ws = self.ws
@@ -213,10 +218,21 @@ class Ekf(KalmanFilter):
         self._steps = _Steps(self.layout)
 
     def predict(self, dt: float) -> None:
-        self._steps.predict(self.x, self.P, dt, self.Q, self.dynamic_process_noise, self.bias_noise)
+        steps = self._steps
+        if steps.peer:  # the peer's 15 variables: its kernel, without a further call
+            ws = steps.ws
+            _kernels.predict_inplace(
+                self.x, self.P, dt, self.Q, self.dynamic_process_noise, ws.J, ws.work
+            )
+            return
+        steps.predict(self.x, self.P, dt, self.Q, self.dynamic_process_noise, self.bias_noise)
 
     def fuse_direct(self, measurement: Measurement) -> Outcome:
-        return self._steps.correct(self.x, self.P, measurement)
+        steps = self._steps
+        packed = measurement.packed
+        if steps.peer and not measurement.biases and packed[int(packed[0])] < steps.size:
+            return steps.correct_peer(self.x, self.P, measurement)  # the hot path, checked
+        return steps.correct(self.x, self.P, measurement)
 
     def fuse_model(self, measurement: ModelMeasurement) -> Outcome:
         return self._steps.correct_model(self.x, self.P, measurement)

@@ -263,7 +263,10 @@ class KalmanFilter(ABC):
         if dt > 0.0:
             if self.control is not None:
                 self.control.apply(self.x, measurement.stamp, dt)
-            self._observed_predict(dt)
+            if self.observer is None:
+                self.predict(dt)
+            else:
+                self._observed_predict(dt)
         outcome = self.correct(measurement)
         if dt >= 0.0:
             self.last_measurement_time = measurement.stamp
