@@ -36,6 +36,7 @@ __all__ = [
     "ACCEPTED",
     "NON_FINITE",
     "NOT_POSITIVE_DEFINITE",
+    "OUTSIDE_STATE",
     "REJECTED",
     "SUBNORMAL_FLUSH",
     "cholesky",
@@ -52,6 +53,7 @@ ACCEPTED = 0
 REJECTED = 1  # NIS >= threshold^2; state untouched
 NOT_POSITIVE_DEFINITE = 2  # S could not be factored; state untouched
 NON_FINITE = 3  # the NIS or the result was not finite; state untouched
+OUTSIDE_STATE = 4  # a measured index is not a state variable (or too many); nothing read
 
 # Covariance entries smaller than this are set to zero: they would decay into subnormal floats
 # (below 2.2e-308) when a state is never observed, and arithmetic on subnormals is 2-17x slower.
@@ -377,9 +379,14 @@ def correct_inplace(
 
     Workspaces: ``idx`` (15,) int64, ``R``, ``L``, ``rows``, ``K``, ``A`` (15, 15), ``y`` (15,).
     The squared Mahalanobis distance (NIS) is written to ``out_nis[0]``.  Returns ACCEPTED,
-    REJECTED (NIS >= threshold^2) or NOT_POSITIVE_DEFINITE (``S`` not positive definite, or a
-    result that is not finite); the state changes only on ACCEPTED.
+    REJECTED (NIS >= threshold^2), NOT_POSITIVE_DEFINITE (``S`` not positive definite, or a
+    result that is not finite) or OUTSIDE_STATE (more than 15 rows, or an index of 15 or more:
+    nothing is read); the state changes only on ACCEPTED.
     """
+    m = int(packed[0])
+    if m > _N or int(packed[m]) >= _N:  # the indices ascend: the last is the largest
+        out_nis[0] = math.nan
+        return OUTSIDE_STATE
     m = unpack_innovation_at(packed, x, idx, R, y, _PEER_ANGLES)
     status = linear_update(
         x, P, m, idx, _NO_BIAS, L, False, y, R, threshold, math.inf, L, rows, K, A, out_nis,

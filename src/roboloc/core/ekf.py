@@ -135,11 +135,15 @@ class _Steps:
         return self._correct_rows(x, P, m)
 
     def correct_peer(self, x: FloatArray, P: FloatArray, m: Measurement) -> Outcome:
-        """The peer's 15 variables, no bias pairs, indices checked: its unrolled kernel."""
+        """The peer's 15 variables, no bias pairs: its unrolled kernel, which refuses an index
+        outside the state (then :func:`check_indices` raises, naming it)."""
         ws = self.ws
         status = _kernels.correct_inplace(
             x, P, m.packed, m.threshold, ws.idx, ws.R, ws.L, ws.rows, ws.K, ws.A, ws.y, ws.nis
         )
+        if status == _kernels.OUTSIDE_STATE:
+            check_indices(m, self.layout)  # raises for an index outside the state
+            raise DataError(f"{m.source}: {m.size} rows do not fit a state of {self.size}.")
         return Outcome(_STATUS[status], ws.nis.item(0))
 
     def _correct_rows(self, x: FloatArray, P: FloatArray, m: Measurement) -> Outcome:
@@ -229,9 +233,8 @@ class Ekf(KalmanFilter):
 
     def fuse_direct(self, measurement: Measurement) -> Outcome:
         steps = self._steps
-        packed = measurement.packed
-        if steps.peer and not measurement.biases and packed[int(packed[0])] < steps.size:
-            return steps.correct_peer(self.x, self.P, measurement)  # the hot path, checked
+        if steps.peer and not measurement.biases:  # the hot path: the kernel checks the indices
+            return steps.correct_peer(self.x, self.P, measurement)
         return steps.correct(self.x, self.P, measurement)
 
     def fuse_model(self, measurement: ModelMeasurement) -> Outcome:
