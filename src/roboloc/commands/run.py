@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TextIO
 
-from roboloc.config import load_filter_config
+from roboloc.config import FilterConfig, load_filter_config
 from roboloc.config.navsat import is_chain_file
 from roboloc.core.layout import OMNI_3D
 from roboloc.errors import ConfigError, DataError, FrameError
@@ -17,7 +17,7 @@ from roboloc.frames import estimate_pose, parse_static_transform_args
 from roboloc.io import SalvageReport, write_estimates
 from roboloc.localize.runner import RunResult, StaticTf, run_log
 
-__all__ = ["add_arguments", "format_summary", "run"]
+__all__ = ["add_arguments", "format_summary", "run", "write_and_report"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -171,6 +171,13 @@ def run(args: argparse.Namespace) -> int:
             f"No measurement of {args.bag} could be fused, so there is no estimate "
             "(see the warnings above)."
         )
+    return write_and_report(args, config, result)
+
+
+def write_and_report(
+    args: argparse.Namespace, config: FilterConfig, result: RunResult, *, note: str = ""
+) -> int:
+    """Write ``--output``, print the summary (and ``note``) unless ``--quiet``; the exit code."""
     if args.output:
         write_estimates(
             args.output,
@@ -180,6 +187,9 @@ def run(args: argparse.Namespace) -> int:
         )
     if not args.quiet:
         print(format_summary(result))
+        if note:
+            print(note)
         if args.output:
             print(f"wrote {len(result.estimates)} estimates to {args.output}")
-    return 0 if all(math.isfinite(v) for v in result.final.x) else 1
+    final = result.final
+    return 0 if final is not None and all(math.isfinite(v) for v in final.x) else 1

@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 
 from roboloc.config import load_filter_config
 from roboloc.config.navsat import is_chain_file
 from roboloc.errors import ConfigError
-from roboloc.io import write_estimates
 from roboloc.localize.smooth import SMOOTHING_METHODS, smooth_log
 
-from .run import _check_arguments, _Progress, format_summary
+from .run import _check_arguments, _Progress, write_and_report
 from .run import add_arguments as add_run_arguments
 
 __all__ = ["add_arguments", "run"]
@@ -44,22 +42,11 @@ def run(args: argparse.Namespace) -> int:
     result = smooth_log(
         config, args.bag, method=args.method, static_transforms=static, progress=progress
     )
-    if args.output:
-        write_estimates(
-            args.output,
-            result.estimates,
-            world_frame=config.world_frame,
-            base_link_frame=config.base_link_frame_output,
+    info = result.extra.get("smoothing")
+    note = ""
+    if isinstance(info, dict):
+        note = (
+            f"smoothed ({info['method']}): {info['steps']} steps in {info['segments']} "
+            f"segment(s), backward pass {info['backward_s']:.2f} s"
         )
-    if not args.quiet:
-        print(format_summary(result))
-        info = result.extra.get("smoothing")
-        if isinstance(info, dict):
-            print(
-                f"smoothed ({info['method']}): {info['steps']} steps in {info['segments']} "
-                f"segment(s), backward pass {info['backward_s']:.2f} s"
-            )
-        if args.output:
-            print(f"wrote {len(result.estimates)} smoothed estimates to {args.output}")
-    final = result.final
-    return 0 if final is not None and all(math.isfinite(v) for v in final.x) else 1
+    return write_and_report(args, config, result, note=note)

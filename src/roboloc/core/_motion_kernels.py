@@ -25,7 +25,13 @@ from numba import njit
 from roboloc.core._kernels import _symmetrize_and_flush, cap_angle_variances_at
 from roboloc.core._update_kernels import _wrap
 
-__all__ = ["FULL_PATTERN", "omni_increment", "omni_step", "predict_layout_inplace"]
+__all__ = [
+    "FULL_PATTERN",
+    "layout_jacobian",
+    "omni_increment",
+    "omni_step",
+    "predict_layout_inplace",
+]
 
 _F = 18
 
@@ -205,25 +211,10 @@ def predict_layout_inplace(
     """
     n = x.shape[0]
     m = at.shape[0]
-    J18 = ws[0]
     J = ws[1]
     work = ws[2]
-    s = ws[3, 0]
     g = ws[4, 0]
-    for i in range(_F):
-        s[i] = 0.0
-    for i in range(m):
-        s[at[i]] = x[i]
-    omni_step(s, dt, J18, g)
-    for i in range(m):
-        a = at[i]
-        for c in range(pattern.shape[1]):
-            k = pattern[i, c]
-            if k < 0:
-                break
-            J[i, k] = J18[a, at[k]] if k < m else 0.0
-    for i in range(m, n):
-        J[i, i] = 1.0
+    layout_jacobian(x, dt, at, pattern, ws)  # J = ws[1], and the increment g = ws[4, 0]
     noise_scale = 1.0
     if dynamic_noise:
         noise_scale = 0.0
@@ -256,8 +247,8 @@ def layout_jacobian(
     x: np.ndarray, dt: float, at: np.ndarray, pattern: np.ndarray, ws: np.ndarray
 ) -> None:  # pragma: no cover - compiled
     """The transition Jacobian (n, n) of a layout's state ``x`` over ``dt`` into ``ws[1]``
-    (identity on bias states; ``ws`` as for :func:`predict_layout_inplace`, ``ws[1]`` zero
-    outside the pattern)."""
+    (identity on bias states) and the increment of the 18 motion variables into ``ws[4, 0]``
+    (``ws`` as for :func:`predict_layout_inplace`, ``ws[1]`` zero outside the pattern)."""
     n = x.shape[0]
     m = at.shape[0]
     J18 = ws[0]
