@@ -18,6 +18,7 @@ import numpy as np
 from numba import njit
 
 from roboloc.core._update_kernels import (
+    _PEER_ANGLES,
     ACCEPTED,
     NON_FINITE,
     NOT_POSITIVE_DEFINITE,
@@ -69,16 +70,9 @@ def _symmetrize_and_flush(P: np.ndarray) -> None:  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def cap_angle_variances(P: np.ndarray, n: int) -> int:  # pragma: no cover - compiled
-    """Scale the row and column of roll, pitch and yaw down to :data:`ANGLE_VARIANCE_CAP`.
-
-    ``P`` (at least n x n) is changed by a congruence ``D P D`` with ``D`` diagonal, so it stays
-    positive semidefinite and keeps its correlations.  Returns how many variances were capped.
-    Without it an angle no sensor observes gains variance without bound, and so (through the
-    motion model) does every position it moves.
-    """
+def _cap_angles(P: np.ndarray, n: int, angles: np.ndarray) -> int:  # pragma: no cover
     count = 0
-    for a in range(3, 6):
+    for a in angles:
         v = P[a, a]
         if v > ANGLE_VARIANCE_CAP:
             f = math.sqrt(ANGLE_VARIANCE_CAP / v)
@@ -91,20 +85,21 @@ def cap_angle_variances(P: np.ndarray, n: int) -> int:  # pragma: no cover - com
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def cap_angle_variances(P: np.ndarray, n: int) -> int:  # pragma: no cover - compiled
+    """Scale the row and column of roll, pitch and yaw down to :data:`ANGLE_VARIANCE_CAP`.
+
+    ``P`` (at least n x n) is changed by a congruence ``D P D`` with ``D`` diagonal, so it stays
+    positive semidefinite and keeps its correlations.  Returns how many variances were capped.
+    Without it an angle no sensor observes gains variance without bound, and so (through the
+    motion model) does every position it moves.
+    """
+    return _cap_angles(P, n, _PEER_ANGLES)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def cap_angle_variances_at(P: np.ndarray, angles: np.ndarray) -> int:  # pragma: no cover
     """:func:`cap_angle_variances` for the angles at the state indices ``angles``."""
-    n = P.shape[0]
-    count = 0
-    for a in angles:
-        v = P[a, a]
-        if v > ANGLE_VARIANCE_CAP:
-            f = math.sqrt(ANGLE_VARIANCE_CAP / v)
-            for j in range(n):
-                P[a, j] *= f
-                P[j, a] *= f
-            P[a, a] = ANGLE_VARIANCE_CAP
-            count += 1
-    return count
+    return _cap_angles(P, P.shape[0], angles)
 
 
 @njit(cache=True, error_model="numpy")
