@@ -36,7 +36,10 @@ from .schema import (
     DEFAULT_ANGULAR_ACCELERATION_NOISE,
     DEFAULT_ANGULAR_ACCELERATION_VARIANCE,
     DEFAULT_INITIAL_ESTIMATE_COVARIANCE,
+    DEFAULT_MAX_STAMP_AHEAD,
+    DEFAULT_MAX_STAMP_BEHIND,
     DEFAULT_PROCESS_NOISE_COVARIANCE,
+    DEFAULT_STAMP_REANCHOR_MESSAGES,
     FILTER_KEYS,
     LIVE_ONLY_KEYS,
     PEER_VARIABLES,
@@ -172,6 +175,10 @@ def parse_filter_params(
     ) -> float:
         return v.number(where, key, get(key, default), minimum=minimum, maximum=maximum)
 
+    def tolerance(key: str, default: float) -> float:
+        """Seconds > 0; infinity turns the check off."""
+        return v.number(where, key, get(key, default), positive=True, allow_inf=True)
+
     two_d_mode = flag("two_d_mode")
     sensors = _sensors(where, p, sensor_keys)
     state_variables = _state_variables(where, p, sensors, two_d_mode=two_d_mode)
@@ -219,6 +226,15 @@ def parse_filter_params(
             "angular_acceleration_initial_covariance",
             DEFAULT_ANGULAR_ACCELERATION_VARIANCE,
         ),
+        max_stamp_ahead=tolerance("max_stamp_ahead", DEFAULT_MAX_STAMP_AHEAD),
+        max_stamp_behind=tolerance("max_stamp_behind", DEFAULT_MAX_STAMP_BEHIND),
+        stamp_reanchor_messages=v.integer(
+            where,
+            "stamp_reanchor_messages",
+            get("stamp_reanchor_messages", DEFAULT_STAMP_REANCHOR_MESSAGES),
+            minimum=1,
+        ),
+        drop_late_measurements=flag("drop_late_measurements"),
         sensors=sensors,
         control=control,
         static_transforms=static_transforms,

@@ -36,7 +36,10 @@ __all__ = [
     "DEFAULT_ANGULAR_ACCELERATION_NOISE",
     "DEFAULT_ANGULAR_ACCELERATION_VARIANCE",
     "DEFAULT_INITIAL_ESTIMATE_COVARIANCE",
+    "DEFAULT_MAX_STAMP_AHEAD",
+    "DEFAULT_MAX_STAMP_BEHIND",
     "DEFAULT_PROCESS_NOISE_COVARIANCE",
+    "DEFAULT_STAMP_REANCHOR_MESSAGES",
     "FILTER_KEYS",
     "LIVE_ONLY_KEYS",
     "MODEL_SENSOR_KINDS",
@@ -91,6 +94,11 @@ FILTER_KEYS: frozenset[str] = frozenset(
         "state_variables",
         "angular_acceleration_process_noise",
         "angular_acceleration_initial_covariance",
+        # roboloc's extensions: time sanity and late measurements (docs/reliability.md)
+        "max_stamp_ahead",
+        "max_stamp_behind",
+        "stamp_reanchor_messages",
+        "drop_late_measurements",
     }
 )
 """Node-wide keys that become fields of :class:`FilterConfig`."""
@@ -101,6 +109,15 @@ TWO_D_PINNED_VARIABLES: tuple[str, ...] = ("z", "roll", "pitch", "vz", "vroll", 
 DEFAULT_ANGULAR_ACCELERATION_NOISE = 0.1
 #: Default initial variance of each angular acceleration (rad^2 s^-4).
 DEFAULT_ANGULAR_ACCELERATION_VARIANCE = 1.0
+#: Default seconds a header stamp may be after the time its message was logged (received):
+#: stamps trail their arrival by the sensor's latency, so only clocks out of step lead it.
+DEFAULT_MAX_STAMP_AHEAD = 1.0
+#: Default seconds a header stamp may be before the time its message was logged (received):
+#: far beyond any sensor latency (the peer's bags: 36 ms; the simulated GPS: 0.1 s).
+DEFAULT_MAX_STAMP_BEHIND = 60.0
+#: Default number of consecutive messages that agree on a new offset of a topic's stamps to
+#: its log time before the topic is re-anchored to it (its clock jumped).
+DEFAULT_STAMP_REANCHOR_MESSAGES = 5
 
 CONTROL_KEYS: frozenset[str] = frozenset(
     {
@@ -267,6 +284,14 @@ class FilterConfig:
     angular_acceleration_initial_covariance: tuple[float, float, float] = (
         DEFAULT_ANGULAR_ACCELERATION_VARIANCE,
     ) * 3
+    #: time sanity (roboloc's extension): seconds a stamp may lead / trail its log (receive)
+    #: time, and the messages that re-anchor a topic whose clock jumped
+    max_stamp_ahead: float = DEFAULT_MAX_STAMP_AHEAD
+    max_stamp_behind: float = DEFAULT_MAX_STAMP_BEHIND
+    stamp_reanchor_messages: int = DEFAULT_STAMP_REANCHOR_MESSAGES
+    #: a measurement older than the last fused one (without smooth_lagged_data) is dropped
+    #: (True) or, as the peer does, corrected into the state without prediction (False)
+    drop_late_measurements: bool = False
     sensors: tuple[SensorConfig, ...] = ()
     #: the control term (``use_control: true``): commanded velocities from ``cmd_vel``
     control: ControlSettings | None = None

@@ -28,11 +28,10 @@ from roboloc.sensing.messages import (
     TwistWithCovariance,
     VelocityCommandMsg,
     WheelSpeedsMsg,
+    stamp_ns_from,
 )
 
 __all__ = ["CONVERTED_TYPES", "TF_TYPES", "converter_for", "to_record"]
-
-_NS_PER_S = 1_000_000_000
 
 # a converter takes (message, static_tf) and returns the record
 Converter = Callable[[Any, bool], object]
@@ -40,10 +39,10 @@ Converter = Callable[[Any, bool], object]
 
 def _stamp_ns(stamp: Any) -> int:
     try:
-        return int(stamp.sec) * _NS_PER_S + int(stamp.nanosec)
+        return stamp_ns_from(int(stamp.sec), int(stamp.nanosec))
     except AttributeError:
         # rospy's Time spells its fields secs / nsecs
-        return int(stamp.secs) * _NS_PER_S + int(stamp.nsecs)
+        return stamp_ns_from(int(stamp.secs), int(stamp.nsecs))
 
 
 def _vector3(v: Any) -> FloatArray:

@@ -22,13 +22,13 @@ from roboloc.sensing.messages import (
     OdometryMsg,
     PoseWithCovariance,
     TwistWithCovariance,
+    stamp_ns_from,
 )
 
 __all__ = ["ROS1_DECODERS", "decode_imu", "decode_odometry"]
 
 _HEADER = struct.Struct("<IIII")  # seq, sec, nsec, frame_id length
 _LENGTH = struct.Struct("<I")
-_NS_PER_S = 1_000_000_000
 _FLOAT64_LE = np.dtype("<f8")
 
 _IMU_DOUBLES = 4 + 9 + 3 + 9 + 3 + 9
@@ -39,7 +39,7 @@ def _header(raw: bytes) -> tuple[int, str, int]:
     """Stamp (ns), frame id and the offset after a serialized ``std_msgs/Header``."""
     _seq, sec, nsec, length = _HEADER.unpack_from(raw, 0)
     end = _HEADER.size + length
-    return sec * _NS_PER_S + nsec, raw[_HEADER.size : end].decode(), end
+    return stamp_ns_from(sec, nsec), raw[_HEADER.size : end].decode(), end
 
 
 def _doubles(raw: bytes, offset: int, count: int) -> np.ndarray:

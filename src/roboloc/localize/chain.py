@@ -36,7 +36,14 @@ from roboloc.errors import ConfigError, DataError
 from roboloc.frames import Transform, TransformTree, estimate_pose, map_from_odom, world_from_base
 from roboloc.geo import geodesic_distance_m
 from roboloc.io import open_log
-from roboloc.localize.runner import Localizer, LogPass, RunResult, StaticTf, replay_log
+from roboloc.localize.runner import (
+    Localizer,
+    LogPass,
+    RunResult,
+    StaticTf,
+    bounded_ticks,
+    replay_log,
+)
 from roboloc.peer import PEER_POSITION
 from roboloc.sensing.kinds import RECORD_OF_KIND
 from roboloc.sensing.messages import (
@@ -47,6 +54,7 @@ from roboloc.sensing.messages import (
     TransformMsg,
 )
 from roboloc.sensing.navsat import GeoTransform, NavSatStats, NavSatTransform
+from roboloc.sensing.stamps import StampSanity
 
 __all__ = [
     "ChainResult",
@@ -282,6 +290,13 @@ def run_chain(
             if first:
                 next_ticks = [now] * len(nodes)
                 nav_next = now
+            # one message runs at most MAX_TICKS_PER_MESSAGE ticks of each timer
+            for k, node in enumerate(nodes):
+                next_ticks[k], skipped = bounded_ticks(next_ticks[k], now, periods[k])
+                if skipped:
+                    node.skip_ticks(skipped, now)
+            if navsat is not None:
+                nav_next = bounded_ticks(nav_next, now, nav_period)[0]
             while True:
                 index = int(np.argmin(next_ticks))
                 t = next_ticks[index]
@@ -311,6 +326,23 @@ def run_chain(
                     _feed_navsat(consumer, name, topic, record, fixes, gps_odometry, nodes,
                                  target_index, gps_input)  # fmt: skip
 
+        # the stamps of every routed topic are checked once, with the output filter's limits
+        stamps = StampSanity.from_config(
+            chain.filters[target_index if target_index is not None else -1],
+            warn=nodes[0].diagnostics.warn,
+        )
+
+        def dropped(topic: str, reason: str, message: str) -> None:
+            for name, consumer in routes.get(topic, ()):
+                if isinstance(consumer, Localizer):
+                    consumer.count_dropped(name, reason, message)
+                elif isinstance(consumer, NavSatTransform) and name == "gps":
+                    consumer.count_read(consumer.gps_topic)
+                    consumer.count_dropped(consumer.gps_topic, reason, message)
+
+        def admit(topic: str, record: object, log_ns: int) -> object | None:
+            return stamps.admit(topic, record, log_ns, dropped)
+
         done = replay_log(
             log,
             list(routes),
@@ -318,6 +350,7 @@ def run_chain(
             advance=tick_until,
             handle=handle,
             progress=progress,
+            admit=admit,
         )
     results: dict[str, RunResult] = {}
     wall = time.perf_counter() - started

@@ -18,7 +18,9 @@ sensor pipeline, fusion loop and filter) with the state a running node keeps, fo
 
 Messages that arrive late (after a newer one was fused) are put back in stamp order within a
 reorder window, and fused the peer's way, without prediction, beyond it (see
-:func:`live_settings`).
+:func:`live_settings`).  A message's stamp is checked against its receive time when the node
+gives one (:meth:`LiveLocalizer.handle`), as offline against the log time
+(:mod:`roboloc.sensing.stamps`).
 
 It does no ROS I/O; the ROS 1 node (:mod:`roboloc.ros1`) converts messages and drives it.  The
 transform outputs of REP-105 are :func:`roboloc.frames.world_from_base` (world_frame = odom: the
@@ -52,6 +54,7 @@ from roboloc.sensing.messages import (
     TwistMsg,
     TwistWithCovariance,
 )
+from roboloc.sensing.stamps import StampSanity
 
 __all__ = [
     "DEFAULT_REORDER_WINDOW",
@@ -81,14 +84,17 @@ def live_settings(config: FilterConfig, reorder_window: float) -> FusionSettings
     Live, topics arrive with different transport delays (in test2.bag the odometry is logged up
     to 32 ms after its stamp, the IMU on time), so without smoothing a message up to
     ``reorder_window`` late is fused in stamp order by rewinding, and a later one the peer's way:
-    at once, correcting without predicting (counted in ``late_corrected``).  With
+    at once, correcting without predicting (counted in ``late_corrected``), or dropped with
+    ``drop_late_measurements``.  With
     ``smooth_lagged_data`` the configured history applies, as offline.
     """
     settings = settings_from(config)
     if config.smooth_lagged_data:
         return settings
     return dataclasses.replace(
-        settings, reorder_window=reorder_window, late_without_prediction=True
+        settings,
+        reorder_window=reorder_window,
+        late_without_prediction=not config.drop_late_measurements,
     )
 
 
@@ -159,6 +165,9 @@ class LiveLocalizer(Localizer):
             diagnostics=diagnostics,
             settings=live_settings(config, reorder_window),
         )
+        self.stamps = StampSanity.from_config(
+            config, clock="receive time", warn=self.diagnostics.warn
+        )
         self.enabled = not config.disabled_at_startup
         self.processing = True
         self.set_pose_time = -math.inf
@@ -228,8 +237,10 @@ class LiveLocalizer(Localizer):
         return self.latest
 
     # -- driven by the node ----------------------------------------------------------------------
-    def handle(self, topic: str, record: object) -> int:
-        """Queue a message's measurements, unless disabled, toggled off or older than set_pose.
+    def handle(self, topic: str, record: object, *, received_ns: int | None = None) -> int:
+        """Queue a message's measurements, unless disabled, toggled off, older than set_pose,
+        or, given the time it was received (``received_ns``, ROS time in nanoseconds), stamped
+        far from it ("stamp far from receive time", see :mod:`roboloc.sensing.stamps`).
 
         A command on the control topic always sets the control input, as the peer's
         ``controlCallback`` does.
@@ -242,6 +253,11 @@ class LiveLocalizer(Localizer):
             reason = "filter disabled" if not self.enabled else "processing toggled off"
             stats.dropped[reason] += 1
             return 0
+        if received_ns is not None:
+            admitted = self.admit(topic, record, received_ns)
+            if admitted is None:
+                return 0
+            record = admitted
         stamp_ns = getattr(record, "stamp_ns", None)
         if isinstance(stamp_ns, int) and 0 < stamp_ns * 1e-9 <= self.set_pose_time:
             self.count_dropped(

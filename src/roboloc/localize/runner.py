@@ -2,7 +2,9 @@
 
 The clock is the data: it advances with the newest message stamp seen, and the fusion loop ticks
 at ``frequency`` Hz of that clock, exactly as the peer's timer does under ``use_sim_time`` when a
-bag is played.  With ``use_control`` the commands on ``cmd_vel`` set the filter's control input
+bag is played.  Only a stamp that is near its log time moves it (:mod:`roboloc.sensing.stamps`
+drops the others), and one message makes the timer tick at most :data:`MAX_TICKS_PER_MESSAGE`
+times.  With ``use_control`` the commands on ``cmd_vel`` set the filter's control input
 as they come (the peer's ``controlCallback``); a plain geometry_msgs/Twist is timed by its log
 (receive) time, a TwistStamped (``stamped_control``) by its header.
 
@@ -45,19 +47,23 @@ from roboloc.frames import Transform, TransformTree, normalize_frame_id
 from roboloc.io import LogReader, open_log
 from roboloc.sensing.kinds import DIRECT_RECORD_TYPES, MODEL_RECORD_TYPES
 from roboloc.sensing.messages import (
+    NANOSEC_OUT_OF_RANGE,
     SensorMsg,
     TransformMsg,
     VelocityCommandMsg,
     add_transforms_to_tree,
 )
 from roboloc.sensing.sensors import SensorPipeline
+from roboloc.sensing.stamps import NANOSEC_REASON, NANOSEC_TEXT, StampSanity
 
 __all__ = [
     "CONTROL_TOPIC",
+    "MAX_TICKS_PER_MESSAGE",
     "Localizer",
     "LogPass",
     "RunResult",
     "StaticTf",
+    "bounded_ticks",
     "build_filter",
     "replay_log",
     "run_log",
@@ -68,6 +74,12 @@ StaticTf = tuple[str, str, Transform]
 FloatArray = npt.NDArray[np.float64]
 #: The peer's control topic (``cmd_vel`` in the node's namespace; ``/cmd_vel`` in a log).
 CONTROL_TOPIC = "/cmd_vel"
+#: The most timer ticks one message may cause offline.  A clock that leaps further (a sensor
+#: re-anchored after its clock jumped, a log with a long pause in every topic) skips the ticks
+#: before the last ones, which would only have predicted: at 30 Hz this is 5.6 minutes of
+#: ticks, at the largest frequency allowed (1 kHz) 10 s.  Without it one stamp 1e6 s ahead
+#: made the timer tick (and store an estimate) 3e7 times.
+MAX_TICKS_PER_MESSAGE = 10_000
 
 
 def build_filter(config: FilterConfig) -> KalmanFilter:
@@ -113,6 +125,7 @@ def settings_from(config: FilterConfig) -> FusionSettings:
         smooth_lagged_data=config.smooth_lagged_data,
         history_length=config.history_length,
         predict_to_current_time=config.predict_to_current_time,
+        late_without_prediction=not config.drop_late_measurements,
     )
 
 
@@ -179,6 +192,10 @@ class Localizer:
         self.pipeline = SensorPipeline(config, self.tree, self.diagnostics, lambda: self.filter.x)
         self.settings = settings if settings is not None else settings_from(config)
         self.loop = FusionLoop(self.filter, self.settings, self._count)
+        #: the time sanity of every input topic's stamps (against the log time offline)
+        self.stamps = StampSanity.from_config(config, warn=self.diagnostics.warn)
+        #: timer ticks skipped because one message moved the clock too far
+        self.ticks_skipped = 0
         self._earlier_stats = FusionStats()
         self._bad_transforms: set[tuple[bool, int, str, str]] = set()
 
@@ -299,6 +316,13 @@ class Localizer:
         self.diagnostics.stats(topic).read += 1
         self.diagnostics.drop(topic, reason, message)
 
+    def admit(self, topic: str, record: object, arrival_ns: int) -> object | None:
+        """``record`` if its stamp is near ``arrival_ns`` (its log time offline, its receive
+        time live), a copy re-stamped onto that clock if its topic's clock jumped, or None:
+        dropped, and counted as a read message with its reason ("stamp far from log time",
+        "nanosec out of range").  See :class:`~roboloc.sensing.stamps.StampSanity`."""
+        return self.stamps.admit(topic, record, arrival_ns, self.count_dropped)
+
     def handle(self, topic: str, record: object) -> int:
         """Convert a message into measurements and queue them; returns how many were queued."""
         if topic == self.control_topic and self.filter.control is not None:
@@ -355,6 +379,9 @@ class Localizer:
         if not np.all(np.isfinite(velocities)):
             drop(topic, "non-finite value", "the command has a NaN or infinite velocity")
             return
+        if record.stamp_ns == NANOSEC_OUT_OF_RANGE:
+            drop(topic, NANOSEC_REASON, f"the command: {NANOSEC_TEXT}")
+            return
         if record.stamp_ns <= 0:
             drop(topic, "zero timestamp", "the command has no (or a negative) time")
             return
@@ -363,6 +390,16 @@ class Localizer:
         stats.fused += 1
 
     # -- time --------------------------------------------------------------------------------
+    def skip_ticks(self, skipped: int, clock: float) -> None:
+        """Count ``skipped`` timer ticks that one message's clock leap to ``clock`` skipped."""
+        self.ticks_skipped += skipped
+        self.diagnostics.warn(
+            "timer",
+            "ticks skipped",
+            f"the data clock leapt to {clock:.3f} s: {skipped} timer ticks skipped (at most "
+            f"{MAX_TICKS_PER_MESSAGE} run per message)",
+        )
+
     def tick(self, now: float) -> Gaussian | None:
         """One timer tick at ``now``: fuse what is due; the estimate (None if uninitialised)."""
         estimate = self.loop.update(now)
@@ -422,8 +459,10 @@ class Localizer:
         log_pass: LogPass,
         wall_s: float,
     ) -> RunResult:
-        """What an offline run of this localizer produced and counted."""
-        return RunResult(
+        """What an offline run of this localizer produced and counted (``extra`` holds the
+        stamp re-anchorings as "stamp_reanchors" and the skipped timer ticks as
+        "ticks_skipped" when there were any)."""
+        result = RunResult(
             estimates=estimates,
             final=final,
             topics=self.diagnostics.topics,
@@ -433,6 +472,11 @@ class Localizer:
             wall_s=wall_s,
             messages=log_pass.messages,
         )
+        if self.stamps.reanchors:
+            result.extra["stamp_reanchors"] = list(self.stamps.reanchors)
+        if self.ticks_skipped:
+            result.extra["ticks_skipped"] = self.ticks_skipped
+        return result
 
 
 def _transform_problem(tf: TransformMsg) -> str | None:
@@ -441,6 +485,8 @@ def _transform_problem(tf: TransformMsg) -> str | None:
         return "its translation is not finite"
     if not normalize_frame_id(tf.parent_frame) or not normalize_frame_id(tf.child_frame):
         return "a frame id is empty"
+    if tf.stamp_ns == NANOSEC_OUT_OF_RANGE and not tf.static:
+        return NANOSEC_TEXT
     return None
 
 
@@ -481,6 +527,7 @@ def replay_log(
     handle: Callable[[str, object], object],
     progress: Callable[[int, int], None] | None = None,
     dropped: Callable[[str, str, str], None] | None = None,
+    admit: Callable[[str, object, int], object | None] | None = None,
 ) -> LogPass:
     """Play ``topics`` of an open log in data time: the one reading loop of every offline run.
 
@@ -493,7 +540,10 @@ def replay_log(
     first, so that it moves the clock like any other message (the peer times it on receipt).
     ``progress(done, total)`` is called every 500 messages and at the end.  With
     ``dropped(topic, reason, message)`` a message that cannot be decoded is skipped and counted
-    there as "undecodable"; without it, it is an error.
+    there as "undecodable"; without it, it is an error.  With ``admit(topic, record, log_ns)``
+    every message goes through it first (:meth:`Localizer.admit`): what it returns goes on in
+    its place, and a message it refuses (None: a stamp far from its log time, counted there)
+    goes no further, moving neither the clock nor the timer.
     """
     wanted = list(topics)
     total = sum(log.topics[t].count for t in wanted if t in log.topics)
@@ -517,6 +567,11 @@ def replay_log(
             if topic not in wanted:
                 continue
         count += 1
+        if admit is not None:
+            admitted = admit(topic, record, log_ns)
+            if admitted is None:
+                continue
+            record = admitted
         stamp_ns = getattr(record, "stamp_ns", 0)
         stamp = stamp_ns * 1e-9
         if stamp_ns > 0 and stamp > clock:
@@ -605,6 +660,9 @@ def run_log(
             nonlocal next_tick
             if first:
                 next_tick = clock
+            next_tick, skipped = bounded_ticks(next_tick, clock, period)
+            if skipped:
+                localizer.skip_ticks(skipped, clock)
             while next_tick <= clock:
                 localizer.tick(next_tick)
                 next_tick += period
@@ -623,6 +681,7 @@ def run_log(
             handle=localizer.handle,
             progress=progress,
             dropped=localizer.count_dropped,
+            admit=localizer.admit,
         )
     final = localizer.finish()
     result = localizer.run_result(
@@ -633,3 +692,13 @@ def run_log(
     if log.read_error:
         result.extra["read_error"] = log.read_error
     return result
+
+
+def bounded_ticks(next_tick: float, clock: float, period: float) -> tuple[float, int]:
+    """The first timer tick to run when the clock has moved to ``clock``, so that at most
+    :data:`MAX_TICKS_PER_MESSAGE` are run, and how many ticks are skipped before it."""
+    due = math.floor((clock - next_tick) / period) + 1
+    if due <= MAX_TICKS_PER_MESSAGE:
+        return next_tick, 0
+    skipped = due - MAX_TICKS_PER_MESSAGE
+    return next_tick + skipped * period, skipped

@@ -172,6 +172,7 @@ class LocalizationNode:
         self._handle(self.localizer.control_topic, msg, msgtype)
 
     def _handle(self, topic: str, msg: Any, msgtype: str) -> None:
+        received_ns = int(rospy.Time.now().to_nsec())
         try:
             record = to_record(msg, msgtype, topic=topic)
         except DataError as err:
@@ -179,9 +180,10 @@ class LocalizationNode:
                 self.localizer.count_dropped(topic, "unreadable message", str(err))
             return
         if isinstance(record, VelocityCommandMsg) and not record.stamped:
-            record = dataclasses.replace(record, stamp_ns=int(rospy.Time.now().to_nsec()))
+            record = dataclasses.replace(record, stamp_ns=received_ns)
         with self._lock:
-            self.localizer.handle(topic, record)
+            # before the first /clock (use_sim_time) there is no receive time to check against
+            self.localizer.handle(topic, record, received_ns=received_ns or None)
 
     def _on_timer(self, event: Any) -> None:
         try:

@@ -11,8 +11,13 @@ from collections.abc import Hashable, MutableMapping
 from typing import TypeVar
 
 from roboloc.errors import DataError
+from roboloc.sensing.messages import NANOSEC_OUT_OF_RANGE
 
-__all__ = ["DropError", "check_stamp"]
+__all__ = ["NANOSEC_REASON", "NANOSEC_TEXT", "DropError", "check_stamp"]
+
+#: The drop reason (and its text) of a header whose nanosec field was 1e9 or more.
+NANOSEC_REASON = "nanosec out of range"
+NANOSEC_TEXT = "the header's nanosec field is not below 1e9 (an uninitialised stamp?)"
 
 K = TypeVar("K", bound=Hashable)
 
@@ -29,13 +34,16 @@ class DropError(DataError):
 def check_stamp(
     last_stamps: MutableMapping[K, int], key: K, stamp_ns: int, *, what: str = ""
 ) -> None:
-    """Record ``stamp_ns`` as the latest of ``key``, or drop it: zero or negative, repeated, or
-    older than the latest (``what`` names the stream in the message, e.g. ``" for id 'a'"``).
+    """Record ``stamp_ns`` as the latest of ``key``, or drop it: a header whose nanosec was out
+    of range, zero or negative, repeated, or older than the latest (``what`` names the stream in
+    the message, e.g. ``" for id 'a'"``).
 
     Raises:
-        DropError: with the reason "zero timestamp", "repeated timestamp" or "timestamp went
-            back".
+        DropError: with the reason "nanosec out of range", "zero timestamp", "repeated
+            timestamp" or "timestamp went back".
     """
+    if stamp_ns == NANOSEC_OUT_OF_RANGE:
+        raise DropError(NANOSEC_REASON, NANOSEC_TEXT)
     if stamp_ns <= 0:
         raise DropError("zero timestamp", "the message has a zero or negative timestamp")
     last = last_stamps.get(key)

@@ -3,8 +3,10 @@
 The log reader (``roboloc.io``) and the live node translate their message objects into these
 records; the sensor pipeline (``roboloc.sensing.sensors``) turns them into filter measurements.
 Arrays are float64: vectors of shape (3,), quaternions (4,) in ROS order x, y, z, w, covariances as
-square matrices (6, 6) or (3, 3) in the message's row-major layout.  Stamps are integer nanoseconds.
-Frame ids are stored as received; the pipeline normalises them.
+square matrices (6, 6) or (3, 3) in the message's row-major layout.  Stamps are integer nanoseconds
+(:func:`stamp_ns_from` builds them from a header's ``sec`` and ``nanosec``; a ``nanosec`` of 1e9
+or more gives :data:`NANOSEC_OUT_OF_RANGE`).  Frame ids are stored as received; the pipeline
+normalises them.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy.typing as npt
 from roboloc.frames import Transform, TransformTree
 
 __all__ = [
+    "NANOSEC_OUT_OF_RANGE",
     "NAVSAT_COVARIANCE_TYPES",
     "NAVSAT_STATUS_NO_FIX",
     "SENSOR_RECORD_TYPES",
@@ -36,9 +39,24 @@ __all__ = [
     "VelocityCommandMsg",
     "WheelSpeedsMsg",
     "add_transforms_to_tree",
+    "stamp_ns_from",
 ]
 
 FloatArray = npt.NDArray[np.float64]
+
+_NS_PER_S = 1_000_000_000
+#: The ``stamp_ns`` of a record whose header had a ``nanosec`` (ROS 1: ``nsec``) outside 0 to
+#: 999,999,999 (4294967295 is an uninitialised uint32): not a time.  It is negative, so nothing
+#: takes it for one, and the checks drop it as "nanosec out of range" (ROS itself would carry
+#: the excess into the seconds and put the message up to 4.3 s in the future).
+NANOSEC_OUT_OF_RANGE = -(1 << 62)
+
+
+def stamp_ns_from(sec: int, nanosec: int) -> int:
+    """A header's stamp as integer nanoseconds, or :data:`NANOSEC_OUT_OF_RANGE`."""
+    if not 0 <= nanosec < _NS_PER_S:
+        return NANOSEC_OUT_OF_RANGE
+    return sec * _NS_PER_S + nanosec
 
 
 @dataclass(frozen=True, slots=True)

@@ -64,7 +64,9 @@ from roboloc.frames import (
     rpy_from_matrix,
 )
 from roboloc.geo import CartesianGrid
+from roboloc.sensing._checks import NANOSEC_REASON, NANOSEC_TEXT
 from roboloc.sensing.messages import (
+    NANOSEC_OUT_OF_RANGE,
     NAVSAT_STATUS_NO_FIX,
     ImuMsg,
     NavSatFixMsg,
@@ -261,6 +263,8 @@ class NavSatTransform:
 
     # -- checks -------------------------------------------------------------------------------
     def _check_fix(self, msg: NavSatFixMsg) -> tuple[str, str] | None:
+        if msg.stamp_ns == NANOSEC_OUT_OF_RANGE:
+            return NANOSEC_REASON, f"the fix: {NANOSEC_TEXT}"
         if msg.stamp_ns <= 0:
             return "zero timestamp", "the fix has a zero or negative timestamp"
         if self._last_fix_ns is not None and msg.stamp_ns <= self._last_fix_ns:
