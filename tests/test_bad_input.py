@@ -196,7 +196,7 @@ CASES = [
          "older than the 0.5 s history",
          {**LATE, "smooth_lagged_data": True, "history_length": 0.5}),
     Case("lagged-no-smoothing", "/late", lambda: pose_msg(_LAGGED_NS, NEAR),
-         "lagged (smooth_lagged_data off)", LATE),
+         "lagged (smooth_lagged_data off)", {**LATE, "drop_late_measurements": True}),
     Case("wrong-type", "/pose", lambda: twist_msg(T_BAD + 2 * MS), "wrong message type"),
     Case("imu-on-twist-topic", "/twist", lambda: imu_msg(T_BAD + 7 * MS), "wrong message type"),
     Case("not-a-sensor-message", "/pose",

@@ -79,7 +79,21 @@ def format_summary(result: RunResult) -> str:
         f"real-time factor {result.realtime_factor:.0f}x, "
         f"{result.fusion.processed} measurements processed, "
         f"{result.fusion.lagged_dropped} lagged dropped, {result.fusion.replays} replays"
+        + (
+            f", {result.fusion.late_corrected} late corrected without prediction"
+            if result.fusion.late_corrected
+            else ""
+        )
     )
+    reanchors = result.extra.get("stamp_reanchors")
+    if isinstance(reanchors, list):
+        for r in reanchors:
+            lines.append(
+                f"stamps re-anchored: {r.topic} at {r.stamp_s:.3f} s, its clock jumped by "
+                f"{r.jump_s:+.3f} s"
+            )
+    if result.extra.get("ticks_skipped"):
+        lines.append(f"timer ticks skipped (clock leaps): {result.extra['ticks_skipped']}")
     salvage = result.extra.get("salvage")
     if isinstance(salvage, SalvageReport):
         lines.append(f"damaged log: {salvage.describe()}")

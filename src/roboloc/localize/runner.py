@@ -125,7 +125,9 @@ def settings_from(config: FilterConfig) -> FusionSettings:
         smooth_lagged_data=config.smooth_lagged_data,
         history_length=config.history_length,
         predict_to_current_time=config.predict_to_current_time,
-        late_without_prediction=not config.drop_late_measurements,
+        # the peer's way with a late measurement when it does not smooth; one older than the
+        # history of smooth_lagged_data stays dropped
+        late_without_prediction=not (config.smooth_lagged_data or config.drop_late_measurements),
     )
 
 
