@@ -22,6 +22,7 @@ from roboloc.sensing.navsat import course_yaw_offsets
 
 from .._records import NS_PER_S, T0_NS, odom_msg
 from ..conftest import PEER
+from ._time_faults import shift_stamp
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "gps" / "dual_ekf_navsat_test1.yaml"
@@ -334,3 +335,28 @@ def test_plot_of_the_track(tmp_path: Path, drive: Path) -> None:
     result.navsat = None
     with pytest.raises(DataError, match="no navsat transform"):
         plot_gps_track(result, tmp_path / "none.png")
+
+
+def test_stamps_far_from_the_log_time_are_dropped_in_every_consumer(
+    tmp_path: Path, drive: Path
+) -> None:
+    """One odometry message and one fix stamped 1e6 s ahead (their log time kept): counted by
+    both filters reading the odometry and by the navsat transform, and no timer ticks up to
+    them."""
+    with open_log(drive) as log:
+        items = list(log.messages(list(log.topics)))
+    for topic in ("/wheel/odom", "/gps/fix"):
+        index = [i for i, item in enumerate(items) if item[0] == topic][40]
+        items = shift_stamp(items, index, 10**6 * NS_PER_S)
+    faulty = tmp_path / "far.bag"
+    write_records(faulty, items)
+    chain = load_chain_config(_config(tmp_path))
+    clean, result = run_chain(chain, drive), run_chain(chain, faulty)
+    for node in ("ekf_odom", "ekf_map"):
+        assert result.filters[node].topics["/wheel/odom"].dropped == {"stamp far from log time": 1}
+        # no tick up to the far stamps; ekf_odom, odometry only, has no new estimate at the
+        # tick of the dropped message (it neither fuses nor, within sensor_timeout, predicts)
+        count, clean_count = len(result.filters[node].estimates), len(clean.filters[node].estimates)
+        assert clean_count - 1 <= count <= clean_count
+    assert result.navsat is not None
+    assert result.navsat.topics["/gps/fix"].dropped["stamp far from log time"] == 1
