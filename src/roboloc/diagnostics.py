@@ -17,7 +17,9 @@ _LOG = logging.getLogger("roboloc")
 
 @dataclass
 class TopicStats:
-    """Per-topic tallies.  ``dropped`` maps a reason to a count."""
+    """Per-topic tallies.  ``dropped`` maps a reason to a count; ``events`` counts what the
+    protections did besides dropping ("readmitted", "rolled back", "estimate jump"; see
+    docs/reliability.md)."""
 
     read: int = 0
     measurements: int = 0
@@ -25,6 +27,7 @@ class TopicStats:
     rejected: int = 0
     failed: int = 0
     dropped: Counter[str] = field(default_factory=Counter)
+    events: Counter[str] = field(default_factory=Counter)
 
     @property
     def dropped_total(self) -> int:

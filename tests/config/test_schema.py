@@ -99,8 +99,10 @@ def test_sensor_fields() -> None:
         pose_rejection_threshold=5.0,
         queue_size=10,
         pose_use_child_frame=True,
+        explicit_thresholds=frozenset({"pose_rejection_threshold", "twist_rejection_threshold"}),
     )
     assert config.sensor("odom1").update_vector == (False,) * 15  # legal; the peer warns
+    assert config.sensor("odom1").explicit_thresholds == frozenset()
     imu0 = config.sensor("imu0")
     assert imu0.kind == "imu" and imu0.index == 0
     assert imu0.remove_gravitational_acceleration

@@ -80,6 +80,13 @@ def format_summary(result: RunResult) -> str:
         f"{result.fusion.processed} measurements processed, "
         f"{result.fusion.lagged_dropped} lagged dropped, {result.fusion.replays} replays"
     )
+    events = [
+        f"{topic}: " + ", ".join(f"{kind} {n}" for kind, n in st.events.most_common())
+        for topic, st in sorted(result.topics.items())
+        if st.events
+    ]
+    if events:
+        lines.append("protections: " + "; ".join(events))
     salvage = result.extra.get("salvage")
     if isinstance(salvage, SalvageReport):
         lines.append(f"damaged log: {salvage.describe()}")

@@ -14,6 +14,7 @@ __all__ = [
     "MAX_DURATION",
     "MAX_FILE_BYTES",
     "MAX_FREQUENCY",
+    "MAX_GATE_PROBABILITY",
     "MAX_GRAVITY",
     "MAX_NESTING_DEPTH",
     "MAX_STATE_MAGNITUDE",
@@ -82,3 +83,8 @@ MAX_UKF_ALPHA = 1.0
 MAX_UKF_KAPPA_BETA = 1000.0
 """Largest magnitude of the UKF's ``kappa`` and ``beta`` (usually 0 or 3 - n, and 2): they enter
 the sigma-point weights linearly, and huge values make the weighted covariance overflow."""
+
+MAX_GATE_PROBABILITY = 0.1
+"""Largest ``default_*_rejection_probability``: the chance that the default gate rejects a
+measurement that agrees with its covariance.  A gate that rejects one good measurement in ten
+already starves the filter; the defaults are 1e-9 (on) and 0 (off)."""

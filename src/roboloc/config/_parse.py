@@ -23,6 +23,7 @@ from ._limits import (
     MAX_COVARIANCE_MAGNITUDE,
     MAX_DURATION,
     MAX_FREQUENCY,
+    MAX_GATE_PROBABILITY,
     MAX_GRAVITY,
     MAX_STATE_MAGNITUDE,
     MAX_UKF_ALPHA,
@@ -35,11 +36,14 @@ from .schema import (
     CONTROL_KEYS,
     DEFAULT_ANGULAR_ACCELERATION_NOISE,
     DEFAULT_ANGULAR_ACCELERATION_VARIANCE,
+    DEFAULT_GATE_PARTS,
+    DEFAULT_GATE_RECOVERY_COUNT,
     DEFAULT_INITIAL_ESTIMATE_COVARIANCE,
     DEFAULT_PROCESS_NOISE_COVARIANCE,
     FILTER_KEYS,
     LIVE_ONLY_KEYS,
     PEER_VARIABLES,
+    PLAUSIBILITY_LIMITS,
     TWO_D_PINNED_VARIABLES,
     FilterConfig,
     FilterType,
@@ -218,6 +222,29 @@ def parse_filter_params(
             p,
             "angular_acceleration_initial_covariance",
             DEFAULT_ANGULAR_ACCELERATION_VARIANCE,
+        ),
+        plausibility_limits={
+            name: v.number(
+                where,
+                f"max_plausible_{name}",
+                get(f"max_plausible_{name}", default),
+                positive=True,
+                allow_inf=True,
+            )
+            for name, default in PLAUSIBILITY_LIMITS.items()
+        },
+        default_gate={
+            part: v.number(
+                where,
+                f"default_{part}_rejection_probability",
+                get(f"default_{part}_rejection_probability", default),
+                minimum=0.0,
+                maximum=MAX_GATE_PROBABILITY,
+            )
+            for part, default in DEFAULT_GATE_PARTS.items()
+        },
+        gate_recovery_count=v.integer(
+            where, "gate_recovery_count", get("gate_recovery_count", DEFAULT_GATE_RECOVERY_COUNT)
         ),
         sensors=sensors,
         control=control,
@@ -571,6 +598,15 @@ def _sensor(
         pose_rejection_threshold=gate(spec.pose_threshold),
         twist_rejection_threshold=gate(spec.twist_threshold),
         linear_acceleration_rejection_threshold=gate(spec.acceleration_threshold),
+        explicit_thresholds=frozenset(
+            field
+            for field, suffix in (
+                ("pose_rejection_threshold", spec.pose_threshold),
+                ("twist_rejection_threshold", spec.twist_threshold),
+                ("linear_acceleration_rejection_threshold", spec.acceleration_threshold),
+            )
+            if suffix is not None and f"{name}_{suffix}" in params
+        ),
         remove_gravitational_acceleration=option("remove_gravitational_acceleration"),
         pose_use_child_frame=option("pose_use_child_frame"),
         queue_size=v.integer(where, f"{name}_queue_size", get("queue_size", 1)),

@@ -35,12 +35,15 @@ __all__ = [
     "CONTROL_KEYS",
     "DEFAULT_ANGULAR_ACCELERATION_NOISE",
     "DEFAULT_ANGULAR_ACCELERATION_VARIANCE",
+    "DEFAULT_GATE_PARTS",
+    "DEFAULT_GATE_RECOVERY_COUNT",
     "DEFAULT_INITIAL_ESTIMATE_COVARIANCE",
     "DEFAULT_PROCESS_NOISE_COVARIANCE",
     "FILTER_KEYS",
     "LIVE_ONLY_KEYS",
     "MODEL_SENSOR_KINDS",
     "PEER_VARIABLES",
+    "PLAUSIBILITY_LIMITS",
     "SENSOR_KINDS",
     "SENSOR_SUFFIXES",
     "TWO_D_PINNED_VARIABLES",
@@ -56,6 +59,26 @@ FloatArray = npt.NDArray[np.float64]
 #: The name of a sensor kind: a key of :data:`~roboloc.config.sensor_kinds.SENSOR_TABLE`.
 SensorKind = str
 FilterType = Literal["ekf", "ukf"]
+
+#: roboloc's plausibility limits and their defaults: a measured linear velocity (m/s), angular
+#: velocity (rad/s) or linear acceleration (m/s^2) of larger magnitude is dropped as
+#: "implausible value" (``max_plausible_<name>``; ``.inf`` turns a limit off).  Each is beyond
+#: what the sensors robot_localization serves can report: 1,000 m/s is about Mach 3; 35 rad/s
+#: is just above the +-2,000 deg/s full scale of common MEMS gyros; 2,000 m/s^2 is about the
+#: +-200 g full scale of the widest-range MEMS accelerometers.
+PLAUSIBILITY_LIMITS: Mapping[str, float] = MappingProxyType(
+    {"linear_speed": 1000.0, "angular_rate": 35.0, "linear_acceleration": 2000.0}
+)
+#: The parts a default innovation gate can cover, with the probability (of a consistent
+#: measurement being rejected) it is set at unless configured: ``pose`` (positions and
+#: orientations), ``twist`` (velocities) and ``linear_acceleration``.  0 turns it off; the
+#: rates are off by default, since real logs report their noise too small for a statistical
+#: gate (docs/reliability.md).
+DEFAULT_GATE_PARTS: Mapping[str, float] = MappingProxyType(
+    {"pose": 1e-9, "twist": 0.0, "linear_acceleration": 0.0}
+)
+#: Consecutive rejections by a default gate after which a source is re-admitted.
+DEFAULT_GATE_RECOVERY_COUNT = 5
 
 FILTER_KEYS: frozenset[str] = frozenset(
     {
@@ -91,6 +114,10 @@ FILTER_KEYS: frozenset[str] = frozenset(
         "state_variables",
         "angular_acceleration_process_noise",
         "angular_acceleration_initial_covariance",
+        # roboloc's protections (docs/reliability.md): plausibility limits, the default gate
+        *(f"max_plausible_{what}" for what in PLAUSIBILITY_LIMITS),
+        *(f"default_{part}_rejection_probability" for part in DEFAULT_GATE_PARTS),
+        "gate_recovery_count",
     }
 )
 """Node-wide keys that become fields of :class:`FilterConfig`."""
@@ -198,6 +225,9 @@ class SensorConfig:
     beacon_bias_states: tuple[BiasState, ...] = ()  # one offset per beacon (bias_per_beacon)
     scale_state: BiasState | None = None
     yaw_rate_bias_state: BiasState | None = None
+    #: the ``*_rejection_threshold`` fields the configuration set; a part whose threshold was
+    #: not set is gated by the filter's default gate (:attr:`FilterConfig.default_gate`)
+    explicit_thresholds: frozenset[str] = frozenset()
 
     def __post_init__(self) -> None:
         if self.kind not in SENSOR_TABLE:
@@ -267,6 +297,12 @@ class FilterConfig:
     angular_acceleration_initial_covariance: tuple[float, float, float] = (
         DEFAULT_ANGULAR_ACCELERATION_VARIANCE,
     ) * 3
+    #: the plausibility limits by name (see :data:`PLAUSIBILITY_LIMITS`; inf: off)
+    plausibility_limits: Mapping[str, float] = field(default_factory=lambda: PLAUSIBILITY_LIMITS)
+    #: the default gate's probability by part (see :data:`DEFAULT_GATE_PARTS`; 0: off)
+    default_gate: Mapping[str, float] = field(default_factory=lambda: DEFAULT_GATE_PARTS)
+    #: consecutive default-gate rejections after which a source is re-admitted (0: never)
+    gate_recovery_count: int = DEFAULT_GATE_RECOVERY_COUNT
     sensors: tuple[SensorConfig, ...] = ()
     #: the control term (``use_control: true``): commanded velocities from ``cmd_vel``
     control: ControlSettings | None = None
@@ -284,6 +320,16 @@ class FilterConfig:
             object.__setattr__(self, name, _read_only(getattr(self, name), shape, name))
         object.__setattr__(self, "live_only", MappingProxyType(dict(self.live_only)))
         object.__setattr__(self, "inactive", MappingProxyType(dict(self.inactive)))
+        for name, table in (
+            ("plausibility_limits", PLAUSIBILITY_LIMITS),
+            ("default_gate", DEFAULT_GATE_PARTS),
+        ):
+            given = dict(getattr(self, name))
+            if set(given) != set(table):
+                raise ConfigError(
+                    f"The '{name}' field must name {', '.join(table)}. Got {', '.join(given)}."
+                )
+            object.__setattr__(self, name, MappingProxyType(given))
         motion = StateLayout.create(self.state_variables)
         object.__setattr__(self, "state_variables", motion.motion)
         object.__setattr__(self, "_layout", motion.with_biases(self.bias_states))

@@ -55,6 +55,7 @@ from roboloc.core._update_kernels import (
     NON_FINITE,
     NOT_POSITIVE_DEFINITE,
     REJECTED,
+    ROLLED_BACK,
     _wrap,
     cholesky,
     direct_innovation,
@@ -70,6 +71,7 @@ __all__ = [
     "NON_FINITE",
     "NOT_POSITIVE_DEFINITE",
     "REJECTED",
+    "ROLLED_BACK",
     "VECS",
     "cholesky",
     "correct_inplace",
@@ -372,8 +374,9 @@ def correct_inplace(
     it is the EKF's linear update (:func:`roboloc.core._update_kernels.linear_update`, Joseph
     form), after which the cached factor of ``P`` is renewed.
     The squared Mahalanobis distance goes to ``vecs[OUT, 0]``.  Returns ACCEPTED,
-    ACCEPTED_NEEDS_REPAIR, REJECTED (NIS >= threshold^2), NOT_POSITIVE_DEFINITE, NON_FINITE or
-    NEEDS_REPAIR; in all but the first two the state is untouched.
+    ACCEPTED_NEEDS_REPAIR, REJECTED (NIS >= threshold^2), NOT_POSITIVE_DEFINITE, NON_FINITE,
+    ROLLED_BACK (the result failed the update's integrity check) or NEEDS_REPAIR; in all but
+    the first two the state is untouched.
     """
     if x.shape[0] == _M:  # a constant size: the compiler unrolls the 15-variable loops
         return _correct(x, P, packed, threshold, mats, vecs, idx, _M, _PEER_ANGLES)

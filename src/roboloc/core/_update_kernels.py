@@ -8,7 +8,8 @@ and back substitution, the Joseph form ``P = (I - K H) P (I - K H)' + K R K'`` e
 ``P + G K' + K G'`` with ``G = K S / 2 - P H'`` (equal to it for any gain ``K``, symmetric by
 construction, and cheaper than forming ``I - K H``), the layout's angles wrapped, ``P``
 symmetrised and its subnormal entries flushed; ``x`` and ``P`` are written only when the result
-is finite.
+passes the integrity check (finite, each variance and each 2x2 principal minor not negative),
+else the update is rolled back (ROLLED_BACK).
 
 ``H`` comes in one of two forms, fixed at each call site (the body is inlined there, so the
 compiler drops the other form's code):
@@ -38,6 +39,8 @@ __all__ = [
     "NOT_POSITIVE_DEFINITE",
     "OUTSIDE_STATE",
     "REJECTED",
+    "ROLLED_BACK",
+    "ROUNDING_TOLERANCE",
     "SUBNORMAL_FLUSH",
     "cholesky",
     "correct_inplace",
@@ -52,8 +55,17 @@ __all__ = [
 ACCEPTED = 0
 REJECTED = 1  # NIS >= threshold^2; state untouched
 NOT_POSITIVE_DEFINITE = 2  # S could not be factored; state untouched
-NON_FINITE = 3  # the NIS or the result was not finite; state untouched
+NON_FINITE = 3  # the NIS was not finite; state untouched
 OUTSIDE_STATE = 4  # a measured index is not a state variable (or too many); nothing read
+ROLLED_BACK = 6  # the updated state or covariance failed the integrity check; state untouched
+
+# The integrity check's allowance for rounding, relative to each variable's variance before the
+# update: a new variance may be as low as -ROUNDING_TOLERANCE P[i, i], and each 2x2 principal
+# minor is checked with the variances raised by as much.  The rounding of an update is about
+# 1e-16 n of its largest entries (so an update that shrinks a variance of 1e12 to 1e-3 may leave
+# it at -1e-4), far below this; a covariance that was not one (an entry beyond the root of its
+# two variances) or an overflow is far above it.
+ROUNDING_TOLERANCE = 1e-9
 
 # Covariance entries smaller than this are set to zero: they would decay into subnormal floats
 # (below 2.2e-308) when a state is never observed, and arithmetic on subnormals is 2-17x slower.
@@ -67,11 +79,20 @@ _NO_BIAS = np.full(_N, -1, dtype=np.int64)
 
 @njit(cache=True, error_model="numpy")
 def _wrap(angle: float) -> float:  # pragma: no cover - compiled
-    while angle > math.pi:
-        angle -= _TWO_PI
-    while angle < -math.pi:
-        angle += _TWO_PI
-    return angle
+    """``angle`` wrapped into [-pi, pi] in constant time, for any finite value.
+
+    ``fmod`` is exact, so the result is ``angle - k 2 pi`` as the old loop of subtractions
+    gave it wherever that loop was exact (up to about 4 pi); a loop over 1e17 rad never ended.
+    A NaN or infinite angle gives NaN, which every caller rejects as not finite.
+    """
+    if -math.pi <= angle <= math.pi:
+        return angle
+    r = float(np.fmod(angle, _TWO_PI))
+    if r > math.pi:
+        r -= _TWO_PI
+    elif r < -math.pi:
+        r += _TWO_PI
+    return r
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -261,7 +282,9 @@ def linear_update(
     scaled in place by the robust step.  Workspaces: ``L`` (m, m), ``rows`` and ``Kt`` (m, n),
     ``A`` (n, n); ``A[:m, :m]`` holds ``S`` and ``Kt[0, :m]`` is scratch for the NIS, so with
     ``m > n`` they need ``max(m, n)`` columns.  ``out_nis[0]`` gets the NIS (NaN when ``S``
-    cannot be factored).  Returns ACCEPTED, REJECTED, NOT_POSITIVE_DEFINITE or NON_FINITE;
+    cannot be factored).  Returns ACCEPTED, REJECTED, NOT_POSITIVE_DEFINITE, NON_FINITE (the
+    NIS is not finite) or ROLLED_BACK (the result failed the integrity check: a new mean or
+    covariance entry not finite, a negative variance, or a 2x2 principal minor below zero);
     ``x`` and ``P`` change only on ACCEPTED.
     """
     out_nis[0] = math.nan
@@ -327,16 +350,26 @@ def linear_update(
             ki = Kt[a, i]
             for j in range(i, n):
                 A[i, j] += gi * Kt[a, j] + ki * rows[a, j]
-    # commit only a finite result: the new x[i] = x[i] + sum_k K[i, k] y[k]
+    # the integrity check, before anything is written: the new x[i] = x[i] + sum_k K[i, k] y[k]
+    # and every entry of the new P finite, each variance not below zero and each 2x2 principal
+    # minor not below zero (|P[i, j]| <= sqrt(P[i, i] P[j, j]): necessary for positive
+    # semi-definiteness, at one multiply per entry where a Cholesky would cost n^3 / 6), both
+    # with ROUNDING_TOLERANCE of the old variances allowed.  The new P is symmetric by
+    # construction (its upper triangle is mirrored when written).
     for i in range(n):
         v = x[i]
         for k in range(m):
             v += Kt[k, i] * y[k]
         if not math.isfinite(v):
-            return NON_FINITE
-        for j in range(i, n):
-            if not math.isfinite(A[i, j]):
-                return NON_FINITE
+            return ROLLED_BACK
+        slack = ROUNDING_TOLERANCE * abs(P[i, i])
+        pii = A[i, i] + slack
+        if not (pii >= 0.0 and pii < math.inf):
+            return ROLLED_BACK
+        for j in range(i + 1, n):
+            pij = A[i, j]
+            if not pij * pij <= pii * (A[j, j] + ROUNDING_TOLERANCE * abs(P[j, j])):
+                return ROLLED_BACK  # also for a NaN or infinite entry
     for k in range(m):
         yk = y[k]
         for i in range(n):

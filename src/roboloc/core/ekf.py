@@ -50,8 +50,10 @@ _STATUS_BY_CODE = {
     _kernels.REJECTED: "rejected",
     _kernels.NOT_POSITIVE_DEFINITE: "failed",
     _kernels.NON_FINITE: "failed",
+    _kernels.ROLLED_BACK: "rolled back",
 }
-_STATUS = tuple(_STATUS_BY_CODE[code] for code in range(len(_STATUS_BY_CODE)))
+# indexed by code; OUTSIDE_STATE raises before the outcome is read
+_STATUS = tuple(_STATUS_BY_CODE.get(code, "failed") for code in range(_kernels.ROLLED_BACK + 1))
 
 
 class _Workspace:

@@ -14,6 +14,21 @@ log's clock offline, the ROS clock live):
   ``late_without_prediction`` (the peer's behaviour when it does not smooth), corrected into the
   current state without predicting, and counted.
 
+Two protections live here (docs/reliability.md):
+
+* *gate recovery*: a source (one part of one sensor, e.g. ``pose0_pose``) whose measurements the
+  default gate (:attr:`~roboloc.core.measurement.Measurement.default_gate`) rejected
+  ``gate_recovery_count`` times in a row is re-admitted: its measurements are fused without the
+  gate until one of them falls inside it again, so a real jump (a robot carried away, a GPS
+  re-acquired after a tunnel) is followed instead of being ignored for ever, while a single
+  outlier is still rejected.  A configured threshold (the peer's ``*_rejection_threshold``) is
+  never waived;
+* *jump report*: a measurement that moves the estimated position further than
+  ``max_step_speed * (dt + 1 s)`` (``dt``: the time it predicts over) is reported.
+
+Both are told to ``on_event(measurement, kind, message)`` ("readmitted", "estimate jump") and
+counted in :class:`FusionStats`.
+
 With a control input on the filter (``use_control``), a replay re-fuses each measurement with
 the command it was first fused with (kept in its snapshot); the lagged one takes the command of
 the state it is fused into, and the newest command is back in force when the replay is done.
@@ -25,8 +40,10 @@ is already in order.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import itertools
+import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -37,10 +54,19 @@ from roboloc.core.measurement import Measurement, Outcome
 from roboloc.core.models import ModelMeasurement
 from roboloc.core.state import Gaussian
 
-__all__ = ["AnyMeasurement", "FusionLoop", "FusionSettings", "FusionStats", "OutcomeCallback"]
+__all__ = [
+    "AnyMeasurement",
+    "EventCallback",
+    "FusionLoop",
+    "FusionSettings",
+    "FusionStats",
+    "OutcomeCallback",
+]
 
 AnyMeasurement = Measurement | ModelMeasurement
 OutcomeCallback = Callable[[AnyMeasurement, Outcome], None]
+#: ``on_event(measurement, kind, message)``: a protection acted on ``measurement``
+EventCallback = Callable[[AnyMeasurement, str, str], None]
 
 
 @dataclass(frozen=True)
@@ -54,6 +80,10 @@ class FusionSettings:
     predict_to_current_time: bool = False
     reorder_window: float = 0.0
     late_without_prediction: bool = False
+    #: default-gate rejections in a row after which a source is re-admitted (0: never)
+    gate_recovery_count: int = 0
+    #: the fastest plausible motion (m/s); a larger jump of the estimate is reported (inf: off)
+    max_step_speed: float = math.inf
 
     @property
     def replay_window(self) -> float:
@@ -71,6 +101,8 @@ class FusionStats:
     replays: int = 0
     timeout_predictions: int = 0
     late_corrected: int = 0
+    readmitted: int = 0
+    estimate_jumps: int = 0
 
 
 @dataclass
@@ -98,11 +130,17 @@ class FusionLoop:
         filter: KalmanFilter,
         settings: FusionSettings,
         on_outcome: OutcomeCallback | None = None,
+        on_event: EventCallback | None = None,
     ) -> None:
         self.filter = filter
         self.settings = settings
         self.stats = FusionStats()
         self._on_outcome = on_outcome
+        self._on_event = on_event
+        self._recovery = _GateRecovery(settings.gate_recovery_count)
+        position = [filter.layout.find(name) for name in ("x", "y", "z")]
+        self._position = [i for i in position if i >= 0]
+        self._jump_check = math.isfinite(settings.max_step_speed) and bool(self._position)
         # (stamp, sequence, measurement, replay): a replayed one (replay not None) was reported
         # when first fused
         self._queue: list[tuple[float, int, AnyMeasurement, _Replay | None]] = []
@@ -122,6 +160,7 @@ class FusionLoop:
         """Empty the queue and history and reset the filter (the peer's ``reset`` service)."""
         self._queue.clear()
         self._history.clear()
+        self._recovery.reset()
         self.filter.reset()
         self._base = self.filter.snapshot()
         self.last_update_time = None
@@ -163,7 +202,7 @@ class FusionLoop:
             if self.filter.initialized and stamp < self.filter.last_measurement_time:
                 if not (keep_history and self._revert_to(stamp)):
                     if self.settings.late_without_prediction:
-                        outcome = self.filter.process(measurement)  # correct only: it is older
+                        outcome = self._process(measurement)  # correct only: it is older
                         self.stats.processed += 1
                         self.stats.late_corrected += 1
                         if report is not None and not replayed:
@@ -174,7 +213,7 @@ class FusionLoop:
                         report(measurement, Outcome("lagged"))
                     continue
                 self.stats.lagged_replayed += 1
-            outcome = self.filter.process(measurement)
+            outcome = self._process(measurement)
             self.stats.processed += 1
             if report is not None and not replayed:
                 report(measurement, outcome)
@@ -184,6 +223,52 @@ class FusionLoop:
             control.command = live
         if keep_history:
             self._trim_history()
+
+    def _process(self, measurement: AnyMeasurement) -> Outcome:
+        """The filter's ``process``, through the gate recovery and the jump report."""
+        recovery = self._recovery
+        gated: Measurement | None = None
+        if recovery.active and isinstance(measurement, Measurement) and measurement.default_gate:
+            gated = measurement
+        fused = measurement
+        if gated is not None and gated.source in recovery.open:
+            fused = dataclasses.replace(gated, threshold=math.inf)
+        if not self._jump_check:
+            outcome = self.filter.process(fused)
+        else:
+            outcome = self._process_watched(fused)
+        if gated is not None and recovery.record(gated, outcome):
+            self.stats.readmitted += 1
+            if self._on_event is not None:
+                self._on_event(
+                    measurement,
+                    "readmitted",
+                    f"{measurement.source} re-admitted after {recovery.count} rejections in a "
+                    "row by the default gate (fused without it until one falls inside it)",
+                )
+        return outcome
+
+    def _process_watched(self, measurement: AnyMeasurement) -> Outcome:
+        """``process``, reporting a jump of the position beyond any plausible motion."""
+        filt = self.filter
+        x = filt.x
+        before = [float(x[i]) for i in self._position]
+        t0 = filt.last_measurement_time
+        outcome = filt.process(measurement)
+        dt = max(filt.last_measurement_time - t0, 0.0) if filt.initialized else 0.0
+        pairs = zip(self._position, before, strict=True)
+        moved = math.sqrt(sum((float(x[i]) - b) ** 2 for i, b in pairs))
+        limit = self.settings.max_step_speed * (dt + 1.0)
+        if moved > limit and outcome.status == "fused":
+            self.stats.estimate_jumps += 1
+            if self._on_event is not None:
+                self._on_event(
+                    measurement,
+                    "estimate jump",
+                    f"{measurement.source} at {measurement.stamp:.3f} s moved the estimate by "
+                    f"{moved:.6g} m in one step, more than any plausible motion ({limit:g} m)",
+                )
+        return outcome
 
     def _revert_to(self, stamp: float) -> bool:
         """Put the filter back to its state before ``stamp``; re-queue what came after."""
@@ -203,3 +288,39 @@ class FusionLoop:
         cutoff = self.filter.last_measurement_time - self.settings.replay_window
         while self._history and self._history[0].measurement.stamp < cutoff:
             self._base = self._history.popleft().after
+
+
+class _GateRecovery:
+    """Which sources the default gate has rejected ``count`` times in a row (0: never
+    re-admit): those are fused without the gate until a measurement falls inside it again."""
+
+    def __init__(self, count: int) -> None:
+        self.count = count
+        self.active = count > 0
+        self._rejected: dict[str, int] = {}
+        #: the sources fused without their default gate
+        self.open: set[str] = set()
+
+    def reset(self) -> None:
+        self._rejected.clear()
+        self.open.clear()
+
+    def record(self, measurement: Measurement, outcome: Outcome) -> bool:
+        """Note what the filter did with a default-gated measurement; True when its source is
+        re-admitted by it."""
+        source = measurement.source
+        if source in self.open:
+            limit = measurement.threshold
+            if outcome.nis < limit * limit:  # it would have passed the gate: close it again
+                self.open.discard(source)
+                self._rejected[source] = 0
+            return False
+        if outcome.status == "rejected":
+            n = self._rejected.get(source, 0) + 1
+            self._rejected[source] = n
+            if n >= self.count:
+                self.open.add(source)
+                return True
+        elif outcome.status == "fused":
+            self._rejected[source] = 0
+        return False

@@ -82,6 +82,9 @@ class Measurement:
             plus the bias state at ``state index`` (>= 15; see
             :class:`~roboloc.core.layout.BiasState`).  Empty for a plain measurement; only a
             filter with that bias state can fuse a measurement that has one.
+        default_gate: ``threshold`` is the default gate (no threshold was configured), which a
+            source rejected many times in a row is re-admitted past
+            (:class:`~roboloc.core.fusion.FusionLoop`); a configured threshold is never waived.
     """
 
     source: str
@@ -90,6 +93,7 @@ class Measurement:
     packed: FloatArray
     threshold: float = math.inf
     biases: tuple[tuple[int, int], ...] = ()
+    default_gate: bool = False
 
     @staticmethod
     def create(
@@ -149,7 +153,9 @@ class Outcome:
     """What a filter did with a measurement.
 
     ``status`` is "fused", "rejected" (Mahalanobis gate), "initialized" (first measurement set the
-    state), "failed" (innovation covariance not positive definite; state untouched) or "lagged"
+    state), "failed" (innovation covariance not positive definite, or an innovation that is not
+    finite; state untouched), "rolled back" (the updated state failed the integrity check: not
+    finite, a negative variance or an impossible correlation; state untouched) or "lagged"
     (older than the filter's history; dropped by the fusion loop).
     ``nis`` is the squared Mahalanobis distance of the innovation (NaN when not computed).
     """

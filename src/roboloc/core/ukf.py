@@ -284,6 +284,8 @@ def _correct_kernel(
             return Outcome("fused", nis)
         if status == _k.REJECTED:
             return Outcome("rejected", nis)
+        if status == _k.ROLLED_BACK:
+            return Outcome("rolled back", nis)
         if status == _k.NEEDS_REPAIR and _repair(P, stats):
             continue
         break

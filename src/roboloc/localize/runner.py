@@ -113,6 +113,8 @@ def settings_from(config: FilterConfig) -> FusionSettings:
         smooth_lagged_data=config.smooth_lagged_data,
         history_length=config.history_length,
         predict_to_current_time=config.predict_to_current_time,
+        gate_recovery_count=config.gate_recovery_count,
+        max_step_speed=config.plausibility_limits["linear_speed"],
     )
 
 
@@ -178,7 +180,7 @@ class Localizer:
         self._base_link = normalize_frame_id(config.base_link_frame)
         self.pipeline = SensorPipeline(config, self.tree, self.diagnostics, lambda: self.filter.x)
         self.settings = settings if settings is not None else settings_from(config)
-        self.loop = FusionLoop(self.filter, self.settings, self._count)
+        self.loop = FusionLoop(self.filter, self.settings, self._count, self._event)
         self._earlier_stats = FusionStats()
         self._bad_transforms: set[tuple[bool, int, str, str]] = set()
 
@@ -202,6 +204,15 @@ class Localizer:
                 "failed",
                 f"{measurement.source}: innovation covariance not positive definite; skipped",
             )
+        elif status == "rolled back":
+            stats.failed += 1
+            self._event(
+                measurement,
+                "rolled back",
+                f"{measurement.source}: the update gave a state or covariance that failed the "
+                "integrity check (not finite, a negative variance or an impossible "
+                "correlation); rolled back",
+            )
         else:
             reason = (
                 f"older than the {self.config.history_length:g} s history"
@@ -218,6 +229,11 @@ class Localizer:
             )
         if self._on_outcome is not None:
             self._on_outcome(measurement, outcome)
+
+    def _event(self, measurement: AnyMeasurement, kind: str, message: str) -> None:
+        """A protection acted on ``measurement``: counted per topic and warned about."""
+        self.diagnostics.stats(measurement.topic).events[kind] += 1
+        self.diagnostics.warn(measurement.topic, kind, message)
 
     def _emit(self, estimate: Gaussian | None) -> None:
         if estimate is not None and estimate.stamp > self._last_estimate_stamp:
@@ -397,7 +413,7 @@ class Localizer:
         """A fresh fusion loop (empty queue and history) from the filter's current state; the
         counts carry on in :attr:`fusion_stats`."""
         self._earlier_stats = self.fusion_stats
-        self.loop = FusionLoop(self.filter, self.settings, self._count)
+        self.loop = FusionLoop(self.filter, self.settings, self._count, self._event)
 
     def reset(self) -> None:
         """Forget everything: queue, history, sensor references, filter (uninitialised)."""

@@ -8,7 +8,8 @@ Checks, each a drop counted with its reason: the message type must fit the senso
 must be positive and newer than the previous one of the same sensor *and id* (one camera frame
 may see several landmarks at one stamp); values and variances must be finite, variances not
 negative (0 is raised to :data:`~roboloc.sensing.sensors.MIN_VARIANCE`), a range not negative;
-the id must be in the sensor's map ("unknown landmark id").
+the id must be in the sensor's map ("unknown landmark id"); a wheel speed must be within the
+plausible linear speed ("implausible value", :class:`~roboloc.sensing._guard.Plausibility`).
 
 The map's position uncertainty is added to the observation noise, propagated through the
 model's Jacobian with respect to the landmark at the current state estimate.
@@ -41,6 +42,7 @@ from roboloc.core.models import (
 from roboloc.core.state import wrap_angle
 from roboloc.diagnostics import Diagnostics
 from roboloc.sensing._checks import DropError, check_stamp
+from roboloc.sensing._guard import Plausibility
 from roboloc.sensing.kinds import RECORD_OF_KIND
 from roboloc.sensing.messages import LandmarkObservationMsg, RangeObservationMsg, WheelSpeedsMsg
 
@@ -67,6 +69,9 @@ class ModelSensors:
         min_variance: the smallest variance a reading may have.
         bias_indices: the state index of each estimated bias state, by its name
             (:meth:`~roboloc.config.FilterConfig.bias_index`).
+        layout: the filter's state layout.
+        plausibility: the plausibility limits (a wheel speed is bounded by the linear speed's);
+            None checks none.
     """
 
     def __init__(
@@ -76,8 +81,10 @@ class ModelSensors:
         min_variance: float,
         bias_indices: Mapping[str, int] | None = None,
         layout: StateLayout = OMNI_3D,
+        plausibility: Plausibility | None = None,
     ) -> None:
         self.diagnostics = diagnostics
+        self._plausibility = plausibility
         self._layout = layout
         self._position = [layout.find(n) for n in ("x", "y", "z")]
         self._bias_indices = dict(bias_indices or {})
@@ -122,6 +129,10 @@ class ModelSensors:
         model: MeasurementModel
         if isinstance(msg, WheelSpeedsMsg):
             _check_values((msg.left, msg.right), (msg.left_variance, msg.right_variance))
+            if self._plausibility is not None:
+                problem = self._plausibility.problem_in("linear_speed", (msg.left, msg.right))
+                if problem is not None:
+                    raise DropError("implausible value", f"a wheel speed of {problem}")
             self._check_stamp(sensor, "", msg.stamp_ns)
             model = self._models.get((sensor.name, "")) or DiffDriveWheelSpeeds(
                 sensor.track, layout=self._layout

@@ -20,6 +20,7 @@ has its centripetal part removed.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -51,6 +52,7 @@ from roboloc.peer import (
     PEER_TWIST,
 )
 from roboloc.sensing._checks import DropError, check_stamp
+from roboloc.sensing._guard import DefaultGate, Plausibility
 from roboloc.sensing._model_sensors import ModelSensors
 from roboloc.sensing.kinds import RECORD_OF_KIND
 from roboloc.sensing.messages import (
@@ -83,6 +85,14 @@ _CODES = {
     _prep.BAD_QUATERNION: ("invalid quaternion", "quaternion is zero or not finite"),
 }
 _IMU_PARTS = ("orientation", "angular_velocity", "acceleration")
+#: the gate part of each IMU part (see FilterConfig.default_gate)
+_IMU_GATES = ("pose", "twist", "linear_acceleration")
+#: the SensorConfig field of each gate part's configured threshold
+_THRESHOLD_FIELD = {
+    "pose": "pose_rejection_threshold",
+    "twist": "twist_rejection_threshold",
+    "linear_acceleration": "linear_acceleration_rejection_threshold",
+}
 
 
 def _raise_for(code: int, what: str) -> None:
@@ -149,16 +159,10 @@ class SensorPipeline:
         self._codes = np.zeros(3, dtype=np.int64)
         self._wanted = np.zeros(3, dtype=np.bool_)
         self._imu_labels = {
-            s.name: (
-                tuple(f"{s.name}_{part}" for part in _IMU_PARTS),
-                (
-                    s.pose_rejection_threshold,
-                    s.twist_rejection_threshold,
-                    s.linear_acceleration_rejection_threshold,
-                ),
-            )
-            for s in config.sensors
+            s.name: tuple(f"{s.name}_{part}" for part in _IMU_PARTS) for s in config.sensors
         }
+        self._plausibility = Plausibility(config.layout, config.plausibility_limits)
+        self._gate = DefaultGate(config.default_gate, config.layout.size)
         self._imu_uses = {
             name: (
                 bool(uv[PEER_ORIENTATION].any()),
@@ -178,7 +182,12 @@ class SensorPipeline:
             if s.yaw_rate_bias_state is not None
         }
         self._model_sensors = ModelSensors(
-            diagnostics, state, MIN_VARIANCE, bias_indices=bias_indices, layout=config.layout
+            diagnostics,
+            state,
+            MIN_VARIANCE,
+            bias_indices=bias_indices,
+            layout=config.layout,
+            plausibility=self._plausibility,
         )
         self._vyaw = config.layout.find("vyaw")
 
@@ -240,18 +249,21 @@ class SensorPipeline:
             if isinstance(msg, ImuMsg):
                 self._imu(sensor, topic, msg, out)
                 continue
-            for part, build, threshold in self._parts(sensor, msg):
+            for part, build, gate_part in self._parts(sensor, msg):
                 try:
                     built = build()
+                    measurement = (
+                        self._finish(sensor, topic, part, msg.stamp_ns, gate_part)
+                        if built
+                        else None
+                    )
                 except DropError as drop:
                     self.diagnostics.drop(
                         topic, drop.reason, f"{sensor.name} {part}: {drop.message}"
                     )
                     continue
-                if built:
-                    measurement = self._finish(sensor, topic, part, msg.stamp_ns, threshold)
-                    if measurement is not None:
-                        out.append(measurement)
+                if measurement is not None:
+                    out.append(measurement)
         return out
 
     def _check_stamp(self, sensor: SensorConfig, msg: SensorMsg) -> None:
@@ -266,12 +278,13 @@ class SensorPipeline:
 
     def _parts(
         self, sensor: SensorConfig, msg: SensorMsg
-    ) -> list[tuple[str, Callable[[], bool | None], float]]:
-        """(part name, builder, threshold) for every part of ``msg`` the sensor fuses."""
+    ) -> list[tuple[str, Callable[[], bool | None], str]]:
+        """(part name, builder, the gate part: "pose" or "twist") for every part of ``msg``
+        the sensor fuses."""
         uv = self._update_vectors[sensor.name]
         stamp = msg.stamp_ns * 1e-9
-        parts: list[tuple[str, Callable[[], bool | None], float]] = []
-        pose_t, twist_t = sensor.pose_rejection_threshold, sensor.twist_rejection_threshold
+        parts: list[tuple[str, Callable[[], bool | None], str]] = []
+        pose_t, twist_t = "pose", "twist"
         if isinstance(msg, OdometryMsg):
             if uv[PEER_POSE].any():
                 parts.append(("pose", lambda: self._pose(
@@ -334,20 +347,29 @@ class SensorPipeline:
             _TWO_D_VARIANCE, MIN_VARIANCE, self._state_at, self._codes, b.z, b.R, b.mask,
         )  # fmt: skip
         b.dirty = False
-        names, thresholds = self._imu_labels[sensor.name]
+        names = self._imu_labels[sensor.name]
         codes = self._codes.tolist()
         for k in range(3):
             code = codes[k]
             if code < 0:  # not wanted
                 continue
+            part = _IMU_PARTS[k]
             if code != _prep.OK:
-                part = _IMU_PARTS[k]
                 reason, text = _CODES[code]
                 self.diagnostics.drop(topic, reason, f"{sensor.name} {part}: {part} {text}")
                 continue
             packed = results[k]
             if packed[0] > 0:
-                out.append(Measurement(names[k], topic, stamp, packed, thresholds[k]))
+                problem = self._plausibility.problem(packed)
+                if problem is not None:
+                    self.diagnostics.drop(
+                        topic, "implausible value", f"{sensor.name} {part}: {problem}"
+                    )
+                    continue
+                threshold, default = self._threshold(sensor, _IMU_GATES[k], packed)
+                out.append(
+                    Measurement(names[k], topic, stamp, packed, threshold, default_gate=default)
+                )
 
     def _imu_orientation_change(
         self,
@@ -391,12 +413,15 @@ class SensorPipeline:
         except DropError as drop:
             self.diagnostics.drop(topic, drop.reason, f"{sensor.name} orientation: {drop.message}")
             return
-        if built:
-            measurement = self._finish(
-                sensor, topic, part, msg.stamp_ns, sensor.pose_rejection_threshold
-            )
-            if measurement is not None:
-                out.append(measurement)
+        if not built:
+            return
+        try:
+            measurement = self._finish(sensor, topic, part, msg.stamp_ns, "pose")
+        except DropError as drop:
+            self.diagnostics.drop(topic, drop.reason, f"{sensor.name} {part}: {drop.message}")
+            return
+        if measurement is not None:
+            out.append(measurement)
 
     def _twist(
         self,
@@ -488,9 +513,25 @@ class SensorPipeline:
         )
 
     # -- compaction -------------------------------------------------------------------------------
+    def _threshold(
+        self, sensor: SensorConfig, gate_part: str, packed: FloatArray
+    ) -> tuple[float, bool]:
+        """The gate of a part (in sigmas) and whether it is the default gate: the sensor's
+        configured ``*_rejection_threshold``, else the default gate for the part's size."""
+        field = _THRESHOLD_FIELD[gate_part]
+        if field in sensor.explicit_thresholds:
+            return float(getattr(sensor, field)), False
+        threshold = self._gate.threshold(gate_part, int(packed[0]))
+        return threshold, threshold < math.inf
+
     def _finish(
-        self, sensor: SensorConfig, topic: str, part: str, stamp_ns: int, threshold: float
+        self, sensor: SensorConfig, topic: str, part: str, stamp_ns: int, gate_part: str
     ) -> Measurement | None:
+        """The compacted measurement of the part in the buffers (None: nothing to fuse).
+
+        Raises:
+            DropError: a measured value beyond its plausibility limit ("implausible value").
+        """
         b = self._buf
         packed = _prep.compact(
             b.z, b.R, b.mask, self._forced, _TWO_D_VARIANCE, MIN_VARIANCE, self._state_at
@@ -498,6 +539,10 @@ class SensorPipeline:
         b.dirty = False
         if packed[0] == 0:
             return None
+        problem = self._plausibility.problem(packed)
+        if problem is not None:
+            raise DropError("implausible value", problem)
+        threshold, default = self._threshold(sensor, gate_part, packed)
         biases: tuple[tuple[int, int], ...] = ()
         if self._yaw_rate_bias and part == "twist" and sensor.name in self._yaw_rate_bias:
             # the measured yaw rate is the state's plus the sensor's yaw-rate bias state
@@ -505,7 +550,7 @@ class SensorPipeline:
             if rows.size:
                 biases = ((int(rows[0]), self._yaw_rate_bias[sensor.name]),)
         return Measurement(
-            f"{sensor.name}_{part}", topic, stamp_ns * 1e-9, packed, threshold, biases
+            f"{sensor.name}_{part}", topic, stamp_ns * 1e-9, packed, threshold, biases, default
         )
 
 
