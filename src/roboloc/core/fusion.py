@@ -19,7 +19,7 @@ Two protections live here (docs/reliability.md):
 * *gate recovery*: a source (one part of one sensor, e.g. ``pose0_pose``) whose measurements the
   default gate (:attr:`~roboloc.core.measurement.Measurement.default_gate`) rejected
   ``gate_recovery_count`` times in a row is re-admitted: its measurements are fused without the
-  gate until one of them falls inside it again, so a real jump (a robot carried away, a GPS
+  gate until as many in a row fall inside it again, so a real jump (a robot carried away, a GPS
   re-acquired after a tunnel) is followed instead of being ignored for ever, while a single
   outlier is still rejected.  A configured threshold (the peer's ``*_rejection_threshold``) is
   never waived;
@@ -244,7 +244,7 @@ class FusionLoop:
                     measurement,
                     "readmitted",
                     f"{measurement.source} re-admitted after {recovery.count} rejections in a "
-                    "row by the default gate (fused without it until one falls inside it)",
+                    "row by the default gate (fused without it until as many in a row fall inside it)",
                 )
         return outcome
 
@@ -292,17 +292,20 @@ class FusionLoop:
 
 class _GateRecovery:
     """Which sources the default gate has rejected ``count`` times in a row (0: never
-    re-admit): those are fused without the gate until a measurement falls inside it again."""
+    re-admit): those are fused without the gate until ``count`` measurements in a row fall
+    inside it again (one alone may be a swing of the state on its way to the new position)."""
 
     def __init__(self, count: int) -> None:
         self.count = count
         self.active = count > 0
         self._rejected: dict[str, int] = {}
+        self._inside: dict[str, int] = {}
         #: the sources fused without their default gate
         self.open: set[str] = set()
 
     def reset(self) -> None:
         self._rejected.clear()
+        self._inside.clear()
         self.open.clear()
 
     def record(self, measurement: Measurement, outcome: Outcome) -> bool:
@@ -311,9 +314,12 @@ class _GateRecovery:
         source = measurement.source
         if source in self.open:
             limit = measurement.threshold
-            if outcome.nis < limit * limit:  # it would have passed the gate: close it again
+            inside = self._inside.get(source, 0) + 1 if outcome.nis < limit * limit else 0
+            self._inside[source] = inside
+            if inside >= self.count:  # as many in a row inside the gate: close it again
                 self.open.discard(source)
                 self._rejected[source] = 0
+                self._inside[source] = 0
             return False
         if outcome.status == "rejected":
             n = self._rejected.get(source, 0) + 1
