@@ -94,6 +94,13 @@ def format_summary(result: RunResult) -> str:
             )
     if result.extra.get("ticks_skipped"):
         lines.append(f"timer ticks skipped (clock leaps): {result.extra['ticks_skipped']}")
+    events = [
+        f"{topic}: " + ", ".join(f"{kind} {n}" for kind, n in st.events.most_common())
+        for topic, st in sorted(result.topics.items())
+        if st.events
+    ]
+    if events:
+        lines.append("protections: " + "; ".join(events))
     salvage = result.extra.get("salvage")
     if isinstance(salvage, SalvageReport):
         lines.append(f"damaged log: {salvage.describe()}")
