@@ -172,7 +172,7 @@ def test_the_pipeline_wires_models_and_measurements_to_the_bias_states(beacon_ma
         "/odom", odom_msg(T0_NS, linear=(0.5, 0, 0), angular=(0, 0, 0.2))
     )
     vyaw_row = twist.indices.tolist().index(StateIndex.VYAW)
-    assert twist.biases == ((vyaw_row, 15),)
+    assert twist.biases == ((vyaw_row, 15, 1.0),)
     plain = Localizer(parse_filter_params(_params(beacon_map)))
     [twist] = plain.pipeline.convert("/odom", odom_msg(T0_NS, angular=(0, 0, 0.2)))
     assert twist.biases == ()

@@ -138,7 +138,7 @@ def test_direct_measurement_with_a_bias_row_matches_the_textbook() -> None:
         "/odom",
         1.0,
         Measurement.create("", "", 1.0, idx, z, R).packed,
-        biases=((1, N + 1),),
+        biases=((1, N + 1, 1.0),),
     )
     H = np.zeros((2, N + k))
     H[0, 6] = H[1, 11] = H[1, N + 1] = 1.0
@@ -223,7 +223,7 @@ def test_without_bias_states_the_compiled_kernels_run_bit_for_bit() -> None:
 def test_initialising_from_a_biased_reading_removes_the_bias() -> None:
     ekf = _filter((BiasState("twist0_yaw_rate_bias", initial=0.02, variance=1e-4),))
     packed = Measurement.create("", "", 1.0, [6, 11], [1.0, 0.12], 0.01 * np.eye(2)).packed
-    ekf.process(Measurement("twist0_twist", "/odom", 1.0, packed, biases=((1, N),)))
+    ekf.process(Measurement("twist0_twist", "/odom", 1.0, packed, biases=((1, N, 1.0),)))
     assert ekf.x[StateIndex.VYAW] == pytest.approx(0.10)
     assert ekf.x[StateIndex.VX] == 1.0
 
@@ -259,11 +259,11 @@ def test_bias_state_checks() -> None:
 
 def test_a_bias_row_the_filter_lacks_is_a_data_error() -> None:
     packed = Measurement.create("", "", 1.0, [11], [0.1], [[0.01]]).packed
-    m = Measurement("twist0_twist", "/odom", 1.0, packed, biases=((0, N),))
+    m = Measurement("twist0_twist", "/odom", 1.0, packed, biases=((0, N, 1.0),))
     ekf = Ekf(process_noise=np.eye(N), initial_covariance=np.eye(N))
     ekf.initialized = True
     with pytest.raises(
-        DataError, match=r"twist0_twist: the bias pair \(row 0, state 15\) does not fit"
+        DataError, match=r"twist0_twist: the bias term \(row 0, state 15\) does not fit"
     ):
         ekf.correct(m)
     with pytest.raises(DataError, match=r"does not fit a measurement of 1 variables"):

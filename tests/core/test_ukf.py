@@ -175,9 +175,9 @@ def test_bad_sigma_parameters_are_config_errors(
     ("idx", "pairs"),
     [([0, 1, 5], ()), ([6, 7, 8, 9, 10, 11], ()), (list(range(15)), ()), ([3, 4, 5], ()),
      # with bias states 15 and 16 (n = 17): row 0 (yaw, across the seam) and row 2 read a bias
-     ([5, 6, 11], ((0, 16), (2, 15))), (list(range(15)), ((11, 15),))],
+     ([5, 6, 11], ((0, 16, 1.0), (2, 15, 1.0))), (list(range(15)), ((11, 15, 1.0),))],
 )  # fmt: skip
-def test_correct_matches_the_ekf(idx: list[int], pairs: tuple[tuple[int, int], ...]) -> None:
+def test_correct_matches_the_ekf(idx: list[int], pairs: tuple[tuple[int, int, float], ...]) -> None:
     """Measurements of state variables (plus bias states) are linear: the Kalman update."""
     rng = np.random.default_rng(len(idx))
     n = STATE_SIZE + (2 if pairs else 0)

@@ -32,9 +32,9 @@ def _is_spd(P: np.ndarray) -> bool:
     )
 
 
-def _biased(idx: list[int], z: np.ndarray, R: np.ndarray, pairs: tuple[tuple[int, int], ...],
+def _biased(idx: list[int], z: np.ndarray, R: np.ndarray, terms: tuple[tuple[int, int, float], ...],
             *, stamp: float = 1.0, source: str = "twist0_twist") -> Measurement:  # fmt: skip
-    return Measurement(source, "/odom", stamp, pack_measurement(idx, z, R), biases=pairs)
+    return Measurement(source, "/odom", stamp, pack_measurement(idx, z, R), biases=terms)
 
 
 # -- what is exactly the 15-state filter ---------------------------------------------------------
@@ -97,27 +97,28 @@ def test_a_reading_the_bias_explains_moves_nothing() -> None:
     P = _spd(rng, n)
     idx = [5, 6, 11]
     z = np.array([wrap_angle(x[5] + x[N + 1]), x[6], x[11] + x[N]])
-    x2, P2, outcome = ukf_correct(x, P, _biased(idx, z, np.eye(3) * 0.01, ((0, N + 1), (2, N))))
+    terms = ((0, N + 1, 1.0), (2, N, 1.0))
+    x2, P2, outcome = ukf_correct(x, P, _biased(idx, z, np.eye(3) * 0.01, terms))
     assert outcome.status == "fused"
     assert outcome.nis == pytest.approx(0.0, abs=1e-20)
     np.testing.assert_allclose(x2, x, rtol=0, atol=1e-15)
     assert np.all(np.diag(P2) <= np.diag(P)) and np.diag(P2)[N] < P[N, N]
 
 
-def test_the_stateful_filter_uses_the_bias_pairs_and_then_forgets_them() -> None:
+def test_the_stateful_filter_uses_the_bias_terms_and_then_forgets_them() -> None:
     """The bias rows are set for one measurement only: the next plain one reads no bias."""
     ukf = Ukf(process_noise=np.eye(N) * 0.01, initial_covariance=np.eye(N),
               biases=(BiasState("twist0_yaw_rate_bias", initial=0.3, variance=0.1),))  # fmt: skip
     ukf.initialized = True
     x, P = ukf.x.copy(), ukf.P.copy()
-    biased = _biased([11], np.array([0.5]), np.eye(1) * 0.01, ((0, N),))
+    biased = _biased([11], np.array([0.5]), np.eye(1) * 0.01, ((0, N, 1.0),))
     plain = Measurement.create("p", "/p", 1.0, [11], [0.5], np.eye(1) * 0.01)
     for m in (biased, plain):
         assert ukf.correct(m).status == "fused"
         x, P, _ = ukf_correct(x, P, m)
         np.testing.assert_allclose(ukf.x, x, rtol=0, atol=1e-14)
         np.testing.assert_allclose(ukf.P, P, rtol=0, atol=1e-14)
-    np.testing.assert_array_equal(ukf._ws.idx[1], -1)
+    assert ukf._ws.bias[0] == 0.0  # no terms left for the next measurement
 
 
 def test_a_range_with_offset_and_scale_states_is_close_to_the_ekf_when_nearly_linear() -> None:
@@ -179,7 +180,7 @@ def _circle(
         z = np.zeros(9)
         z[3] = v + rng.normal(0.0, 0.01)
         z[8] = w + yaw_rate_bias + rng.normal(0.0, 0.01)
-        filt.process(_biased(twist_idx, z, R_twist, ((8, N),), stamp=t))
+        filt.process(_biased(twist_idx, z, R_twist, ((8, N, 1.0),), stamp=t))
         model = models[step % 4]
         r = math.hypot(px - model.beacon[0], py - model.beacon[1]) + range_bias
         reading = np.array([r + rng.normal(0.0, 0.05)])
@@ -263,7 +264,8 @@ def test_a_long_run_with_bias_states_stays_finite_and_spd(alpha: float, steps: i
         pose[2] = wrap_angle(float(pose[2]))
         twist = np.array([v + 0.1, 0.0, w - 0.03]) + rng.normal(size=3) * sd[3:]
         for m in (Measurement("pose", "/p", t, pack_measurement([0, 1, 5], pose, pose_R)),
-                  _biased([6, 7, 11], twist, twist_R, ((2, N), (0, N + 1)), stamp=t)):  # fmt: skip
+                  _biased([6, 7, 11], twist, twist_R, ((2, N, 1.0), (0, N + 1, 1.0)),
+                          stamp=t)):  # fmt: skip
             assert ukf.process(m).status in ("fused", "initialized"), step
         if step % 500 == 0 or step == steps - 1:
             assert ukf.is_finite(), step
@@ -276,7 +278,7 @@ def test_an_indefinite_covariance_with_bias_states_is_repaired() -> None:
     ukf = _bias_filter(Ukf)
     assert isinstance(ukf, Ukf)
     ukf.P[N, 11] = ukf.P[11, N] = 1.0  # |correlation| > 1: indefinite
-    m = _biased([11], np.array([0.3]), np.eye(1) * 0.01, ((0, N),), stamp=0.1)
+    m = _biased([11], np.array([0.3]), np.eye(1) * 0.01, ((0, N, 1.0),), stamp=0.1)
     assert ukf.process(m).status == "fused"
     assert ukf.stats.repairs == 1
     assert _is_spd(ukf.P)
@@ -285,10 +287,10 @@ def test_an_indefinite_covariance_with_bias_states_is_repaired() -> None:
 def test_a_non_finite_biased_reading_fails_and_leaves_the_state() -> None:
     ukf = _bias_filter(Ukf)
     assert isinstance(ukf, Ukf)
-    ukf.process(_biased([11], np.array([0.3]), np.eye(1) * 0.01, ((0, N),), stamp=0.1))
+    ukf.process(_biased([11], np.array([0.3]), np.eye(1) * 0.01, ((0, N, 1.0),), stamp=0.1))
     before = ukf.snapshot()
     for z, R in ((math.nan, 0.01), (0.3, math.inf), (math.inf, 0.01)):
-        m = _biased([11], np.array([z]), np.array([[R]]), ((0, N),), stamp=0.1)
+        m = _biased([11], np.array([z]), np.array([[R]]), ((0, N, 1.0),), stamp=0.1)
         assert ukf.process(m).status in ("failed", "rejected")
         np.testing.assert_array_equal(ukf.x, before.x)
         np.testing.assert_array_equal(ukf.P, before.P)
@@ -298,14 +300,14 @@ def test_a_non_finite_biased_reading_fails_and_leaves_the_state() -> None:
 @pytest.mark.parametrize(
     ("pairs", "match"),
     [
-        (((0, N + 2),), r"the bias pair \(row 0, state 17\) does not fit a measurement of 1 "
+        (((0, N + 2, 1.0),), r"the bias term \(row 0, state 17\) does not fit a measurement of 1 "
                         r"variables and a filter of 17 state variables"),
-        (((0, 11),), r"the bias pair \(row 0, state 11\) does not fit"),
-        (((1, N),), r"the bias pair \(row 1, state 15\) does not fit a measurement of 1"),
+        (((0, 11, 1.0),), r"the bias term \(row 0, state 11\) does not fit"),
+        (((1, N, 1.0),), r"the bias term \(row 1, state 15\) does not fit a measurement of 1"),
     ],
 )  # fmt: skip
-def test_a_bias_pair_out_of_range_is_a_data_error(
-    pairs: tuple[tuple[int, int], ...], match: str
+def test_a_bias_term_out_of_range_is_a_data_error(
+    pairs: tuple[tuple[int, int, float], ...], match: str
 ) -> None:
     ukf = _bias_filter(Ukf)
     before = ukf.snapshot()

@@ -1,5 +1,5 @@
 """The one linear update: every compiled entry point against its Python body and a textbook
-dense update; EKF and UKF through the same path (bias pairs included); pure functions against
+dense update; EKF and UKF through the same path (bias terms included); pure functions against
 the stateful filters; the measurement protocol; holding a filter's time."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import pytest
 
 from roboloc.core import _kernels, _ukf_kernels, _update_kernels
 from roboloc.core.ekf import Ekf, ekf_correct
-from roboloc.core.filter_base import KalmanFilter, check_bias_pairs
+from roboloc.core.filter_base import KalmanFilter, check_bias_terms
 from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
 from roboloc.core.measurement import Fuser, Measurement, Observation, Outcome, pack_measurement
 from roboloc.core.models import ModelMeasurement, RangeBearingToLandmark, RangeToBeacon
@@ -50,11 +50,11 @@ def _textbook(
 
 
 def _selection(m: Measurement, n: int) -> np.ndarray:
-    """The dense H of a direct measurement: its rows, plus one for each bias pair."""
+    """The dense H of a direct measurement: its rows, plus each bias term's coefficient."""
     H = np.zeros((m.size, n))
     H[np.arange(m.size), m.indices] = 1.0
-    for row, index in m.biases:
-        H[row, index] = 1.0
+    for row, index, coefficient in m.biases:
+        H[row, index] += coefficient
     return H
 
 
@@ -72,7 +72,7 @@ def _biased(rng: np.random.Generator, *, threshold: float = math.inf) -> Measure
     R = _spd(rng, 3) * 0.05
     z = np.array([3.1, 0.4, -0.2])  # yaw near +pi: the innovation crosses the seam
     packed = pack_measurement(idx, z, R)
-    return Measurement("imu0", "/imu", 1.0, packed, threshold, biases=((2, 15),))
+    return Measurement("imu0", "/imu", 1.0, packed, threshold, biases=((2, 15, 1.0),))
 
 
 def _state(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -88,8 +88,8 @@ def _layout_kernel(
     kernel: Callable[..., int], x: np.ndarray, P: np.ndarray, m: Measurement
 ) -> tuple[int, float]:
     n = x.shape[0]
-    bias = np.full(n, -1, dtype=np.int64)
-    m.bias_columns(bias)
+    bias = np.zeros(1 + 3 * len(m.biases))
+    m.bias_terms(bias)
     w = np.zeros((5, n, n))
     nis = np.zeros(1)
     status = kernel(
@@ -146,7 +146,7 @@ def test_the_peer_fast_path_and_the_layout_kernel_give_the_same_bits() -> None:
     w = np.zeros((5, 15, 15))
     status_any = _kernels.correct_layout_inplace(
         any_x, any_P, m.packed, m.threshold, PEER_ANGLES, np.zeros(15, dtype=np.int64),
-        np.full(15, -1, dtype=np.int64), w[0], w[1], w[2], w[3], w[4], np.zeros(15), np.zeros(1),
+        np.zeros(1), w[0], w[1], w[2], w[3], w[4], np.zeros(15), np.zeros(1),
     )  # fmt: skip
     assert status == status_any == _kernels.ACCEPTED
     np.testing.assert_array_equal(fast_x, any_x)
@@ -214,11 +214,11 @@ def test_the_ukf_kernel_is_the_same_update_compiled_and_in_python() -> None:
         mats = np.zeros((_ukf_kernels.MATS, N, N))
         mats[1] = math.nan  # no cached factor yet
         vecs = np.zeros((_ukf_kernels.VECS, N))
-        idx = np.zeros((2, N), dtype=np.int64)
-        idx[1] = -1
-        m.bias_columns(idx[1])
+        idx = np.zeros((1, N), dtype=np.int64)
+        bias = np.zeros(1 + 3 * len(m.biases))
+        m.bias_terms(bias)
         x2, P2 = x.copy(), P.copy()
-        status = kernel(x2, P2, m.packed, m.threshold, mats, vecs, idx, LAYOUT.angles)
+        status = kernel(x2, P2, m.packed, m.threshold, mats, vecs, idx, bias, LAYOUT.angles)
         assert status == _ukf_kernels.ACCEPTED
         assert vecs[-1, 0] == pytest.approx(want_nis, rel=1e-12)
         np.testing.assert_allclose(x2, want_x, rtol=0, atol=1e-12)
@@ -265,7 +265,7 @@ def test_tiny_covariance_entries_are_flushed_to_zero() -> None:
 def test_the_gate_compares_the_nis_with_the_threshold_squared() -> None:
     x, P = np.zeros(N), np.eye(N)
     reading = Measurement("imu0", "/imu", 1.0, pack_measurement([11], [3.0], np.eye(1)),
-                          1.7, biases=((0, 15),))  # fmt: skip
+                          1.7, biases=((0, 15, 1.0),))  # fmt: skip
     for correct in (ekf_correct, ukf_correct):
         # S = P[11, 11] + P[15, 15] + R = 3: NIS 9 / 3 = 3 >= 1.7^2 = 2.89
         x2, P2, outcome = correct(x, P, reading, layout=LAYOUT)
@@ -350,15 +350,43 @@ def test_the_stateful_ekf_leaves_no_bias_column_behind() -> None:
     np.testing.assert_array_equal(used.P, fresh.P)
 
 
-def test_two_bias_pairs_on_one_row_are_a_data_error() -> None:
+def test_one_bias_state_twice_on_one_row_is_a_data_error() -> None:
     packed = pack_measurement([11], [0.1], np.eye(1))
-    m = Measurement("imu0", "/imu", 1.0, packed, biases=((0, 15), (0, 16)))
-    with pytest.raises(DataError, match=r"imu0: the bias pairs must name each row at most once"):
-        check_bias_pairs(m, LAYOUT)
+    m = Measurement("imu0", "/imu", 1.0, packed, biases=((0, 15, 1.0), (0, 15, 0.5)))
+    with pytest.raises(
+        DataError, match=r"imu0: the bias terms must name each \(row, state\) pair at most once"
+    ):
+        check_bias_terms(m, LAYOUT)
     for filt in _filters():
         filt.initialized = True
-        with pytest.raises(DataError, match=r"Got row 0 twice"):
+        with pytest.raises(DataError, match=r"Got row 0, state 15 twice"):
             filt.correct(m)
+
+
+def test_a_bias_term_with_a_coefficient_that_is_not_finite_is_a_data_error() -> None:
+    packed = pack_measurement([11], [0.1], np.eye(1))
+    m = Measurement("imu0", "/imu", 1.0, packed, biases=((0, 15, math.nan),))
+    with pytest.raises(DataError, match=r"imu0: the coefficient of the bias term \(row 0, "):
+        check_bias_terms(m, LAYOUT)
+
+
+def test_one_row_may_read_several_bias_states_with_coefficients() -> None:
+    """A rotated IMU's yaw rate reads two gyro biases: the update is the textbook one."""
+    rng = np.random.default_rng(21)
+    x, P = _state(rng, N)
+    m = Measurement("imu0", "/imu", 1.0, pack_measurement([5, 11], [3.1, -0.2], _spd(rng, 2)),
+                    biases=((1, 15, 0.6), (1, 16, -0.8), (0, 16, 0.25)))  # fmt: skip
+    want_x, want_P, want_nis = _textbook(
+        x, P, _selection(m, N), _innovation(x, m, LAYOUT), m.R, LAYOUT.angles
+    )
+    for filt in _filters():
+        filt.initialized = True
+        filt.x[:], filt.P[:] = x, P
+        outcome = filt.correct(m)
+        assert outcome.status == "fused"
+        assert outcome.nis == pytest.approx(want_nis, rel=1e-12)
+        np.testing.assert_allclose(filt.x, want_x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(filt.P, want_P, rtol=0, atol=1e-12)
 
 
 # -- the measurement protocol ----------------------------------------------------------------
@@ -400,10 +428,10 @@ def test_a_first_model_reading_is_fused_and_a_first_direct_one_sets_its_variable
         assert filt.x[11] == pytest.approx(-0.2 - filt.x[15])  # the reading includes the bias
 
 
-def test_bias_columns_mark_the_rows_that_read_a_bias() -> None:
-    out = np.full(5, 7, dtype=np.int64)
-    _biased(np.random.default_rng(0)).bias_columns(out)
-    np.testing.assert_array_equal(out, [-1, -1, 15, 7, 7])  # beyond m: left as it was
+def test_bias_terms_pack_the_rows_states_and_coefficients() -> None:
+    out = np.full(6, 7.0)
+    _biased(np.random.default_rng(0)).bias_terms(out)
+    np.testing.assert_array_equal(out, [1, 2, 15, 1.0, 7, 7])  # beyond the terms: left as is
 
 
 # -- holding the filter's time ---------------------------------------------------------------

@@ -324,6 +324,7 @@ def _correct(
     mats: np.ndarray,
     vecs: np.ndarray,
     idx: np.ndarray,
+    bias: np.ndarray,
     n: int,
     angles: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
@@ -333,7 +334,6 @@ def _correct(
     Pf = mats[_PF]
     R = mats[_R]
     rows = idx[0]
-    bias = idx[1]
     y = vecs[_Y]
     if not _ensure_factor(P, L, Pf, n):
         vecs[_OUT, 0] = math.nan
@@ -357,12 +357,15 @@ def correct_inplace(
     mats: np.ndarray,
     vecs: np.ndarray,
     idx: np.ndarray,
+    bias: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
     """Unscented update with one packed measurement ``[m, indices, z, R]`` of state variables.
 
-    ``idx`` (2, n) int64: row 0 is scratch for the measured indices; ``idx[1, a]`` is the bias
-    state (``15 <= b < n``) that the reading of row ``a`` includes, or -1 for none (the caller
-    sets it and checks its range: the kernel does not).  Row ``a`` then reads ``x[i_a] + x[b]``.
+    ``idx`` (1, n) int64: scratch for the measured indices.  ``bias``: the measurement's bias
+    terms packed ``[k, row, index, coefficient, ...]``
+    (:meth:`~roboloc.core.measurement.Measurement.bias_terms`; the caller checks them, the
+    kernel does not): row ``a`` reads ``x[i_a]`` plus ``coefficient * x[index]`` for each of
+    its terms.
 
     The measurement function selects state variables (plus their bias states), so it is linear,
     and the unscented transform of a linear function is exact: the symmetric sigma points
@@ -376,9 +379,9 @@ def correct_inplace(
     NEEDS_REPAIR; in all but the first two the state is untouched.
     """
     if x.shape[0] == _M:  # a constant size: the compiler unrolls the 15-variable loops
-        return _correct(x, P, packed, threshold, mats, vecs, idx, _M, _PEER_ANGLES)
+        return _correct(x, P, packed, threshold, mats, vecs, idx, bias, _M, _PEER_ANGLES)
     # any other size in a function of its own: a second inlined copy here would slow the first
-    return correct_layout_inplace(x, P, packed, threshold, mats, vecs, idx, _PEER_ANGLES)
+    return correct_layout_inplace(x, P, packed, threshold, mats, vecs, idx, bias, _PEER_ANGLES)
 
 
 @njit(cache=True, error_model="numpy")
@@ -390,10 +393,11 @@ def correct_layout_inplace(
     mats: np.ndarray,
     vecs: np.ndarray,
     idx: np.ndarray,
+    bias: np.ndarray,
     angles: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
     """:func:`correct_inplace` for a state of any layout, its angles at the indices ``angles``."""
-    return _correct(x, P, packed, threshold, mats, vecs, idx, x.shape[0], angles)
+    return _correct(x, P, packed, threshold, mats, vecs, idx, bias, x.shape[0], angles)
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -13,13 +13,14 @@ is finite.
 ``H`` comes in one of two forms, fixed at each call site (the body is inlined there, so the
 compiler drops the other form's code):
 
-* *selection*: row ``a`` reads the state variable ``idx[a]``, plus the bias state ``bias[a]``
-  when that is not -1 (a direct measurement and its bias pairs); no ``H`` is formed, ``H P`` is
-  a copy of rows of ``P``;
+* *selection*: row ``a`` reads the state variable ``idx[a]`` plus its bias terms (a direct
+  measurement and its bias terms): ``bias`` packs ``[k, row, index, coefficient, ...]``, and
+  each term adds ``coefficient * x[index]`` to the reading of ``row`` (``k = 0``: none); no
+  ``H`` is formed, ``H P`` is a copy of rows of ``P`` plus the terms' scaled rows;
 * *dense*: ``H`` (m, n) given (a measurement model's Jacobian).
 
 The entry points: :func:`correct_inplace` (the peer's 15 variables: the body inlined with the
-constant size 15, so its loops unroll), :func:`correct_layout_inplace` (any layout, bias pairs),
+constant size 15, so its loops unroll), :func:`correct_layout_inplace` (any layout, bias terms),
 :func:`dense_correct_inplace` (a dense ``H``); the UKF's :func:`roboloc.core._ukf_kernels.
 correct_inplace` inlines the same body for its direct measurements.  Each is also callable
 uncompiled through ``.py_func``.
@@ -62,7 +63,7 @@ SUBNORMAL_FLUSH = 1e-280
 _TWO_PI = 2.0 * math.pi
 _N = 15
 _PEER_ANGLES = np.array([3, 4, 5], dtype=np.int64)
-_NO_BIAS = np.full(_N, -1, dtype=np.int64)
+_NO_BIAS = np.zeros(1)  # packed bias terms: none
 
 
 @njit(cache=True, error_model="numpy")
@@ -150,14 +151,13 @@ def direct_innovation(
     y: np.ndarray,
     angles: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
-    """:func:`unpack_innovation_at`, then ``y[a] -= x[bias[a]]`` for each row with a bias state
-    (``bias[a] >= 0``; the reading is the variable plus its bias), wrapped again for an angle."""
+    """:func:`unpack_innovation_at`, then ``y[row] -= coefficient * x[index]`` for each packed
+    bias term (the reading includes its biases), wrapped again for an angle."""
     m = unpack_innovation_at(packed, x, idx, R, y, angles)
-    for a in range(m):
-        b = bias[a]
-        if b >= 0:
-            v = y[a] - x[b]
-            y[a] = _wrap(v) if _is_angle(idx[a], angles) else v
+    for t in range(int(bias[0])):
+        a = int(bias[1 + 3 * t])
+        v = y[a] - bias[3 + 3 * t] * x[int(bias[2 + 3 * t])]
+        y[a] = _wrap(v) if _is_angle(idx[a], angles) else v
     return m
 
 
@@ -184,13 +184,15 @@ def _h_times(
                         out[a, j] += h * M[k, j]
         else:
             i = idx[a]
-            b = bias[a]
-            if b < 0:
-                for j in range(n):
-                    out[a, j] = M[i, j]
-            else:
-                for j in range(n):
-                    out[a, j] = M[i, j] + M[b, j]
+            for j in range(n):
+                out[a, j] = M[i, j]
+    if not dense:
+        for t in range(int(bias[0])):
+            a = int(bias[1 + 3 * t])
+            b = int(bias[2 + 3 * t])
+            c = bias[3 + 3 * t]
+            for j in range(n):
+                out[a, j] += c * M[b, j]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -218,13 +220,15 @@ def _factor_innovation(
                 L[a, c] = acc
         else:
             col = idx[c]
-            b = bias[c]
-            if b < 0:
-                for a in range(m):
-                    L[a, c] = rows[a, col]
-            else:
-                for a in range(m):
-                    L[a, c] = rows[a, col] + rows[a, b]
+            for a in range(m):
+                L[a, c] = rows[a, col]
+    if not dense:
+        for t in range(int(bias[0])):
+            c = int(bias[1 + 3 * t])
+            b = int(bias[2 + 3 * t])
+            coefficient = bias[3 + 3 * t]
+            for a in range(m):
+                L[a, c] += coefficient * rows[a, b]
     for a in range(m):
         for c in range(a, m):
             v = 0.5 * (L[a, c] + L[c, a]) + 0.5 * (R[a, c] + R[c, a])
@@ -256,7 +260,8 @@ def linear_update(
 ) -> int:  # pragma: no cover - compiled
     """The linear update of ``x`` (n,), ``P`` (n, n) by an innovation ``y`` (m,), noise ``R``.
 
-    ``H`` is a selection (``idx``, ``bias``; ``dense`` False) or dense (``H``; ``dense`` True),
+    ``H`` is a selection (``idx`` and the packed bias terms ``bias``; ``dense`` False) or
+    dense (``H``; ``dense`` True),
     see the module docstring; the arrays of the other form are not read.  ``R`` (m, m) is
     scaled in place by the robust step.  Workspaces: ``L`` (m, m), ``rows`` and ``Kt`` (m, n),
     ``A`` (n, n); ``A[:m, :m]`` holds ``S`` and ``Kt[0, :m]`` is scratch for the NIS, so with
@@ -415,8 +420,9 @@ def correct_layout_inplace(
     """:func:`correct_inplace` for a state of any layout: ``x`` (n,), ``P`` (n, n), the state
     indices of its angles in ``angles``; the workspaces are (n,) and (n, n).
 
-    ``bias`` (at least m,) int64: ``bias[a]`` is the bias state that the reading of row ``a``
-    includes, or -1 for none (the caller checks the pairs; the kernel does not).
+    ``bias``: the measurement's bias terms packed ``[k, row, index, coefficient, ...]``
+    (:meth:`~roboloc.core.measurement.Measurement.bias_terms`; the caller checks them, the
+    kernel does not).
     """
     n = x.shape[0]
     m = direct_innovation(packed, x, idx, bias, R, y, angles)
@@ -459,7 +465,7 @@ def dense_correct_inplace(
     A = np.empty((w, w))
     no_rows = np.empty(0, dtype=np.int64)
     status = linear_update(
-        x, P, m, no_rows, no_rows, H, True, y, Rw, threshold, robust_threshold, L, rows, Kt, A,
+        x, P, m, no_rows, _NO_BIAS, H, True, y, Rw, threshold, robust_threshold, L, rows, Kt, A,
         nis_out, n, angles,
     )  # fmt: skip
     return _ekf_status(status)

@@ -10,8 +10,9 @@ default).  Over the peer's layout the prediction runs the hand-unrolled 15-varia
 
 Every update is the one linear update of :mod:`roboloc.core._update_kernels` (Joseph form,
 gated, angles wrapped, committed only when finite): a direct measurement as a selection of state
-rows (specialised for the peer's 15 variables), each row plus at most one bias state when the
-measurement has bias pairs, so that the biases learn through their correlations; a model
+rows (specialised for the peer's 15 variables), each row plus its bias terms (bias states times
+coefficients) when the measurement has any, so that the biases learn through their
+correlations; a model
 measurement (ranges, bearings) with the dense ``H`` of its Jacobian and its robust (Huber)
 threshold.  The measurement picks which (:class:`~roboloc.core.measurement.Observation`).
 
@@ -31,7 +32,7 @@ import numpy.typing as npt
 from roboloc.core import _kernels
 from roboloc.core.filter_base import (
     KalmanFilter,
-    check_bias_pairs,
+    check_bias_terms,
     check_indices,
     layout_for_state,
 )
@@ -68,8 +69,9 @@ class _Workspace:
         self.y = np.zeros(n)
         self.nis = np.zeros(1)
         self.idx = np.zeros(n, dtype=np.int64)
-        #: the bias state each row reads (-1: none); all -1 between corrections
-        self.bias = np.full(n, -1, dtype=np.int64)
+        #: the packed bias terms of the measurement being fused (``bias[0] == 0``: none);
+        #: room for one term per (row, state) pair, none between corrections
+        self.bias = np.zeros(1 + 3 * n * n)
         self.R = np.zeros((n, n))
         self.x15 = np.zeros(m)
         self.P15 = np.zeros((m, m))
@@ -118,24 +120,24 @@ class _Steps:
 
     def correct(self, x: FloatArray, P: FloatArray, m: Measurement) -> Outcome:
         """A direct measurement: the linear update of selected state rows, each plus its bias
-        state when the measurement has bias pairs."""
+        terms when the measurement has any."""
         packed = m.packed
         if packed[int(packed[0])] >= self.size:  # its last index is its largest
             check_indices(m, self.layout)  # raises, naming the index and the layout
         ws = self.ws
         if m.biases:
-            check_bias_pairs(m, self.layout)
-            m.bias_columns(ws.bias)
+            check_bias_terms(m, self.layout)
+            m.bias_terms(ws.bias)
             try:
                 return self._correct_rows(x, P, m)
             finally:
-                ws.bias[:] = -1
+                ws.bias[0] = 0.0
         if self.peer:
             return self.correct_peer(x, P, m)
         return self._correct_rows(x, P, m)
 
     def correct_peer(self, x: FloatArray, P: FloatArray, m: Measurement) -> Outcome:
-        """The peer's 15 variables, no bias pairs: its unrolled kernel, which refuses an index
+        """The peer's 15 variables, no bias terms: its unrolled kernel, which refuses an index
         outside the state (then :func:`check_indices` raises, naming it)."""
         ws = self.ws
         status = _kernels.correct_inplace(

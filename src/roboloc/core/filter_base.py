@@ -42,7 +42,7 @@ if TYPE_CHECKING:
 __all__ = [
     "FilterSnapshot",
     "KalmanFilter",
-    "check_bias_pairs",
+    "check_bias_terms",
     "check_indices",
     "layout_for_state",
 ]
@@ -66,28 +66,33 @@ class FilterSnapshot:
     control: ControlCommand | None = None
 
 
-def check_bias_pairs(measurement: Measurement, layout: StateLayout) -> None:
-    """A measurement's bias pairs must name its rows, each at most once, and bias states of
-    ``layout`` (a row reads its variable plus at most one bias state).
+def check_bias_terms(measurement: Measurement, layout: StateLayout) -> None:
+    """A measurement's bias terms must name its rows and bias states of ``layout``, each
+    (row, state) pair at most once, with finite coefficients.
 
     Raises:
-        DataError: naming the measurement's source and the pair that does not fit.
+        DataError: naming the measurement's source and the term that does not fit.
     """
     m = measurement.size
     n = layout.size
-    seen: set[int] = set()
-    for row, index in measurement.biases:
+    seen: set[tuple[int, int]] = set()
+    for row, index, coefficient in measurement.biases:
         if not (layout.motion_size <= index < n and 0 <= row < m):
             raise DataError(
-                f"{measurement.source}: the bias pair (row {row}, state {index}) does not fit "
+                f"{measurement.source}: the bias term (row {row}, state {index}) does not fit "
                 f"a measurement of {m} variables and a filter of {n} state variables."
             )
-        if row in seen:
+        if not math.isfinite(coefficient):
             raise DataError(
-                f"{measurement.source}: the bias pairs must name each row at most once. "
-                f"Got row {row} twice in {list(measurement.biases)}."
+                f"{measurement.source}: the coefficient of the bias term (row {row}, state "
+                f"{index}) must be finite. Got {coefficient}."
             )
-        seen.add(row)
+        if (row, index) in seen:
+            raise DataError(
+                f"{measurement.source}: the bias terms must name each (row, state) pair at "
+                f"most once. Got row {row}, state {index} twice in {list(measurement.biases)}."
+            )
+        seen.add((row, index))
 
 
 def check_indices(measurement: Measurement, layout: StateLayout) -> None:
@@ -216,7 +221,7 @@ class KalmanFilter(ABC):
 
     @abstractmethod
     def fuse_direct(self, measurement: Measurement) -> Outcome:
-        """Fuse a direct measurement (and its bias pairs) at the current state time."""
+        """Fuse a direct measurement (and its bias terms) at the current state time."""
 
     @abstractmethod
     def fuse_model(self, measurement: ModelMeasurement) -> Outcome:
@@ -246,8 +251,8 @@ class KalmanFilter(ABC):
         check_indices(measurement, self.layout)
         self._check_bias_rows(measurement)
         self.x[idx] = measurement.z
-        for row, bias_index in measurement.biases:  # the reading includes the bias
-            self.x[idx[row]] -= self.x[bias_index]
+        for row, bias_index, coefficient in measurement.biases:  # the reading includes them
+            self.x[idx[row]] -= coefficient * self.x[bias_index]
         self.P[np.ix_(idx, idx)] = measurement.R
         for i in self.layout.angles:
             self.x[i] = wrap_angle(float(self.x[i]))
@@ -351,8 +356,8 @@ class KalmanFilter(ABC):
         return bool(np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.P)))
 
     def _check_bias_rows(self, measurement: Measurement) -> None:
-        """A measurement's bias pairs must name bias states of this filter and its rows."""
-        check_bias_pairs(measurement, self.layout)
+        """A measurement's bias terms must name bias states of this filter and its rows."""
+        check_bias_terms(measurement, self.layout)
 
     def _check_finite_dt(self, dt: float) -> None:
         if not math.isfinite(dt) or dt < 0.0:

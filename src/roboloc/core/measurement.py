@@ -5,7 +5,7 @@ stamp and a gate that names, through :meth:`Observation.fuse`, the kind of updat
 a :class:`Fuser` (a filter, or a step of one).  Two kinds exist:
 
 * :class:`Measurement`: a direct measurement of state variables (packed indices, values and
-  noise, plus bias pairs): ``Fuser.fuse_direct``, the linear update;
+  noise, plus bias terms): ``Fuser.fuse_direct``, the linear update;
 * :class:`~roboloc.core.models.ModelMeasurement`: a reading of a measurement model (``h``, its
   Jacobian, its residual, which outputs are angles): ``Fuser.fuse_model``.
 
@@ -28,10 +28,14 @@ from roboloc.errors import DataError
 if TYPE_CHECKING:
     from roboloc.core.models import ModelMeasurement
 
-__all__ = ["Fuser", "Measurement", "Observation", "Outcome", "pack_measurement"]
+__all__ = ["BiasTerm", "Fuser", "Measurement", "Observation", "Outcome", "pack_measurement"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
+
+#: ``(row, state index, coefficient)``: the reading of row ``row`` includes ``coefficient``
+#: times the bias state at ``state index``.
+BiasTerm = tuple[int, int, float]
 
 
 def pack_measurement(indices: npt.ArrayLike, z: npt.ArrayLike, R: npt.ArrayLike) -> FloatArray:
@@ -78,10 +82,15 @@ class Measurement:
         packed: indices, values and noise in one array (see :func:`pack_measurement`); read them
             through :attr:`indices`, :attr:`z` and :attr:`R`.
         threshold: Mahalanobis rejection threshold in sigmas (``inf``: never reject).
-        biases: pairs ``(row, state index)``: the reading of row ``row`` is its state variable
-            plus the bias state at ``state index`` (>= 15; see
-            :class:`~roboloc.core.layout.BiasState`).  Empty for a plain measurement; only a
-            filter with that bias state can fuse a measurement that has one.
+        biases: bias terms ``(row, state index, coefficient)`` (:data:`BiasTerm`): the
+            reading of row ``a`` is its state variable plus the sum of ``coefficient *
+            x[state index]`` over the terms of that row, each index a bias state (after the
+            motion variables; see :class:`~roboloc.core.layout.BiasState`).  A wheel
+            odometry's yaw-rate bias is one term with coefficient 1; the gyro bias of an IMU
+            mounted with rotation ``R = base_from_imu`` gives its angular-velocity row ``k``
+            the terms ``R[k, j]`` on the bias of the IMU's axis ``j``.  Empty for a plain
+            measurement; only a filter with those bias states can fuse a measurement that has
+            them.
     """
 
     source: str
@@ -89,7 +98,7 @@ class Measurement:
     stamp: float
     packed: FloatArray
     threshold: float = math.inf
-    biases: tuple[tuple[int, int], ...] = ()
+    biases: tuple[BiasTerm, ...] = ()
 
     @staticmethod
     def create(
@@ -127,12 +136,17 @@ class Measurement:
         """A direct measurement takes the fuser's linear update of state variables."""
         return fuser.fuse_direct(self)
 
-    def bias_columns(self, out: IntArray) -> None:
-        """Write the bias pairs into ``out`` (at least m,): ``out[row]`` is the bias state the
-        reading of ``row`` includes, -1 for a row without one (the rest is left as it is)."""
-        out[: self.size] = -1
-        for row, index in self.biases:
-            out[row] = index
+    def bias_terms(self, out: FloatArray) -> None:
+        """Write the bias terms packed for the kernels into ``out``: ``[k, row_0, index_0,
+        coefficient_0, ..., row_k-1, index_k-1, coefficient_k-1]`` (``out`` has at least
+        ``1 + 3 k`` entries; the rest is left as it is)."""
+        out[0] = len(self.biases)
+        at = 1
+        for row, index, coefficient in self.biases:
+            out[at] = row
+            out[at + 1] = index
+            out[at + 2] = coefficient
+            at += 3
 
     def is_angle(self, layout: StateLayout = OMNI_3D) -> npt.NDArray[np.bool_]:
         """Which rows measure an angle of ``layout`` (default: the peer's 15 variables)."""
@@ -162,7 +176,7 @@ class Fuser(Protocol):
     """What a filter offers a measurement: one update per kind of measurement."""
 
     def fuse_direct(self, measurement: Measurement) -> Outcome:
-        """Fuse a direct measurement of state variables (and its bias pairs)."""
+        """Fuse a direct measurement of state variables (and its bias terms)."""
         ...
 
     def fuse_model(self, measurement: ModelMeasurement) -> Outcome:

@@ -6,7 +6,7 @@ the peer's ``ukf_localization_node`` parameters ``alpha``, ``kappa`` and ``beta`
 points.  Bias states (:class:`~roboloc.core.layout.BiasState`) are variables after the 15, as in
 the EKF: the sigma points span all ``n = 15 + k``, the motion model leaves the biases as they
 are, each gains its random-walk variance per second, and measurements read them (a direct
-measurement's bias pairs, a model's bias and scale indices).  Where the peer's UKF turns NaN,
+measurement's bias terms, a model's bias and scale indices).  Where the peer's UKF turns NaN,
 this one does not (docs/ukf.md):
 
 * sums over sigma points are taken over deviations from the central point, so the huge negative
@@ -35,7 +35,7 @@ import numpy.typing as npt
 from roboloc.core import _ukf_kernels as _k
 from roboloc.core.filter_base import (
     KalmanFilter,
-    check_bias_pairs,
+    check_bias_terms,
     check_indices,
     layout_for_state,
 )
@@ -171,8 +171,10 @@ class _Workspace:
         self.mats[1] = math.nan  # Pf, the matrix the cached factor belongs to: none yet
         self.Dt = np.zeros((1, n, 2 * n))
         self.vecs = np.zeros((_k.VECS, n))
-        self.idx = np.zeros((2, n), dtype=np.int64)
-        self.idx[1] = -1  # no row reads a bias state (a correction sets and resets its pairs)
+        self.idx = np.zeros((1, n), dtype=np.int64)
+        #: the packed bias terms of the measurement being fused (``bias[0] == 0``: none);
+        #: room for one term per (row, state) pair, none between corrections
+        self.bias = np.zeros(1 + 3 * n * n)
 
     @property
     def out(self) -> float:
@@ -254,16 +256,15 @@ def _predict(
 def _correct(
     x: FloatArray, P: FloatArray, m: Measurement, ws: _Workspace, stats: UkfStats, lay: _Layout
 ) -> Outcome:
-    """A direct measurement through the kernel (the linear update); its bias pairs must have
+    """A direct measurement through the kernel (the linear update); its bias terms must have
     been checked."""
     if not m.biases:
         return _correct_kernel(x, P, m, ws, stats, lay)
-    bias_of_row = ws.idx[1]
-    m.bias_columns(bias_of_row)
+    m.bias_terms(ws.bias)
     try:
         return _correct_kernel(x, P, m, ws, stats, lay)
     finally:
-        bias_of_row[:] = -1
+        ws.bias[0] = 0.0
 
 
 def _correct_kernel(
@@ -271,10 +272,12 @@ def _correct_kernel(
 ) -> Outcome:
     for _ in range(2):
         if lay.peer:
-            status = _k.correct_inplace(x, P, m.packed, m.threshold, ws.mats, ws.vecs, ws.idx)
+            status = _k.correct_inplace(
+                x, P, m.packed, m.threshold, ws.mats, ws.vecs, ws.idx, ws.bias
+            )
         else:
             status = _k.correct_layout_inplace(
-                x, P, m.packed, m.threshold, ws.mats, ws.vecs, ws.idx, lay.angles
+                x, P, m.packed, m.threshold, ws.mats, ws.vecs, ws.idx, ws.bias, lay.angles
             )
         nis = ws.out
         if status == _k.ACCEPTED:
@@ -556,7 +559,7 @@ class _PureFuser:
 
     def fuse_direct(self, measurement: Measurement) -> Outcome:
         check_indices(measurement, self.layout)
-        check_bias_pairs(measurement, self.layout)
+        check_bias_terms(measurement, self.layout)
         ws, lay = _Workspace(self.x.shape[0]), _Layout(self.layout)
         return _correct(self.x, self.P, measurement, ws, UkfStats(), lay)
 
@@ -578,13 +581,13 @@ def ukf_correct(
     """Pure UKF correction: returns new ``(x, P, outcome)``, inputs untouched.
 
     ``layout`` names the variables of ``x`` (as in :func:`ukf_predict`); the measurement's
-    bias pairs may read its bias states.  The update of a measurement of state variables does
+    bias terms may read its bias states.  The update of a measurement of state variables does
     not depend on ``alpha``, ``kappa`` or ``beta`` (the unscented transform of a linear
     function is exact for any sigma points); that of a model reading takes its sigma points
     from them.
 
     Raises:
-        DataError: if the shapes of ``x`` and ``P`` do not fit, or a bias pair names no bias
+        DataError: if the shapes of ``x`` and ``P`` do not fit, or a bias term names no bias
             state of ``x`` or no row of the measurement.
         ConfigError: if ``alpha``, ``kappa`` or ``beta`` are not valid sigma-point parameters.
     """

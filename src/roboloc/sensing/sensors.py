@@ -29,7 +29,7 @@ from roboloc.config import FilterConfig, SensorConfig
 from roboloc.config.schema import TWO_D_PINNED_VARIABLES
 from roboloc.config.sensor_kinds import MODEL_SENSOR_KINDS
 from roboloc.core import _prep_kernels as _prep
-from roboloc.core.measurement import Measurement
+from roboloc.core.measurement import BiasTerm, Measurement
 from roboloc.core.models import ModelMeasurement
 from roboloc.diagnostics import Diagnostics
 from roboloc.errors import FrameError
@@ -498,12 +498,12 @@ class SensorPipeline:
         b.dirty = False
         if packed[0] == 0:
             return None
-        biases: tuple[tuple[int, int], ...] = ()
+        biases: tuple[BiasTerm, ...] = ()
         if self._yaw_rate_bias and part == "twist" and sensor.name in self._yaw_rate_bias:
             # the measured yaw rate is the state's plus the sensor's yaw-rate bias state
             rows = np.flatnonzero(packed[1 : 1 + int(packed[0])] == self._vyaw)
             if rows.size:
-                biases = ((int(rows[0]), self._yaw_rate_bias[sensor.name]),)
+                biases = ((int(rows[0]), self._yaw_rate_bias[sensor.name], 1.0),)
         return Measurement(
             f"{sensor.name}_{part}", topic, stamp_ns * 1e-9, packed, threshold, biases
         )
