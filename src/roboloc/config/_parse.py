@@ -19,6 +19,7 @@ from roboloc.frames import normalize_frame_id
 from roboloc.peer import PEER_INDEX, PEER_SIZE
 
 from . import _values as v
+from ._imu import imu_bias_states
 from ._limits import (
     MAX_COVARIANCE_MAGNITUDE,
     MAX_DURATION,
@@ -576,6 +577,12 @@ def _sensor(
         queue_size=v.integer(where, f"{name}_queue_size", get("queue_size", 1)),
         nodelay=flag("nodelay"),
         yaw_rate_bias_state=yaw_rate_bias[1],
+        gyro_bias_states=(
+            imu_bias_states(where, params, name, "gyro_bias") if "gyro_bias" in suffixes else ()
+        ),
+        accel_bias_states=(
+            imu_bias_states(where, params, name, "accel_bias") if "accel_bias" in suffixes else ()
+        ),
     )
 
 

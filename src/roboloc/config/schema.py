@@ -198,6 +198,10 @@ class SensorConfig:
     beacon_bias_states: tuple[BiasState, ...] = ()  # one offset per beacon (bias_per_beacon)
     scale_state: BiasState | None = None
     yaw_rate_bias_state: BiasState | None = None
+    # an IMU's gyro and accelerometer bias blocks (imuN_gyro_bias, imuN_accel_bias): three states
+    # each, along the IMU's x, y, z axes, or none
+    gyro_bias_states: tuple[BiasState, ...] = ()
+    accel_bias_states: tuple[BiasState, ...] = ()
 
     def __post_init__(self) -> None:
         if self.kind not in SENSOR_TABLE:
@@ -365,6 +369,8 @@ class FilterConfig:
             for state in (sensor.bias_state, sensor.scale_state, sensor.yaw_rate_bias_state):
                 if state is not None:
                     states.append(state)
+            states.extend(sensor.gyro_bias_states)
+            states.extend(sensor.accel_bias_states)
         return tuple(states)
 
     def bias_index(self, name: str) -> int:

@@ -19,6 +19,7 @@ from types import MappingProxyType
 from roboloc.errors import ConfigError
 
 __all__ = [
+    "IMU_BIAS_SUFFIXES",
     "MODEL_SENSOR_KINDS",
     "SENSOR_KINDS",
     "SENSOR_SUFFIXES",
@@ -70,6 +71,13 @@ YAW_RATE_BIAS_SUFFIXES = (
 )
 """roboloc's suffixes (not the peer's) of odom and twist sensors for a yaw-rate bias state."""
 
+IMU_BIAS_SUFFIXES: tuple[str, ...] = tuple(
+    f"{block}{suffix}"
+    for block in ("gyro_bias", "accel_bias")
+    for suffix in ("", "_initial", "_initial_variance", "_noise")
+)
+"""roboloc's suffixes of an IMU for its gyro and accelerometer bias blocks (three states each)."""
+
 #: Suffixes every kind accepts (the subscriber's settings, live only).
 _SUBSCRIBER = frozenset({"queue_size", "nodelay"})
 #: Suffixes of the peer's pose-measuring kinds.
@@ -98,6 +106,7 @@ _SPECS = (
             "twist_rejection_threshold",
             "linear_acceleration_rejection_threshold",
             "remove_gravitational_acceleration",
+            *IMU_BIAS_SUFFIXES,
         },
         pose_threshold="pose_rejection_threshold",
         twist_threshold="twist_rejection_threshold",

@@ -148,6 +148,16 @@ class Measurement:
             out[at + 2] = coefficient
             at += 3
 
+    def jacobian(self, n: int) -> FloatArray:
+        """The dense ``H`` (m, n) of this measurement over a state of ``n`` variables: a one at
+        each row's variable plus each bias term's coefficient (the kernels never form it; for
+        tests and inspection)."""
+        H = np.zeros((self.size, n))
+        H[np.arange(self.size), self.indices] = 1.0
+        for row, index, coefficient in self.biases:
+            H[row, index] += coefficient
+        return H
+
     def is_angle(self, layout: StateLayout = OMNI_3D) -> npt.NDArray[np.bool_]:
         """Which rows measure an angle of ``layout`` (default: the peer's 15 variables)."""
         return np.isin(self.indices, layout.angles)

@@ -62,7 +62,7 @@ from roboloc.sensing.messages import (
     TwistMsg,
 )
 
-__all__ = ["MIN_VARIANCE", "TWO_D_VARIABLES", "SensorPipeline"]
+__all__ = ["MIN_VARIANCE", "TWO_D_VARIABLES", "SensorPipeline", "imu_bias_terms"]
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -177,6 +177,22 @@ class SensorPipeline:
             for s in config.sensors
             if s.yaw_rate_bias_state is not None
         }
+        # IMUs with bias blocks: the state indices of their gyro and accelerometer biases
+        self._imu_bias_blocks = {
+            s.name: (
+                tuple(bias_indices[b.name] for b in s.gyro_bias_states),
+                tuple(bias_indices[b.name] for b in s.accel_bias_states),
+            )
+            for s in config.sensors
+            if s.gyro_bias_states or s.accel_bias_states
+        }
+        # the state index of each axis of the body's angular velocity and acceleration (-1: the
+        # layout lacks it or two_d_mode pins it, so no reading of it carries an IMU's bias)
+        pinned = set(config.pinned_state_indices)
+        self._imu_axes = tuple(
+            tuple(-1 if config.layout.find(n) in pinned else config.layout.find(n) for n in names)
+            for names in (("vroll", "vpitch", "vyaw"), ("ax", "ay", "az"))
+        )
         self._model_sensors = ModelSensors(
             diagnostics, state, MIN_VARIANCE, bias_indices=bias_indices, layout=config.layout
         )
@@ -347,7 +363,13 @@ class SensorPipeline:
                 continue
             packed = results[k]
             if packed[0] > 0:
-                out.append(Measurement(names[k], topic, stamp, packed, thresholds[k]))
+                biases: tuple[BiasTerm, ...] = ()
+                blocks = self._imu_bias_blocks.get(sensor.name)
+                if blocks is not None and k > 0 and blocks[k - 1]:
+                    biases = imu_bias_terms(
+                        packed, self._imu_axes[k - 1], blocks[k - 1], base_from_imu.rotation
+                    )
+                out.append(Measurement(names[k], topic, stamp, packed, thresholds[k], biases))
 
     def _imu_orientation_change(
         self,
@@ -511,6 +533,34 @@ class SensorPipeline:
 
 _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)
+
+
+#: A mounting rotation's entries smaller than this add no bias term (the rounding of a
+#: quaternion that is meant to have a zero there).
+_NEGLIGIBLE_COUPLING = 1e-12
+
+
+def imu_bias_terms(
+    packed: FloatArray,
+    axis_states: tuple[int, ...],
+    bias_states: tuple[int, ...],
+    base_from_imu: FloatArray,
+) -> tuple[BiasTerm, ...]:
+    """The bias terms of an IMU part: the reading of body axis ``k`` (a row measuring the
+    state ``axis_states[k]``) includes ``sum_j R[k, j] b_j`` with ``R = base_from_imu`` and
+    ``b_j`` the bias state ``bias_states[j]`` along the IMU's axis ``j``."""
+    m = int(packed[0])
+    terms: list[BiasTerm] = []
+    for row in range(m):
+        index = int(packed[1 + row])
+        if index not in axis_states:
+            continue
+        k = axis_states.index(index)
+        for j in range(3):
+            c = float(base_from_imu[k, j])
+            if abs(c) > _NEGLIGIBLE_COUPLING:
+                terms.append((row, bias_states[j], c))
+    return tuple(terms)
 
 
 def _absent(covariance: FloatArray) -> bool:

@@ -1,0 +1,113 @@
+"""An IMU's bias blocks (``imuN_gyro_bias``, ``imuN_accel_bias``): three bias states each.
+
+With ``imu0_gyro_bias: true`` the filter estimates the gyro biases ``imu0_gyro_bias_x``,
+``_y``, ``_z`` (rad/s, along the IMU's own axes); with ``imu0_accel_bias: true`` the
+accelerometer biases ``imu0_accel_bias_x``, ``_y``, ``_z`` (m/s^2).  Each block takes
+``_initial`` (its value before any measurement), ``_initial_variance`` and ``_noise`` (the
+random walk's variance per second), each one number for the three axes or a list of three.
+The defaults are those of a typical consumer MEMS IMU (docs/config.md, "IMU bias blocks").
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from roboloc.core.layout import BiasState
+
+from . import _values as v
+from ._limits import MAX_COVARIANCE_MAGNITUDE, MAX_STATE_MAGNITUDE
+from ._values import Where
+
+__all__ = [
+    "ACCEL_BIAS_NOISE",
+    "ACCEL_BIAS_VARIANCE",
+    "GYRO_BIAS_NOISE",
+    "GYRO_BIAS_VARIANCE",
+    "IMU_BIAS_AXES",
+    "imu_bias_states",
+]
+
+#: The axes of a bias block, in state order (the IMU's own x, y, z).
+IMU_BIAS_AXES = ("x", "y", "z")
+#: Gyro bias: an initial standard deviation of 1 deg/s (0.01745 rad/s), the turn-on offset a
+#: consumer MEMS gyro's data sheet allows after mounting, squared.
+GYRO_BIAS_VARIANCE = 3.0e-4  # (rad/s)^2
+#: Gyro bias random walk: 1e-4 rad/s per sqrt(s) (0.34 deg/s per sqrt(hour)), the upper end of
+#: the in-run drift of consumer MEMS gyros (bias instability of a few deg/h plus temperature).
+GYRO_BIAS_NOISE = 1.0e-8  # (rad/s)^2/s
+#: Accelerometer bias: an initial standard deviation of 0.2 m/s^2 (about 20 mg, the zero-g
+#: offset a consumer MEMS accelerometer's data sheet allows), squared.
+ACCEL_BIAS_VARIANCE = 0.04  # (m/s^2)^2
+#: Accelerometer bias random walk: 1e-3 m/s^2 per sqrt(s).
+ACCEL_BIAS_NOISE = 1.0e-6  # (m/s^2)^2/s
+
+_BLOCKS = {
+    "gyro_bias": ("rad/s", GYRO_BIAS_VARIANCE, GYRO_BIAS_NOISE),
+    "accel_bias": ("m/s^2", ACCEL_BIAS_VARIANCE, ACCEL_BIAS_NOISE),
+}
+
+
+def imu_bias_states(
+    where: Where, params: Mapping[str, object], name: str, block: str
+) -> tuple[BiasState, ...]:
+    """The three bias states of ``<name>_<block>`` (``block``: ``gyro_bias`` or
+    ``accel_bias``), or none when it is not estimated.
+
+    Raises:
+        ConfigError: for a value of the wrong type or range, or a ``_initial``,
+            ``_initial_variance`` or ``_noise`` key given without the block turned on.
+    """
+    flag_key = f"{name}_{block}"
+    unit, default_variance, default_noise = _BLOCKS[block]
+    if not v.flag(where, flag_key, params.get(flag_key, False)):
+        for suffix in ("_initial", "_initial_variance", "_noise"):
+            if f"{flag_key}{suffix}" in params:
+                raise where.error(
+                    f"The '{flag_key}{suffix}' parameter only applies to an estimated bias: "
+                    f"set '{flag_key}' to true, or remove it."
+                )
+        return ()
+    initial = _three(where, params, f"{flag_key}_initial", 0.0, f"numbers ({unit})", lowest=None)
+    variance = _three(
+        where, params, f"{flag_key}_initial_variance", default_variance,
+        f"positive variances (({unit})^2)", lowest=0.0, strictly=True,
+    )  # fmt: skip
+    noise = _three(
+        where, params, f"{flag_key}_noise", default_noise,
+        f"non-negative variances per second (({unit})^2/s)", lowest=0.0,
+    )  # fmt: skip
+    return tuple(
+        BiasState(f"{flag_key}_{axis}", initial=initial[k], variance=variance[k], noise=noise[k])
+        for k, axis in enumerate(IMU_BIAS_AXES)
+    )
+
+
+def _three(
+    where: Where,
+    params: Mapping[str, object],
+    key: str,
+    default: float,
+    what: str,
+    *,
+    lowest: float | None,
+    strictly: bool = False,
+) -> tuple[float, float, float]:
+    """One number for the three axes, or a list of one or three; each above ``lowest``
+    (inclusive unless ``strictly``)."""
+    if key not in params:
+        return (default, default, default)
+    value = params[key]
+    limit = MAX_STATE_MAGNITUDE if lowest is None else MAX_COVARIANCE_MAGNITUDE
+    expected = f"a number or a list of 3 {what}"
+    if isinstance(value, list | tuple):
+        values = [float(x) for x in v.number_vector(where, key, value, (1, 3), expected)]
+    else:
+        values = [v.number(where, key, value)]
+    for x in values:
+        low = lowest is not None and (x <= lowest if strictly else x < lowest)
+        if low or abs(x) > limit:
+            shown = values[0] if len(values) == 1 else values
+            raise where.error(f"The '{key}' parameter must be {expected}. Got {shown}.")
+    if len(values) == 1:
+        return (values[0], values[0], values[0])
+    return (values[0], values[1], values[2])
