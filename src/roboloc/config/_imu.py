@@ -1,4 +1,5 @@
-"""An IMU's bias blocks (``imuN_gyro_bias``, ``imuN_accel_bias``): three bias states each.
+"""An IMU's bias blocks (``imuN_gyro_bias``, ``imuN_accel_bias``): three bias states each;
+the zero-velocity updates' settings (``zero_velocity_*``), which make them observable parked.
 
 With ``imu0_gyro_bias: true`` the filter estimates the gyro biases ``imu0_gyro_bias_x``,
 ``_y``, ``_z`` (rad/s, along the IMU's own axes); with ``imu0_accel_bias: true`` the
@@ -15,8 +16,9 @@ from collections.abc import Mapping
 from roboloc.core.layout import BiasState
 
 from . import _values as v
-from ._limits import MAX_COVARIANCE_MAGNITUDE, MAX_STATE_MAGNITUDE
+from ._limits import MAX_COVARIANCE_MAGNITUDE, MAX_DURATION, MAX_STATE_MAGNITUDE
 from ._values import Where
+from .schema import SensorConfig, ZeroVelocitySettings
 
 __all__ = [
     "ACCEL_BIAS_NOISE",
@@ -25,6 +27,7 @@ __all__ = [
     "GYRO_BIAS_VARIANCE",
     "IMU_BIAS_AXES",
     "imu_bias_states",
+    "zero_velocity_settings",
 ]
 
 #: The axes of a bias block, in state order (the IMU's own x, y, z).
@@ -111,3 +114,42 @@ def _three(
     if len(values) == 1:
         return (values[0], values[0], values[0])
     return (values[0], values[1], values[2])
+
+
+#: The zero-velocity keys after ``zero_velocity_``, their field and upper bound (each > 0).
+_ZERO_VELOCITY_KEYS = {
+    "speed_threshold": MAX_STATE_MAGNITUDE,
+    "rate_threshold": MAX_STATE_MAGNITUDE,
+    "gyro_threshold": MAX_STATE_MAGNITUDE,
+    "acceleration_threshold": MAX_STATE_MAGNITUDE,
+    "hold_time": MAX_DURATION,
+    "linear_variance": MAX_COVARIANCE_MAGNITUDE,
+    "angular_variance": MAX_COVARIANCE_MAGNITUDE,
+}
+
+
+def zero_velocity_settings(
+    where: Where, params: Mapping[str, object], sensors: tuple[SensorConfig, ...]
+) -> ZeroVelocitySettings | None:
+    """The zero-velocity settings with ``zero_velocity_update: true``, else None (the other
+    ``zero_velocity_*`` keys are checked either way, and kept without effect while it is off).
+
+    Raises:
+        ConfigError: for a value that is not a positive number, or zero-velocity updates
+            without a sensor of wheel speeds (an odom or twist sensor fusing a velocity): an
+            IMU alone cannot tell standing still from driving steadily.
+    """
+    values: dict[str, float] = {}
+    for suffix, maximum in _ZERO_VELOCITY_KEYS.items():
+        key = f"zero_velocity_{suffix}"
+        if key in params:
+            values[suffix] = v.number(where, key, params[key], positive=True, maximum=maximum)
+    if not v.flag(where, "zero_velocity_update", params.get("zero_velocity_update", False)):
+        return None
+    if not any(s.measures_speed for s in sensors):
+        raise where.error(
+            "The 'zero_velocity_update' parameter needs a sensor of wheel speeds (an odom or "
+            "twist sensor fusing vx, vy, vz or vyaw): an IMU alone cannot tell standing still "
+            "from driving at a steady speed."
+        )
+    return ZeroVelocitySettings(**values)

@@ -19,7 +19,7 @@ from roboloc.frames import normalize_frame_id
 from roboloc.peer import PEER_INDEX, PEER_SIZE
 
 from . import _values as v
-from ._imu import imu_bias_states
+from ._imu import imu_bias_states, zero_velocity_settings
 from ._limits import (
     MAX_COVARIANCE_MAGNITUDE,
     MAX_DURATION,
@@ -222,6 +222,7 @@ def parse_filter_params(
         ),
         sensors=sensors,
         control=control,
+        zero_velocity=zero_velocity_settings(where, p, sensors),
         static_transforms=static_transforms,
         live_only=live_only,
         inactive=inactive,

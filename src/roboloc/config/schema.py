@@ -50,6 +50,7 @@ __all__ = [
     "SensorConfig",
     "SensorKind",
     "StaticTransformSpec",
+    "ZeroVelocitySettings",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -91,6 +92,15 @@ FILTER_KEYS: frozenset[str] = frozenset(
         "state_variables",
         "angular_acceleration_process_noise",
         "angular_acceleration_initial_covariance",
+        # zero-velocity updates (ZeroVelocitySettings)
+        "zero_velocity_update",
+        "zero_velocity_speed_threshold",
+        "zero_velocity_rate_threshold",
+        "zero_velocity_gyro_threshold",
+        "zero_velocity_acceleration_threshold",
+        "zero_velocity_hold_time",
+        "zero_velocity_linear_variance",
+        "zero_velocity_angular_variance",
     }
 )
 """Node-wide keys that become fields of :class:`FilterConfig`."""
@@ -167,6 +177,27 @@ class StaticTransformSpec:
 
 
 @dataclass(frozen=True, kw_only=True)
+class ZeroVelocitySettings:
+    """Zero-velocity updates (``zero_velocity_update: true``; docs/config.md).
+
+    The robot stands still when, over the last ``hold_time`` seconds, every wheel-speed sensor
+    read a speed below ``speed_threshold`` (m/s) and a rate below ``rate_threshold`` (rad/s),
+    and every IMU a gyro rate (norm) below ``gyro_threshold`` (rad/s) and an accelerometer norm
+    within ``acceleration_threshold`` (m/s^2) of gravity.  Then each wheel-speed message also
+    gives a measurement of zero linear velocity (variance ``linear_variance``) and zero angular
+    rate (``angular_variance``), on the pseudo-topic ``zupt``.
+    """
+
+    speed_threshold: float = 0.01
+    rate_threshold: float = 0.01
+    gyro_threshold: float = 0.1
+    acceleration_threshold: float = 0.5
+    hold_time: float = 1.0
+    linear_variance: float = 1e-4
+    angular_variance: float = 1e-6
+
+
+@dataclass(frozen=True, kw_only=True)
 class SensorConfig:
     """One input of the filter: ``odom0``, ``imu2``, ``pose1``, ``twist0``, ..."""
 
@@ -214,6 +245,13 @@ class SensorConfig:
                 f"The update vector of sensor '{self.name}' must have {PEER_SIZE} entries. "
                 f"Got {len(self.update_vector)}."
             )
+
+    @property
+    def measures_speed(self) -> bool:
+        """Whether the sensor tells the robot's wheel speeds (what zero-velocity updates read):
+        an odom or twist sensor fusing a linear velocity or the yaw rate."""
+        fused = self.update_vector
+        return self.kind in ("odom", "twist") and (any(fused[6:9]) or fused[11])
 
     @property
     def index(self) -> int:
@@ -274,6 +312,8 @@ class FilterConfig:
     sensors: tuple[SensorConfig, ...] = ()
     #: the control term (``use_control: true``): commanded velocities from ``cmd_vel``
     control: ControlSettings | None = None
+    #: zero-velocity updates (``zero_velocity_update: true``), or none
+    zero_velocity: ZeroVelocitySettings | None = None
     static_transforms: tuple[StaticTransformSpec, ...] = ()
     live_only: Mapping[str, object] = field(default_factory=_empty_mapping)
     inactive: Mapping[str, object] = field(default_factory=_empty_mapping)

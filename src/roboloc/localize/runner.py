@@ -317,7 +317,10 @@ class Localizer:
         add = self.loop.add
         for m in measurements:
             add(m)
-        stats.measurements += len(measurements)
+            if m.topic != topic:  # a zero-velocity update: counted on its own pseudo-topic
+                self.diagnostics.stats(m.topic).measurements += 1
+            else:
+                stats.measurements += 1
         return len(measurements)
 
     def _command(self, topic: str, record: object) -> None:

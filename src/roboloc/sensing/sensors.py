@@ -61,6 +61,7 @@ from roboloc.sensing.messages import (
     SensorMsg,
     TwistMsg,
 )
+from roboloc.sensing.zupt import StillnessDetector
 
 __all__ = ["MIN_VARIANCE", "TWO_D_VARIABLES", "SensorPipeline", "imu_bias_terms"]
 
@@ -197,6 +198,17 @@ class SensorPipeline:
             diagnostics, state, MIN_VARIANCE, bias_indices=bias_indices, layout=config.layout
         )
         self._vyaw = config.layout.find("vyaw")
+        self.zupt = (
+            None
+            if config.zero_velocity is None
+            else StillnessDetector(
+                config.zero_velocity,
+                config.sensors,
+                config.layout,
+                pinned=config.pinned_state_indices,
+                gravity=config.gravitational_acceleration,
+            )
+        )
 
     def _state(self) -> FloatArray:
         """The filter's state as the message's 15 quantities (the variables a layout does not
@@ -219,6 +231,8 @@ class SensorPipeline:
         self._initial_pose.clear()
         self._previous_pose.clear()
         self._model_sensors.reset()
+        if self.zupt is not None:
+            self.zupt.reset()
 
     def convert_model(self, topic: str, msg: object) -> list[ModelMeasurement]:
         """Model measurements from a range, landmark or wheel-speed observation.
@@ -255,6 +269,15 @@ class SensorPipeline:
                 continue
             if isinstance(msg, ImuMsg):
                 self._imu(sensor, topic, msg, out)
+                if self.zupt is not None:
+                    self.zupt.imu(
+                        sensor.name,
+                        msg.stamp_ns * 1e-9,
+                        None if _absent(msg.angular_velocity_covariance) else msg.angular_velocity,
+                        None
+                        if _absent(msg.linear_acceleration_covariance)
+                        else msg.linear_acceleration,
+                    )
                 continue
             for part, build, threshold in self._parts(sensor, msg):
                 try:
@@ -268,6 +291,12 @@ class SensorPipeline:
                     measurement = self._finish(sensor, topic, part, msg.stamp_ns, threshold)
                     if measurement is not None:
                         out.append(measurement)
+            if self.zupt is not None and isinstance(msg, OdometryMsg | TwistMsg):
+                zupt = self.zupt.speed(
+                    sensor.name, msg.stamp_ns * 1e-9, msg.twist.linear, msg.twist.angular
+                )
+                if zupt is not None:
+                    out.append(zupt)
         return out
 
     def _check_stamp(self, sensor: SensorConfig, msg: SensorMsg) -> None:
