@@ -5,19 +5,22 @@ Simulate -> roboloc run's code path with the shipped config -> evaluation from t
 * the fused ATE is at most half the raw wheel odometry's;
 * after the kidnap the estimate is back within 1 m within 10 s of the first absolute fix;
 * with the filter's noise equal to the simulator's, the mean position NEES is inside its 95 %
-  chi-square bounds.
+  chi-square bounds;
+* with the IMU's bias blocks (imu_bias, parked), the final gyro z bias is within 3 sigma of the
+  simulator's.
 
 One scenario per test, with the demo's default seed.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
 
 from roboloc.cli import main
-from roboloc.report.demo import evaluate_scenario
+from roboloc.report.demo import ScenarioReport, evaluate_scenario
 from roboloc.sim import SCENARIOS
 
 CONFIGS = Path(__file__).resolve().parents[2] / "examples" / "sim"
@@ -38,6 +41,8 @@ def test_scenario_checks(name: str, tmp_path: Path) -> None:
         test = report.fused.nees_position_test
         assert test is not None
         assert checks["nees_position_within_95_bounds"], test
+    if name in ("imu_bias", "parked"):
+        _check_gyro_bias(report)
     summary = report.to_dict()
     for key in ("name", "ate_rmse_fused_m", "ate_rmse_odometry_m", "final_error_m",
                 "nees_position_mean"):  # fmt: skip
@@ -64,6 +69,15 @@ def test_scenario_checks(name: str, tmp_path: Path) -> None:
             (group,) = report.outcomes[topic].nis
             assert group.dof == {"/wheel/odom": 3, "/gps/pose": 2}[topic]
             assert group.test is not None and group.test.within, (topic, group.test)
+
+
+def _check_gyro_bias(report: ScenarioReport) -> None:
+    """The bias blocks' final gyro z bias is within 3 sigma of what the simulator drew."""
+    truth, final = report.run.imu_bias, report.result.final
+    assert truth is not None and final is not None
+    at = final.layout.index("imu0_gyro_bias_z")
+    error = final.x[at] - truth.gyro_radps[-1, 2]
+    assert abs(error) <= 3.0 * math.sqrt(final.P[at, at]), (final.x[at], truth.gyro_radps[-1])
 
 
 def test_gps_navsat_through_the_chain(tmp_path: Path) -> None:

@@ -13,7 +13,7 @@ from roboloc.config import load_chain_config, load_filter_config
 from roboloc.config.navsat import is_chain_file
 from roboloc.errors import ConfigError, DataError
 from roboloc.io import open_log
-from roboloc.sensing.messages import TransformMsg
+from roboloc.sensing.messages import ImuMsg, TransformMsg
 from roboloc.sim import SCENARIOS, GpsFix, get_scenario, simulate, stop, straight, write_log
 from roboloc.sim.scenarios import CONSISTENCY_Q_VX, CONSISTENCY_Q_WZ
 
@@ -144,3 +144,54 @@ def test_consistency_config_uses_the_simulators_true_noise() -> None:
     assert all(s.pose_rejection_threshold == float("inf") for s in config.sensors)
     # the robot starts at the initial state, heading +x, so a tiny initial covariance is true
     np.testing.assert_array_equal(config.initial_state, np.zeros(15))
+
+
+# -- the biased IMU of imu_bias and parked --------------------------------------------------------
+
+
+def test_the_biased_scenarios_and_their_peer_rows_share_their_messages() -> None:
+    for name in ("imu_bias", "parked"):
+        ours = simulate(get_scenario(name), np.random.default_rng(4))
+        peer = simulate(get_scenario(f"{name}_peer"), np.random.default_rng(4))
+        assert [(t, s) for t, s, _ in ours.items] == [(t, s) for t, s, _ in peer.items]
+        imu = [r for _, _, r in ours.items if isinstance(r, ImuMsg)]
+        imu_peer = [r for _, _, r in peer.items if isinstance(r, ImuMsg)]
+        np.testing.assert_array_equal(imu[-1].angular_velocity, imu_peer[-1].angular_velocity)
+        assert get_scenario(f"{name}_peer").description.endswith(
+            "Fused by the peer's 15 variables (no bias states, no zero-velocity updates)."
+        )
+
+
+def test_the_imu_reports_the_biases_it_drew() -> None:
+    scenario = get_scenario("parked")
+    run = simulate(scenario, np.random.default_rng(5))
+    bias = run.imu_bias
+    assert bias is not None and scenario.imu is not None
+    np.testing.assert_allclose(bias.gyro_radps[0], np.radians([0.3, -0.3, 0.3]))
+    np.testing.assert_allclose(bias.accel_mps2[0], [0.05, -0.05, 0.05])
+    assert bias.gyro_radps.shape == (bias.t_s.shape[0], 3)
+    # parked (the first stop is 10 s to 40 s): the gyro reads its bias plus white noise only
+    imu = [r for _, _, r in run.items if isinstance(r, ImuMsg)]
+    still = (bias.t_s > 11.0) & (bias.t_s < 39.0)
+    gyro = np.array([m.angular_velocity for m in imu])[still]
+    error = gyro - bias.gyro_radps[still]
+    assert np.all(np.abs(error.mean(axis=0)) < 3.0 * scenario.imu.sigma_gyro_radps / 30.0)
+    # the messages are those of the plain simulate (the same draws)
+    again = scenario.imu.simulate(run.truth, np.random.default_rng(0), run.start_ns)
+    also, _ = scenario.imu.simulate_with_biases(run.truth, np.random.default_rng(0), run.start_ns)
+
+    def rates(items: list[tuple[str, int, object]]) -> list[list[float]]:
+        return [r.angular_velocity.tolist() for _, _, r in items if isinstance(r, ImuMsg)]
+
+    assert rates(again) == rates(also) != []
+
+
+def test_parked_wheels_read_exactly_zero_while_still() -> None:
+    run = simulate(get_scenario("parked"), np.random.default_rng(6))
+    odom = [(s, r) for t, s, r in run.items if t == "/wheel/odom"]
+    t = np.array([s for s, _ in odom]) * 1e-9 - run.start_ns * 1e-9
+    speeds = np.array([r.twist.linear[0] for _, r in odom])  # type: ignore[attr-defined]
+    parked = (t > 11.0) & (t < 39.0)
+    assert np.all(speeds[parked] == 0.0)
+    driving = (t > 1.0) & (t < 9.0)  # the first straight: the usual noise
+    assert np.all(speeds[driving] != 0.0)

@@ -9,6 +9,7 @@ matching roboloc configuration ``examples/sim/<name>.yaml``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Mapping
@@ -23,6 +24,7 @@ from roboloc.sim.gps import GpsFix
 from roboloc.sim.sensors import (
     GroundTruth,
     Imu,
+    ImuBiasTruth,
     Item,
     PositionFix,
     SlipWindow,
@@ -46,6 +48,7 @@ from roboloc.sim.trajectory import (
 )
 
 __all__ = [
+    "BIASED_IMU",
     "DEFAULT_START_NS",
     "SCENARIOS",
     "SPIN_UP_ANGULAR_ACCEL",
@@ -125,6 +128,8 @@ class SimulatedRun:
     truth: Truth
     items: tuple[Item, ...]
     start_ns: int
+    #: the biases the IMU drew (None without an IMU)
+    imu_bias: ImuBiasTruth | None = None
 
     @property
     def kidnaps(self) -> tuple[KidnapEvent, ...]:
@@ -153,15 +158,17 @@ def simulate(
         items.append(("/tf_static", start_ns, mounts))
     items.extend(scenario.ground_truth.simulate(truth, rng, start_ns))
     items.extend(scenario.odometry.simulate(truth, rng, start_ns))
+    imu_bias = None
     if scenario.imu is not None:
-        items.extend(scenario.imu.simulate(truth, rng, start_ns))
+        imu_items, imu_bias = scenario.imu.simulate_with_biases(truth, rng, start_ns)
+        items.extend(imu_items)
     if scenario.fix is not None:
         items.extend(scenario.fix.simulate(truth, rng, start_ns))
     if scenario.commands is not None:
         items.extend(scenario.commands.simulate(truth, rng, start_ns))
     # stable sort: receive order, ties in the order above (/tf_static first)
     items.sort(key=lambda item: item[1])
-    return SimulatedRun(scenario, truth, tuple(items), start_ns)
+    return SimulatedRun(scenario, truth, tuple(items), start_ns, imu_bias)
 
 
 def write_log(path: str | os.PathLike[str], run: SimulatedRun) -> None:
@@ -176,6 +183,70 @@ def write_log(path: str | os.PathLike[str], run: SimulatedRun) -> None:
 # -- the shipped scenarios ------------------------------------------------------------------------
 _ODOMETRY = WheelOdometry(scale_vx=1.02, scale_wz=0.97)
 _FIX = PositionFix(sigma_xy_m=0.5, multipath_rate_hz=1.0 / 60.0, multipath_offset_m=8.0)
+
+
+#: The IMU of imu_bias and parked: a turn-on gyro bias of 0.3 deg/s and an accelerometer bias of
+#: 0.05 m/s^2 on every axis, with the default random walks (1e-4 rad/s and 1e-3 m/s^2 per sqrt(s)).
+BIASED_IMU = Imu(
+    gyro_bias_radps=(math.radians(0.3), math.radians(-0.3), math.radians(0.3)),
+    accel_bias_mps2=(0.05, -0.05, 0.05),
+)
+
+
+def _biased_imu_scenarios() -> tuple[Scenario, ...]:
+    """imu_bias and parked, each also as ``<name>_peer``: the same sensors and motion (so the
+    same messages for a seed), fused by the peer's 15 variables instead of the bias blocks."""
+    imu_bias = Scenario(
+        name="imu_bias",
+        description=(
+            "An IMU with a turn-on gyro bias of 0.3 deg/s and an accelerometer bias of 0.05 "
+            "m/s^2 per axis (random walks on top); position fixes drop out for 60 s. Fused "
+            "with the IMU's gyro and accelerometer bias blocks."
+        ),
+        motion=(
+            straight(10.0, 1.0),
+            arc(20.0, 1.0, 0.15),
+            straight(25.0, 1.0),
+            arc(15.0, 1.0, -0.2),
+            straight(30.0, 1.0),
+            arc(20.0, 1.0, 0.1),
+            straight(20.0, 1.0),
+            stop(2.0),
+        ),
+        odometry=_ODOMETRY,
+        imu=BIASED_IMU,
+        fix=PositionFix(sigma_xy_m=0.5, outages=((45.0, 105.0),)),
+    )
+    parked = Scenario(
+        name="parked",
+        description=(
+            "Drives with stops of 20-60 s between them, the biased IMU of imu_bias, wheels that "
+            "read exactly 0 when still. Fused with the bias blocks and zero-velocity updates, "
+            "which learn the gyro bias parked."
+        ),
+        motion=(
+            straight(10.0, 1.0),
+            stop(30.0),
+            arc(15.0, 1.0, 0.2),
+            stop(45.0),
+            straight(15.0, 1.0),
+            stop(20.0),
+            arc(15.0, 1.0, -0.25),
+            stop(60.0),
+            straight(10.0, 1.0),
+            stop(2.0),
+        ),
+        odometry=WheelOdometry(scale_vx=1.02, scale_wz=0.97, exact_when_still=True),
+        imu=BIASED_IMU,
+        fix=PositionFix(sigma_xy_m=0.5),
+    )
+    peer = "Fused by the peer's 15 variables (no bias states, no zero-velocity updates)."
+
+    def as_peer(base: Scenario) -> Scenario:
+        text = base.description[: base.description.rindex(" Fused")]
+        return dataclasses.replace(base, name=f"{base.name}_peer", description=f"{text} {peer}")
+
+    return (imu_bias, as_peer(imu_bias), parked, as_peer(parked))
 
 
 def _square(sides: int, side_s: float, speed: float) -> tuple[Segment, ...]:
@@ -354,6 +425,7 @@ _SCENARIO_LIST = (
         ),
     ),
     spin_up_scenario(),
+    *_biased_imu_scenarios(),
 )
 
 

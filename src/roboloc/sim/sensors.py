@@ -46,6 +46,7 @@ from roboloc.sim.trajectory import Truth
 __all__ = [
     "GroundTruth",
     "Imu",
+    "ImuBiasTruth",
     "Item",
     "PositionFix",
     "SlipWindow",
@@ -135,6 +136,9 @@ class WheelOdometry:
     reported_sigma_vy_mps: float | None = None
     reported_sigma_wz_radps: float | None = None
     pose_variance: float = 0.01
+    #: report exactly zero while the robot stands still (encoders that do not tick); the
+    #: noise is drawn all the same, so the other messages do not change
+    exact_when_still: bool = False
 
     def twist_covariance(self) -> FloatArray:
         """The twist covariance written in every message (6 x 6)."""
@@ -169,6 +173,9 @@ class WheelOdometry:
         vx = self.scale_vx * truth.vx[index] * slip_factor + self.sigma_vx_mps * noise[:, 0]
         vy = self.scale_vy * truth.vy[index] + self.sigma_vy_mps * noise[:, 1]
         wz = self.scale_wz * truth.wz[index] + self.sigma_wz_radps * noise[:, 2]
+        if self.exact_when_still:
+            still = (truth.vx[index] == 0.0) & (truth.vy[index] == 0.0) & (truth.wz[index] == 0.0)
+            vx[still] = vy[still] = wz[still] = 0.0
         # dead reckoning of the measured twist, as the wheel controller integrates it
         dt = stride * truth.dt_s
         x = np.zeros(t.shape)
@@ -203,6 +210,16 @@ class WheelOdometry:
             )
             items.append((self.topic, stamp + latency_ns, msg))
         return items
+
+
+@dataclass(frozen=True)
+class ImuBiasTruth:
+    """The biases an :class:`Imu` drew, at its samples: ``t_s`` (n,) seconds from the start,
+    ``gyro_radps`` and ``accel_mps2`` (n, 3) along the IMU's own axes."""
+
+    t_s: FloatArray
+    gyro_radps: FloatArray
+    accel_mps2: FloatArray
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -250,6 +267,13 @@ class Imu:
         )
 
     def simulate(self, truth: Truth, rng: np.random.Generator, start_ns: int) -> list[Item]:
+        """The IMU's messages (:meth:`simulate_with_biases` without the biases)."""
+        return self.simulate_with_biases(truth, rng, start_ns)[0]
+
+    def simulate_with_biases(
+        self, truth: Truth, rng: np.random.Generator, start_ns: int
+    ) -> tuple[list[Item], ImuBiasTruth]:
+        """The IMU's messages and the biases it drew (the same draws as :meth:`simulate`)."""
         _check_nonnegative(
             "IMU",
             latency_s=self.latency_s,
@@ -285,14 +309,12 @@ class Imu:
             steps[0] = 0.0
             return np.array(start, dtype=np.float64) + np.cumsum(steps, axis=0)
 
-        gyro = (
-            omega_b @ R_bi
-            + walk(self.gyro_bias_radps, self.gyro_bias_walk)
-            + self.sigma_gyro_radps * rng.standard_normal((n, 3))
-        )
+        gyro_bias = walk(self.gyro_bias_radps, self.gyro_bias_walk)
+        gyro = omega_b @ R_bi + gyro_bias + self.sigma_gyro_radps * rng.standard_normal((n, 3))
+        accel_bias = walk(self.accel_bias_mps2, self.accel_bias_walk)
         accel = (
             specific_force_b @ R_bi
-            + walk(self.accel_bias_mps2, self.accel_bias_walk)
+            + accel_bias
             + self.sigma_accel_mps2 * rng.standard_normal((n, 3))
         )
         drift_steps = rng.standard_normal(n) * self.heading_drift_walk_rad * math.sqrt(dt)
@@ -331,7 +353,7 @@ class Imu:
                 linear_acceleration_covariance=accel_cov,
             )
             items.append((self.topic, stamp + latency_ns, msg))
-        return items
+        return items, ImuBiasTruth(truth.t[index].copy(), gyro_bias, accel_bias)
 
 
 @dataclass(frozen=True, kw_only=True)
