@@ -30,7 +30,7 @@ from roboloc.config import FilterConfig, SensorConfig
 from roboloc.config.schema import TWO_D_PINNED_VARIABLES
 from roboloc.config.sensor_kinds import MODEL_SENSOR_KINDS
 from roboloc.core import _prep_kernels as _prep
-from roboloc.core.measurement import Measurement
+from roboloc.core.measurement import BiasTerm, Measurement
 from roboloc.core.models import ModelMeasurement
 from roboloc.diagnostics import Diagnostics
 from roboloc.errors import FrameError
@@ -63,8 +63,9 @@ from roboloc.sensing.messages import (
     SensorMsg,
     TwistMsg,
 )
+from roboloc.sensing.zupt import StillnessDetector
 
-__all__ = ["MIN_VARIANCE", "TWO_D_VARIABLES", "SensorPipeline"]
+__all__ = ["MIN_VARIANCE", "TWO_D_VARIABLES", "SensorPipeline", "imu_bias_terms"]
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -181,6 +182,22 @@ class SensorPipeline:
             for s in config.sensors
             if s.yaw_rate_bias_state is not None
         }
+        # IMUs with bias blocks: the state indices of their gyro and accelerometer biases
+        self._imu_bias_blocks = {
+            s.name: (
+                tuple(bias_indices[b.name] for b in s.gyro_bias_states),
+                tuple(bias_indices[b.name] for b in s.accel_bias_states),
+            )
+            for s in config.sensors
+            if s.gyro_bias_states or s.accel_bias_states
+        }
+        # the state index of each axis of the body's angular velocity and acceleration (-1: the
+        # layout lacks it or two_d_mode pins it, so no reading of it carries an IMU's bias)
+        pinned = set(config.pinned_state_indices)
+        self._imu_axes = tuple(
+            tuple(-1 if config.layout.find(n) in pinned else config.layout.find(n) for n in names)
+            for names in (("vroll", "vpitch", "vyaw"), ("ax", "ay", "az"))
+        )
         self._model_sensors = ModelSensors(
             diagnostics,
             state,
@@ -190,6 +207,17 @@ class SensorPipeline:
             plausibility=self._plausibility,
         )
         self._vyaw = config.layout.find("vyaw")
+        self.zupt = (
+            None
+            if config.zero_velocity is None
+            else StillnessDetector(
+                config.zero_velocity,
+                config.sensors,
+                config.layout,
+                pinned=config.pinned_state_indices,
+                gravity=config.gravitational_acceleration,
+            )
+        )
 
     def _state(self) -> FloatArray:
         """The filter's state as the message's 15 quantities (the variables a layout does not
@@ -212,6 +240,8 @@ class SensorPipeline:
         self._initial_pose.clear()
         self._previous_pose.clear()
         self._model_sensors.reset()
+        if self.zupt is not None:
+            self.zupt.reset()
 
     def convert_model(self, topic: str, msg: object) -> list[ModelMeasurement]:
         """Model measurements from a range, landmark or wheel-speed observation.
@@ -248,6 +278,15 @@ class SensorPipeline:
                 continue
             if isinstance(msg, ImuMsg):
                 self._imu(sensor, topic, msg, out)
+                if self.zupt is not None:
+                    self.zupt.imu(
+                        sensor.name,
+                        msg.stamp_ns * 1e-9,
+                        None if _absent(msg.angular_velocity_covariance) else msg.angular_velocity,
+                        None
+                        if _absent(msg.linear_acceleration_covariance)
+                        else msg.linear_acceleration,
+                    )
                 continue
             for part, build, gate_part in self._parts(sensor, msg):
                 try:
@@ -264,6 +303,12 @@ class SensorPipeline:
                     continue
                 if measurement is not None:
                     out.append(measurement)
+            if self.zupt is not None and isinstance(msg, OdometryMsg | TwistMsg):
+                zupt = self.zupt.speed(
+                    sensor.name, msg.stamp_ns * 1e-9, msg.twist.linear, msg.twist.angular
+                )
+                if zupt is not None:
+                    out.append(zupt)
         return out
 
     def _check_stamp(self, sensor: SensorConfig, msg: SensorMsg) -> None:
@@ -367,8 +412,16 @@ class SensorPipeline:
                     )
                     continue
                 threshold, default = self._threshold(sensor, _IMU_GATES[k], packed)
+                biases: tuple[BiasTerm, ...] = ()
+                blocks = self._imu_bias_blocks.get(sensor.name)
+                if blocks is not None and k > 0 and blocks[k - 1]:
+                    biases = imu_bias_terms(
+                        packed, self._imu_axes[k - 1], blocks[k - 1], base_from_imu.rotation
+                    )
                 out.append(
-                    Measurement(names[k], topic, stamp, packed, threshold, default_gate=default)
+                    Measurement(
+                        names[k], topic, stamp, packed, threshold, biases, default_gate=default
+                    )
                 )
 
     def _imu_orientation_change(
@@ -543,12 +596,12 @@ class SensorPipeline:
         if problem is not None:
             raise DropError("implausible value", problem)
         threshold, default = self._threshold(sensor, gate_part, packed)
-        biases: tuple[tuple[int, int], ...] = ()
+        biases: tuple[BiasTerm, ...] = ()
         if self._yaw_rate_bias and part == "twist" and sensor.name in self._yaw_rate_bias:
             # the measured yaw rate is the state's plus the sensor's yaw-rate bias state
             rows = np.flatnonzero(packed[1 : 1 + int(packed[0])] == self._vyaw)
             if rows.size:
-                biases = ((int(rows[0]), self._yaw_rate_bias[sensor.name]),)
+                biases = ((int(rows[0]), self._yaw_rate_bias[sensor.name], 1.0),)
         return Measurement(
             f"{sensor.name}_{part}", topic, stamp_ns * 1e-9, packed, threshold, biases, default
         )
@@ -556,6 +609,34 @@ class SensorPipeline:
 
 _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)
+
+
+#: A mounting rotation's entries smaller than this add no bias term (the rounding of a
+#: quaternion that is meant to have a zero there).
+_NEGLIGIBLE_COUPLING = 1e-12
+
+
+def imu_bias_terms(
+    packed: FloatArray,
+    axis_states: tuple[int, ...],
+    bias_states: tuple[int, ...],
+    base_from_imu: FloatArray,
+) -> tuple[BiasTerm, ...]:
+    """The bias terms of an IMU part: the reading of body axis ``k`` (a row measuring the
+    state ``axis_states[k]``) includes ``sum_j R[k, j] b_j`` with ``R = base_from_imu`` and
+    ``b_j`` the bias state ``bias_states[j]`` along the IMU's axis ``j``."""
+    m = int(packed[0])
+    terms: list[BiasTerm] = []
+    for row in range(m):
+        index = int(packed[1 + row])
+        if index not in axis_states:
+            continue
+        k = axis_states.index(index)
+        for j in range(3):
+            c = float(base_from_imu[k, j])
+            if abs(c) > _NEGLIGIBLE_COUPLING:
+                terms.append((row, bias_states[j], c))
+    return tuple(terms)
 
 
 def _absent(covariance: FloatArray) -> bool:
