@@ -89,10 +89,12 @@ def test_a_clock_that_really_jumps_is_re_anchored_after_five_messages() -> None:
     topic, kind, message = warnings[0]
     assert (topic, kind) == ("/imu", "re-anchored")
     assert "the sensor's clock jumped by +1000.000 s" in message
-    # and when it jumps back, it is followed back
-    back = _stream(sanity, [-0.01] * 6)
-    assert back == ["stamp far from log time"] * 4 + ["-0.010"] * 2
-    assert sanity.shift("/imu") == pytest.approx(0.0, abs=1e-9)
+    # and when it jumps back, it is followed back at once
+    back = _stream(sanity, [-0.01] * 3)
+    assert back == ["-0.010"] * 3
+    assert sanity.shift("/imu") == 0.0
+    assert sanity.reanchors[-1].jump_s == pytest.approx(-1000.0)
+    assert "the sensor's clock jumped back by -1000.000 s" in warnings[-1][2]
 
 
 def test_far_stamps_that_disagree_or_are_interrupted_are_never_re_anchored() -> None:

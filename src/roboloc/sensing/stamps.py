@@ -21,7 +21,8 @@ The rule, per topic:
   any), and from then on its stamps are moved back by the jump before they are checked and
   used, which puts them on the log clock again, beside the other topics' (a warning names the
   topic and the jump).  The message that completes the run is the first so accepted.  A
-  message within the tolerance ends a run of far ones.
+  message within the tolerance ends a run of far ones, and one whose stamp as sent is within
+  it again ends the topic's shift at once (its clock came back).
 
 Stamps of zero or below are left to the sensor pipeline, which drops them as "zero timestamp".
 """
@@ -163,10 +164,12 @@ class StampSanity:
         state = self._topics.get(topic)
         if state is None:
             state = self._topics[topic] = _Topic()
-        offset = stamp_ns - state.shift_ns - arrival_ns
-        if (self._ahead is None or offset <= self._ahead) and (
-            self._behind is None or offset >= -self._behind
-        ):
+        raw = stamp_ns - arrival_ns
+        if state.shift_ns and self._near(raw):
+            # the clock is back where it was before its jumps: stamps are used as sent again
+            self._reanchor(topic, state, raw, stamp_ns, back=True)
+        offset = raw - state.shift_ns
+        if self._near(offset):
             state.run_length = 0
             state.last_offset_ns = offset
             return StampVerdict(stamp_ns - state.shift_ns)
@@ -210,13 +213,29 @@ class StampSanity:
             return restamped
         return record
 
-    def _reanchor(self, topic: str, state: _Topic, offset: int, stamp_ns: int) -> None:
-        jump = offset - state.last_offset_ns
+    def _near(self, offset: int) -> bool:
+        """Whether an offset from the arrival is within the tolerances."""
+        return (self._ahead is None or offset <= self._ahead) and (
+            self._behind is None or offset >= -self._behind
+        )
+
+    def _reanchor(
+        self, topic: str, state: _Topic, offset: int, stamp_ns: int, *, back: bool = False
+    ) -> None:
+        jump = -state.shift_ns if back else offset - state.last_offset_ns
         state.shift_ns += jump
         state.run_length = 0
         record = Reanchor(topic, stamp_ns / _NS_PER_S, jump / _NS_PER_S, state.shift_ns / _NS_PER_S)
         self.reanchors.append(record)
-        if self._warn is not None:
+        if self._warn is not None and back:
+            self._warn(
+                topic,
+                "re-anchored",
+                f"a message is stamped {offset / _NS_PER_S:+.3f} s from its {self.clock} again: "
+                f"the sensor's clock jumped back by {record.jump_s:+.3f} s; its stamps are used "
+                "as sent from now on",
+            )
+        elif self._warn is not None:
             self._warn(
                 topic,
                 "re-anchored",
