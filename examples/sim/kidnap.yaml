@@ -13,6 +13,8 @@
 # would reject every fix and AHRS heading after the kidnap forever (they all disagree with the
 # estimate by far more than 4 sigma), so the estimate would never come back.  Without a gate the
 # AHRS heading and the fixes pull it back within a few seconds (docs/simulation.md).
+# roboloc's default pose gate (docs/reliability.md) still applies to the fixes and the AHRS
+# heading: it rejects the first few after the kidnap, then re-admits them (gate_recovery_count).
 ekf_filter_node:
   ros__parameters:
     frequency: 30.0
