@@ -25,6 +25,7 @@ __all__ = [
     "accel_part",
     "check_block",
     "compact",
+    "first_beyond",
     "orientation_part",
     "rotate_block",
     "twist_part",
@@ -323,6 +324,17 @@ def compact(
 
 
 BAD_QUATERNION = 5
+
+
+@njit(cache=True, error_model="numpy")
+def first_beyond(packed: np.ndarray, limits: np.ndarray) -> int:  # pragma: no cover - compiled
+    """The first row ``k`` of a packed measurement ``[m, indices, z, R]`` whose value exceeds
+    ``limits[index]`` in magnitude (a limit per state variable; inf: none), or -1."""
+    m = int(packed[0])
+    for k in range(m):
+        if abs(packed[1 + m + k]) > limits[int(packed[1 + k])]:
+            return k
+    return -1
 
 
 @njit(cache=True, error_model="numpy")

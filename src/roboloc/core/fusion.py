@@ -23,8 +23,9 @@ Two protections live here (docs/reliability.md):
   re-acquired after a tunnel) is followed instead of being ignored for ever, while a single
   outlier is still rejected.  A configured threshold (the peer's ``*_rejection_threshold``) is
   never waived;
-* *jump report*: a measurement that moves the estimated position further than
-  ``max_step_speed * (dt + 1 s)`` (``dt``: the time it predicts over) is reported.
+* *jump report*: a step (one tick's fused measurements) that moves the estimated position
+  further than ``max_step_speed * (dt + 1 s)`` (``dt``: the time the step covers) is reported,
+  naming the last measurement fused in it.
 
 Both are told to ``on_event(measurement, kind, message)`` ("readmitted", "estimate jump") and
 counted in :class:`FusionStats`.
@@ -139,7 +140,7 @@ class FusionLoop:
         self._on_event = on_event
         self._recovery = _GateRecovery(settings.gate_recovery_count)
         position = [filter.layout.find(name) for name in ("x", "y", "z")]
-        self._position = [i for i in position if i >= 0]
+        self._position = tuple(i for i in position if i >= 0)
         self._jump_check = math.isfinite(settings.max_step_speed) and bool(self._position)
         # (stamp, sequence, measurement, replay): a replayed one (replay not None) was reported
         # when first fused
@@ -194,6 +195,11 @@ class FusionLoop:
         report = self._on_outcome
         control = self.filter.control
         live = None if control is None else control.command
+        # the jump report compares the position before and after the step (once per tick)
+        watch = self._jump_check and self.filter.initialized
+        before = self._positions() if watch else []
+        t0 = self.filter.last_measurement_time
+        last: AnyMeasurement | None = None
         while self._queue and self._queue[0][0] <= now:
             stamp, _, measurement, replay = heapq.heappop(self._queue)
             replayed = replay is not None
@@ -203,6 +209,8 @@ class FusionLoop:
                 if not (keep_history and self._revert_to(stamp)):
                     if self.settings.late_without_prediction:
                         outcome = self._process(measurement)  # correct only: it is older
+                        if outcome.status == "fused":
+                            last = measurement
                         self.stats.processed += 1
                         self.stats.late_corrected += 1
                         if report is not None and not replayed:
@@ -214,6 +222,8 @@ class FusionLoop:
                     continue
                 self.stats.lagged_replayed += 1
             outcome = self._process(measurement)
+            if outcome.status == "fused":
+                last = measurement
             self.stats.processed += 1
             if report is not None and not replayed:
                 report(measurement, outcome)
@@ -221,6 +231,8 @@ class FusionLoop:
                 self._history.append(_Entry(measurement, self.filter.snapshot()))
         if control is not None:
             control.command = live
+        if watch and last is not None:
+            self._check_jump(before, t0, last)
         if keep_history:
             self._trim_history()
 
@@ -233,10 +245,7 @@ class FusionLoop:
         fused = measurement
         if gated is not None and gated.source in recovery.open:
             fused = dataclasses.replace(gated, threshold=math.inf)
-        if not self._jump_check:
-            outcome = self.filter.process(fused)
-        else:
-            outcome = self._process_watched(fused)
+        outcome = self.filter.process(fused)
         if gated is not None and recovery.record(gated, outcome):
             self.stats.readmitted += 1
             if self._on_event is not None:
@@ -244,31 +253,33 @@ class FusionLoop:
                     measurement,
                     "readmitted",
                     f"{measurement.source} re-admitted after {recovery.count} rejections in a "
-                    "row by the default gate (fused without it until as many in a row fall inside it)",
+                    "row by the default gate (fused without it until as many in a row fall "
+                    "inside it)",
                 )
         return outcome
 
-    def _process_watched(self, measurement: AnyMeasurement) -> Outcome:
-        """``process``, reporting a jump of the position beyond any plausible motion."""
+    def _positions(self) -> list[float]:
+        item = self.filter.x.item
+        return [item(i) for i in self._position]
+
+    def _check_jump(self, before: list[float], t0: float, last: AnyMeasurement) -> None:
+        """Report a move of the position since ``before`` (the state at ``t0``) beyond any
+        plausible motion; ``last`` is the last measurement fused in the step."""
         filt = self.filter
-        x = filt.x
-        before = [float(x[i]) for i in self._position]
-        t0 = filt.last_measurement_time
-        outcome = filt.process(measurement)
-        dt = max(filt.last_measurement_time - t0, 0.0) if filt.initialized else 0.0
-        pairs = zip(self._position, before, strict=True)
-        moved = math.sqrt(sum((float(x[i]) - b) ** 2 for i, b in pairs))
-        limit = self.settings.max_step_speed * (dt + 1.0)
-        if moved > limit and outcome.status == "fused":
+        moved2 = 0.0
+        for b, a in zip(before, self._positions(), strict=True):
+            moved2 += (a - b) * (a - b)
+        limit = self.settings.max_step_speed * (max(filt.last_measurement_time - t0, 0.0) + 1.0)
+        if moved2 > limit * limit:
             self.stats.estimate_jumps += 1
             if self._on_event is not None:
                 self._on_event(
-                    measurement,
+                    last,
                     "estimate jump",
-                    f"{measurement.source} at {measurement.stamp:.3f} s moved the estimate by "
-                    f"{moved:.6g} m in one step, more than any plausible motion ({limit:g} m)",
+                    f"{last.source} at {last.stamp:.3f} s moved the estimate by "
+                    f"{math.sqrt(moved2):.6g} m in one step, more than any plausible motion "
+                    f"({limit:g} m)",
                 )
-        return outcome
 
     def _revert_to(self, stamp: float) -> bool:
         """Put the filter back to its state before ``stamp``; re-queue what came after."""

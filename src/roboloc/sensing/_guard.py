@@ -21,6 +21,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.special import chdtri
 
+from roboloc.core import _prep_kernels as _prep
 from roboloc.core.layout import StateLayout
 
 __all__ = ["PLAUSIBILITY_VARIABLES", "DefaultGate", "Plausibility", "gate_sigmas"]
@@ -52,7 +53,10 @@ class Plausibility:
     """
 
     def __init__(self, layout: StateLayout, limits: Mapping[str, float]) -> None:
-        self._limit = [math.inf] * layout.size
+        self._limit = np.full(layout.size, math.inf)
+        #: the limit of each state variable (inf: none), for :func:`~roboloc.core.
+        #: _prep_kernels.first_beyond`
+        self.limits = self._limit
         self._key: list[str] = [""] * layout.size
         self._names = layout.names
         self._by_key = {key: float(limits[key]) for key in PLAUSIBILITY_VARIABLES}
@@ -62,27 +66,25 @@ class Plausibility:
                 if i >= 0:
                     self._limit[i] = float(limits[key])
                     self._key[i] = f"max_plausible_{key}"
-        self.active = any(limit < math.inf for limit in self._limit)
+        self.active = bool(np.any(self._limit < math.inf))
 
     def limit_of(self, index: int) -> float:
         """The limit on the state variable at ``index`` (inf: none)."""
-        return self._limit[index]
+        return float(self._limit[index])
 
     def problem(self, packed: FloatArray) -> str | None:
         """What is implausible in a packed measurement ``[m, indices, z, R]``, or None."""
         if not self.active:
             return None
+        k = _prep.first_beyond(packed, self._limit)
+        if k < 0:
+            return None
         m = int(packed[0])
-        limit = self._limit
-        for k in range(m):
-            i = int(packed[1 + k])
-            value = float(packed[1 + m + k])
-            if abs(value) > limit[i]:
-                return (
-                    f"{self._names[i]} = {value:.6g} is beyond the plausible magnitude "
-                    f"{limit[i]:g} ({self._key[i]})"
-                )
-        return None
+        i = int(packed[1 + k])
+        return (
+            f"{self._names[i]} = {float(packed[1 + m + k]):.6g} is beyond the plausible "
+            f"magnitude {self._limit[i]:g} ({self._key[i]})"
+        )
 
     def problem_in(self, key: str, values: tuple[float, ...]) -> str | None:
         """What is implausible among ``values`` bounded by the limit ``key`` (wheel speeds by

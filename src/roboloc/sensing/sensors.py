@@ -77,6 +77,8 @@ TWO_D_VARIABLES: tuple[int, ...] = tuple(PEER_INDEX[n] for n in TWO_D_PINNED_VAR
 _TWO_D_VARIANCE = 1e-6
 
 
+_first_beyond = _prep.first_beyond
+
 _CODES = {
     _prep.BAD_VALUE: ("non-finite value", "has a NaN or infinite value"),
     _prep.BAD_COVARIANCE: ("non-finite covariance", "covariance has a NaN or infinite entry"),
@@ -162,7 +164,20 @@ class SensorPipeline:
             s.name: tuple(f"{s.name}_{part}" for part in _IMU_PARTS) for s in config.sensors
         }
         self._plausibility = Plausibility(config.layout, config.plausibility_limits)
-        self._gate = DefaultGate(config.default_gate, config.layout.size)
+        self._limited = self._plausibility.active
+        self._limits = self._plausibility.limits
+        gate = DefaultGate(config.default_gate, config.layout.size)
+        sizes = range(config.layout.size + 1)
+        #: (threshold, default gate?) of each sensor's gate part, by measurement size
+        self._gates: dict[tuple[str, str], list[tuple[float, bool]]] = {}
+        for s in config.sensors:
+            for part, field in _THRESHOLD_FIELD.items():
+                if field in s.explicit_thresholds:
+                    given = (float(getattr(s, field)), False)
+                    self._gates[(s.name, part)] = [given for _ in sizes]
+                else:
+                    table = [gate.threshold(part, m) for m in sizes]
+                    self._gates[(s.name, part)] = [(t, t < math.inf) for t in table]
         self._imu_uses = {
             name: (
                 bool(uv[PEER_ORIENTATION].any()),
@@ -360,16 +375,14 @@ class SensorPipeline:
                 continue
             packed = results[k]
             if packed[0] > 0:
-                problem = self._plausibility.problem(packed)
-                if problem is not None:
+                if self._limited and _first_beyond(packed, self._limits) >= 0:
+                    problem = self._plausibility.problem(packed)
                     self.diagnostics.drop(
                         topic, "implausible value", f"{sensor.name} {part}: {problem}"
                     )
                     continue
                 threshold, default = self._threshold(sensor, _IMU_GATES[k], packed)
-                out.append(
-                    Measurement(names[k], topic, stamp, packed, threshold, default_gate=default)
-                )
+                out.append(Measurement(names[k], topic, stamp, packed, threshold, (), default))
 
     def _imu_orientation_change(
         self,
@@ -518,11 +531,7 @@ class SensorPipeline:
     ) -> tuple[float, bool]:
         """The gate of a part (in sigmas) and whether it is the default gate: the sensor's
         configured ``*_rejection_threshold``, else the default gate for the part's size."""
-        field = _THRESHOLD_FIELD[gate_part]
-        if field in sensor.explicit_thresholds:
-            return float(getattr(sensor, field)), False
-        threshold = self._gate.threshold(gate_part, int(packed[0]))
-        return threshold, threshold < math.inf
+        return self._gates[(sensor.name, gate_part)][int(packed[0])]
 
     def _finish(
         self, sensor: SensorConfig, topic: str, part: str, stamp_ns: int, gate_part: str
@@ -539,9 +548,8 @@ class SensorPipeline:
         b.dirty = False
         if packed[0] == 0:
             return None
-        problem = self._plausibility.problem(packed)
-        if problem is not None:
-            raise DropError("implausible value", problem)
+        if self._limited and _first_beyond(packed, self._limits) >= 0:
+            raise DropError("implausible value", str(self._plausibility.problem(packed)))
         threshold, default = self._threshold(sensor, gate_part, packed)
         biases: tuple[tuple[int, int], ...] = ()
         if self._yaw_rate_bias and part == "twist" and sensor.name in self._yaw_rate_bias:
