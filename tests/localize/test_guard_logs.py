@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 
@@ -12,7 +13,10 @@ import numpy as np
 import pytest
 
 from roboloc.cli import main
+from roboloc.commands.run import format_summary
 from roboloc.config import FilterConfig, load_filter_config
+from roboloc.core.fusion import FusionStats
+from roboloc.diagnostics import TopicStats
 from roboloc.io import write_records
 from roboloc.localize.runner import RunResult, run_log
 from roboloc.sensing.messages import ImuMsg, OdometryMsg, TransformMsg, TwistWithCovariance
@@ -153,3 +157,16 @@ def test_a_nan_translation_in_tf_static_is_dropped_and_counted(
     result = run_log(load_filter_config(config), log)
     assert result.topics["/tf_static"].dropped["bad transform"] == 1
     assert result.final is not None and np.all(np.isfinite(result.final.x))
+
+
+def test_the_run_summary_lists_what_the_protections_did() -> None:
+    topics = {
+        "/gps/pose": TopicStats(events=Counter({"readmitted": 2, "estimate jump": 1})),
+        "/wheel/odom": TopicStats(dropped=Counter({"implausible value": 1})),
+    }
+    result = RunResult([], None, topics, FusionStats(), 1.0, 1.0, 1.0, 3)
+    text = format_summary(result)
+    assert "protections: /gps/pose: readmitted 2, estimate jump 1" in text
+    assert "implausible value: 1" in text
+    quiet = RunResult([], None, {"/a": TopicStats()}, FusionStats(), 1.0, 1.0, 1.0, 0)
+    assert "protections" not in format_summary(quiet)
