@@ -1,4 +1,5 @@
-"""``roboloc smooth CONFIG --bag LOG``: the offline runner, then an RTS backward pass."""
+"""``roboloc smooth CONFIG --bag LOG``: the offline runner, then an RTS backward pass (and, with
+``--method batch``, the full-log optimisation)."""
 
 from __future__ import annotations
 
@@ -20,13 +21,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
     parser.description = (
         "Run the filter described by CONFIG over a log, then smooth it backward over the whole "
-        "log (Rauch-Tung-Striebel): same config, sensors, outputs and summary as 'roboloc run'."
+        "log (Rauch-Tung-Striebel, or the full-log optimisation from it): same config, sensors, "
+        "outputs and summary as 'roboloc run'."
     )
     parser.add_argument(
         "--method",
         choices=SMOOTHING_METHODS,
         default="rts",
-        help="the smoother (rts: the filter's own forward pass and an RTS backward pass)",
+        help=(
+            "the smoother (rts: the filter's own forward pass and an RTS backward pass; batch: "
+            "the maximum-a-posteriori trajectory over all fused measurements, from the RTS one)"
+        ),
     )
 
 
@@ -49,4 +54,9 @@ def run(args: argparse.Namespace) -> int:
             f"smoothed ({info['method']}): {info['steps']} steps in {info['segments']} "
             f"segment(s), backward pass {info['backward_s']:.2f} s"
         )
+        if "iterations" in info:
+            note += (
+                f", {info['iterations']} iterations, cost {info['initial_cost']:.6g} -> "
+                f"{info['final_cost']:.6g}"
+            )
     return write_and_report(args, config, result, note=note)

@@ -13,7 +13,30 @@ from numba import njit
 
 from roboloc.core._update_kernels import _wrap, cholesky
 
-__all__ = ["rts_step"]
+__all__ = ["cho_solve_inplace", "forward_solve_inplace", "rts_step"]
+
+
+@njit(cache=True, error_model="numpy")
+def forward_solve_inplace(L: np.ndarray, M: np.ndarray, n: int) -> None:  # pragma: no cover
+    """``M <- L^-1 M`` for a lower triangular ``L`` (n x n), column by column."""
+    for j in range(M.shape[1]):
+        for i in range(n):
+            t = M[i, j]
+            for k in range(i):
+                t -= L[i, k] * M[k, j]
+            M[i, j] = t / L[i, i]
+
+
+@njit(cache=True, error_model="numpy")
+def cho_solve_inplace(L: np.ndarray, M: np.ndarray, n: int) -> None:  # pragma: no cover
+    """``M <- (L L')^-1 M`` for the lower Cholesky factor ``L`` (n x n), column by column."""
+    forward_solve_inplace(L, M, n)
+    for j in range(M.shape[1]):
+        for i in range(n - 1, -1, -1):
+            t = M[i, j]
+            for k in range(i + 1, n):
+                t -= L[k, i] * M[k, j]
+            M[i, j] = t / L[i, i]
 
 
 @njit(cache=True, error_model="numpy")
@@ -53,18 +76,7 @@ def rts_step(
             for k in range(n):
                 acc += J[i, k] * P0[k, j]
             Gt[i, j] = acc
-    # Gt <- L^-T L^-1 Gt, column by column
-    for j in range(n):
-        for i in range(n):
-            t = Gt[i, j]
-            for k in range(i):
-                t -= L[i, k] * Gt[k, j]
-            Gt[i, j] = t / L[i, i]
-        for i in range(n - 1, -1, -1):
-            t = Gt[i, j]
-            for k in range(i + 1, n):
-                t -= L[k, i] * Gt[k, j]
-            Gt[i, j] = t / L[i, i]
+    cho_solve_inplace(L, Gt, n)  # Gt <- L^-T L^-1 Gt
     # the mean: d = xs_next - x1 (wrapped), xs = x0 + G d
     d = T[0]
     for i in range(n):

@@ -191,6 +191,8 @@ class KalmanFilter(ABC):
         self.control: ControlInput | None = None
         #: records the forward pass for smoothing (:class:`~roboloc.core.smoother.StepRecorder`)
         self.observer: StepRecorder | None = None
+        self.initialized = False
+        self.last_measurement_time = 0.0
         self.reset()
 
     @property
@@ -200,6 +202,8 @@ class KalmanFilter(ABC):
 
     def reset(self) -> None:
         """Back to the initial state and covariance, uninitialised."""
+        if self.observer is not None and self.initialized:  # the segment's last filtered state
+            self.observer.finish(self.last_measurement_time, self.x, self.P)
         self.x[:] = self._x0
         for i in self.layout.angles:
             self.x[i] = wrap_angle(float(self.x[i]))
@@ -257,8 +261,12 @@ class KalmanFilter(ABC):
 
     def process(self, measurement: Observation) -> Outcome:
         """Predict to the measurement's time (if it is newer) and correct."""
+        observer = self.observer
         if not self.initialized:
-            return self.initialize(measurement)
+            outcome = self.initialize(measurement)
+            if observer is not None and self.initialized:
+                observer.started(self.last_measurement_time, self.x, self.P)
+            return outcome
         dt = measurement.stamp - self.last_measurement_time
         if dt > 0.0:
             if self.control is not None:
@@ -270,6 +278,8 @@ class KalmanFilter(ABC):
         outcome = self.correct(measurement)
         if dt >= 0.0:
             self.last_measurement_time = measurement.stamp
+        if observer is not None and outcome.status == "fused":
+            observer.fused(measurement)
         return outcome
 
     def set_state(self, x: npt.ArrayLike, P: npt.ArrayLike, stamp: float) -> None:
@@ -292,6 +302,8 @@ class KalmanFilter(ABC):
         self.P[:m, :m] = Pm
         self.initialized = True
         self.last_measurement_time = stamp
+        if self.observer is not None:
+            self.observer.started(stamp, self.x, self.P)
 
     def hold_until(self, stamp: float) -> None:
         """Move the filter's time forward to ``stamp`` without predicting (no-op if not

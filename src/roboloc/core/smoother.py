@@ -23,6 +23,7 @@ whose angle variance was capped at pi^2 is smoothed as if it had not been.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -31,6 +32,9 @@ from roboloc.core import _smoother_kernels
 from roboloc.core.process import ProcessModel
 from roboloc.core.state import wrap_angle
 from roboloc.errors import NumericalError
+
+if TYPE_CHECKING:
+    from roboloc.core.measurement import Observation
 
 __all__ = ["Segment", "SmoothedState", "Step", "StepRecorder", "rts_smooth"]
 
@@ -52,12 +56,22 @@ class Step:
 
 @dataclass
 class Segment:
-    """Steps between two resets of the filter, and its filtered state at the end."""
+    """Steps between two resets of the filter, and its filtered state at the end.
+
+    Its nodes are the filter's states at the start of the segment (node 0) and at the end of
+    every step (node ``k + 1`` ends step ``k``).  ``start_*`` is the filter's state right after
+    it was initialised or set (the prior of node 0); ``fused`` lists every measurement the
+    filter fused, with the node it was fused at (what :mod:`roboloc.core.batch` optimises).
+    """
 
     steps: list[Step] = field(default_factory=list)
     final_stamp: float = float("nan")
     final_mean: FloatArray | None = None
     final_covariance: FloatArray | None = None
+    start_stamp: float = float("nan")
+    start_mean: FloatArray | None = None
+    start_covariance: FloatArray | None = None
+    fused: list[tuple[int, Observation]] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -89,11 +103,33 @@ class StepRecorder:
     ) -> None:
         self.segments[-1].steps.append(Step(t0, dt, x0, P0, x1.copy(), P1.copy()))
 
+    def started(self, stamp: float, x: FloatArray, P: FloatArray) -> None:
+        """The filter was initialised (or set) at ``stamp`` to ``x, P``: the segment's prior."""
+        segment = Segment(
+            start_stamp=stamp,
+            start_mean=np.array(x, dtype=np.float64),
+            start_covariance=np.array(P, dtype=np.float64),
+        )
+        if self.segments[-1].steps:
+            self.segments.append(segment)
+        else:
+            self.segments[-1] = segment
+
+    def fused(self, measurement: Observation) -> None:
+        """The filter fused ``measurement`` into its current state (the segment's last node)."""
+        segment = self.segments[-1]
+        segment.fused.append((len(segment.steps), measurement))
+
     def restored(self, stamp: float) -> None:
-        """The filter is back at ``stamp``: forget the steps that start at or after it."""
-        steps = self.segments[-1].steps
+        """The filter is back at ``stamp``: forget the steps that start at or after it, and
+        the measurements fused at the nodes after it."""
+        segment = self.segments[-1]
+        steps = segment.steps
         while steps and steps[-1].t0 >= stamp:
             steps.pop()
+        fused = segment.fused
+        while fused and fused[-1][0] > len(steps):
+            fused.pop()
 
     def restarted(self) -> None:
         """The filter was reset or set to a new state: a new segment."""

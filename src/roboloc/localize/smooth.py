@@ -2,9 +2,10 @@
 
 :func:`smooth_log` runs :func:`~roboloc.localize.runner.run_log` with a
 :class:`~roboloc.core.smoother.StepRecorder` on the filter, then the Rauch-Tung-Striebel backward
-pass (:func:`~roboloc.core.smoother.rts_smooth`) over every segment between resets, and returns
-the run's estimates with their smoothed means and covariances: the same stamps, layout, summary
-counts and outputs as ``roboloc run``.
+pass (:func:`~roboloc.core.smoother.rts_smooth`) over every segment between resets, and, with
+``method="batch"``, the full-log optimisation (:func:`~roboloc.core.batch.batch_smooth`) of
+every segment from its RTS result.  It returns the run's estimates with their smoothed means and
+covariances: the same stamps, layout, summary counts and outputs as ``roboloc run``.
 """
 
 from __future__ import annotations
@@ -15,16 +16,17 @@ from collections.abc import Callable, Iterable
 from typing import Literal
 
 from roboloc.config import FilterConfig
+from roboloc.core.batch import batch_smooth
 from roboloc.core.process import Omnidirectional
 from roboloc.core.smoother import SmoothedState, StepRecorder, rts_smooth
 from roboloc.core.state import Gaussian
 from roboloc.errors import ConfigError, DataError
-from roboloc.localize.runner import RunResult, StaticTf, run_log
+from roboloc.localize.runner import RunResult, StaticTf, build_filter, run_log
 
 __all__ = ["SMOOTHING_METHODS", "SmoothingMethod", "smooth_log"]
 
-SmoothingMethod = Literal["rts"]
-SMOOTHING_METHODS: tuple[SmoothingMethod, ...] = ("rts",)
+SmoothingMethod = Literal["rts", "batch"]
+SMOOTHING_METHODS: tuple[SmoothingMethod, ...] = ("rts", "batch")
 
 
 def smooth_log(
@@ -37,9 +39,12 @@ def smooth_log(
 ) -> RunResult:
     """Fuse a log forward and smooth it backward; the run's estimates, smoothed.
 
-    ``extra["smoothing"]`` of the result holds the method, the number of recorded steps and
-    segments, the wall time of the backward pass and how many estimates had no recorded state
-    to smooth (they keep their filtered values; 0 unless a replay rewound past them).
+    ``method`` is ``"rts"`` (the backward pass) or ``"batch"`` (the full-log optimisation,
+    started from the RTS result).  ``extra["smoothing"]`` of the result holds the method, the
+    number of recorded steps and segments, the wall time of the backward pass (for ``batch``:
+    RTS and optimisation), how many estimates had no recorded state to smooth (they keep their
+    filtered values; 0 unless a replay rewound past them), and for ``batch`` the solver's
+    iterations and its cost (negative log posterior) before and after, summed over segments.
 
     Raises:
         ConfigError: for a method other than those of :data:`SMOOTHING_METHODS`.
@@ -62,8 +67,22 @@ def smooth_log(
     recorder.finish(final.stamp, final.x, final.P)
     model = Omnidirectional(final.layout)
     smoothed: dict[float, SmoothedState] = {}
+    solver = {"iterations": 0, "initial_cost": 0.0, "final_cost": 0.0}
+    density = None
+    if method == "batch":
+        filt = build_filter(config)
+        density = model.noise_density(filt.Q, filt.bias_noise)
     for segment in recorder.segments:
-        for state in rts_smooth(segment, model):
+        states = rts_smooth(segment, model)
+        if density is not None and states:
+            batch = batch_smooth(
+                segment, model, density, states, dynamic=config.dynamic_process_noise_covariance
+            )
+            states = batch.states
+            solver["iterations"] += batch.iterations
+            solver["initial_cost"] += batch.initial_cost
+            solver["final_cost"] += batch.final_cost
+        for state in states:
             smoothed[state.stamp] = state
     estimates: list[Gaussian] = []
     unsmoothed = 0
@@ -78,13 +97,16 @@ def smooth_log(
     smoothed_final = final if last is None else Gaussian(final.stamp, last.x, last.P, final.layout)
     backward_s = time.perf_counter() - started
     extra = dict(result.extra)
-    extra["smoothing"] = {
+    info: dict[str, object] = {
         "method": method,
         "steps": recorder.steps,
         "segments": sum(1 for s in recorder.segments if s.steps),
         "backward_s": backward_s,
         "unsmoothed_estimates": unsmoothed,
     }
+    if method == "batch":
+        info.update(solver)
+    extra["smoothing"] = info
     return RunResult(
         estimates=estimates,
         final=smoothed_final,
