@@ -5,7 +5,8 @@ time of the run, the bias states' final estimates).  Each dataset is converted w
 default configuration into a temporary folder; the ATE is roboloc.eval's, without alignment,
 over the span the truth covers.  "Dead reckoning" is the same configuration with only the
 odometry / wheel sensor; "no bias states" the configuration with its bias estimation turned off;
-"+ RTS smoother" the same filter with ``roboloc smooth``'s backward pass.
+"+ RTS smoother" the same filter with ``roboloc smooth``'s backward pass, "+ batch" with its
+full-log optimisation (``--method batch``).
 Nothing is asserted.
 Run: ``.venv/bin/python benchmarks/bench_datasets.py``.
 """
@@ -84,11 +85,14 @@ def _row(
     conv: Conversion,
     max_dt: float,
     *,
-    smooth: bool = False,
+    smooth: str | None = None,
 ) -> str:
     started = time.perf_counter()
     try:
-        run = smooth_log(config, conv.log) if smooth else run_log(config, conv.log)
+        if smooth is None:
+            run = run_log(config, conv.log)
+        else:
+            run = smooth_log(config, conv.log, method=smooth)
     except RobolocError as err:
         return f"| {name} | {label} | failed: {err} | | | | | |"
     wall = time.perf_counter() - started
@@ -129,7 +133,9 @@ def main() -> int:
                 chosen = dataclasses.replace(config, filter_type=filter_type)
                 print(_row(name, filter_type.upper(), chosen, conv, max_dt), flush=True)
                 label = f"{filter_type.upper()} + RTS smoother"
-                print(_row(name, label, chosen, conv, max_dt, smooth=True), flush=True)
+                print(_row(name, label, chosen, conv, max_dt, smooth="rts"), flush=True)
+                label = f"{filter_type.upper()} + batch"
+                print(_row(name, label, chosen, conv, max_dt, smooth="batch"), flush=True)
             if config.bias_states:
                 for filter_type in types:
                     label = f"{filter_type.upper()}, no bias states"

@@ -11,7 +11,15 @@ from roboloc.core.ekf import Ekf
 from roboloc.core.layout import PLANAR, StateLayout
 from roboloc.core.measurement import Measurement
 from roboloc.core.process import Omnidirectional
-from roboloc.core.smoother import Segment, Step, StepRecorder, _step_by_least_squares, rts_smooth
+from roboloc.core.smoother import (
+    Segment,
+    Step,
+    StepRecorder,
+    StepStore,
+    _step_by_least_squares,
+    rts_smooth,
+)
+from roboloc.errors import DataError
 
 #: No heading: the omnidirectional model is linear (constant velocity in the plane).
 LINEAR = StateLayout.create(["x", "y", "vx", "vy"])
@@ -110,7 +118,7 @@ def test_a_singular_predicted_covariance_takes_the_least_squares_path() -> None:
         np.zeros((4, n, n)),
     )  # fmt: skip
     assert not ok
-    segment = Segment(steps=[Step(0.0, 1.0, x0, P0, x1, P1)])
+    segment = Segment(steps=StepStore([Step(0.0, 1.0, x0, P0, x1, P1)]))
     out = rts_smooth(segment, model)
     np.testing.assert_allclose(out[0].x, x0, atol=1e-12)  # nothing new from the future
 
@@ -149,3 +157,36 @@ def test_smoothing_never_raises_the_variance(seed: int) -> None:
     smoothed = rts_smooth(recorder.segments[0], Omnidirectional(LINEAR))
     for state, step in zip(smoothed, recorder.segments[0].steps, strict=False):
         assert np.all(np.diag(state.P) <= np.diag(step.P0) + 1e-12)
+
+
+def test_the_step_store_packs_steps_and_gives_them_back() -> None:
+    rng = np.random.default_rng(9)
+    n = 5
+    store = StepStore()
+    StepStore.CHUNK, chunk = 3, StepStore.CHUNK  # small chunks: appends and pops cross them
+    try:
+        steps = []
+        for k in range(8):
+            A, B = rng.normal(size=(n, n)), rng.normal(size=(n, n))
+            step = Step(float(k), 0.1, rng.normal(size=n), A @ A.T, rng.normal(size=n), B @ B.T)
+            steps.append(step)
+            store.append(step.t0, step.dt, step.x0, step.P0, step.x1, step.P1)
+        assert len(store) == 8 and store.nbytes == 3 * 3 * store.bytes_per_step
+        for got, want in zip(store, steps, strict=True):
+            assert (got.t0, got.dt) == (want.t0, want.dt)
+            for a, b in ((got.x0, want.x0), (got.P0, want.P0), (got.x1, want.x1)):
+                np.testing.assert_array_equal(a, b)
+            np.testing.assert_array_equal(got.P1, want.P1)
+        for _ in range(3):
+            store.pop()
+        assert len(store) == 5 and store.t0(-1) == 4.0 and store.nbytes == 2 * 3 * 8 * 42
+        assert [s.t0 for s in reversed(store)] == [4.0, 3.0, 2.0, 1.0, 0.0]
+        np.testing.assert_array_equal(store.column(1), np.full(5, 0.1))
+        with pytest.raises(IndexError, match="step 5 of 5"):
+            store[5]
+    finally:
+        StepStore.CHUNK = chunk
+    with pytest.raises(IndexError, match="pop from an empty StepStore"):
+        StepStore().pop()
+    with pytest.raises(DataError, match=r"must have 5 variables \(the segment's\)\. Got 3\."):
+        store.append(0.0, 1.0, np.zeros(3), np.eye(3), np.zeros(3), np.eye(3))

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from roboloc.core._motion_kernels import layout_jacobian
+from roboloc.core._motion_kernels import layout_jacobian, omni_increment
 from roboloc.core._smoother_kernels import cho_solve_inplace, forward_solve_inplace
 from roboloc.core._update_kernels import _wrap, cholesky
 
@@ -34,10 +34,13 @@ def _ab(
     """``out = A B`` (n x n), or ``A' B`` with ``transpose``."""
     for i in range(n):
         for j in range(n):
-            acc = 0.0
-            for c in range(n):
-                acc += (A[c, i] if transpose else A[i, c]) * B[c, j]
-            out[i, j] = acc
+            out[i, j] = 0.0
+    for c in range(n):
+        for i in range(n):
+            a = A[c, i] if transpose else A[i, c]
+            if a != 0.0:  # the Jacobians and informations are sparse
+                for j in range(n):
+                    out[i, j] += a * B[c, j]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -82,9 +85,16 @@ def motion_terms(
     FWF = np.empty((n, n))
     cost = 0.0
     for k in range(K):
-        layout_jacobian(X[k], dts[k], at, pattern, ws)
-        F = ws[1]
         inc = ws[4, 0]
+        if assemble:
+            layout_jacobian(X[k], dts[k], at, pattern, ws)
+        else:  # the cost needs only f: the increment of the embedded 18 motion variables
+            emb = ws[3, 0]
+            emb[:] = 0.0
+            for i in range(m):
+                emb[at[i]] = X[k, i]
+            omni_increment(emb[:18], dts[k], inc)
+        F = ws[1]
         for i in range(n):
             f = X[k, i] + inc[at[i]] if i < m else X[k, i]
             d = X[k + 1, i] - f

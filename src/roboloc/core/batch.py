@@ -103,7 +103,7 @@ class BatchProblem:
         n = layout.size
         self.n = n
         steps = segment.steps
-        self.stamps = [s.t0 for s in steps]
+        self.stamps = [float(t) for t in steps.column(0)]
         if steps:
             last = steps[-1]
             end = last.t0 + last.dt
@@ -122,7 +122,7 @@ class BatchProblem:
         self.prior_info = _information(np.asarray(prior_cov, dtype=np.float64), "prior covariance")
         self.is_angle = np.zeros(n, dtype=np.bool_)
         self.is_angle[layout.angles] = True
-        self.dts = np.array([s.dt for s in steps], dtype=np.float64)
+        self.dts = steps.column(1)
         K = len(steps)
         self.info = np.empty((K, n, n))
         if dynamic:

@@ -13,15 +13,17 @@ recorder forgets the steps after it.  A reset or ``set_pose`` starts a new segme
 * ``P^s_k = P_k + G_k (P^s_{k+1} - P^-_{k+1}) G_k'``.
 
 The Jacobian is recomputed in the backward pass from the filtered state and the step (the
-process model's analytic Jacobian), so a step stores two means and two covariances:
-``2 n^2 + 2 n + 2`` floats, about 3.8 kB for the peer's 15 variables (1.4 GB for an hour of
-100 Hz predictions).  Two approximations, documented in docs/smoothing.md: the UKF's forward pass
-is smoothed with the same Jacobian (not its sigma-point cross-covariance), and a prediction
-whose angle variance was capped at pi^2 is smoothed as if it had not been.
+process model's analytic Jacobian), so a step stores two means and two covariances (their
+upper triangles, :class:`StepStore`): ``n (n + 1) + 2 n + 2`` floats, about 2.2 kB for the
+peer's 15 variables (0.78 GB for an hour of 100 Hz predictions).  Two approximations,
+documented in docs/smoothing.md: the UKF's forward pass is smoothed with the same Jacobian (not
+its sigma-point cross-covariance), and a prediction whose angle variance was capped at pi^2 is
+smoothed as if it had not been.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -31,12 +33,12 @@ import numpy.typing as npt
 from roboloc.core import _smoother_kernels
 from roboloc.core.process import ProcessModel
 from roboloc.core.state import wrap_angle
-from roboloc.errors import NumericalError
+from roboloc.errors import DataError, NumericalError
 
 if TYPE_CHECKING:
     from roboloc.core.measurement import Observation
 
-__all__ = ["Segment", "SmoothedState", "Step", "StepRecorder", "rts_smooth"]
+__all__ = ["Segment", "SmoothedState", "Step", "StepRecorder", "StepStore", "rts_smooth"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -54,6 +56,125 @@ class Step:
     P1: FloatArray
 
 
+class StepStore:
+    """The steps of a segment, packed in chunks of :data:`CHUNK` rows: ``t0, dt, x0, x1`` and
+    the upper triangles of ``P0`` and ``P1`` (``2 + 2 n + n (n + 1)`` floats a step; no object
+    per step).  :meth:`append` and :meth:`pop` at the end; indexing and iterating give
+    :class:`Step` records (the covariances unpacked, symmetric)."""
+
+    CHUNK = 4096
+
+    def __init__(self, steps: Iterable[Step] = ()) -> None:
+        self._chunks: list[FloatArray] = []
+        self._count = 0
+        self._n = -1
+        self._full = np.zeros((0, 0), dtype=np.int64)
+        self._upper = np.zeros(0, dtype=np.int64)  # flat indices of the upper triangle
+        for step in steps:
+            self.append(step.t0, step.dt, step.x0, step.P0, step.x1, step.P1)
+
+    def _shape(self, n: int) -> None:
+        self._n = n
+        upper = np.triu_indices(n)
+        self._upper = (upper[0] * n + upper[1]).astype(np.int64)
+        full = np.zeros((n, n), dtype=np.int64)
+        full[upper] = np.arange(upper[0].shape[0])
+        full[upper[1], upper[0]] = np.arange(upper[0].shape[0])
+        self._full = full
+
+    @property
+    def bytes_per_step(self) -> int:
+        n = max(self._n, 0)
+        return 8 * (2 + 2 * n + n * (n + 1))
+
+    @property
+    def nbytes(self) -> int:
+        """The memory the chunks hold (bytes)."""
+        return sum(int(c.nbytes) for c in self._chunks)
+
+    def append(
+        self, t0: float, dt: float, x0: FloatArray, P0: FloatArray, x1: FloatArray, P1: FloatArray
+    ) -> None:
+        n = x0.shape[0]
+        if self._n < 0:
+            self._shape(n)
+        elif n != self._n:
+            raise DataError(
+                f"A step of a segment must have {self._n} variables (the segment's). Got {n}."
+            )
+        chunk, row = divmod(self._count, self.CHUNK)
+        if chunk == len(self._chunks):
+            t = n * (n + 1) // 2
+            self._chunks.append(np.empty((self.CHUNK, 2 + 2 * n + 2 * t)))
+        out = self._chunks[chunk][row]
+        t = self._upper.shape[0]
+        out[0] = t0
+        out[1] = dt
+        out[2 : 2 + n] = x0
+        out[2 + n : 2 + 2 * n] = x1
+        np.take(P0, self._upper, out=out[2 + 2 * n : 2 + 2 * n + t])
+        np.take(P1, self._upper, out=out[2 + 2 * n + t :])
+        self._count += 1
+
+    def pop(self) -> None:
+        """Forget the last step."""
+        if self._count == 0:
+            raise IndexError("pop from an empty StepStore")
+        self._count -= 1
+        if self._count <= (len(self._chunks) - 1) * self.CHUNK:
+            self._chunks.pop()
+
+    def __len__(self) -> int:
+        return self._count
+
+    def __bool__(self) -> bool:
+        return self._count > 0
+
+    def _row(self, i: int) -> FloatArray:
+        if i < 0:
+            i += self._count
+        if not 0 <= i < self._count:
+            raise IndexError(f"step {i} of {self._count}")
+        chunk, row = divmod(i, self.CHUNK)
+        out: FloatArray = self._chunks[chunk][row]
+        return out
+
+    def t0(self, i: int) -> float:
+        """The start of step ``i`` (without unpacking it)."""
+        return float(self._row(i)[0])
+
+    def __getitem__(self, i: int) -> Step:
+        r = self._row(i)
+        n = self._n
+        t = self._upper.shape[0]
+        a = 2 + 2 * n
+        return Step(
+            float(r[0]),
+            float(r[1]),
+            r[2 : 2 + n].copy(),
+            np.take(r[a : a + t], self._full),
+            r[2 + n : a].copy(),
+            np.take(r[a + t :], self._full),
+        )
+
+    def __iter__(self) -> Iterator[Step]:
+        for i in range(self._count):
+            yield self[i]
+
+    def __reversed__(self) -> Iterator[Step]:
+        for i in range(self._count - 1, -1, -1):
+            yield self[i]
+
+    def column(self, k: int) -> FloatArray:
+        """Column ``k`` of every step (0: ``t0``, 1: ``dt``)."""
+        out = np.empty(self._count)
+        for c, chunk in enumerate(self._chunks):
+            lo = c * self.CHUNK
+            hi = min(lo + self.CHUNK, self._count)
+            out[lo:hi] = chunk[: hi - lo, k]
+        return out
+
+
 @dataclass
 class Segment:
     """Steps between two resets of the filter, and its filtered state at the end.
@@ -64,7 +185,7 @@ class Segment:
     filter fused, with the node it was fused at (what :mod:`roboloc.core.batch` optimises).
     """
 
-    steps: list[Step] = field(default_factory=list)
+    steps: StepStore = field(default_factory=StepStore)
     final_stamp: float = float("nan")
     final_mean: FloatArray | None = None
     final_covariance: FloatArray | None = None
@@ -91,8 +212,16 @@ class StepRecorder:
     new state.  :meth:`finish` closes the last segment with the filter's final state.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, *, measurements: bool = True) -> None:
         self.segments: list[Segment] = [Segment()]
+        #: whether :meth:`fused` keeps the fused measurements (the batch problem needs them,
+        #: the RTS pass does not)
+        self.measurements = measurements
+
+    @property
+    def nbytes(self) -> int:
+        """The memory the recorded steps hold (bytes; the measurements kept not counted)."""
+        return sum(s.steps.nbytes for s in self.segments)
 
     @property
     def steps(self) -> int:
@@ -101,7 +230,7 @@ class StepRecorder:
     def predicted(
         self, t0: float, dt: float, x0: FloatArray, P0: FloatArray, x1: FloatArray, P1: FloatArray
     ) -> None:
-        self.segments[-1].steps.append(Step(t0, dt, x0, P0, x1.copy(), P1.copy()))
+        self.segments[-1].steps.append(t0, dt, x0, P0, x1, P1)
 
     def started(self, stamp: float, x: FloatArray, P: FloatArray) -> None:
         """The filter was initialised (or set) at ``stamp`` to ``x, P``: the segment's prior."""
@@ -117,15 +246,16 @@ class StepRecorder:
 
     def fused(self, measurement: Observation) -> None:
         """The filter fused ``measurement`` into its current state (the segment's last node)."""
-        segment = self.segments[-1]
-        segment.fused.append((len(segment.steps), measurement))
+        if self.measurements:
+            segment = self.segments[-1]
+            segment.fused.append((len(segment.steps), measurement))
 
     def restored(self, stamp: float) -> None:
         """The filter is back at ``stamp``: forget the steps that start at or after it, and
         the measurements fused at the nodes after it."""
         segment = self.segments[-1]
         steps = segment.steps
-        while steps and steps[-1].t0 >= stamp:
+        while steps and steps.t0(-1) >= stamp:
             steps.pop()
         fused = segment.fused
         while fused and fused[-1][0] > len(steps):
@@ -182,11 +312,14 @@ def _step_by_least_squares(
     return x, P
 
 
-def rts_smooth(segment: Segment, model: ProcessModel) -> list[SmoothedState]:
+def rts_smooth(
+    segment: Segment, model: ProcessModel, *, keep: Callable[[float], bool] | None = None
+) -> list[SmoothedState]:
     """The smoothed state at the start of every step of ``segment`` and at its end, in time order.
 
     ``model`` gives the transition Jacobian (:meth:`ProcessModel.jacobian`) and the angles of the
-    layout (wrapped).
+    layout (wrapped).  With ``keep``, only the states whose stamp it accepts are returned (the
+    pass still runs over every step; what is not kept is not held).
 
     Raises:
         NumericalError: if the backward pass produces a non-finite state.
@@ -201,7 +334,7 @@ def rts_smooth(segment: Segment, model: ProcessModel) -> list[SmoothedState]:
         x_next, P_next, t_next = segment.final_mean, segment.final_covariance, segment.final_stamp
     angles = model.layout.angles
     n = x_next.shape[0]
-    out = [SmoothedState(t_next, x_next, P_next)]
+    out = [SmoothedState(t_next, x_next, P_next)] if keep is None or keep(t_next) else []
     F = np.zeros((n, n))
     work = np.zeros((4, n, n))
     for step in reversed(segment.steps):
@@ -210,7 +343,8 @@ def rts_smooth(segment: Segment, model: ProcessModel) -> list[SmoothedState]:
         args = (step.x0, step.P0, step.x1, step.P1, F, x_next, P_next, angles, x, P, work)
         if not _smoother_kernels.rts_step(*args):
             x, P = _step_by_least_squares(step, F, x_next, P_next, angles)
-        out.append(SmoothedState(step.t0, x, P))
+        if keep is None or keep(step.t0):
+            out.append(SmoothedState(step.t0, x, P))
         x_next, P_next = x, P
     out.reverse()
     return out

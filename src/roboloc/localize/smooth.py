@@ -54,7 +54,7 @@ def smooth_log(
         raise ConfigError(
             f"The smoothing method must be one of {', '.join(SMOOTHING_METHODS)}. Got {method!r}."
         )
-    recorder = StepRecorder()
+    recorder = StepRecorder(measurements=method == "batch")
     result = run_log(
         config, log_path, static_transforms=static_transforms, progress=progress, observer=recorder
     )
@@ -72,8 +72,11 @@ def smooth_log(
     if method == "batch":
         filt = build_filter(config)
         density = model.noise_density(filt.Q, filt.bias_noise)
+    wanted = {e.stamp for e in result.estimates}
+    wanted.add(final.stamp)
+    keep = None if density is not None else wanted.__contains__
     for segment in recorder.segments:
-        states = rts_smooth(segment, model)
+        states = rts_smooth(segment, model, keep=keep)
         if density is not None and states:
             batch = batch_smooth(
                 segment, model, density, states, dynamic=config.dynamic_process_noise_covariance

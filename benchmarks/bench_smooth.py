@@ -1,0 +1,146 @@
+"""What smoothing costs: RTS and batch time against the filter's, and RTS memory for an hour.
+
+Prints one table:
+
+* MRCLAM ds6 robot 1 (converted into a temporary folder): the wall time of ``run_log`` (the
+  filter alone), of ``smooth_log`` with ``rts`` (forward pass with the recorder, then the
+  backward pass) and with ``batch`` (the same, then the full-log optimisation), each after a
+  warm-up run on a short simulated log so that no kernel is compiled inside the timings.  The
+  issue's targets: RTS adds at most 1x the filter's own time; batch under 60 s.
+* An hour of 100 Hz predictions on the peer's 15 variables (odometry twist at 100 Hz and a
+  position fix at 1 Hz, generated in memory and fused by the EKF with a recorder attached, no
+  log file): the recorder's memory, and the peak memory (``tracemalloc``) of the forward pass
+  and the RTS backward pass keeping the states at 30 Hz (``roboloc smooth`` keeps the states
+  of the estimates, one per timer tick).  Target: under 2 GiB.
+
+Nothing is asserted.  Run: ``.venv/bin/python benchmarks/bench_smooth.py``.
+"""
+
+from __future__ import annotations
+
+import gc
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+from roboloc.config import load_filter_config
+from roboloc.core.ekf import Ekf
+from roboloc.core.measurement import Measurement
+from roboloc.core.process import Omnidirectional
+from roboloc.core.smoother import StepRecorder, rts_smooth
+from roboloc.datasets import convert_mrclam
+from roboloc.localize.runner import run_log
+from roboloc.localize.smooth import smooth_log
+from roboloc.sim import get_scenario, simulate, write_log
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+GIB = 1024.0**3
+
+
+def _warm_up(folder: Path) -> None:
+    log = folder / "warm.bag"
+    write_log(log, simulate(get_scenario("spin_up"), np.random.default_rng(1)))
+    config = load_filter_config(EXAMPLES / "sim" / "spin_up.yaml")
+    smooth_log(config, log, method="batch")
+
+
+def _mrclam_rows(folder: Path) -> list[str]:
+    source = DATA / "mrclam_ds6"
+    if not source.exists():
+        return [f"| MRCLAM ds6 robot 1 | skipped: {source} not found | | |"]
+    conv = convert_mrclam(source, 1, folder / "mrclam")
+    config = load_filter_config(conv.config)
+    started = time.perf_counter()
+    run_log(config, conv.log)
+    filter_s = time.perf_counter() - started
+    rows = [f"| MRCLAM ds6 robot 1 | filter (run_log) | {filter_s:.1f} s | |"]
+    for method in ("rts", "batch"):
+        started = time.perf_counter()
+        result = smooth_log(config, conv.log, method=method)
+        wall = time.perf_counter() - started
+        info = result.extra["smoothing"]
+        if not isinstance(info, dict):
+            raise TypeError(f"smooth_log gave no smoothing record. Got {info!r}.")
+        backward = float(info["backward_s"])
+        forward = wall - backward
+        note = (
+            f"forward pass with recorder {forward:.1f} s, backward {backward:.1f} s; "
+            f"adds {wall - filter_s:.1f} s = {(wall - filter_s) / filter_s:.2f}x the filter"
+        )
+        if method == "batch":
+            note += f"; {info['iterations']} iterations; target < 60 s"
+        else:
+            note += "; target <= 1x"
+        rows.append(f"| | smooth_log {method} | {wall:.1f} s | {note} |")
+    return rows
+
+
+def _hour_rows(hours: float = 1.0, rate_hz: float = 100.0) -> list[str]:
+    rng = np.random.default_rng(7)
+    Q = np.eye(15) * 0.01
+    ekf = Ekf(process_noise=Q, initial_covariance=np.eye(15))
+    recorder = StepRecorder(measurements=False)
+    ekf.observer = recorder
+    twist_R = np.diag([0.01, 0.01, 0.01, 0.001, 0.001, 0.001])
+    fix_R = np.diag([0.5, 0.5, 0.5])
+    steps = int(hours * 3600.0 * rate_hz)
+    every = int(rate_hz)
+    noise = rng.normal(scale=0.05, size=(steps, 6))
+    gc.collect()
+    tracemalloc.start()
+    started = time.perf_counter()
+    for k in range(steps):
+        t = 1.0 + k / rate_hz
+        z = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.1]) + noise[k]
+        ekf.process(Measurement.create("twist", "/odom", t, [6, 7, 8, 9, 10, 11], z, twist_R))
+        if k % every == 0:
+            p = np.array([np.cos(0.1 * t), np.sin(0.1 * t), 0.0]) * 10.0
+            ekf.process(Measurement.create("fix", "/fix", t, [0, 1, 2], p, fix_R))
+    forward_s = time.perf_counter() - started
+    recorder.finish(ekf.last_measurement_time, ekf.x, ekf.P)
+    stored = recorder.nbytes
+    _, forward_peak = tracemalloc.get_traced_memory()
+    started = time.perf_counter()
+    tick = 1.0 / 30.0
+    next_tick = [1.0]
+
+    def keep(stamp: float) -> bool:  # one state per 30 Hz tick, as roboloc smooth keeps
+        if stamp <= next_tick[0] + 1e-9:
+            return False
+        next_tick[0] = stamp - tick
+        return True
+
+    kept = rts_smooth(recorder.segments[0], Omnidirectional(), keep=keep)
+    backward_s = time.perf_counter() - started
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    label = f"{hours:g} h at {rate_hz:g} Hz ({recorder.steps} steps, 15 variables)"
+    per_step = recorder.segments[0].steps.bytes_per_step
+    return [
+        f"| {label} | recorder | {stored / GIB:.2f} GiB | {per_step} B a step |",
+        f"| | peak, forward pass | {forward_peak / GIB:.2f} GiB | {forward_s:.0f} s traced |",
+        f"| | peak, forward + backward pass | {max(peak, forward_peak) / GIB:.2f} GiB | "
+        f"{len(kept)} states kept, backward {backward_s:.0f} s traced; target < 2 GiB |",
+    ]
+
+
+def main() -> int:
+    print("| case | what | measured | notes |")
+    print("|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        _warm_up(folder)
+        for row in _mrclam_rows(folder):
+            print(row, flush=True)
+    for row in _hour_rows():
+        print(row, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
