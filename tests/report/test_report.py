@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from roboloc.cli import EXIT_CONFIG, EXIT_DATA, main
-from roboloc.report.table import demo_table, format_table
+from roboloc.report.table import demo_table, format_table, smoothing_table
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -47,8 +47,19 @@ def test_demo_writes_summary_report_and_plots(demo_dir: Path) -> None:
     table = demo_table(summary)
     assert f"gps/pose {gps_nis['mean']:.2f}/2" in table
     assert f"wheel/odom {odom_nis['mean']:.2f}/3" in table
+    # the smoothed rows: roboloc smooth with each method over the same log, evaluated alike
+    smoothing = kidnap["smoothing"]
+    assert set(smoothing) == {"filter", "rts", "batch"}
+    assert smoothing["filter"]["ate_rmse_m"] == kidnap["ate_rmse_fused_m"]
+    assert smoothing["rts"]["ate_rmse_m"] <= 0.85 * smoothing["filter"]["ate_rmse_m"]
+    assert smoothing["batch"]["ate_max_m"] < smoothing["filter"]["ate_max_m"]
+    rows = smoothing_table(summary).splitlines()
+    assert rows[0].split()[:4] == ["scenario", "ATE", "filter", "[m]"] and len(rows) == 3
+    ratio = smoothing["rts"]["ate_rmse_m"] / smoothing["filter"]["ate_rmse_m"]
+    assert rows[2].startswith("kidnap") and rows[2].endswith(f"{ratio:.2f}x")
+    assert f"{smoothing['batch']['ate_rmse_m']:.3f}" in rows[2]
     for name in ("trajectory.png", "errors.png", "nees.png", "kidnap.bag", "fused.bag",
-                 "fused.tum"):  # fmt: skip
+                 "fused.tum", "smoothed_rts.bag", "smoothed_batch.bag"):  # fmt: skip
         assert (demo_dir / "kidnap" / name).stat().st_size > 1000
     for name in ("trajectory.png", "errors.png", "nees.png"):
         assert (demo_dir / "kidnap" / name).read_bytes()[:8] == PNG_SIGNATURE

@@ -38,6 +38,16 @@ def test_scenario_checks(name: str, tmp_path: Path) -> None:
         test = report.fused.nees_position_test
         assert test is not None
         assert checks["nees_position_within_95_bounds"], test
+    # issue 12: smoothing the same log lowers the ATE to at most 0.85x the filter's (a chain
+    # of filters is not smoothed: roboloc smooth runs one filter)
+    smoothing = report.smoothing
+    if report.chain is not None:
+        assert smoothing is None
+    else:
+        assert smoothing is not None
+        limit = 0.85 * smoothing["filter"]["ate_rmse_m"]
+        assert smoothing["rts"]["ate_rmse_m"] <= limit, smoothing
+        assert smoothing["batch"]["ate_rmse_m"] <= limit, smoothing
     summary = report.to_dict()
     for key in ("name", "ate_rmse_fused_m", "ate_rmse_odometry_m", "final_error_m",
                 "nees_position_mean"):  # fmt: skip

@@ -19,6 +19,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     parser.add_argument("--config-dir", help="folder of the scenario configs (examples/sim)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNGs and HTML")
+    parser.add_argument(
+        "--no-smoothing",
+        action="store_true",
+        help="skip the smoothed rows (roboloc smooth --method rts and batch on each log)",
+    )
     parser.add_argument("--quiet", "-q", action="store_true", help="print nothing")
 
 
@@ -27,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from roboloc.report.demo import run_demo
-    from roboloc.report.table import demo_table
+    from roboloc.report.table import demo_table, smoothing_table
     from roboloc.sim import SCENARIOS
 
     names = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
@@ -44,9 +49,15 @@ def run(args: argparse.Namespace) -> int:
         config_dir=args.config_dir,
         plots=not args.no_plots,
         progress=progress,
+        smoothing=not args.no_smoothing,
     )
     if not args.quiet:
-        print(demo_table([r.to_dict() for r in reports]))
+        summaries = [r.to_dict() for r in reports]
+        print(demo_table(summaries))
+        smoothed = smoothing_table(summaries)
+        if smoothed:
+            print()
+            print(smoothed)
         out = Path(args.out)
         written = [out / "summary.json"] + ([] if args.no_plots else [out / "report.html"])
         print(

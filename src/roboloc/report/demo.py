@@ -13,7 +13,9 @@ For every scenario, in ``OUT/<name>/``:
    :class:`~roboloc.eval.nis.OutcomeCollector`: NIS per sensor and the rejected percentage;
 3. the truth, the raw odometry and the position fixes are read back from ``<name>.bag`` and the
    estimate from ``fused.bag`` with :func:`roboloc.eval.readers.read_log_topic`, and compared
-   by :func:`roboloc.eval.evaluate`;
+   by :func:`roboloc.eval.evaluate`; for a scenario of one filter, the same log smoothed by
+   :func:`roboloc.localize.smooth.smooth_log` with each method (``smoothed_<method>.bag``) and
+   evaluated the same way;
 4. the plots ``trajectory.png``, ``errors.png``, ``nees.png``.
 
 Then ``OUT/summary.json`` (one object per scenario) and ``OUT/report.html``.
@@ -43,6 +45,7 @@ from roboloc.eval.trajectory import Trajectory
 from roboloc.io import write_estimates
 from roboloc.localize.chain import ChainResult, run_chain
 from roboloc.localize.runner import RunResult, run_log
+from roboloc.localize.smooth import SMOOTHING_METHODS, smooth_log
 from roboloc.report.html import write_html_report
 from roboloc.sensing.messages import NAVSAT_STATUS_NO_FIX
 from roboloc.sim import GpsFix, SimulatedRun, get_scenario, simulate, write_log
@@ -99,6 +102,8 @@ class ScenarioReport:
     gps: dict[str, Any] | None = None
     wall_s: dict[str, float] = field(default_factory=dict)
     plots: dict[str, Path] = field(default_factory=dict)
+    #: the filter's and the smoothers' ATE, max error and NEES (``None``: not smoothed)
+    smoothing: dict[str, dict[str, Any]] | None = None
 
     @property
     def checks(self) -> dict[str, bool]:
@@ -166,6 +171,7 @@ class ScenarioReport:
             "kidnap": self.kidnap,
             "gps": self.gps,
             "checks": self.checks,
+            "smoothing": self.smoothing,
             "wall_time_s": self.wall_s,
             "files": {k: str(v) for k, v in sorted(self.plots.items())},
         }
@@ -277,6 +283,39 @@ def _gps_summary(run: SimulatedRun, fix: GpsFix, result: ChainResult) -> dict[st
     }
 
 
+def _figures(evaluation: Evaluation, wall_s: float | None) -> dict[str, Any]:
+    nees = evaluation.nees_position
+    return {
+        "ate_rmse_m": evaluation.ate.rmse,
+        "ate_max_m": evaluation.ate.max,
+        "nees_position_mean": None if nees is None else float(np.mean(nees)),
+        "wall_s": wall_s,
+    }
+
+
+def _smoothing(
+    config: FilterConfig, log_path: Path, directory: Path, truth: Trajectory, fused: Evaluation
+) -> dict[str, dict[str, Any]]:
+    """``roboloc smooth`` with each method over the scenario's log, evaluated as the filter is
+    (``<method>.bag`` written and read back); the filter's figures beside them."""
+    out = {"filter": _figures(fused, None)}
+    for method in SMOOTHING_METHODS:
+        started = time.perf_counter()
+        result = smooth_log(config, log_path, method=method)
+        wall = time.perf_counter() - started
+        path = directory / f"smoothed_{method}.bag"
+        write_estimates(
+            path,
+            result.estimates,
+            world_frame=config.world_frame,
+            base_link_frame=config.base_link_frame_output,
+        )
+        estimate = read_trajectory(path, topic="/odometry/filtered")
+        evaluation = evaluate(estimate, truth, align="none", max_dt=MAX_DT_S, planar=True)
+        out[method] = _figures(evaluation, wall)
+    return out
+
+
 def evaluate_scenario(
     scenario: str | Scenario,
     out_dir: str | os.PathLike[str],
@@ -284,11 +323,13 @@ def evaluate_scenario(
     seed: int,
     config_dir: str | os.PathLike[str] | None = None,
     plots: bool = True,
+    smoothing: bool = True,
 ) -> ScenarioReport:
     """Simulate, fuse, evaluate and plot one scenario into ``out_dir/<name>/``.
 
     ``scenario`` is a shipped scenario's name or a :class:`~roboloc.sim.scenarios.Scenario`;
-    its configuration is ``config_dir/<name>.yaml``.
+    its configuration is ``config_dir/<name>.yaml``.  With ``smoothing`` a scenario of one
+    filter is also smoothed (``roboloc smooth``, every method) and evaluated the same way.
 
     Raises:
         ConfigError: for an unknown scenario or a missing / invalid configuration.
@@ -346,6 +387,9 @@ def evaluate_scenario(
     fused_se2 = evaluate(estimate, truth, align="se2", max_dt=MAX_DT_S, planar=True)
     odometry_se2 = evaluate(raw_odometry, truth, align="se2", max_dt=MAX_DT_S, planar=True)
     kidnap = _kidnap_summary(run, fused, fixes)
+    smoothed = None
+    if smoothing and chain_result is None:
+        smoothed = _smoothing(config, log_path, directory, truth, fused)
     gps = None
     if isinstance(scenario.fix, GpsFix) and chain_result is not None:
         gps = _gps_summary(run, scenario.fix, chain_result)
@@ -368,6 +412,7 @@ def evaluate_scenario(
         chain=chain_result,
         gps=gps,
         wall_s=wall,
+        smoothing=smoothed,
         plots={"log": log_path, "estimate": fused_log, "estimate_tum": directory / "fused.tum"},
     )
     if plots:
@@ -440,6 +485,7 @@ def run_demo(
     config_dir: str | os.PathLike[str] | None = None,
     plots: bool = True,
     progress: Callable[[str], None] | None = None,
+    smoothing: bool = True,
 ) -> list[ScenarioReport]:
     """Run :func:`evaluate_scenario` for each name, then write summary.json and report.html."""
     out = Path(out_dir)
@@ -453,7 +499,11 @@ def run_demo(
     for name in names:
         if progress is not None:
             progress(name)
-        reports.append(evaluate_scenario(name, out, seed=seed, config_dir=config_dir, plots=plots))
+        reports.append(
+            evaluate_scenario(
+                name, out, seed=seed, config_dir=config_dir, plots=plots, smoothing=smoothing
+            )
+        )
     write_summary(out / "summary.json", reports)
     if plots:
         write_html_report(out / "report.html", reports, seed=seed)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["demo_table", "evaluation_table", "format_table"]
+__all__ = ["demo_table", "evaluation_table", "format_table", "smoothing_table"]
 
 
 def format_table(rows: Sequence[Sequence[str]], *, right: Sequence[bool] | None = None) -> str:
@@ -69,6 +69,31 @@ def demo_table(summaries: Sequence[dict[str, Any]]) -> str:
             ]
         )
     return format_table(rows, right=[False, *([True] * 7), False, False])
+
+
+def smoothing_table(summaries: Sequence[dict[str, Any]]) -> str:
+    """The filter beside ``roboloc smooth``'s methods, one row per smoothed scenario: ATE RMSE,
+    max error and mean position NEES of each, and RTS's ATE as a fraction of the filter's."""
+    methods = ("filter", "rts", "batch")
+    names = {"filter": "filter", "rts": "RTS", "batch": "batch"}
+    header = ["scenario"]
+    for what in ("ATE", "max"):
+        header += [f"{what} {names[m]} [m]" for m in methods]
+    header += [f"NEES {names[m]}" for m in methods] + ["RTS / filter"]
+    rows = [header]
+    for s in summaries:
+        smoothed = s.get("smoothing")
+        if not smoothed:
+            continue
+        row = [s["name"]]
+        for key, digits in (("ate_rmse_m", 3), ("ate_max_m", 3), ("nees_position_mean", 2)):
+            row += [_number(smoothed.get(m, {}).get(key), digits) for m in methods]
+        ratio = smoothed["rts"]["ate_rmse_m"] / smoothed["filter"]["ate_rmse_m"]
+        row.append(f"{ratio:.2f}x")
+        rows.append(row)
+    if len(rows) == 1:
+        return ""
+    return format_table(rows)
 
 
 def _nis_text(measurements: dict[str, Any]) -> str:
