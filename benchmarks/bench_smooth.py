@@ -10,8 +10,8 @@ Prints one table:
 * An hour of 100 Hz predictions on the peer's 15 variables (odometry twist at 100 Hz and a
   position fix at 1 Hz, generated in memory and fused by the EKF with a recorder attached, no
   log file): the recorder's memory, and the peak memory (``tracemalloc``) of the forward pass
-  and the RTS backward pass keeping the states at 30 Hz (``roboloc smooth`` keeps the states
-  of the estimates, one per timer tick).  Target: under 2 GiB.
+  and of the RTS backward pass keeping every smoothed state (the worst case: ``roboloc smooth``
+  keeps only the states of its estimates, one per timer tick).  Target: under 2 GiB.
 
 Nothing is asserted.  Run: ``.venv/bin/python benchmarks/bench_smooth.py``.
 """
@@ -106,16 +106,7 @@ def _hour_rows(hours: float = 1.0, rate_hz: float = 100.0) -> list[str]:
     stored = recorder.nbytes
     _, forward_peak = tracemalloc.get_traced_memory()
     started = time.perf_counter()
-    tick = 1.0 / 30.0
-    next_tick = [1.0]
-
-    def keep(stamp: float) -> bool:  # one state per 30 Hz tick, as roboloc smooth keeps
-        if stamp <= next_tick[0] + 1e-9:
-            return False
-        next_tick[0] = stamp - tick
-        return True
-
-    kept = rts_smooth(recorder.segments[0], Omnidirectional(), keep=keep)
+    kept = rts_smooth(recorder.segments[0], Omnidirectional())  # every state: the worst case
     backward_s = time.perf_counter() - started
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()

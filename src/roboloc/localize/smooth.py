@@ -49,6 +49,7 @@ def smooth_log(
     Raises:
         ConfigError: for a method other than those of :data:`SMOOTHING_METHODS`.
         DataError: as :func:`run_log`, and when no measurement could be fused.
+        NumericalError: when a backward pass or the batch problem cannot be solved.
     """
     if method not in SMOOTHING_METHODS:
         raise ConfigError(
