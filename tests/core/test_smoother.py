@@ -190,3 +190,31 @@ def test_the_step_store_packs_steps_and_gives_them_back() -> None:
         StepStore().pop()
     with pytest.raises(DataError, match=r"must have 5 variables \(the segment's\)\. Got 3\."):
         store.append(0.0, 1.0, np.zeros(3), np.eye(3), np.zeros(3), np.eye(3))
+
+
+def test_the_recorder_keeps_the_prior_the_fused_readings_and_the_state_before_a_reset() -> None:
+    ekf = Ekf(process_noise=np.eye(4) * 0.1, initial_covariance=np.eye(4), layout=LINEAR)
+    recorder = StepRecorder()
+    ekf.observer = recorder
+    R = np.eye(2) * 0.1
+    readings = [Measurement.create("p", "/p", t, [0, 1], [t, 0.0], R) for t in (1.0, 2.0, 3.0)]
+    ekf.process(readings[0])  # initialises: the prior, not a factor
+    segment = recorder.segments[0]
+    assert segment.start_stamp == 1.0 and segment.start_mean is not None
+    np.testing.assert_array_equal(segment.start_mean[:2], [1.0, 0.0])
+    ekf.process(readings[1])
+    snapshot = ekf.snapshot()
+    ekf.process(readings[2])
+    assert [(node, m.stamp) for node, m in segment.fused] == [(1, 2.0), (2, 3.0)]
+    ekf.restore(snapshot)  # the reading at node 2 is forgotten with its step
+    assert [(node, m.stamp) for node, m in segment.fused] == [(1, 2.0)]
+    before = ekf.x.copy()
+    ekf.reset()  # closes the segment with the filter's last state
+    assert segment.final_stamp == 2.0 and segment.final_mean is not None
+    np.testing.assert_array_equal(segment.final_mean, before)
+    ekf.set_state(np.zeros(4), np.eye(4), 5.0)
+    assert len(recorder.segments) == 2 and recorder.segments[1].start_stamp == 5.0
+    quiet = StepRecorder(measurements=False)
+    ekf.observer = quiet
+    ekf.process(Measurement.create("p", "/p", 6.0, [0, 1], [6.0, 0.0], R))
+    assert quiet.steps == 1 and quiet.segments[0].fused == []
