@@ -1,0 +1,473 @@
+"""The IMU-driven error-state EKF (``process_model: imu``): strapdown prediction, SO(3) attitude.
+
+:class:`ImuEkf` is a :class:`~roboloc.core.filter_base.KalmanFilter` whose prediction is driven
+by the samples of one IMU (:class:`~roboloc.core.strapdown.ImuSample`, queued in the fusion loop
+like measurements), as an INS or PX4's EKF2 does:
+
+* between samples the state moves by the strapdown step of :mod:`roboloc.core.strapdown` (the
+  attitude on SO(3), the velocity by the specific force minus gravity, the position by the
+  velocity), with the last sample held;
+* a sample overwrites the angular velocity (``R_bi (gyro - b_g)``) and the linear acceleration
+  (``R_bi (accel - b_a) + R^T g``) with their covariance; with the angular-acceleration layout
+  the gyro is *fused* as a measurement of the rates instead (and the rates, driven by
+  ``aroll apitch ayaw``, follow it: the filter differentiates the gyro);
+* the bias states ``imuN_gyro_bias_x/_y/_z`` and ``imuN_accel_bias_x/_y/_z`` of the driving IMU
+  are used when the layout holds them (zero otherwise) and learn through the correlations;
+* the covariance's orientation block is that of a body-frame rotation error ``dtheta``
+  (``R_true = R Exp(dtheta)``); after each correction the error is moved into ``R`` and reset.
+
+Measurements keep their meaning: a direct measurement of all three Euler angles is fused as the
+rotation error ``Log(R' R_z)`` (its covariance read as that of a body-frame rotation error,
+exact to first order at level), one of some of them through the Euler-to-error Jacobian at the
+nominal.  Within :data:`GIMBAL_COS` of pitch +-90 degrees roll and yaw are not defined, so their
+rows are left out of such a partial measurement (and the measurement is rejected when nothing
+is left), counted in :attr:`ImuStats.gimbal_skipped`.  A model reading's Jacobian is taken with
+respect to the rotation error (by the chain rule, or by differences on SO(3) near the
+singularity).  The published estimate (:meth:`ImuEkf.estimate`) has the Euler angles of ``R``
+and the covariance mapped to them (huge for roll and yaw near pitch +-90, as it is).
+
+Bad samples are dropped before they get here (the sensing layer counts them).  When no good
+sample has come for :attr:`ImuEkf.imu_timeout` seconds the prediction falls back to the motion
+model: the same kinematics with the rates and the acceleration held and driven by the
+``process_noise_covariance`` (the peer's constant-velocity, constant-acceleration model, on
+SO(3)); :attr:`ImuStats.fallbacks` counts each switch (the localizer warns) and the next good
+sample drives the prediction again.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+
+from roboloc.core import _kernels, _strapdown_kernels
+from roboloc.core.filter_base import FilterSnapshot, KalmanFilter, check_bias_pairs, check_indices
+from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
+from roboloc.core.measurement import Measurement, Observation, Outcome
+from roboloc.core.state import Gaussian
+from roboloc.core.strapdown import (
+    ImuSample,
+    StrapdownIndex,
+    exp_so3,
+    log_so3,
+    matrix_from_rpy,
+    rpy_from_error,
+    rpy_from_matrix,
+)
+from roboloc.errors import ConfigError
+
+if TYPE_CHECKING:
+    from roboloc.core.models import ModelMeasurement
+
+__all__ = ["DEFAULT_IMU_TIMEOUT", "GIMBAL_COS", "ImuEkf", "ImuStats", "StrapdownSnapshot"]
+
+FloatArray = npt.NDArray[np.float64]
+
+#: How long (s) the prediction coasts on the last good IMU sample before it falls back to the
+#: motion model.
+DEFAULT_IMU_TIMEOUT = 0.25
+#: Within this cosine of pitch (|pitch| > 87.1 degrees) roll and yaw rows of a partial Euler
+#: measurement are left out.
+GIMBAL_COS = 0.05
+#: How far the accelerometer's norm may be from gravity for the first sample to level the
+#: attitude (a fraction of g).
+_LEVELLING_TOLERANCE = 0.1
+_DIFF_STEP = 1e-6
+_NO_ANGLES = np.zeros(0, dtype=np.int64)
+_STATUS = ("fused", "rejected", "failed", "failed")
+
+
+@dataclass
+class ImuStats:
+    """What the IMU-driven prediction did: samples taken, falls back to the motion model (and
+    whether it is in one now), measurement rows left out near pitch +-90 degrees."""
+
+    samples: int = 0
+    fallbacks: int = 0
+    in_fallback: bool = False
+    gimbal_skipped: int = 0
+
+
+@dataclass(frozen=True)
+class StrapdownSnapshot(FilterSnapshot):
+    """A :class:`FilterSnapshot` with the nominal rotation and the input's time."""
+
+    rotation: FloatArray | None = None
+    last_sample: float | None = None
+    in_fallback: bool = False
+
+
+class _Workspace:
+    def __init__(self, n: int) -> None:
+        self.L = np.zeros((n, n))
+        self.rows = np.zeros((n, n))
+        self.K = np.zeros((n, n))
+        self.A = np.zeros((n, n))
+        self.y = np.zeros(n)
+        self.nis = np.zeros(1)
+        self.idx = np.zeros(n, dtype=np.int64)
+        self.bias = np.full(n, -1, dtype=np.int64)
+        self.R = np.zeros((n, n))
+        self.predict = np.zeros((3, max(n, 6), max(n, 9)))
+        self.H6 = np.zeros((6, n))
+        self.HP6 = np.zeros((6, n))
+        self.inject = np.zeros((3, n))
+        self.before = np.zeros(3)
+
+
+class ImuEkf(KalmanFilter):
+    """The IMU-driven error-state EKF (see the module docstring).
+
+    Args (keyword-only): as :class:`~roboloc.core.ekf.Ekf` (``process_noise`` drives only the
+    fallback motion model and, with the angular-acceleration layout, the rates and their
+    accelerations), plus ``imu`` (the driving IMU's sensor name, whose bias states it reads),
+    ``gravity`` (m/s^2, ``gravitational_acceleration``) and ``imu_timeout`` (s).
+
+    Raises:
+        ConfigError: a layout without the 3D pose, velocity, rates and acceleration, or a bad
+            gravity or timeout.
+    """
+
+    def __init__(
+        self,
+        *,
+        process_noise: npt.ArrayLike,
+        initial_covariance: npt.ArrayLike,
+        initial_state: npt.ArrayLike | None = None,
+        biases: Sequence[BiasState] = (),
+        layout: StateLayout = OMNI_3D,
+        imu: str = "imu0",
+        gravity: float = 9.80665,
+        imu_timeout: float = DEFAULT_IMU_TIMEOUT,
+    ) -> None:
+        if not (math.isfinite(gravity) and gravity >= 0.0):
+            raise ConfigError(f"The 'gravity' must be a finite number >= 0. Got {gravity!r}.")
+        if not (math.isfinite(imu_timeout) and imu_timeout > 0.0):
+            raise ConfigError(
+                f"The 'imu_timeout' must be a positive number of seconds. Got {imu_timeout!r}."
+            )
+        self.rotation = np.eye(3)
+        self.stats = ImuStats()
+        self.last_sample: float | None = None
+        super().__init__(
+            process_noise=process_noise,
+            initial_covariance=initial_covariance,
+            initial_state=initial_state,
+            biases=biases,
+            layout=layout,
+        )
+        self.imu = imu
+        self.gravity = float(gravity)
+        self.imu_timeout = float(imu_timeout)
+        self.at = StrapdownIndex.of(self.layout, imu)
+        at = self.at
+        self._o0 = at.orientation
+        #: the gyro is fused as a measurement of the rates (the angular-acceleration layout)
+        self.rate_observed = at.angular_acceleration >= 0
+        n = self.layout.size
+        m = self.layout.motion_size
+        bias_q = np.zeros(n)
+        bias_q[m:] = self.bias_noise
+        diag = np.zeros(n)
+        diag[:m] = np.diag(self.Q)
+        self._q_fallback = diag + bias_q
+        self._q_imu = bias_q.copy()
+        if self.rate_observed:
+            for start in (at.rate, at.angular_acceleration):
+                self._q_imu[start : start + 3] = diag[start : start + 3]
+        self._rows = np.concatenate(
+            [at.block(s) for s in (at.position, at.orientation, at.velocity, at.rate)]
+        )
+        blocks = [at.position, at.orientation, at.velocity, at.rate, at.acceleration]
+        if self.rate_observed:
+            blocks.append(at.angular_acceleration)
+        self._cols = np.concatenate([at.block(s) for s in blocks])
+        self._ws = _Workspace(n)
+        self._sync_rotation()
+
+    # -- the nominal rotation --------------------------------------------------------------------
+    def _orientation_start(self) -> int:
+        return self.layout.index("roll")
+
+    def _sync_rotation(self) -> None:
+        """The nominal rotation from the state's Euler angles (after a reset, a set state, an
+        initialisation: whatever wrote the angles directly)."""
+        o = self._orientation_start()
+        self.rotation = matrix_from_rpy(*(float(v) for v in self.x[o : o + 3]))
+
+    def reset(self) -> None:
+        super().reset()
+        self._sync_rotation()
+        self.last_sample = None
+        self.stats.in_fallback = False
+
+    def set_state(self, x: npt.ArrayLike, P: npt.ArrayLike, stamp: float) -> None:
+        super().set_state(x, P, stamp)
+        self._sync_rotation()
+
+    def snapshot(self) -> StrapdownSnapshot:
+        base = super().snapshot()
+        return StrapdownSnapshot(
+            base.x,
+            base.P,
+            base.last_measurement_time,
+            base.initialized,
+            base.control,
+            self.rotation.copy(),
+            self.last_sample,
+            self.stats.in_fallback,
+        )
+
+    def restore(self, snapshot: FilterSnapshot) -> None:
+        super().restore(snapshot)
+        if isinstance(snapshot, StrapdownSnapshot) and snapshot.rotation is not None:
+            self.rotation = snapshot.rotation.copy()
+            self.last_sample = snapshot.last_sample
+            self.stats.in_fallback = snapshot.in_fallback
+        else:
+            self._sync_rotation()
+
+    # -- prediction ------------------------------------------------------------------------------
+    def _driven_by_imu(self, until: float) -> bool:
+        """Whether a step to ``until`` is driven by the IMU (else the motion model)."""
+        last = self.last_sample
+        driven = last is not None and until - last <= self.imu_timeout
+        stats = self.stats
+        if not driven and last is not None and not stats.in_fallback:
+            stats.in_fallback = True
+            stats.fallbacks += 1
+        return driven
+
+    def predict(self, dt: float) -> None:
+        driven = self._driven_by_imu(self.last_measurement_time + dt)
+        q = self._q_imu if driven else self._q_fallback
+        _strapdown_kernels.predict(
+            self.x, self.P, self.rotation, dt, self.at.packed, q, self._rows, self._cols,
+            self._ws.predict,
+        )  # fmt: skip
+
+    # -- the input -------------------------------------------------------------------------------
+    def fuse_imu(self, sample: ImuSample) -> Outcome:
+        """Make ``sample`` the prediction's input from its stamp on (the filter has predicted
+        to it); with the angular-acceleration layout its gyro is fused as a measurement."""
+        ws = self._ws
+        at = self.at
+        if self.rate_observed:
+            self._fuse_gyro(sample)
+        _strapdown_kernels.take_input(
+            self.x, self.P, self.rotation, sample.gyro, sample.accel, sample.gyro_variance,
+            sample.accel_variance, sample.base_from_imu, at.packed, self.gravity,
+            not self.rate_observed, ws.H6, ws.HP6,
+        )  # fmt: skip
+        self.last_sample = sample.stamp
+        self.stats.samples += 1
+        self.stats.in_fallback = False
+        return Outcome("fused")
+
+    def _fuse_gyro(self, sample: ImuSample) -> Outcome:
+        """The gyro as a measurement of ``R_bi' w + b_g`` (the rates observe it)."""
+        at = self.at
+        n = self.size
+        Rbi = sample.base_from_imu
+        H = np.zeros((3, n))
+        H[:, at.rate : at.rate + 3] = Rbi.T
+        predicted = Rbi.T @ self.x[at.rate : at.rate + 3]
+        if at.gyro_bias >= 0:
+            H[:, at.gyro_bias : at.gyro_bias + 3] = np.eye(3)
+            predicted = predicted + self.x[at.gyro_bias : at.gyro_bias + 3]
+        return self._dense(H, sample.gyro - predicted, np.diag(sample.gyro_variance),
+                           sample.threshold, math.inf)  # fmt: skip
+
+    # -- corrections -----------------------------------------------------------------------------
+    def _inject(self) -> None:
+        _strapdown_kernels.inject(
+            self.x, self.P, self.rotation, self._o0, self._ws.before, self._ws.inject
+        )
+
+    def _keep_angles(self) -> None:
+        o = self._o0
+        self._ws.before[:] = self.x[o : o + 3]
+
+    def _dense(
+        self, H: FloatArray, y: FloatArray, R: FloatArray, threshold: float, robust: float
+    ) -> Outcome:
+        ws = self._ws
+        self._keep_angles()
+        status = _kernels.dense_correct_inplace(
+            self.x, self.P, np.ascontiguousarray(H), np.ascontiguousarray(y),
+            np.ascontiguousarray(R), float(threshold), float(robust), ws.nis, _NO_ANGLES,
+        )  # fmt: skip
+        if status == _kernels.ACCEPTED:
+            self._inject()
+        return Outcome(_STATUS[status], ws.nis.item(0))
+
+    def _rows_update(self, measurement: Measurement, packed: FloatArray) -> Outcome:
+        ws = self._ws
+        self._keep_angles()
+        measurement.bias_columns(ws.bias)
+        try:
+            status = _kernels.correct_layout_inplace(
+                self.x, self.P, packed, measurement.threshold, _NO_ANGLES, ws.idx, ws.bias,
+                ws.R, ws.L, ws.rows, ws.K, ws.A, ws.y, ws.nis,
+            )  # fmt: skip
+        finally:
+            ws.bias[:] = -1
+        if status == _kernels.ACCEPTED:
+            self._inject()
+        return Outcome(_STATUS[status], ws.nis.item(0))
+
+    def fuse_direct(self, measurement: Measurement) -> Outcome:
+        check_indices(measurement, self.layout)
+        if measurement.biases:
+            check_bias_pairs(measurement, self.layout)
+        o = self._o0
+        idx = measurement.indices
+        angle_rows = np.flatnonzero((idx >= o) & (idx < o + 3))
+        if angle_rows.shape[0] == 0:
+            return self._rows_update(measurement, measurement.packed)
+        if angle_rows.shape[0] == 3:  # a full orientation: the rotation error itself
+            m = measurement.size
+            packed = measurement.packed.copy()
+            z = packed[1 + m : 1 + 2 * m]
+            measured = matrix_from_rpy(*(float(v) for v in z[angle_rows]))
+            z[angle_rows] = self.x[o : o + 3] + log_so3(self.rotation.T @ measured)
+            return self._rows_update(measurement, packed)
+        return self._partial_orientation(measurement, angle_rows)
+
+    def _partial_orientation(self, measurement: Measurement, angle_rows: npt.NDArray[np.int64]) -> Outcome:
+        """Some of roll, pitch, yaw (with other rows): the Euler-to-error Jacobian's rows."""
+        o = self._o0
+        n = self.size
+        idx = measurement.indices
+        z = measurement.z
+        roll, pitch = float(self.x[o]), float(self.x[o + 1])
+        G = rpy_from_error(roll, pitch) if abs(math.cos(pitch)) >= GIMBAL_COS else None
+        keep = []
+        for row, i in enumerate(idx):
+            if o <= i < o + 3 and G is None and i != o + 1:
+                continue  # roll or yaw at the singularity: not defined
+            keep.append(row)
+        if len(keep) < len(idx):
+            self.stats.gimbal_skipped += 1
+        if not keep:
+            return Outcome("rejected")
+        bias_of = dict(measurement.biases)
+        H = np.zeros((len(keep), n))
+        y = np.zeros(len(keep))
+        for r, row in enumerate(keep):
+            i = int(idx[row])
+            if o <= i < o + 3:
+                if G is not None:
+                    H[r, o : o + 3] = G[i - o]
+                else:  # the pitch row is defined everywhere
+                    H[r, o : o + 3] = (0.0, math.cos(roll), -math.sin(roll))
+                y[r] = _wrap(float(z[row]) - float(self.x[i]))
+            else:
+                H[r, i] = 1.0
+                y[r] = float(z[row]) - float(self.x[i])
+            b = bias_of.get(row)
+            if b is not None:
+                H[r, b] = 1.0
+                y[r] -= float(self.x[b])
+        R = measurement.R[np.ix_(keep, keep)]
+        return self._dense(H, y, R, measurement.threshold, math.inf)
+
+    def fuse_model(self, measurement: ModelMeasurement) -> Outcome:
+        model = measurement.model
+        o = self._o0
+        H = np.array(model.jacobian(self.x), dtype=np.float64)
+        if np.any(H[:, o : o + 3] != 0.0):
+            if abs(math.cos(float(self.x[o + 1]))) >= GIMBAL_COS:
+                H[:, o : o + 3] = H[:, o : o + 3] @ rpy_from_error(float(self.x[o]), float(self.x[o + 1]))
+            else:
+                H[:, o : o + 3] = self._model_rotation_columns(measurement)
+        y = model.residual(measurement.z, model.h(self.x))
+        return self._dense(H, y, measurement.R, measurement.threshold, measurement.robust_threshold)
+
+    def _model_rotation_columns(self, measurement: ModelMeasurement) -> FloatArray:
+        """``dh / d(dtheta)`` by central differences on SO(3) (near the Euler singularity)."""
+        model = measurement.model
+        o = self._o0
+        out = np.zeros((model.size, 3))
+        for k in range(3):
+            step = np.zeros(3)
+            step[k] = _DIFF_STEP
+            xp = self.x.copy()
+            xm = self.x.copy()
+            xp[o : o + 3] = rpy_from_matrix(self.rotation @ exp_so3(step))
+            xm[o : o + 3] = rpy_from_matrix(self.rotation @ exp_so3(-step))
+            out[:, k] = model.residual(model.h(xp), model.h(xm)) / (2.0 * _DIFF_STEP)
+        return out
+
+    # -- initialisation --------------------------------------------------------------------------
+    def initialize(self, measurement: Observation) -> Outcome:
+        """As :meth:`KalmanFilter.initialize`, and an IMU sample may start the filter too: at
+        the initial state, levelled by the accelerometer when it reads about ``g``."""
+        return measurement.fuse(_ImuInitializer(self))
+
+    def _initialize_from_sample(self, sample: ImuSample) -> Outcome:
+        at = self.at
+        f = sample.accel.copy()
+        if at.accel_bias >= 0:
+            f -= self.x[at.accel_bias : at.accel_bias + 3]
+        f = sample.base_from_imu @ f
+        norm = float(np.linalg.norm(f))
+        o = self._o0
+        if self.gravity > 0.0 and abs(norm - self.gravity) <= _LEVELLING_TOLERANCE * self.gravity:
+            self.x[o] = math.atan2(f[1], f[2])
+            self.x[o + 1] = math.atan2(-f[0], math.hypot(f[1], f[2]))
+        self._sync_rotation()
+        self.initialized = True
+        self.last_measurement_time = sample.stamp
+        self.fuse_imu(sample)
+        return Outcome("initialized")
+
+    # -- the published estimate --------------------------------------------------------------------
+    def estimate(self, stamp: float | None = None) -> Gaussian:
+        """The estimate with the covariance's orientation block mapped from the rotation error
+        to the Euler angles (the layout's meaning)."""
+        t = self.last_measurement_time if stamp is None else stamp
+        o = self._o0
+        roll, pitch = float(self.x[o]), float(self.x[o + 1])
+        cp = math.cos(pitch)
+        if abs(cp) < 1e-6:
+            pitch = math.copysign(math.acos(1e-6), pitch)
+        G = rpy_from_error(roll, pitch)
+        P = self.P.copy()
+        T = slice(o, o + 3)
+        P[T, :] = G @ P[T, :]
+        P[:, T] = P[:, T] @ G.T
+        return Gaussian(t, self.x.copy(), P, self.layout)
+
+    def error_estimate(self, stamp: float | None = None) -> Gaussian:
+        """The estimate with the filter's own covariance (orientation block: the body-frame
+        rotation error's)."""
+        return super().estimate(stamp)
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class _ImuInitializer:
+    """The first measurement's update of an :class:`ImuEkf`: a direct measurement sets its
+    variables (and the rotation follows), a model reading is fused from the initial state, an
+    IMU sample starts it at the initial state, levelled."""
+
+    def __init__(self, filt: ImuEkf) -> None:
+        self._filter = filt
+
+    def fuse_direct(self, measurement: Measurement) -> Outcome:
+        outcome = self._filter._initialize_direct(measurement)
+        self._filter._sync_rotation()
+        return outcome
+
+    def fuse_model(self, measurement: ModelMeasurement) -> Outcome:
+        return self._filter._initialize_model(measurement)
+
+    def fuse_imu(self, sample: ImuSample) -> Outcome:
+        return self._filter._initialize_from_sample(sample)
