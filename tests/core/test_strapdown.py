@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 
 from roboloc.core import _strapdown_kernels as _sk
@@ -44,6 +45,17 @@ def _state(layout: StateLayout, R: np.ndarray, rng: np.random.Generator) -> np.n
     return x
 
 
+def _random_case(
+    layout: StateLayout, seed: int
+) -> tuple[StrapdownIndex, int, np.random.Generator, np.ndarray, np.ndarray, np.ndarray]:
+    """The blocks, size, a generator, a rotation, a state and a covariance of ``layout``."""
+    rng = np.random.default_rng(seed)
+    R = _random_rotation(rng)
+    x = _state(layout, R, rng)
+    A = rng.normal(size=(layout.size, layout.size))
+    return StrapdownIndex.of(layout, "imu0"), layout.size, rng, R, x, A @ A.T + np.eye(layout.size)
+
+
 def _boxplus(x: np.ndarray, R: np.ndarray, d: np.ndarray, o: int) -> tuple[np.ndarray, np.ndarray]:
     x2 = x + d
     R2 = R @ exp_so3(d[o : o + 3])
@@ -51,8 +63,10 @@ def _boxplus(x: np.ndarray, R: np.ndarray, d: np.ndarray, o: int) -> tuple[np.nd
     return x2, R2
 
 
-def _boxminus(x: np.ndarray, R: np.ndarray, y: np.ndarray, S: np.ndarray, o: int) -> np.ndarray:
-    d = x - y
+def _boxminus(
+    x: np.ndarray, R: np.ndarray, y: np.ndarray, S: np.ndarray, o: int
+) -> npt.NDArray[np.float64]:
+    d: npt.NDArray[np.float64] = np.array(x - y, dtype=np.float64)
     d[o : o + 3] = log_so3(S.T @ R)
     return d
 
@@ -98,8 +112,8 @@ def test_error_jacobian_matches_finite_differences(name: str) -> None:
     for dt in (0.01, 0.3):
         R = _random_rotation(rng)
         x = _state(layout, R, rng)
-        F = error_jacobian(x, R, dt, at)
-        x1, R1 = transition(x, R, dt, at)
+        F = error_jacobian(x, R, dt, at, 9.81)
+        x1, R1 = transition(x, R, dt, at, 9.81)
         eps = 1e-6
         numeric = np.zeros_like(F)
         for k in range(layout.size):
@@ -107,8 +121,8 @@ def test_error_jacobian_matches_finite_differences(name: str) -> None:
             d[k] = eps
             xp, Rp = _boxplus(x, R, d, o)
             xm, Rm = _boxplus(x, R, -d, o)
-            yp, Sp = transition(xp, Rp, dt, at)
-            ym, Sm = transition(xm, Rm, dt, at)
+            yp, Sp = transition(xp, Rp, dt, at, 9.81)
+            ym, Sm = transition(xm, Rm, dt, at, 9.81)
             numeric[:, k] = (_boxminus(yp, Sp, x1, R1, o) - _boxminus(ym, Sm, x1, R1, o)) / (
                 2 * eps
             )
@@ -118,17 +132,11 @@ def test_error_jacobian_matches_finite_differences(name: str) -> None:
 @pytest.mark.parametrize("name", sorted(LAYOUTS))
 def test_predict_kernel_matches_reference(name: str) -> None:
     layout = LAYOUTS[name]
-    at = StrapdownIndex.of(layout, "imu0")
-    n = layout.size
-    rng = np.random.default_rng(3)
-    R = _random_rotation(rng)
-    x = _state(layout, R, rng)
-    A = rng.normal(size=(n, n))
-    P = A @ A.T + np.eye(n)
+    at, n, rng, R, x, P = _random_case(layout, 3)
     q = rng.uniform(0.0, 0.1, size=n)
     dt = 0.05
-    F = error_jacobian(x, R, dt, at)
-    x_ref, R_ref = transition(x, R, dt, at)
+    F = error_jacobian(x, R, dt, at, 9.81)
+    x_ref, R_ref = transition(x, R, dt, at, 9.81)
     P_ref = F @ P @ F.T + dt * np.diag(q)
     rows = np.concatenate([at.block(s) for s in (at.position, at.orientation, at.velocity,
                                                  at.rate)])  # fmt: skip
@@ -136,10 +144,10 @@ def test_predict_kernel_matches_reference(name: str) -> None:
     if at.angular_acceleration >= 0:
         blocks.append(at.angular_acceleration)
     cols = np.concatenate([at.block(s) for s in blocks])
-    ws = np.zeros((3, max(n, 6), max(n, 9)))
+    ws = np.zeros((3, max(n, 24), max(n, 24)))
     for kernel in (_sk.predict, _sk.predict.py_func):
         x2, P2, R2 = x.copy(), P.copy(), R.copy()
-        kernel(x2, P2, R2, dt, at.packed, q, rows, cols, ws)
+        kernel(x2, P2, R2, dt, 9.81, at.packed, q, rows, cols, ws)
         np.testing.assert_allclose(x2, x_ref, atol=1e-12)
         np.testing.assert_allclose(R2, R_ref, atol=1e-12)
         np.testing.assert_allclose(P2, P_ref, rtol=1e-10, atol=1e-10)
@@ -148,17 +156,12 @@ def test_predict_kernel_matches_reference(name: str) -> None:
 @pytest.mark.parametrize("rate", [True, False])
 def test_take_input_kernel_matches_reference(rate: bool) -> None:
     layout = LAYOUTS["omni_3d_biases"]
-    at = StrapdownIndex.of(layout, "imu0")
-    n = layout.size
-    rng = np.random.default_rng(5)
-    R = _random_rotation(rng)
-    x = _state(layout, R, rng)
-    A = rng.normal(size=(n, n))
-    P = A @ A.T + np.eye(n)
+    at, n, rng, R, x, P = _random_case(layout, 5)
     Rbi = matrix_from_rpy(0.1, -0.2, math.pi / 2)
     sample = ImuSample(
         source="imu0_input", topic="/imu", stamp=1.0, gyro=rng.normal(size=3),
-        accel=rng.normal(size=3) + [0, 0, 9.8], gyro_variance=np.array([1e-4, 2e-4, 3e-4]),
+        accel=rng.normal(size=3) + np.array([0.0, 0.0, 9.8]),
+        gyro_variance=np.array([1e-4, 2e-4, 3e-4]),
         accel_variance=np.array([1e-2, 2e-2, 3e-2]), base_from_imu=Rbi,
     )  # fmt: skip
     w, a, H_w, H_a = input_rows(x, R, sample, at, 9.81)

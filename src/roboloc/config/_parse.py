@@ -36,6 +36,7 @@ from .schema import (
     DEFAULT_ANGULAR_ACCELERATION_NOISE,
     DEFAULT_ANGULAR_ACCELERATION_VARIANCE,
     DEFAULT_INITIAL_ESTIMATE_COVARIANCE,
+    DEFAULT_PROCESS_MODEL_IMU_TIMEOUT,
     DEFAULT_PROCESS_NOISE_COVARIANCE,
     FILTER_KEYS,
     LIVE_ONLY_KEYS,
@@ -43,6 +44,7 @@ from .schema import (
     TWO_D_PINNED_VARIABLES,
     FilterConfig,
     FilterType,
+    ProcessModelName,
     SensorConfig,
     SensorKind,
     StaticTransformSpec,
@@ -175,6 +177,9 @@ def parse_filter_params(
     two_d_mode = flag("two_d_mode")
     sensors = _sensors(where, p, sensor_keys)
     state_variables = _state_variables(where, p, sensors, two_d_mode=two_d_mode)
+    process_model, process_imu, imu_timeout = _process_model(
+        where, p, sensors, chosen_type, state_variables
+    )
     return FilterConfig(
         node_name=node_name,
         source=source,
@@ -219,6 +224,9 @@ def parse_filter_params(
             "angular_acceleration_initial_covariance",
             DEFAULT_ANGULAR_ACCELERATION_VARIANCE,
         ),
+        process_model=process_model,
+        process_model_imu=process_imu,
+        process_model_imu_timeout=imu_timeout,
         sensors=sensors,
         control=control,
         static_transforms=static_transforms,
@@ -336,6 +344,67 @@ def _check_keys(where: Where, params: Mapping[str, object]) -> dict[tuple[str, i
                 "the first missing number)."
             )
     return sensors
+
+
+#: The motion variables the IMU-driven process model needs (the peer's 15, in 3D).
+_IMU_MODEL_VARIABLES = MOTION_VARIABLES[:15]
+
+
+def _process_model(
+    where: Where,
+    params: Mapping[str, object],
+    sensors: tuple[SensorConfig, ...],
+    filter_type: FilterType,
+    state_variables: tuple[str, ...],
+) -> tuple[ProcessModelName, str, float]:
+    """``process_model`` (``omni`` or ``imu``), the driving IMU and its coasting time.
+
+    ``process_model_imu`` defaults to the first IMU sensor; it and the timeout are checked
+    whatever the model (and used only by ``imu``).
+    """
+    value = "omni"
+    if "process_model" in params:
+        value = v.text(where, "process_model", params["process_model"], what="'omni' or 'imu'")
+        value = value.lower()
+        if value not in ("omni", "imu"):
+            raise where.error(
+                f"The 'process_model' parameter must be 'omni' or 'imu'. Got {value!r}."
+            )
+    imus = [s.name for s in sensors if s.kind == "imu"]
+    imu = imus[0] if imus else ""
+    if "process_model_imu" in params:
+        imu = v.text(where, "process_model_imu", params["process_model_imu"], what="a sensor name")
+        if imu not in imus:
+            have = ", ".join(imus) or "none"
+            raise where.error(
+                "The 'process_model_imu' parameter must name a configured IMU sensor (imu0, "
+                f"imu1, ...). Got {imu!r}; the IMU sensors are: {have}."
+            )
+    timeout = v.number(
+        where,
+        "process_model_imu_timeout",
+        params.get("process_model_imu_timeout", DEFAULT_PROCESS_MODEL_IMU_TIMEOUT),
+        positive=True,
+        maximum=MAX_DURATION,
+    )
+    if value == "imu":
+        if filter_type != "ekf":
+            raise where.error(
+                "The 'process_model' parameter 'imu' is available for the EKF only. Got "
+                f"filter_type {filter_type!r}."
+            )
+        if not imu:
+            raise where.error(
+                "The 'process_model' parameter 'imu' needs an IMU sensor (imu0) to drive the "
+                "prediction. Got no IMU sensor."
+            )
+        missing = [name for name in _IMU_MODEL_VARIABLES if name not in state_variables]
+        if missing:
+            raise where.error(
+                "The 'process_model' parameter 'imu' needs the state variables "
+                f"{' '.join(_IMU_MODEL_VARIABLES)}. Got a state without {' '.join(missing)}."
+            )
+    return cast(ProcessModelName, value), imu, timeout
 
 
 def _filter_type(where: Where, params: Mapping[str, object], hint: FilterType | None) -> FilterType:

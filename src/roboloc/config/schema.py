@@ -36,6 +36,7 @@ __all__ = [
     "DEFAULT_ANGULAR_ACCELERATION_NOISE",
     "DEFAULT_ANGULAR_ACCELERATION_VARIANCE",
     "DEFAULT_INITIAL_ESTIMATE_COVARIANCE",
+    "DEFAULT_PROCESS_MODEL_IMU_TIMEOUT",
     "DEFAULT_PROCESS_NOISE_COVARIANCE",
     "FILTER_KEYS",
     "LIVE_ONLY_KEYS",
@@ -47,6 +48,7 @@ __all__ = [
     "YAW_RATE_BIAS_SUFFIXES",
     "FilterConfig",
     "FilterType",
+    "ProcessModelName",
     "SensorConfig",
     "SensorKind",
     "StaticTransformSpec",
@@ -56,6 +58,10 @@ FloatArray = npt.NDArray[np.float64]
 #: The name of a sensor kind: a key of :data:`~roboloc.config.sensor_kinds.SENSOR_TABLE`.
 SensorKind = str
 FilterType = Literal["ekf", "ukf"]
+ProcessModelName = Literal["omni", "imu"]
+#: How long (s) an IMU-driven prediction coasts on the last good sample
+#: (``process_model_imu_timeout``).
+DEFAULT_PROCESS_MODEL_IMU_TIMEOUT = 0.25
 
 FILTER_KEYS: frozenset[str] = frozenset(
     {
@@ -91,6 +97,10 @@ FILTER_KEYS: frozenset[str] = frozenset(
         "state_variables",
         "angular_acceleration_process_noise",
         "angular_acceleration_initial_covariance",
+        # the IMU-driven process model (docs/imu.md)
+        "process_model",
+        "process_model_imu",
+        "process_model_imu_timeout",
     }
 )
 """Node-wide keys that become fields of :class:`FilterConfig`."""
@@ -267,6 +277,12 @@ class FilterConfig:
     angular_acceleration_initial_covariance: tuple[float, float, float] = (
         DEFAULT_ANGULAR_ACCELERATION_VARIANCE,
     ) * 3
+    #: the process model: ``omni`` (the peer's kinematics) or ``imu`` (strapdown, docs/imu.md)
+    process_model: ProcessModelName = "omni"
+    #: the IMU sensor whose samples drive the ``imu`` process model (``imu0``, ...)
+    process_model_imu: str = ""
+    #: seconds without a good sample after which the ``imu`` model falls back to ``omni``
+    process_model_imu_timeout: float = DEFAULT_PROCESS_MODEL_IMU_TIMEOUT
     sensors: tuple[SensorConfig, ...] = ()
     #: the control term (``use_control: true``): commanded velocities from ``cmd_vel``
     control: ControlSettings | None = None

@@ -100,12 +100,68 @@ def _renormalize(R: np.ndarray, T: np.ndarray) -> None:
             R[i, j] = 0.5 * (r0 * T[0, j] + r1 * T[1, j] + r2 * T[2, j])
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _mm(A: np.ndarray, B: np.ndarray, out: np.ndarray, scale: float) -> None:
+    """``out = scale A B`` (3, 3)."""
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = scale * (A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _mtm(A: np.ndarray, B: np.ndarray, out: np.ndarray, scale: float) -> None:
+    """``out = scale A' B`` (3, 3)."""
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = scale * (A[0, i] * B[0, j] + A[1, i] * B[1, j] + A[2, i] * B[2, j])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _skew(v0: float, v1: float, v2: float, out: np.ndarray) -> None:
+    out[0, 0] = 0.0
+    out[0, 1] = -v2
+    out[0, 2] = v1
+    out[1, 0] = v2
+    out[1, 1] = 0.0
+    out[1, 2] = -v0
+    out[2, 0] = -v1
+    out[2, 1] = v0
+    out[2, 2] = 0.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _put(F: np.ndarray, r: int, c: int, B: np.ndarray) -> None:
+    for i in range(3):
+        for j in range(3):
+            F[r + i, c + j] = B[i, j]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _rows_times(
+    F: np.ndarray, M: np.ndarray, out: np.ndarray, rows: np.ndarray, cols: np.ndarray, n: int
+) -> None:  # pragma: no cover - compiled
+    """``out = F M`` over the first ``n`` rows and columns, for an ``F`` that is the identity
+    outside ``rows`` and zero outside ``cols`` in them."""
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = M[i, j]
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        for j in range(n):
+            acc = 0.0
+            for c in range(cols.shape[0]):
+                k = cols[c]
+                acc += F[i, k] * M[k, j]
+            out[i, j] = acc
+
+
 @njit(cache=True, error_model="numpy")
 def predict(
     x: np.ndarray,
     P: np.ndarray,
     R: np.ndarray,
     dt: float,
+    gravity: float,
     at: np.ndarray,
     q: np.ndarray,
     rows: np.ndarray,
@@ -113,24 +169,32 @@ def predict(
     ws: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
     """Advance ``x`` (n,), its rotation ``R`` (3, 3) and the error covariance ``P`` (n, n) by
-    ``dt``, adding ``dt * q`` (n,) to the diagonal.
+    ``dt`` (:func:`roboloc.core.strapdown.transition` and ``P = F P F' + dt diag(q)``).
 
     ``rows`` are the indices of the rows of ``F`` that differ from the identity (the position,
     orientation, velocity and angular-velocity blocks), ``cols`` the columns those rows can
-    reach (the blocks of the position to the angular acceleration).  ``ws`` (3, n, n) is
-    scratch: ``ws[0]`` holds ``F`` (only ``rows`` x ``cols`` is written), ``ws[1]`` ``F P``,
-    ``ws[2, 0:3]`` a few 3x3 matrices.
+    reach (the blocks of the position to the angular acceleration).  ``ws`` (3, k, k) with
+    ``k >= max(n, 24)`` is scratch: ``ws[0]`` holds ``F`` (only ``rows`` x ``cols`` is
+    written), ``ws[1]`` ``F P``, ``ws[2]`` 3x3 blocks.
     """
     n = x.shape[0]
     p0, o0, v0, w0, a0, l0 = at[0], at[1], at[2], at[3], at[4], at[5]
     F = ws[0]
     FP = ws[1]
-    small = ws[2]
-    E = small[0:3, 0:3]
-    Jr = small[0:3, 3:6]
-    M = small[0:3, 6:9]
-    T = small[3:6, 0:3]
+    s3 = ws[2]
+    E = s3[0:3, 0:3]
+    Jr = s3[0:3, 3:6]
+    Phi = s3[0:3, 6:9]
+    Fx = s3[0:3, 9:12]
+    Gb = s3[0:3, 12:15]
+    T1 = s3[0:3, 15:18]
+    T2 = s3[3:6, 0:3]
+    B = s3[3:6, 3:6]
+    Wx = s3[3:6, 6:9]
+    Tn = s3[3:6, 9:12]
     h = 0.5 * dt * dt
+    k_v = 0.5 * dt
+    k_p = dt * dt / 6.0
     wx = x[w0]
     wy = x[w0 + 1]
     wz = x[w0 + 2]
@@ -138,78 +202,93 @@ def predict(
         wx += 0.5 * dt * x[l0]
         wy += 0.5 * dt * x[l0 + 1]
         wz += 0.5 * dt * x[l0 + 2]
-    _exp_jr(wx * dt, wy * dt, wz * dt, E, Jr)
-    v = (x[v0], x[v0 + 1], x[v0 + 2])
-    a = (x[a0], x[a0 + 1], x[a0 + 2])
-    u0 = v[0] * dt + a[0] * h
-    u1 = v[1] * dt + a[1] * h
-    u2 = v[2] * dt + a[2] * h
-    s0 = v[0] + a[0] * dt
-    s1 = v[1] + a[1] * dt
-    s2 = v[2] + a[2] * dt
+    f0, f1, f2 = wx * dt, wy * dt, wz * dt  # phi
+    _exp_jr(f0, f1, f2, E, Jr)
+    _skew(f0, f1, f2, Phi)
+    gb0 = -gravity * R[2, 0]
+    gb1 = -gravity * R[2, 1]
+    gb2 = -gravity * R[2, 2]
+    _skew(gb0, gb1, gb2, Gb)
+    a_0, a_1, a_2 = x[a0], x[a0 + 1], x[a0 + 2]
+    s0, s1, s2 = a_0 - gb0, a_1 - gb1, a_2 - gb2  # the specific force f
+    _skew(s0, s1, s2, Fx)
+    t0 = f1 * s2 - f2 * s1  # phi x f
+    t1 = f2 * s0 - f0 * s2
+    t2 = f0 * s1 - f1 * s0
+    y0 = x[v0] * dt + a_0 * h + k_p * t0  # the body-frame displacement
+    y1 = x[v0 + 1] * dt + a_1 * h + k_p * t1
+    y2 = x[v0 + 2] * dt + a_2 * h + k_p * t2
+    u0 = x[v0] + a_0 * dt + k_v * t0  # the velocity before the turn
+    u1 = x[v0 + 1] + a_1 * dt + k_v * t1
+    u2 = x[v0 + 2] + a_2 * dt + k_v * t2
     for i in range(rows.shape[0]):
         for j in range(cols.shape[0]):
             F[rows[i], cols[j]] = 0.0
     for i in range(3):
-        # position rows: -R [u]x, R dt, R dt^2/2
-        ri0, ri1, ri2 = R[i, 0], R[i, 1], R[i, 2]
         F[p0 + i, p0 + i] = 1.0
-        F[p0 + i, o0] = -(ri1 * u2 - ri2 * u1)
-        F[p0 + i, o0 + 1] = -(ri2 * u0 - ri0 * u2)
-        F[p0 + i, o0 + 2] = -(ri0 * u1 - ri1 * u0)
-        for k in range(3):
-            F[p0 + i, v0 + k] = R[i, k] * dt
-            F[p0 + i, a0 + k] = R[i, k] * h
-    # M = E' [s]x Jr'
-    for i in range(3):
-        c0 = E[1, i] * s2 - E[2, i] * s1  # (E' [s]x)[i, 0] = E[:, i] . [s]x[:, 0]
-        c1 = E[2, i] * s0 - E[0, i] * s2
-        c2 = E[0, i] * s1 - E[1, i] * s0
-        for j in range(3):
-            M[i, j] = c0 * Jr[j, 0] + c1 * Jr[j, 1] + c2 * Jr[j, 2]
-    for i in range(3):
-        for k in range(3):
-            F[o0 + i, o0 + k] = E[k, i]
-            F[o0 + i, w0 + k] = Jr[i, k] * dt
-            F[v0 + i, v0 + k] = E[k, i]
-            F[v0 + i, a0 + k] = E[k, i] * dt
-            F[v0 + i, w0 + k] = M[i, k] * dt
-            if l0 >= 0:
-                F[o0 + i, l0 + k] = Jr[i, k] * h
-                F[v0 + i, l0 + k] = M[i, k] * h
-                F[w0 + i, l0 + k] = dt if i == k else 0.0
         F[w0 + i, w0 + i] = 1.0
-    # FP = F P (rows outside ``rows`` are P's)
+    # position rows
+    _skew(y0, y1, y2, T1)
+    _mm(R, T1, B, -1.0)  # -R [y]x
+    _mm(Phi, Gb, T1, 1.0)
+    _mm(R, T1, T2, -k_p)  # -k_p R Phi Gb
+    for i in range(3):
+        for j in range(3):
+            F[p0 + i, o0 + j] = B[i, j] + T2[i, j]
+            F[p0 + i, v0 + j] = R[i, j] * dt
+    _mm(R, Phi, T2, k_p)
+    for i in range(3):
+        for j in range(3):
+            F[p0 + i, a0 + j] = R[i, j] * h + T2[i, j]
+    _mm(R, Fx, B, -k_p * dt)
+    _put(F, p0, w0, B)
+    if l0 >= 0:
+        _mm(R, Fx, B, -k_p * h)
+        _put(F, p0, l0, B)
+    # orientation rows
+    for i in range(3):
+        for j in range(3):
+            F[o0 + i, o0 + j] = E[j, i]
+            F[o0 + i, w0 + j] = Jr[i, j] * dt
+            if l0 >= 0:
+                F[o0 + i, l0 + j] = Jr[i, j] * h
+    # velocity rows
+    _mm(Phi, Gb, T1, 1.0)
+    _mtm(E, T1, B, -k_v)
+    _put(F, v0, o0, B)
+    _mtm(E, Phi, B, k_v)
+    for i in range(3):
+        for j in range(3):
+            F[v0 + i, v0 + j] = E[j, i]
+            F[v0 + i, a0 + j] = E[j, i] * dt + B[i, j]
+    _skew(u0, u1, u2, Wx)
+    for i in range(3):  # T1 = [u]x Jr'
+        for j in range(3):
+            T1[i, j] = Wx[i, 0] * Jr[j, 0] + Wx[i, 1] * Jr[j, 1] + Wx[i, 2] * Jr[j, 2]
+    _mtm(E, T1, Tn, 1.0)  # E' [u]x Jr'
+    _mtm(E, Fx, T2, -k_v)
+    for i in range(3):
+        for j in range(3):
+            d = Tn[i, j] + T2[i, j]  # d v' / d phi
+            F[v0 + i, w0 + j] = d * dt
+            if l0 >= 0:
+                F[v0 + i, l0 + j] = d * h
+                F[w0 + i, l0 + j] = dt if i == j else 0.0
+    # P = F P F' = F (F P)' as P is symmetric
+    _rows_times(F, P, FP, rows, cols, n)
     for i in range(n):
-        for j in range(n):
-            FP[i, j] = P[i, j]
-    for r in range(rows.shape[0]):
-        i = rows[r]
-        for j in range(n):
-            s = 0.0
-            for c in range(cols.shape[0]):
-                k = cols[c]
-                s += F[i, k] * P[k, j]
-            FP[i, j] = s
-    # P = FP F'
-    for i in range(n):
-        for j in range(n):
-            P[i, j] = FP[i, j]
-    for r in range(rows.shape[0]):
-        j = rows[r]
-        for i in range(n):
-            s = 0.0
-            for c in range(cols.shape[0]):
-                k = cols[c]
-                s += FP[i, k] * F[j, k]
-            P[i, j] = s
+        for j in range(i + 1, n):
+            t = FP[i, j]
+            FP[i, j] = FP[j, i]
+            FP[j, i] = t
+    _rows_times(F, FP, P, rows, cols, n)
     for i in range(n):
         P[i, i] += dt * q[i]
     _symmetrize_and_flush(P)
     # the nominal state
     for i in range(3):
-        x[p0 + i] += R[i, 0] * u0 + R[i, 1] * u1 + R[i, 2] * u2
-        x[v0 + i] = E[0, i] * s0 + E[1, i] * s1 + E[2, i] * s2
+        x[p0 + i] += R[i, 0] * y0 + R[i, 1] * y1 + R[i, 2] * y2
+        x[v0 + i] = E[0, i] * u0 + E[1, i] * u1 + E[2, i] * u2
     if l0 >= 0:
         for i in range(3):
             x[w0 + i] += dt * x[l0 + i]
@@ -217,7 +296,7 @@ def predict(
         r0, r1, r2 = R[i, 0], R[i, 1], R[i, 2]
         for j in range(3):
             R[i, j] = r0 * E[0, j] + r1 * E[1, j] + r2 * E[2, j]
-    _renormalize(R, T)
+    _renormalize(R, T1)
     rpy_into(R, x, o0)
 
 

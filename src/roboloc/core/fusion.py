@@ -36,10 +36,12 @@ from roboloc.core.filter_base import FilterSnapshot, KalmanFilter
 from roboloc.core.measurement import Measurement, Outcome
 from roboloc.core.models import ModelMeasurement
 from roboloc.core.state import Gaussian
+from roboloc.core.strapdown import ImuSample
 
 __all__ = ["AnyMeasurement", "FusionLoop", "FusionSettings", "FusionStats", "OutcomeCallback"]
 
-AnyMeasurement = Measurement | ModelMeasurement
+#: what the loop queues: measurements, and the samples of an IMU that drives the prediction
+AnyMeasurement = Measurement | ModelMeasurement | ImuSample
 OutcomeCallback = Callable[[AnyMeasurement, Outcome], None]
 
 

@@ -45,6 +45,7 @@ import numpy as np
 import numpy.typing as npt
 
 from roboloc.core import _kernels, _strapdown_kernels
+from roboloc.core.ekf import _Workspace as _EkfWorkspace
 from roboloc.core.filter_base import FilterSnapshot, KalmanFilter, check_bias_pairs, check_indices
 from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
 from roboloc.core.measurement import Measurement, Observation, Outcome
@@ -101,18 +102,12 @@ class StrapdownSnapshot(FilterSnapshot):
     in_fallback: bool = False
 
 
-class _Workspace:
+class _Workspace(_EkfWorkspace):
+    """The EKF's update workspace plus the strapdown kernels' scratch."""
+
     def __init__(self, n: int) -> None:
-        self.L = np.zeros((n, n))
-        self.rows = np.zeros((n, n))
-        self.K = np.zeros((n, n))
-        self.A = np.zeros((n, n))
-        self.y = np.zeros(n)
-        self.nis = np.zeros(1)
-        self.idx = np.zeros(n, dtype=np.int64)
-        self.bias = np.full(n, -1, dtype=np.int64)
-        self.R = np.zeros((n, n))
-        self.predict = np.zeros((3, max(n, 6), max(n, 9)))
+        super().__init__(n, 0)
+        self.predict = np.zeros((3, max(n, 24), max(n, 24)))
         self.H6 = np.zeros((6, n))
         self.HP6 = np.zeros((6, n))
         self.inject = np.zeros((3, n))
@@ -122,9 +117,10 @@ class _Workspace:
 class ImuEkf(KalmanFilter):
     """The IMU-driven error-state EKF (see the module docstring).
 
-    Args (keyword-only): as :class:`~roboloc.core.ekf.Ekf` (``process_noise`` drives only the
-    fallback motion model and, with the angular-acceleration layout, the rates and their
-    accelerations), plus ``imu`` (the driving IMU's sensor name, whose bias states it reads),
+    Args (keyword-only): as :class:`~roboloc.core.ekf.Ekf` (the diagonal of ``process_noise``
+    drives the position and the velocity, with the angular-acceleration layout also the rates
+    and their accelerations, and every motion variable in the fallback motion model), plus
+    ``imu`` (the driving IMU's sensor name, whose bias states it reads),
     ``gravity`` (m/s^2, ``gravitational_acceleration``) and ``imu_timeout`` (s).
 
     Raises:
@@ -175,7 +171,12 @@ class ImuEkf(KalmanFilter):
         diag = np.zeros(n)
         diag[:m] = np.diag(self.Q)
         self._q_fallback = diag + bias_q
+        # driven by the IMU: the motion noise on the position and the velocity only (what the
+        # IMU does not model: lever arms, vibration, unmodelled forces); the attitude, rates and
+        # acceleration take the samples' noise
         self._q_imu = bias_q.copy()
+        for start in (at.position, at.velocity):
+            self._q_imu[start : start + 3] = diag[start : start + 3]
         if self.rate_observed:
             for start in (at.rate, at.angular_acceleration):
                 self._q_imu[start : start + 3] = diag[start : start + 3]
@@ -246,8 +247,8 @@ class ImuEkf(KalmanFilter):
         driven = self._driven_by_imu(self.last_measurement_time + dt)
         q = self._q_imu if driven else self._q_fallback
         _strapdown_kernels.predict(
-            self.x, self.P, self.rotation, dt, self.at.packed, q, self._rows, self._cols,
-            self._ws.predict,
+            self.x, self.P, self.rotation, dt, self.gravity, self.at.packed, q, self._rows,
+            self._cols, self._ws.predict,
         )  # fmt: skip
 
     # -- the input -------------------------------------------------------------------------------
@@ -338,7 +339,9 @@ class ImuEkf(KalmanFilter):
             return self._rows_update(measurement, packed)
         return self._partial_orientation(measurement, angle_rows)
 
-    def _partial_orientation(self, measurement: Measurement, angle_rows: npt.NDArray[np.int64]) -> Outcome:
+    def _partial_orientation(
+        self, measurement: Measurement, angle_rows: npt.NDArray[np.int64]
+    ) -> Outcome:
         """Some of roll, pitch, yaw (with other rows): the Euler-to-error Jacobian's rows."""
         o = self._o0
         n = self.size
@@ -382,7 +385,9 @@ class ImuEkf(KalmanFilter):
         H = np.array(model.jacobian(self.x), dtype=np.float64)
         if np.any(H[:, o : o + 3] != 0.0):
             if abs(math.cos(float(self.x[o + 1]))) >= GIMBAL_COS:
-                H[:, o : o + 3] = H[:, o : o + 3] @ rpy_from_error(float(self.x[o]), float(self.x[o + 1]))
+                H[:, o : o + 3] = H[:, o : o + 3] @ rpy_from_error(
+                    float(self.x[o]), float(self.x[o + 1])
+                )
             else:
                 H[:, o : o + 3] = self._model_rotation_columns(measurement)
         y = model.residual(measurement.z, model.h(self.x))

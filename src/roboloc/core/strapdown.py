@@ -14,10 +14,15 @@ variables except that its orientation rows and columns are those of ``dtheta``.
 
 One step of ``dt`` seconds (:func:`transition`), with ``w_eff = w + alpha dt / 2``:
 
-* ``p' = p + R (v dt + a dt^2 / 2)``
-* ``R' = R Exp(w_eff dt)``
-* ``v' = Exp(w_eff dt)^T (v + a dt)`` (the body velocity of a body that turned)
-* ``w' = w + alpha dt``; ``a``, ``alpha`` and the bias states are held.
+* ``p' = p + R (v dt + a dt^2 / 2 + c_p)``
+* ``R' = R Exp(phi)``, ``phi = w_eff dt``
+* ``v' = Exp(phi)^T (v + a dt + c_v)`` (the body velocity of a body that turned)
+* ``w' = w + alpha dt``; ``a``, ``alpha`` and the bias states are held,
+
+where ``c_v = dt/2 phi x f`` and ``c_p = dt^2/6 phi x f`` carry, to first order, the specific
+force ``f = a - R^T g`` turning with the body during the step while gravity stays in the world
+frame (without them a body pitching at 0.5 rad/s under a 100 Hz IMU makes a velocity error of
+about 0.03 m/s^2, beyond a MEMS accelerometer's noise).
 
 :func:`error_jacobian` is its exact first-order error transition (a test compares it with finite
 differences on the manifold), and :func:`input_rows` the rows an IMU sample writes:
@@ -39,6 +44,7 @@ import numpy.typing as npt
 
 from roboloc.core.layout import StateLayout
 from roboloc.core.measurement import Fuser, Outcome
+from roboloc.core.motion import _rotation as _euler_rotation
 from roboloc.errors import ConfigError, DataError
 
 __all__ = [
@@ -53,8 +59,8 @@ __all__ = [
     "log_so3",
     "matrix_from_rpy",
     "right_jacobian",
-    "rpy_from_matrix",
     "rpy_from_error",
+    "rpy_from_matrix",
     "transition",
 ]
 
@@ -81,9 +87,7 @@ def exp_so3(phi: npt.ArrayLike) -> FloatArray:
     if angle < _SMALL_ANGLE:
         return np.eye(3) + K + 0.5 * K @ K
     return (
-        np.eye(3)
-        + math.sin(angle) / angle * K
-        + (1.0 - math.cos(angle)) / (angle * angle) * K @ K
+        np.eye(3) + math.sin(angle) / angle * K + (1.0 - math.cos(angle)) / (angle * angle) * K @ K
     )
 
 
@@ -122,16 +126,7 @@ def right_jacobian(phi: npt.ArrayLike) -> FloatArray:
 
 def matrix_from_rpy(roll: float, pitch: float, yaw: float) -> FloatArray:
     """``world_from_body`` of intrinsic Z-Y-X Euler angles (``Rz(yaw) Ry(pitch) Rx(roll)``)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
+    return _euler_rotation(roll, pitch, yaw)
 
 
 def rpy_from_matrix(R: npt.ArrayLike) -> FloatArray:
@@ -150,9 +145,7 @@ def rpy_from_error(roll: float, pitch: float) -> FloatArray:
     moves the Euler angles (the inverse of the Euler-rate matrix; singular at pitch +-90)."""
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
-    return np.array(
-        [[1.0, sr * sp / cp, cr * sp / cp], [0.0, cr, -sr], [0.0, sr / cp, cr / cp]]
-    )
+    return np.array([[1.0, sr * sp / cp, cr * sp / cp], [0.0, cr, -sr], [0.0, sr / cp, cr / cp]])
 
 
 # -- where the strapdown's variables are ----------------------------------------------------------
@@ -199,8 +192,13 @@ class StrapdownIndex:
             ConfigError: naming the variables the IMU-driven model needs and the layout lacks,
                 or a bias block of which only some axes are states.
         """
-        needed = ("position", "orientation", "linear_velocity", "angular_velocity")
-        needed += ("linear_acceleration",)
+        needed = (
+            "position",
+            "orientation",
+            "linear_velocity",
+            "angular_velocity",
+            "linear_acceleration",
+        )
         starts = []
         for block in needed:
             at = layout.block(block)
@@ -231,7 +229,11 @@ class StrapdownIndex:
             return found[0]
 
         return StrapdownIndex(
-            *starts,
+            position=starts[0],
+            orientation=starts[1],
+            velocity=starts[2],
+            rate=starts[3],
+            acceleration=starts[4],
             angular_acceleration=int(alpha[0]) if alpha.shape[0] else -1,
             gyro_bias=bias("gyro") if imu else -1,
             accel_bias=bias("accel") if imu else -1,
@@ -241,7 +243,7 @@ class StrapdownIndex:
         return np.arange(start, start + 3, dtype=np.int64)
 
 
-# -- the step and its error Jacobian ----------------------------------------------------------------
+# -- the step and its error Jacobian --------------------------------------------------------------
 def _read(x: FloatArray, at: StrapdownIndex) -> tuple[FloatArray, ...]:
     def get(start: int) -> FloatArray:
         return x[start : start + 3].copy() if start >= 0 else np.zeros(3)
@@ -255,50 +257,76 @@ def _read(x: FloatArray, at: StrapdownIndex) -> tuple[FloatArray, ...]:
     )
 
 
+def _increments(
+    x: FloatArray, R: FloatArray, dt: float, at: StrapdownIndex, gravity: float
+) -> tuple[FloatArray, ...]:
+    """The pieces of a step: the rotation vector ``phi``, the specific force ``f = a - R^T g``
+    and the velocity and position corrections ``c_v = dt/2 phi x f``, ``c_p = dt^2/6 phi x f``
+    (the specific force turns with the body during the step)."""
+    _, _, w, a, alpha = _read(x, at)
+    phi = (w + 0.5 * dt * alpha) * dt
+    g_body = R.T @ np.array([0.0, 0.0, -gravity])
+    f = a - g_body
+    turn = np.cross(phi, f)
+    return phi, f, g_body, 0.5 * dt * turn, dt * dt / 6.0 * turn
+
+
 def transition(
-    x: FloatArray, R: FloatArray, dt: float, at: StrapdownIndex
+    x: FloatArray, R: FloatArray, dt: float, at: StrapdownIndex, gravity: float
 ) -> tuple[FloatArray, FloatArray]:
     """The nominal state and rotation ``(x', R')`` after ``dt`` seconds (new arrays; the
-    orientation entries of ``x'`` are the Euler angles of ``R'``)."""
+    orientation entries of ``x'`` are the Euler angles of ``R'``).
+
+    ``p' = p + R (v dt + a dt^2/2 + c_p)``, ``R' = R Exp(phi)``, ``v' = Exp(phi)^T (v + a dt +
+    c_v)`` with ``phi = (w + alpha dt/2) dt`` and the corrections of the specific force turning
+    with the body during the step (first order in ``phi``; gravity stays in the world frame).
+    """
     p, v, w, a, alpha = _read(x, at)
-    w_eff = w + 0.5 * dt * alpha
-    E = exp_so3(w_eff * dt)
+    phi, _, _, c_v, c_p = _increments(x, R, dt, at, gravity)
+    E = exp_so3(phi)
     out = np.array(x, dtype=np.float64)
     R2 = R @ E
-    out[at.position : at.position + 3] = p + R @ (v * dt + 0.5 * dt * dt * a)
+    out[at.position : at.position + 3] = p + R @ (v * dt + 0.5 * dt * dt * a + c_p)
     out[at.orientation : at.orientation + 3] = rpy_from_matrix(R2)
-    out[at.velocity : at.velocity + 3] = E.T @ (v + a * dt)
+    out[at.velocity : at.velocity + 3] = E.T @ (v + a * dt + c_v)
     if at.angular_acceleration >= 0:
         out[at.rate : at.rate + 3] = w + alpha * dt
     return out, R2
 
 
-def error_jacobian(x: FloatArray, R: FloatArray, dt: float, at: StrapdownIndex) -> FloatArray:
+def error_jacobian(
+    x: FloatArray, R: FloatArray, dt: float, at: StrapdownIndex, gravity: float
+) -> FloatArray:
     """The Jacobian (n, n) of the error state after a step of ``dt`` with respect to the error
     state before it (the orientation rows and columns are ``dtheta``'s)."""
     n = x.shape[0]
-    _, v, w, a, alpha = _read(x, at)
-    w_eff = w + 0.5 * dt * alpha
-    phi = w_eff * dt
+    _, v, _, a, _ = _read(x, at)
+    phi, f, g_body, c_v, c_p = _increments(x, R, dt, at, gravity)
     E = exp_so3(phi)
     Jr = right_jacobian(phi)
-    u = v * dt + 0.5 * dt * dt * a
+    Phi, Fx, Gb = hat(phi), hat(f), hat(g_body)
+    y = v * dt + 0.5 * dt * dt * a + c_p
     F = np.eye(n)
     P_, T, V, W, A = (at.block(s) for s in (at.position, at.orientation, at.velocity, at.rate,
                                               at.acceleration))  # fmt: skip
-    F[np.ix_(P_, T)] = -R @ hat(u)
+    k_v, k_p = 0.5 * dt, dt * dt / 6.0
+    F[np.ix_(P_, T)] = -R @ hat(y) - k_p * R @ Phi @ Gb
     F[np.ix_(P_, V)] = R * dt
-    F[np.ix_(P_, A)] = R * (0.5 * dt * dt)
+    F[np.ix_(P_, A)] = R @ (0.5 * dt * dt * np.eye(3) + k_p * Phi)
+    F[np.ix_(P_, W)] = -k_p * dt * R @ Fx
     F[np.ix_(T, T)] = E.T
     F[np.ix_(T, W)] = Jr * dt
     F[np.ix_(V, V)] = E.T
-    F[np.ix_(V, A)] = E.T * dt
-    dv_dphi = E.T @ hat(v + a * dt) @ Jr.T
+    F[np.ix_(V, T)] = -k_v * E.T @ Phi @ Gb
+    F[np.ix_(V, A)] = E.T @ (dt * np.eye(3) + k_v * Phi)
+    dv_dphi = E.T @ hat(v + a * dt + c_v) @ Jr.T - k_v * E.T @ Fx
     F[np.ix_(V, W)] = dv_dphi * dt
     if at.angular_acceleration >= 0:
         L = at.block(at.angular_acceleration)
-        F[np.ix_(T, L)] = Jr * (0.5 * dt * dt)
-        F[np.ix_(V, L)] = dv_dphi * (0.5 * dt * dt)
+        h = 0.5 * dt * dt
+        F[np.ix_(P_, L)] = -k_p * h * R @ Fx
+        F[np.ix_(T, L)] = Jr * h
+        F[np.ix_(V, L)] = dv_dphi * h
         F[np.ix_(W, L)] = np.eye(3) * dt
     return F
 

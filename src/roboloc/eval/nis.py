@@ -29,6 +29,7 @@ import numpy as np
 
 from roboloc.core.fusion import AnyMeasurement
 from roboloc.core.measurement import Measurement, Outcome
+from roboloc.core.strapdown import ImuSample
 from roboloc.eval.stats import ConsistencyTest, consistency_test
 
 __all__ = ["NisGroup", "OutcomeCollector", "TopicOutcomes"]
@@ -112,6 +113,8 @@ class OutcomeCollector:
             if not self.pinned:
                 return measurement.size
             return sum(1 for i in measurement.indices if int(i) not in self.pinned)
+        if isinstance(measurement, ImuSample):  # a prediction input (its gyro: 3 rows)
+            return 3
         return int(measurement.model.size)
 
     def __call__(self, measurement: AnyMeasurement, outcome: Outcome) -> None:

@@ -35,6 +35,7 @@ from roboloc.core.fusion import (
     FusionStats,
     OutcomeCallback,
 )
+from roboloc.core.imu_ekf import ImuEkf
 from roboloc.core.measurement import Outcome
 from roboloc.core.smoother import StepRecorder
 from roboloc.core.state import Gaussian
@@ -43,8 +44,10 @@ from roboloc.diagnostics import Diagnostics, TopicStats
 from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import Transform, TransformTree, normalize_frame_id
 from roboloc.io import LogReader, open_log
+from roboloc.sensing.imu_input import ImuInput
 from roboloc.sensing.kinds import DIRECT_RECORD_TYPES, MODEL_RECORD_TYPES
 from roboloc.sensing.messages import (
+    ImuMsg,
     SensorMsg,
     TransformMsg,
     VelocityCommandMsg,
@@ -74,10 +77,27 @@ def build_filter(config: FilterConfig) -> KalmanFilter:
     """The filter a configuration asks for: the EKF, or the UKF with its alpha, kappa, beta.
 
     Either estimates the configuration's state layout: its motion variables (``state_variables``,
-    the peer's 15 by default), then its bias states.
+    the peer's 15 by default), then its bias states.  With ``process_model: imu`` it is the
+    IMU-driven error-state EKF (:class:`~roboloc.core.imu_ekf.ImuEkf`).
     """
     biases = config.bias_states
     layout = config.layout.motion_layout
+    if config.process_model == "imu":
+        if config.filter_type != "ekf":
+            raise ConfigError(
+                f"process_model 'imu' ({config.source}) is available for the EKF only. Got "
+                f"filter_type {config.filter_type!r}."
+            )
+        return ImuEkf(
+            process_noise=config.motion_process_noise,
+            initial_covariance=config.motion_initial_covariance,
+            initial_state=config.motion_initial_state,
+            biases=biases,
+            layout=layout,
+            imu=config.process_model_imu,
+            gravity=config.gravitational_acceleration,
+            imu_timeout=config.process_model_imu_timeout,
+        )
     if config.filter_type == "ukf":
         return Ukf(
             process_noise=config.motion_process_noise,
@@ -177,6 +197,12 @@ class Localizer:
         self.control_topic = control_topic
         self._base_link = normalize_frame_id(config.base_link_frame)
         self.pipeline = SensorPipeline(config, self.tree, self.diagnostics, lambda: self.filter.x)
+        #: the driving IMU's messages -> prediction inputs (``process_model: imu``)
+        self.imu_input: ImuInput | None = None
+        if isinstance(self.filter, ImuEkf):
+            (driving,) = (s for s in config.sensors if s.name == config.process_model_imu)
+            self.imu_input = ImuInput(config, driving, self.tree, self.diagnostics)
+        self._fallbacks_warned = 0
         self.settings = settings if settings is not None else settings_from(config)
         self.loop = FusionLoop(self.filter, self.settings, self._count)
         self._earlier_stats = FusionStats()
@@ -317,8 +343,30 @@ class Localizer:
         add = self.loop.add
         for m in measurements:
             add(m)
-        stats.measurements += len(measurements)
-        return len(measurements)
+        count = len(measurements)
+        imu_input = self.imu_input
+        if imu_input is not None and topic == imu_input.topic and isinstance(record, ImuMsg):
+            sample = imu_input.convert(record)
+            if sample is not None:
+                add(sample)
+                count += 1
+        stats.measurements += count
+        return count
+
+    def _warn_fallback(self) -> None:
+        """Warn once per fall back of the IMU-driven prediction to the motion model."""
+        filt = self.filter
+        if not isinstance(filt, ImuEkf) or self.imu_input is None:
+            return
+        if filt.stats.fallbacks > self._fallbacks_warned:
+            self._fallbacks_warned = filt.stats.fallbacks
+            self.diagnostics.warn(
+                self.imu_input.topic,
+                "imu fallback",
+                f"no good sample of {self.imu_input.sensor.name} for "
+                f"{filt.imu_timeout:g} s: the prediction falls back to the motion model "
+                f"(fallback {filt.stats.fallbacks})",
+            )
 
     def _command(self, topic: str, record: object) -> None:
         """A commanded velocity becomes the control input, or is dropped with its reason."""
@@ -366,6 +414,7 @@ class Localizer:
     def tick(self, now: float) -> Gaussian | None:
         """One timer tick at ``now``: fuse what is due; the estimate (None if uninitialised)."""
         estimate = self.loop.update(now)
+        self._warn_fallback()
         self._emit(estimate)
         return estimate
 
@@ -384,6 +433,7 @@ class Localizer:
             DataError: the filter state became non-finite (a bug).
         """
         final = self.loop.drain()
+        self._warn_fallback()
         self._emit(final)
         if final is not None and not self.filter.is_finite():
             name = f"{self.config.node_name} " if self.config.node_name else ""
@@ -402,6 +452,8 @@ class Localizer:
     def reset(self) -> None:
         """Forget everything: queue, history, sensor references, filter (uninitialised)."""
         self.pipeline.reset()
+        if self.imu_input is not None:
+            self.imu_input.reset()
         self.filter.reset()
         self.restart()
 

@@ -159,11 +159,14 @@ class SensorPipeline:
             )
             for s in config.sensors
         }
+        # the IMU driving an IMU-driven process model: its rates and accelerations are the
+        # prediction's input (sensing.imu_input), only its orientation is a measurement
+        driving = config.process_model_imu if config.process_model == "imu" else None
         self._imu_uses = {
             name: (
                 bool(uv[PEER_ORIENTATION].any()),
-                bool(uv[PEER_ANGULAR_VELOCITY].any()),
-                bool(uv[PEER_ACCELERATION].any()),
+                name != driving and bool(uv[PEER_ANGULAR_VELOCITY].any()),
+                name != driving and bool(uv[PEER_ACCELERATION].any()),
             )
             for name, uv in self._update_vectors.items()
         }
