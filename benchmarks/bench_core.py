@@ -14,15 +14,18 @@ from pathlib import Path
 import numpy as np
 
 from roboloc.core.ekf import Ekf
+from roboloc.core.imu_ekf import ImuEkf
 from roboloc.core.layout import (
     OMNI_3D,
     OMNI_3D_ANGULAR_ACCELERATION,
     PLANAR_ACCELERATION,
+    BiasState,
     StateLayout,
 )
 from roboloc.core.measurement import Measurement
 from roboloc.core.motion import transition, transition_jacobian
 from roboloc.core.state import STATE_SIZE
+from roboloc.core.strapdown import ImuSample
 
 REPEATS = 7
 STEPS = 5000
@@ -81,6 +84,32 @@ def bench_layout(layout: StateLayout, names: tuple[str, ...]) -> float:
 
     def step() -> None:
         ekf.predict(DT)
+        ekf.correct(meas)
+
+    return median_us(step)
+
+
+def bench_imu_driven() -> float:
+    """The IMU-driven model over 21 variables (the peer's 15 and an IMU's gyro and
+    accelerometer biases): predict, take an IMU sample, correct with a twist."""
+    biases = [BiasState(f"imu0_{k}_bias_{a}", variance=1e-4) for k in ("gyro", "accel")
+              for a in "xyz"]  # fmt: skip
+    ekf = ImuEkf(process_noise=np.eye(15) * 0.01, initial_covariance=np.eye(15), biases=biases)
+    ekf.initialized = True
+    rng = np.random.default_rng(21)
+    sample = ImuSample(
+        source="bench", topic="/imu", stamp=0.0, gyro=rng.normal(0.0, 0.1, 3),
+        accel=np.array([0.1, -0.2, 9.8]), gyro_variance=np.full(3, 1e-5),
+        accel_variance=np.full(3, 1e-3),
+    )  # fmt: skip
+    idx = np.sort(ekf.layout.indices(TWIST))
+    meas = Measurement.create(
+        "bench", "/bench", 0.0, idx, np.zeros(idx.size), np.eye(idx.size) * 0.01
+    )
+
+    def step() -> None:
+        ekf.predict(DT)
+        ekf.fuse_imu(sample)
         ekf.correct(meas)
 
     return median_us(step)
@@ -150,6 +179,10 @@ def main() -> int:
         rows.append(
             (f"predict+correct, {label} (median us)", f"{bench_layout(layout, names):.2f}", "", "")
         )
+    rows.append((
+        "IMU-driven predict+sample+correct, 21 variables (6 biases): twist (median us)",
+        f"{bench_imu_driven():.2f}", "", "<= 15 us",
+    ))  # fmt: skip
     try:
         bag = bench_bag()
     except ImportError:

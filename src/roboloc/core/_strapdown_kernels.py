@@ -22,9 +22,17 @@ import math
 import numpy as np
 from numba import njit
 
-from roboloc.core._kernels import _symmetrize_and_flush
+from roboloc.core._kernels import (
+    ACCEPTED,
+    OUTSIDE_STATE,
+    _symmetrize_and_flush,
+    correct_layout_inplace,
+)
 
-__all__ = ["inject", "predict", "rpy_into", "take_input"]
+__all__ = ["ANGLE_ROWS", "correct_rows", "inject", "predict", "rpy_into", "take_input"]
+
+#: :func:`correct_rows` did nothing: the measurement has orientation rows
+ANGLE_ROWS = 5
 
 _SMALL = 1e-8
 
@@ -436,3 +444,49 @@ def inject(
         P[i, o0 + 1] = -g01 * a + b + g12 * c
         P[i, o0 + 2] = -g02 * a - g12 * b + c
     _symmetrize_and_flush(P)
+
+
+@njit(cache=True, error_model="numpy")
+def correct_rows(
+    x: np.ndarray,
+    P: np.ndarray,
+    R: np.ndarray,
+    packed: np.ndarray,
+    threshold: float,
+    o0: int,
+    orientation_rows: bool,
+    no_angles: np.ndarray,
+    before: np.ndarray,
+    ws3: np.ndarray,
+    idx: np.ndarray,
+    bias: np.ndarray,
+    Rm: np.ndarray,
+    L: np.ndarray,
+    rows: np.ndarray,
+    K: np.ndarray,
+    A: np.ndarray,
+    y: np.ndarray,
+    nis: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """A direct measurement of state rows (each plus its bias state, ``bias``): the one linear
+    update (no angle wrapping: the orientation rows are the rotation error's), then
+    :func:`inject`.  Returns the update's status, OUTSIDE_STATE for an index beyond the state,
+    or ANGLE_ROWS (nothing done) for a measurement with orientation rows unless
+    ``orientation_rows`` (its orientation values already turned into the rotation error)."""
+    n = x.shape[0]
+    m = int(packed[0])
+    if packed[m] >= n:
+        return OUTSIDE_STATE
+    if not orientation_rows:
+        for r in range(m):
+            i = int(packed[1 + r])
+            if o0 <= i < o0 + 3:
+                return ANGLE_ROWS
+    for i in range(3):
+        before[i] = x[o0 + i]
+    status = correct_layout_inplace(
+        x, P, packed, threshold, no_angles, idx, bias, Rm, L, rows, K, A, y, nis
+    )
+    if status == ACCEPTED:
+        inject(x, P, R, o0, before, ws3)
+    return status

@@ -180,9 +180,12 @@ class ImuEkf(KalmanFilter):
         if self.rate_observed:
             for start in (at.rate, at.angular_acceleration):
                 self._q_imu[start : start + 3] = diag[start : start + 3]
-        self._rows = np.concatenate(
-            [at.block(s) for s in (at.position, at.orientation, at.velocity, at.rate)]
-        )
+        # the rows of the error transition that are not the identity's (the rates' only when
+        # the angular acceleration moves them)
+        moved = [at.position, at.orientation, at.velocity]
+        if self.rate_observed:
+            moved.append(at.rate)
+        self._rows = np.concatenate([at.block(s) for s in moved])
         blocks = [at.position, at.orientation, at.velocity, at.rate, at.acceleration]
         if self.rate_observed:
             blocks.append(at.angular_acceleration)
@@ -306,38 +309,45 @@ class ImuEkf(KalmanFilter):
             self._inject()
         return Outcome(_STATUS[status], ws.nis.item(0))
 
-    def _rows_update(self, measurement: Measurement, packed: FloatArray) -> Outcome:
+    def _rows_update(
+        self, measurement: Measurement, packed: FloatArray, *, orientation_rows: bool
+    ) -> int:
+        """:func:`~roboloc.core._strapdown_kernels.correct_rows`; its status code."""
         ws = self._ws
-        self._keep_angles()
-        measurement.bias_columns(ws.bias)
+        has_biases = bool(measurement.biases)
+        if has_biases:
+            check_bias_pairs(measurement, self.layout)
+            measurement.bias_columns(ws.bias)
         try:
-            status = _kernels.correct_layout_inplace(
-                self.x, self.P, packed, measurement.threshold, _NO_ANGLES, ws.idx, ws.bias,
-                ws.R, ws.L, ws.rows, ws.K, ws.A, ws.y, ws.nis,
-            )  # fmt: skip
+            status = int(_strapdown_kernels.correct_rows(
+                self.x, self.P, self.rotation, packed, measurement.threshold, self._o0,
+                orientation_rows, _NO_ANGLES, ws.before, ws.inject, ws.idx, ws.bias, ws.R, ws.L,
+                ws.rows, ws.K, ws.A, ws.y, ws.nis,
+            ))  # fmt: skip
         finally:
-            ws.bias[:] = -1
-        if status == _kernels.ACCEPTED:
-            self._inject()
-        return Outcome(_STATUS[status], ws.nis.item(0))
+            if has_biases:
+                ws.bias[:] = -1
+        if status == _kernels.OUTSIDE_STATE:
+            check_indices(measurement, self.layout)  # raises, naming the index
+        return status
 
     def fuse_direct(self, measurement: Measurement) -> Outcome:
-        check_indices(measurement, self.layout)
-        if measurement.biases:
-            check_bias_pairs(measurement, self.layout)
+        status = self._rows_update(measurement, measurement.packed, orientation_rows=False)
+        if status != _strapdown_kernels.ANGLE_ROWS:
+            return Outcome(_STATUS[status], self._ws.nis.item(0))
         o = self._o0
         idx = measurement.indices
         angle_rows = np.flatnonzero((idx >= o) & (idx < o + 3))
-        if angle_rows.shape[0] == 0:
-            return self._rows_update(measurement, measurement.packed)
-        if angle_rows.shape[0] == 3:  # a full orientation: the rotation error itself
-            m = measurement.size
-            packed = measurement.packed.copy()
-            z = packed[1 + m : 1 + 2 * m]
-            measured = matrix_from_rpy(*(float(v) for v in z[angle_rows]))
-            z[angle_rows] = self.x[o : o + 3] + log_so3(self.rotation.T @ measured)
-            return self._rows_update(measurement, packed)
-        return self._partial_orientation(measurement, angle_rows)
+        if angle_rows.shape[0] < 3:
+            return self._partial_orientation(measurement, angle_rows)
+        # a full orientation: the rotation error itself
+        m = measurement.size
+        packed = measurement.packed.copy()
+        z = packed[1 + m : 1 + 2 * m]
+        measured = matrix_from_rpy(*(float(v) for v in z[angle_rows]))
+        z[angle_rows] = self.x[o : o + 3] + log_so3(self.rotation.T @ measured)
+        status = self._rows_update(measurement, packed, orientation_rows=True)
+        return Outcome(_STATUS[status], self._ws.nis.item(0))
 
     def _partial_orientation(
         self, measurement: Measurement, angle_rows: npt.NDArray[np.int64]
