@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import logging
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from roboloc.core.ekf import Ekf
 from roboloc.core.imu_ekf import ImuEkf
 from roboloc.errors import ConfigError
 from roboloc.localize.runner import Localizer, build_filter
+from roboloc.localize.smooth import smooth_log
 
 from .._records import NS_PER_S, T0_NS, config, drive, imu_msg, odom_msg, update_vector
 
@@ -146,3 +148,8 @@ def test_a_reset_forgets_the_input() -> None:
     drive(localizer, [_imu(k) for k in range(5)])  # the same stamps again: not "went back"
     assert localizer.topic_stats[IMU].fused == 15
     np.testing.assert_allclose(localizer.filter.x[:3], 0.0, atol=1e-9)
+
+
+def test_smoothing_refuses_the_imu_driven_model(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="Smoothing needs the omni process model"):
+        smooth_log(config(_params()), tmp_path / "none.bag")

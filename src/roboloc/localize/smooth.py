@@ -42,12 +42,19 @@ def smooth_log(
     to smooth (they keep their filtered values; 0 unless a replay rewound past them).
 
     Raises:
-        ConfigError: for a method other than those of :data:`SMOOTHING_METHODS`.
+        ConfigError: for a method other than those of :data:`SMOOTHING_METHODS`, or a
+            configuration with ``process_model: imu``.
         DataError: as :func:`run_log`, and when no measurement could be fused.
     """
     if method not in SMOOTHING_METHODS:
         raise ConfigError(
             f"The smoothing method must be one of {', '.join(SMOOTHING_METHODS)}. Got {method!r}."
+        )
+    if config.process_model != "omni":
+        raise ConfigError(
+            f"Smoothing needs the omni process model ({config.source} has process_model "
+            f"{config.process_model!r}): the backward pass re-linearises the omnidirectional "
+            "kinematics, not the IMU-driven error state."
         )
     recorder = StepRecorder()
     result = run_log(
