@@ -153,14 +153,16 @@ def _rows_times(
     for i in range(n):
         for j in range(n):
             out[i, j] = M[i, j]
-    for r in range(rows.shape[0]):
+    for r in range(rows.shape[0]):  # row by row, skipping F's zeros: contiguous, vectorised
         i = rows[r]
         for j in range(n):
-            acc = 0.0
-            for c in range(cols.shape[0]):
-                k = cols[c]
-                acc += F[i, k] * M[k, j]
-            out[i, j] = acc
+            out[i, j] = 0.0
+        for c in range(cols.shape[0]):
+            k = cols[c]
+            f = F[i, k]
+            if f != 0.0:
+                for j in range(n):
+                    out[i, j] += f * M[k, j]
 
 
 @njit(cache=True, error_model="numpy")
@@ -366,14 +368,20 @@ def take_input(
     for i in range(3):
         rows[i] = w0 + i
         rows[3 + i] = a0 + i
-    # HP = H P over the columns; the replaced rows' own entries come from H P H'
+    # H is non-zero only on the orientation and the bias columns: HP = H P over those
+    cols = np.empty(9, dtype=np.int64)
+    nc = 0
+    for start in (o0, bg0, ba0):
+        if start >= 0:
+            for k in range(3):
+                cols[nc] = start + k
+                nc += 1
     for r in range(first, 6):
         for j in range(n):
             s = 0.0
-            for k in range(n):
-                h = H[r, k]
-                if h != 0.0:
-                    s += h * P[k, j]
+            for c in range(nc):
+                k = cols[c]
+                s += H[r, k] * P[k, j]
             HP[r, j] = s
     for r in range(first, 6):
         i = rows[r]
@@ -382,14 +390,20 @@ def take_input(
             P[j, i] = HP[r, j]
     for r in range(first, 6):
         i = rows[r]
-        for c in range(first, 6):
-            j = rows[c]
+        for c2 in range(first, 6):
+            j = rows[c2]
             s = 0.0
-            for k in range(n):
-                h = H[c, k]
-                if h != 0.0:
-                    s += HP[r, k] * h
+            for c in range(nc):
+                k = cols[c]
+                s += HP[r, k] * H[c2, k]
             P[i, j] = s
+    for r in range(first, 6):  # exactly symmetric
+        for c2 in range(r + 1, 6):
+            i = rows[r]
+            j = rows[c2]
+            mean = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = mean
+            P[j, i] = mean
     for i in range(3):
         for j in range(3):
             sg = 0.0
@@ -400,7 +414,6 @@ def take_input(
             if rate:
                 P[w0 + i, w0 + j] += sg
             P[a0 + i, a0 + j] += sa
-    _symmetrize_and_flush(P)
 
 
 @njit(cache=True, error_model="numpy")
