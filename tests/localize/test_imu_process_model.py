@@ -153,3 +153,11 @@ def test_a_reset_forgets_the_input() -> None:
 def test_smoothing_refuses_the_imu_driven_model(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="Smoothing needs the omni process model"):
         smooth_log(config(_params()), tmp_path / "none.bag")
+
+
+def test_a_repeated_stamp_is_counted_once() -> None:
+    localizer, _ = _localizer()
+    drive(localizer, [_imu(0), _imu(1), _imu(1), _imu(2)])
+    stats = localizer.topic_stats[IMU]
+    assert stats.dropped["repeated timestamp"] == 1
+    assert stats.fused == 3

@@ -409,9 +409,11 @@ class ImuSample:
 
     def fuse(self, fuser: Fuser) -> Outcome:
         """An IMU sample is taken by an IMU-driven filter as its input (``fuse_imu``)."""
-        if not isinstance(fuser, ImuFuser):
+        take = getattr(fuser, "fuse_imu", None)  # an ImuFuser (faster than isinstance)
+        if take is None:
             raise DataError(
                 f"{self.source}: an IMU sample drives the prediction of an IMU-driven filter "
                 f"(process_model: imu); {type(fuser).__name__} does not take one."
             )
-        return fuser.fuse_imu(self)
+        outcome: Outcome = take(self)
+        return outcome

@@ -9,7 +9,8 @@ still a measurement (the sensor pipeline makes it).
 
 A bad sample is dropped and counted on the topic, never fused: a repeated or older stamp, a
 NaN or infinite reading, a rate above :data:`~roboloc.core.strapdown.MAX_GYRO_RATE` (35 rad/s,
-beyond any MEMS gyro), an unknown frame.  The filter then coasts on its last good sample and,
+beyond any MEMS gyro), an unknown frame (a bad stamp is counted by the sensor pipeline, which
+checks every sensor of the topic).  The filter then coasts on its last good sample and,
 after ``process_model_imu_timeout`` seconds, falls back to the motion model.
 
 The per-sample noise is the message's covariance diagonal; when the message does not give one
@@ -81,7 +82,8 @@ class ImuInput:
             self.diagnostics.drop(self.topic, drop.reason, f"{self.source}: {drop.message}")
             return None
 
-    def _sample(self, msg: ImuMsg) -> ImuSample:
+    def _sample(self, msg: ImuMsg) -> ImuSample | None:
+        """The sample, ``None`` for a bad stamp (counted by the pipeline), or a DropError."""
         gyro = np.asarray(msg.angular_velocity, dtype=np.float64)
         accel = np.asarray(msg.linear_acceleration, dtype=np.float64)
         if not (np.all(np.isfinite(gyro)) and np.all(np.isfinite(accel))):
@@ -95,7 +97,11 @@ class ImuInput:
                 f"an angular velocity of {rate:.4g} rad/s is above {MAX_GYRO_RATE:g} rad/s "
                 "(beyond any MEMS gyro)",
             )
-        check_stamp(self._last_stamp, self.sensor.name, msg.stamp_ns)
+        try:
+            check_stamp(self._last_stamp, self.sensor.name, msg.stamp_ns)
+        except DropError:
+            # not counted here: the sensor pipeline checks (and counts) every sensor's stamps
+            return None
         stamp = msg.stamp_ns * 1e-9
         frame = normalize_frame_id(msg.frame_id) or self.base_link_frame
         try:
