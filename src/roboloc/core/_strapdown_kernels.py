@@ -25,7 +25,7 @@ from numba import njit
 from roboloc.core._kernels import (
     ACCEPTED,
     OUTSIDE_STATE,
-    _symmetrize_and_flush,
+    SUBNORMAL_FLUSH,
     correct_layout_inplace,
 )
 
@@ -144,27 +144,6 @@ def _put(F: np.ndarray, r: int, c: int, B: np.ndarray) -> None:
             F[r + i, c + j] = B[i, j]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _rows_times(
-    F: np.ndarray, M: np.ndarray, out: np.ndarray, rows: np.ndarray, cols: np.ndarray, n: int
-) -> None:  # pragma: no cover - compiled
-    """``out = F M`` over the first ``n`` rows and columns, for an ``F`` that is the identity
-    outside ``rows`` and zero outside ``cols`` in them."""
-    for i in range(n):
-        for j in range(n):
-            out[i, j] = M[i, j]
-    for r in range(rows.shape[0]):  # row by row, skipping F's zeros: contiguous, vectorised
-        i = rows[r]
-        for j in range(n):
-            out[i, j] = 0.0
-        for c in range(cols.shape[0]):
-            k = cols[c]
-            f = F[i, k]
-            if f != 0.0:
-                for j in range(n):
-                    out[i, j] += f * M[k, j]
-
-
 @njit(cache=True, error_model="numpy")
 def predict(
     x: np.ndarray,
@@ -185,7 +164,7 @@ def predict(
     orientation, velocity and angular-velocity blocks), ``cols`` the columns those rows can
     reach (the blocks of the position to the angular acceleration).  ``ws`` (3, k, k) with
     ``k >= max(n, 24)`` is scratch: ``ws[0]`` holds ``F`` (only ``rows`` x ``cols`` is
-    written), ``ws[1]`` ``F P``, ``ws[2]`` 3x3 blocks.
+    written), ``ws[1]`` the rows ``rows`` of ``F P``, ``ws[2]`` 3x3 blocks.
     """
     n = x.shape[0]
     p0, o0, v0, w0, a0, l0 = at[0], at[1], at[2], at[3], at[4], at[5]
@@ -284,17 +263,47 @@ def predict(
             if l0 >= 0:
                 F[v0 + i, l0 + j] = d * h
                 F[w0 + i, l0 + j] = dt if i == j else 0.0
-    # P = F P F' = F (F P)' as P is symmetric
-    _rows_times(F, P, FP, rows, cols, n)
-    for i in range(n):
-        for j in range(i + 1, n):
-            t = FP[i, j]
-            FP[i, j] = FP[j, i]
-            FP[j, i] = t
-    _rows_times(F, FP, P, rows, cols, n)
+    # P = F P F': F is the identity outside ``rows``, so only their rows and columns change
+    ns = rows.shape[0]
+    for r in range(ns):  # FP[r] = (F P)[rows[r]], row by row, skipping F's zeros
+        i = rows[r]
+        for j in range(n):
+            FP[r, j] = 0.0
+        for c in range(cols.shape[0]):
+            k = cols[c]
+            f = F[i, k]
+            if f != 0.0:
+                for j in range(n):
+                    FP[r, j] += f * P[k, j]
+    for r in range(ns):  # final outside the rows x rows block
+        i = rows[r]
+        for j in range(n):
+            P[i, j] = FP[r, j]
+            P[j, i] = FP[r, j]
+    for r in range(ns):  # the block: (F P F')[rows, rows]
+        i = rows[r]
+        for c2 in range(ns):
+            j = rows[c2]
+            acc = 0.0
+            for c in range(cols.shape[0]):
+                k = cols[c]
+                acc += FP[r, k] * F[j, k]
+            P[i, j] = acc
     for i in range(n):
         P[i, i] += dt * q[i]
-    _symmetrize_and_flush(P)
+    for r in range(ns):  # the block exactly symmetric
+        i = rows[r]
+        for c2 in range(r + 1, ns):
+            j = rows[c2]
+            v = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = v
+            P[j, i] = v
+    for r in range(ns):  # subnormals flushed in the rows (and columns) that changed
+        i = rows[r]
+        for j in range(n):
+            if abs(P[i, j]) < SUBNORMAL_FLUSH:
+                P[i, j] = 0.0
+                P[j, i] = 0.0
     # the nominal state
     for i in range(3):
         x[p0 + i] += R[i, 0] * y0 + R[i, 1] * y1 + R[i, 2] * y2
@@ -456,7 +465,12 @@ def inject(
         P[i, o0] = a + g01 * b + g02 * c
         P[i, o0 + 1] = -g01 * a + b + g12 * c
         P[i, o0 + 2] = -g02 * a - g12 * b + c
-    _symmetrize_and_flush(P)
+    for k in range(3):  # G P G' is symmetric: make the changed rows and columns exactly so
+        i = o0 + k
+        for j in range(n):
+            v = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = v
+            P[j, i] = v
 
 
 @njit(cache=True, error_model="numpy")
