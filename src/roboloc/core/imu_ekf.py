@@ -149,6 +149,8 @@ class ImuEkf(KalmanFilter):
         self.rotation = np.eye(3)
         self.stats = ImuStats()
         self.last_sample: float | None = None
+        #: the last sample before the latest counted fallback
+        self._fallback_counted_for = math.nan
         super().__init__(
             process_noise=process_noise,
             initial_covariance=initial_covariance,
@@ -243,7 +245,9 @@ class ImuEkf(KalmanFilter):
         stats = self.stats
         if not driven and last is not None and not stats.in_fallback:
             stats.in_fallback = True
-            stats.fallbacks += 1
+            if last != self._fallback_counted_for:  # a replay does not count it again
+                self._fallback_counted_for = last
+                stats.fallbacks += 1
         return driven
 
     def predict(self, dt: float) -> None:

@@ -70,6 +70,7 @@ IntArray = npt.NDArray[np.int64]
 #: The largest believable gyro reading (rad/s): above any MEMS gyro's range (2000 deg/s).
 MAX_GYRO_RATE = 35.0
 _SMALL_ANGLE = 1e-8
+_EYE3 = np.eye(3)
 
 
 # -- SO(3) --------------------------------------------------------------------------------------
@@ -403,7 +404,7 @@ class ImuSample:
         if np.any(self.gyro_variance <= 0.0) or np.any(self.accel_variance <= 0.0):
             raise DataError(f"{self.source}: the sample's noise variances must be positive.")
         Rbi = np.asarray(self.base_from_imu, dtype=np.float64)
-        if Rbi.shape != (3, 3) or not np.allclose(Rbi @ Rbi.T, np.eye(3), atol=1e-6):
+        if Rbi.shape != (3, 3) or not float(np.abs(Rbi @ Rbi.T - _EYE3).max()) <= 1e-6:
             raise DataError(f"{self.source}: base_from_imu must be a rotation matrix.")
         object.__setattr__(self, "base_from_imu", Rbi)
 
