@@ -239,3 +239,22 @@ def test_bad_filter_settings_are_refused() -> None:
             process_noise=np.eye(12), initial_covariance=np.eye(12),
             layout=OMNI_3D.__class__.create(OMNI_3D.motion[:12]),
         )  # fmt: skip
+
+
+def test_a_replay_through_a_fallback_does_not_count_it_again() -> None:
+    from roboloc.core.fusion import FusionLoop, FusionSettings
+
+    filt = _filter(imu_timeout=0.25)
+    loop = FusionLoop(filt, FusionSettings(smooth_lagged_data=True, history_length=5.0))
+    loop.add(_pose(1.0, (0.0, 0.0, 0.0), np.eye(3)))
+    for k in range(11):
+        loop.add(_sample(1.0 + 0.01 * k))
+    twist = filt.layout.index("vy")
+    for t in (1.5, 1.8):  # after the IMU fell silent
+        loop.add(Measurement.create("odom", "/odom", t, [twist], [0.0], [[1e-4]]))
+    loop.update(2.0)
+    assert filt.stats.fallbacks == 1
+    loop.add(Measurement.create("odom", "/odom", 1.2, [twist], [0.0], [[1e-4]]))  # lagged
+    loop.update(2.1)
+    assert loop.stats.lagged_replayed == 1
+    assert filt.stats.fallbacks == 1 and filt.stats.in_fallback
