@@ -161,7 +161,7 @@ def test_a_direct_reading_with_a_bias_state_is_read_as_the_filter_reads_it() -> 
     layout = LINEAR.with_biases([BiasState("b", initial=0.0, variance=1.0, noise=0.0)])
     model = Omnidirectional(layout)
     reading = Measurement("p", "/p", 1.0, Measurement.create("p", "/p", 1.0, [0], [2.0],
-                          [[0.25]]).packed, biases=((0, 4),))  # fmt: skip
+                          [[0.25]]).packed, biases=((0, 4, 1.0),))  # fmt: skip
     segment = Segment(
         start_stamp=1.0,
         start_mean=np.zeros(5),

@@ -40,6 +40,7 @@ __all__ = [
     "DEFAULT_INITIAL_ESTIMATE_COVARIANCE",
     "DEFAULT_MAX_STAMP_AHEAD",
     "DEFAULT_MAX_STAMP_BEHIND",
+    "DEFAULT_PROCESS_MODEL_IMU_TIMEOUT",
     "DEFAULT_PROCESS_NOISE_COVARIANCE",
     "DEFAULT_STAMP_REANCHOR_MESSAGES",
     "FILTER_KEYS",
@@ -53,6 +54,7 @@ __all__ = [
     "YAW_RATE_BIAS_SUFFIXES",
     "FilterConfig",
     "FilterType",
+    "ProcessModelName",
     "SensorConfig",
     "SensorKind",
     "StaticTransformSpec",
@@ -63,6 +65,10 @@ FloatArray = npt.NDArray[np.float64]
 #: The name of a sensor kind: a key of :data:`~roboloc.config.sensor_kinds.SENSOR_TABLE`.
 SensorKind = str
 FilterType = Literal["ekf", "ukf"]
+ProcessModelName = Literal["omni", "imu"]
+#: How long (s) an IMU-driven prediction coasts on the last good sample
+#: (``process_model_imu_timeout``).
+DEFAULT_PROCESS_MODEL_IMU_TIMEOUT = 0.25
 
 #: roboloc's plausibility limits and their defaults: a measured linear velocity (m/s), angular
 #: velocity (rad/s) or linear acceleration (m/s^2) of larger magnitude is dropped as
@@ -136,6 +142,10 @@ FILTER_KEYS: frozenset[str] = frozenset(
         "zero_velocity_hold_time",
         "zero_velocity_linear_variance",
         "zero_velocity_angular_variance",
+        # the IMU-driven process model (docs/imu.md)
+        "process_model",
+        "process_model_imu",
+        "process_model_imu_timeout",
     }
 )
 """Node-wide keys that become fields of :class:`FilterConfig`."""
@@ -370,6 +380,12 @@ class FilterConfig:
     default_gate: Mapping[str, float] = field(default_factory=lambda: DEFAULT_GATE_PARTS)
     #: consecutive default-gate rejections after which a source is re-admitted (0: never)
     gate_recovery_count: int = DEFAULT_GATE_RECOVERY_COUNT
+    #: the process model: ``omni`` (the peer's kinematics) or ``imu`` (strapdown, docs/imu.md)
+    process_model: ProcessModelName = "omni"
+    #: the IMU sensor whose samples drive the ``imu`` process model (``imu0``, ...)
+    process_model_imu: str = ""
+    #: seconds without a good sample after which the ``imu`` model falls back to ``omni``
+    process_model_imu_timeout: float = DEFAULT_PROCESS_MODEL_IMU_TIMEOUT
     sensors: tuple[SensorConfig, ...] = ()
     #: the control term (``use_control: true``): commanded velocities from ``cmd_vel``
     control: ControlSettings | None = None

@@ -125,24 +125,28 @@ def direct_terms(
     packed: np.ndarray,
     offsets: np.ndarray,
     nodes: np.ndarray,
-    bias: np.ndarray,
+    term_offsets: np.ndarray,
+    terms: np.ndarray,
     is_angle: np.ndarray,
     D: np.ndarray,
     g: np.ndarray,
     assemble: bool,
 ) -> float:  # pragma: no cover - compiled
-    """Direct readings ``r = X[node, idx] + X[node, bias] - z`` (angle rows wrapped) with
+    """Direct readings ``r = X[node, idx] + sum(c * X[node, b]) - z`` (angle rows wrapped) with
     information ``R^-1``: their cost, and (``assemble``) their terms added to ``D`` and ``g``.
 
     Reading ``j`` is ``packed[offsets[j]:]`` (``[m, indices, z, R]``, see
-    :func:`roboloc.core.measurement.pack_measurement`) at node ``nodes[j]``; ``bias[offsets[j]
-    + 1 + i]`` is the bias state row ``i`` includes (-1: none).
+    :func:`roboloc.core.measurement.pack_measurement`) at node ``nodes[j]``; its bias terms are
+    the rows ``term_offsets[j]:term_offsets[j + 1]`` of ``terms``, each ``(row, bias state,
+    coefficient)`` (:attr:`roboloc.core.measurement.Measurement.biases`).
     """
     cost = 0.0
     size = X.shape[1]
     L = np.empty((size, size))
     R = np.empty((size, size))
     W = np.empty((size, size))
+    J = np.zeros((size, size))
+    WJ = np.empty((size, size))
     r = np.empty(size)
     u = np.empty(size)
     for j in range(offsets.shape[0]):
@@ -154,12 +158,19 @@ def direct_terms(
                 R[a, b] = packed[o + 1 + 2 * m + a * m + b]
         if not cholesky(R, m, L):
             continue
+        # J: the reading's rows of H (a one at each row's variable plus its bias terms)
+        for a in range(m):
+            for c in range(size):
+                J[a, c] = 0.0
+            J[a, int(packed[o + 1 + a])] = 1.0
+        for q in range(term_offsets[j], term_offsets[j + 1]):
+            J[int(terms[q, 0]), int(terms[q, 1])] += terms[q, 2]
         for a in range(m):
             i = int(packed[o + 1 + a])
             d = X[node, i] - packed[o + 1 + m + a]
-            b = bias[o + 1 + a]
-            if b >= 0:
-                d += X[node, b]
+            for c in range(size):
+                if c != i and J[a, c] != 0.0:
+                    d += J[a, c] * X[node, c]
             r[a] = _wrap(d) if is_angle[i] else d
         # u = L^-1 r: the whitened residual
         for a in range(m):
@@ -176,26 +187,26 @@ def direct_terms(
         for a in range(m):
             Wm[a, a] = 1.0
         cho_solve_inplace(L, Wm, m)
+        # WJ = W J (m, size); g += J' W r, D += J' W J
         for a in range(m):
-            va = 0.0
-            for c in range(m):
-                va += W[a, c] * r[c]
-            ia = int(packed[o + 1 + a])
-            ba = bias[o + 1 + a]
-            g[node, ia] += va
-            if ba >= 0:
-                g[node, ba] += va
-            for c in range(m):
-                ic = int(packed[o + 1 + c])
-                bc = bias[o + 1 + c]
-                w = W[a, c]
-                D[node, ia, ic] += w
-                if bc >= 0:
-                    D[node, ia, bc] += w
-                if ba >= 0:
-                    D[node, ba, ic] += w
-                    if bc >= 0:
-                        D[node, ba, bc] += w
+            for c in range(size):
+                t = 0.0
+                for e in range(m):
+                    t += W[a, e] * J[e, c]
+                WJ[a, c] = t
+        for c in range(size):
+            t = 0.0
+            for a in range(m):
+                t += WJ[a, c] * r[a]
+            if t != 0.0:
+                g[node, c] += t
+        for c in range(size):
+            for e in range(size):
+                t = 0.0
+                for a in range(m):
+                    t += J[a, c] * WJ[a, e]
+                if t != 0.0:
+                    D[node, c, e] += t
     return cost
 
 

@@ -149,10 +149,15 @@ class BatchProblem:
             self.offsets[1:] = np.cumsum(sizes)[:-1]
         self.packed = np.concatenate([m.packed for _, m in direct]) if direct else np.zeros(0)
         self.nodes = np.array([node for node, _ in direct], dtype=np.int64)
-        self.bias = np.full(self.packed.shape[0], -1, dtype=np.int64)
-        for (_, m), o in zip(direct, self.offsets, strict=True):
-            for row, index in m.biases:
-                self.bias[o + 1 + row] = index
+        # each reading's bias terms (row, bias state, coefficient), reading j's at
+        # term_offsets[j]:term_offsets[j + 1]
+        counts = [len(m.biases) for _, m in direct]
+        self.term_offsets = np.zeros(len(direct) + 1, dtype=np.int64)
+        if direct:
+            self.term_offsets[1:] = np.cumsum(counts)
+        self.terms = np.array(
+            [term for _, m in direct for term in m.biases], dtype=np.float64
+        ).reshape(-1, 3)
         size = max(n, 18)
         self._ws = np.zeros((5, size, size))
 
@@ -174,7 +179,16 @@ class BatchProblem:
         )  # fmt: skip
         if self.direct_count:
             cost += _batch_kernels.direct_terms(
-                X, self.packed, self.offsets, self.nodes, self.bias, self.is_angle, D, g, assemble
+                X,
+                self.packed,
+                self.offsets,
+                self.nodes,
+                self.term_offsets,
+                self.terms,
+                self.is_angle,
+                D,
+                g,
+                assemble,
             )
         for node, m, W in self.models:
             x = X[node]

@@ -47,13 +47,20 @@ def smooth_log(
     iterations and its cost (negative log posterior) before and after, summed over segments.
 
     Raises:
-        ConfigError: for a method other than those of :data:`SMOOTHING_METHODS`.
+        ConfigError: for a method other than those of :data:`SMOOTHING_METHODS`, or a
+            configuration with ``process_model: imu``.
         DataError: as :func:`run_log`, and when no measurement could be fused.
         NumericalError: when a backward pass or the batch problem cannot be solved.
     """
     if method not in SMOOTHING_METHODS:
         raise ConfigError(
             f"The smoothing method must be one of {', '.join(SMOOTHING_METHODS)}. Got {method!r}."
+        )
+    if config.process_model != "omni":
+        raise ConfigError(
+            f"Smoothing needs the omni process model ({config.source} has process_model "
+            f"{config.process_model!r}): the backward pass re-linearises the omnidirectional "
+            "kinematics, not the IMU-driven error state."
         )
     recorder = StepRecorder(measurements=method == "batch")
     result = run_log(
