@@ -5,6 +5,7 @@ Nothing here imports plotting; :mod:`roboloc.report` draws the results.  See doc
 * :mod:`roboloc.eval.trajectory` -- the :class:`Trajectory` record;
 * :mod:`roboloc.eval.align` -- time association and Umeyama alignment (SE(2), SE(3));
 * :mod:`roboloc.eval.metrics` -- ATE, RPE, final error, heading error, NEES, recovery time;
+* :mod:`roboloc.eval.orientation` -- rotation error and its heading / inclination split (BROAD);
 * :mod:`roboloc.eval.stats` -- chi-square bounds for NEES / NIS, effective sample size;
 * :mod:`roboloc.eval.evaluate` -- :func:`evaluate`, all of the above in one call;
 * :mod:`roboloc.eval.readers` -- TUM, CSV, KITTI, EuRoC and ROS log topics.
@@ -33,6 +34,7 @@ from roboloc.eval.metrics import (
     rpe,
     signal_rmse,
 )
+from roboloc.eval.orientation import OrientationErrors, orientation_errors, quaternion_errors
 from roboloc.eval.readers import read_trajectory
 from roboloc.eval.stats import (
     ConsistencyTest,
@@ -50,6 +52,7 @@ __all__ = [
     "AteResult",
     "ConsistencyTest",
     "Evaluation",
+    "OrientationErrors",
     "RpeResult",
     "Trajectory",
     "align_trajectory",
@@ -64,7 +67,9 @@ __all__ = [
     "integrated_autocorrelation_time",
     "is_planar",
     "nees",
+    "orientation_errors",
     "position_errors",
+    "quaternion_errors",
     "read_trajectory",
     "recovery_time",
     "rpe",

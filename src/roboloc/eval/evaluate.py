@@ -22,6 +22,7 @@ from roboloc.eval.metrics import (
     nees,
     rpe,
 )
+from roboloc.eval.orientation import OrientationErrors, orientation_errors
 from roboloc.eval.stats import ConsistencyTest, consistency_test
 from roboloc.eval.trajectory import Trajectory
 
@@ -55,10 +56,15 @@ class Evaluation:
     nees_pose: FloatArray | None
     nees_position_test: ConsistencyTest | None
     nees_pose_test: ConsistencyTest | None
+    #: total / heading / inclination errors of every pair (BROAD's split), ``None`` when the
+    #: reference or the estimate has no orientation
+    orientation: OrientationErrors | None = None
 
     @property
     def heading_rmse_deg(self) -> float:
-        """NaN when the reference has no orientation."""
+        """RMSE of the yaw differences (Euler yaw, estimate minus reference); NaN when the
+        reference has no orientation.  Equal to ``orientation.heading_rmse_deg`` whenever
+        the roll and pitch errors vanish (planar data); the JSON reports the latter."""
         if self.heading_errors_rad.size == 0:
             return math.nan
         return math.degrees(float(np.sqrt(np.mean(self.heading_errors_rad**2))))
@@ -79,6 +85,7 @@ class Evaluation:
                 "verdict": t.verdict,
             }
 
+        o = self.orientation
         return {
             "estimate": self.estimate.name,
             "reference": self.reference.name,
@@ -89,7 +96,9 @@ class Evaluation:
             "ate_median_m": self.ate.median,
             "ate_max_m": self.ate.max,
             "final_error_m": self.final_error_m,
-            "heading_rmse_deg": _finite_or_none(self.heading_rmse_deg),
+            "heading_rmse_deg": None if o is None else _finite_or_none(o.heading_rmse_deg),
+            "rotation_rmse_deg": None if o is None else _finite_or_none(o.rotation_rmse_deg),
+            "inclination_rmse_deg": None if o is None else _finite_or_none(o.inclination_rmse_deg),
             "rpe": [
                 {
                     "delta": r.delta,
@@ -121,8 +130,12 @@ def evaluate(
     planar: bool | None = None,
     confidence: float = 0.95,
 ) -> Evaluation:
-    """Associate, align, and compute ATE, final error, heading error, RPE and (with a
-    covariance) NEES.
+    """Associate, align, and compute ATE, final error, orientation errors (total, heading,
+    inclination: :mod:`roboloc.eval.orientation`), RPE and (with a covariance) NEES.
+
+    The orientation errors are those of the aligned estimate (the alignment's rotation applied)
+    over every associated pair; a reference that holds only the samples to score (a BROAD
+    ``truth_movement.tum``) limits them, like every metric, to those samples.
 
     ``planar`` (default: detected from the reference) picks the NEES variables: x, y and
     x, y, yaw in the plane, else x, y, z and the full pose.  An RPE delta longer than the
@@ -161,4 +174,5 @@ def evaluate(
         nees_pose=nees_pose,
         nees_position_test=position_test,
         nees_pose_test=pose_test,
+        orientation=orientation_errors(aligned, ref),
     )

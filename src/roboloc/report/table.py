@@ -92,7 +92,9 @@ def evaluation_table(result: dict[str, Any]) -> str:
         ["ATE mean / median / max [m]",
          " / ".join(_number(result[k], 4) for k in ("ate_mean_m", "ate_median_m", "ate_max_m"))],
         ["final position error [m]", _number(result["final_error_m"], 4)],
+        ["rotation RMSE [deg]", _number(result.get("rotation_rmse_deg"), 3)],
         ["heading RMSE [deg]", _number(result["heading_rmse_deg"], 3)],
+        ["inclination RMSE [deg]", _number(result.get("inclination_rmse_deg"), 3)],
     ]  # fmt: skip
     for r in result["rpe"]:
         rows.append(
