@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from roboloc.config import parse_filter_params
@@ -28,6 +29,7 @@ from roboloc.sensing.messages import (
     SENSOR_RECORD_TYPES,
     ImuMsg,
     LandmarkObservationMsg,
+    MagneticFieldMsg,
     OdometryMsg,
     PoseMsg,
     RangeObservationMsg,
@@ -51,6 +53,9 @@ SAMPLES: dict[type, Callable[[int], object]] = {
         stamp, "base_link", "a", 3.0, 0.0, 0.01, 0.001
     ),
     WheelSpeedsMsg: lambda stamp: WheelSpeedsMsg(stamp, "base_link", 0.5, 0.5, 0.01, 0.01),
+    MagneticFieldMsg: lambda stamp: MagneticFieldMsg(
+        stamp, "base_link", np.array([0.0, 2e-5, -4e-5]), np.eye(3) * 1e-14
+    ),
 }
 
 
@@ -106,7 +111,7 @@ def test_every_kind_has_a_record_and_a_log_converter(kind: str) -> None:
 
 def test_the_table_is_the_parsers_key_table() -> None:
     assert KINDS[:4] == ["odom", "imu", "pose", "twist"]  # the peer's kinds, in its order
-    assert sorted(MODEL_SENSOR_KINDS) == ["landmark", "range", "wheels"]
+    assert sorted(MODEL_SENSOR_KINDS) == ["landmark", "mag", "range", "wheels"]
     assert all(SENSOR_SUFFIXES[k] == SENSOR_TABLE[k].suffixes for k in KINDS)
     assert set(DIRECT_RECORD_TYPES).isdisjoint(MODEL_RECORD_TYPES)
 

@@ -29,6 +29,7 @@ from ._limits import (
     MAX_UKF_KAPPA_BETA,
     MIN_FREQUENCY,
 )
+from ._magnetometer import parse_magnetometer
 from ._values import Where
 from .maps import LandmarkMap, load_landmark_map
 from .schema import (
@@ -666,7 +667,7 @@ def _map_path(where: Where, key: str, value: object) -> Path:
 def _model_sensor(
     where: Where, params: Mapping[str, object], spec: SensorKindSpec, name: str
 ) -> SensorConfig:
-    """A range, landmark or wheels sensor (roboloc's extensions; see docs/config.md)."""
+    """A range, landmark, wheels or mag sensor (roboloc's extensions; see docs/config.md)."""
 
     def key(suffix: str) -> str:
         return f"{name}_{suffix}"
@@ -752,4 +753,5 @@ def _model_sensor(
             else False
         ),
         track=track,
+        magnetometer=parse_magnetometer(where, params, name) if spec.kind == "mag" else None,
     )

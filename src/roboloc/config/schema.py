@@ -47,6 +47,7 @@ __all__ = [
     "YAW_RATE_BIAS_SUFFIXES",
     "FilterConfig",
     "FilterType",
+    "MagnetometerSettings",
     "SensorConfig",
     "SensorKind",
     "StaticTransformSpec",
@@ -167,6 +168,31 @@ class StaticTransformSpec:
 
 
 @dataclass(frozen=True, kw_only=True)
+class MagnetometerSettings:
+    """How a ``magN`` sensor turns a field into a heading and when it calls a field disturbed.
+
+    The defaults are docs/config.md's ("Magnetometers"): a heading noise of 2 degrees on top
+    of the field's own, a field whose norm is off its running reference by more than 10 % or
+    whose dip is off by more than 5 degrees is disturbed, the reference follows accepted fields
+    with a time constant of 10 s, and after 60 s of nothing but disturbed fields the current
+    field becomes the reference.
+    """
+
+    #: declination of magnetic north, radians, east of true north positive
+    declination_rad: float = 0.0
+    #: rad^2 added to the heading variance derived from the field's covariance
+    heading_variance: float = math.radians(2.0) ** 2
+    #: largest relative deviation of the field norm from its reference
+    norm_tolerance: float = 0.1
+    #: largest deviation of the dip angle from its reference, radians
+    dip_tolerance_rad: float = math.radians(5.0)
+    #: seconds over which the reference follows accepted fields
+    reference_time_constant_s: float = 10.0
+    #: seconds of disturbed fields after which the current one becomes the reference
+    disturbance_timeout_s: float = 60.0
+
+
+@dataclass(frozen=True, kw_only=True)
 class SensorConfig:
     """One input of the filter: ``odom0``, ``imu2``, ``pose1``, ``twist0``, ..."""
 
@@ -198,6 +224,8 @@ class SensorConfig:
     beacon_bias_states: tuple[BiasState, ...] = ()  # one offset per beacon (bias_per_beacon)
     scale_state: BiasState | None = None
     yaw_rate_bias_state: BiasState | None = None
+    # a magnetometer's heading and disturbance settings (magN sensors only)
+    magnetometer: MagnetometerSettings | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in SENSOR_TABLE:

@@ -19,6 +19,7 @@ from types import MappingProxyType
 from roboloc.errors import ConfigError
 
 __all__ = [
+    "MAGNETOMETER_SUFFIXES",
     "MODEL_SENSOR_KINDS",
     "SENSOR_KINDS",
     "SENSOR_SUFFIXES",
@@ -76,6 +77,18 @@ _SUBSCRIBER = frozenset({"queue_size", "nodelay"})
 _POSE_MODES = frozenset({"config", "differential", "relative"})
 #: Suffixes of the model sensors that see a mapped landmark or beacon.
 _MAPPED = frozenset({"map", "rejection_threshold", "robust_threshold", "lever_arm"})
+
+#: Suffixes of a magnetometer (docs/config.md, "Magnetometers").
+MAGNETOMETER_SUFFIXES = frozenset(
+    {
+        "magnetic_declination_radians",
+        "heading_variance",
+        "norm_tolerance",
+        "dip_tolerance",
+        "reference_time_constant",
+        "disturbance_timeout",
+    }
+)
 
 _SPECS = (
     SensorKindSpec(
@@ -152,6 +165,13 @@ _SPECS = (
         required=frozenset({"track"}),
         twist_threshold="rejection_threshold",
     ),
+    SensorKindSpec(
+        kind="mag",
+        message_type="sensor_msgs/msg/MagneticField",
+        suffixes=_SUBSCRIBER | MAGNETOMETER_SUFFIXES | {"rejection_threshold"},
+        model=True,
+        pose_threshold="rejection_threshold",
+    ),
 )
 
 SENSOR_TABLE: Mapping[str, SensorKindSpec] = MappingProxyType({s.kind: s for s in _SPECS})
@@ -162,7 +182,8 @@ SENSOR_KINDS: tuple[str, ...] = tuple(SENSOR_TABLE)
 
 MODEL_SENSOR_KINDS: frozenset[str] = frozenset(s.kind for s in _SPECS if s.model)
 """roboloc's extensions (the peer has none of them): sensors fused through a measurement model
-of :mod:`roboloc.core.models` -- ranges to beacons, range and bearing to landmarks, wheel speeds.
+of :mod:`roboloc.core.models` -- ranges to beacons, range and bearing to landmarks, wheel speeds,
+the heading of a magnetometer.
 """
 
 SENSOR_SUFFIXES: Mapping[str, frozenset[str]] = MappingProxyType(

@@ -18,6 +18,7 @@ from roboloc.sensing.messages import (
     FloatArray,
     ImuMsg,
     LandmarkObservationMsg,
+    MagneticFieldMsg,
     NavSatFixMsg,
     OdometryMsg,
     PoseMsg,
@@ -101,6 +102,16 @@ def _imu(msg: Any, static_tf: bool) -> ImuMsg:
         angular_velocity_covariance=_covariance(msg.angular_velocity_covariance, 3),
         linear_acceleration=_vector3(msg.linear_acceleration),
         linear_acceleration_covariance=_covariance(msg.linear_acceleration_covariance, 3),
+    )
+
+
+def _magnetic_field(msg: Any, static_tf: bool) -> MagneticFieldMsg:
+    header = msg.header
+    return MagneticFieldMsg(
+        stamp_ns=_stamp_ns(header.stamp),
+        frame_id=str(header.frame_id),
+        field_tesla=_vector3(msg.magnetic_field),
+        covariance=_covariance(msg.magnetic_field_covariance, 3),
     )
 
 
@@ -217,6 +228,7 @@ def _navsat_fix(msg: Any, static_tf: bool) -> NavSatFixMsg:
 _BY_TYPE: dict[str, Converter] = {
     "nav_msgs/msg/Odometry": _odometry,
     "sensor_msgs/msg/Imu": _imu,
+    "sensor_msgs/msg/MagneticField": _magnetic_field,
     "sensor_msgs/msg/NavSatFix": _navsat_fix,
     "geometry_msgs/msg/PoseWithCovarianceStamped": _pose,
     "geometry_msgs/msg/TwistWithCovarianceStamped": _twist,
@@ -265,7 +277,9 @@ def to_record(msg: object, msgtype: str, *, topic: str, static_tf: bool = False)
 
     Returns:
         An :class:`~roboloc.sensing.messages.OdometryMsg`,
-        :class:`~roboloc.sensing.messages.ImuMsg`, :class:`~roboloc.sensing.messages.PoseMsg` or
+        :class:`~roboloc.sensing.messages.ImuMsg`,
+        :class:`~roboloc.sensing.messages.MagneticFieldMsg`,
+        :class:`~roboloc.sensing.messages.PoseMsg` or
         :class:`~roboloc.sensing.messages.TwistMsg`; a
         :class:`~roboloc.sensing.messages.VelocityCommandMsg` for Twist and TwistStamped; a
         ``list[TransformMsg]`` for ``tf2_msgs/msg/TFMessage``; and ``msg`` itself, unchanged, for

@@ -47,6 +47,7 @@ from roboloc.msg import LANDMARK_OBSERVATION, RANGE_OBSERVATION, WHEEL_SPEEDS, r
 from roboloc.sensing.messages import (
     ImuMsg,
     LandmarkObservationMsg,
+    MagneticFieldMsg,
     NavSatFixMsg,
     OdometryMsg,
     PoseMsg,
@@ -69,6 +70,7 @@ _ROS1_MAX_NS = (2**32) * _NS_PER_S - 1  # ROS 1 time is uint32 seconds
 _ROS2_MAX_NS = (2**31) * _NS_PER_S - 1  # ROS 2 time is int32 seconds
 _ODOMETRY = "nav_msgs/msg/Odometry"
 _IMU = "sensor_msgs/msg/Imu"
+_MAGNETIC_FIELD = "sensor_msgs/msg/MagneticField"
 _NAVSAT_FIX = "sensor_msgs/msg/NavSatFix"
 _POSE = "geometry_msgs/msg/PoseWithCovarianceStamped"
 _TWIST = "geometry_msgs/msg/TwistWithCovarianceStamped"
@@ -189,6 +191,12 @@ class _MessageFactory:
                 linear_acceleration=self._vec(record.linear_acceleration),
                 linear_acceleration_covariance=self._flat(record.linear_acceleration_covariance, 3),
             )
+        if isinstance(record, MagneticFieldMsg):
+            return _MAGNETIC_FIELD, self._types[_MAGNETIC_FIELD](
+                header=self._stamped_header(record.stamp_ns, record.frame_id, topic),
+                magnetic_field=self._vec(record.field_tesla),
+                magnetic_field_covariance=self._flat(record.covariance, 3),
+            )
         if isinstance(record, PoseMsg):
             return _POSE, self._types[_POSE](
                 header=self._stamped_header(record.stamp_ns, record.frame_id, topic),
@@ -223,7 +231,8 @@ class _MessageFactory:
             return _TF, self._types[_TF](transforms=transforms)
         raise TypeError(
             f"{type(record).__name__} is not a record roboloc can write; expected OdometryMsg, "
-            "ImuMsg, PoseMsg, TwistMsg, VelocityCommandMsg, NavSatFixMsg, RangeObservationMsg, "
+            "ImuMsg, MagneticFieldMsg, PoseMsg, TwistMsg, VelocityCommandMsg, NavSatFixMsg, "
+            "RangeObservationMsg, "
             "LandmarkObservationMsg, WheelSpeedsMsg or a list of TransformMsg"
         )
 
@@ -390,7 +399,8 @@ def write_records(
 ) -> None:
     """Write ``(topic, log_time_ns, record)`` items into a ROS log, all or nothing.
 
-    Records are those of :mod:`roboloc.sensing.messages` -- OdometryMsg, ImuMsg, PoseMsg, TwistMsg,
+    Records are those of :mod:`roboloc.sensing.messages` -- OdometryMsg, ImuMsg, MagneticFieldMsg,
+    PoseMsg, TwistMsg,
     VelocityCommandMsg (a Twist, or a TwistStamped when ``stamped``), ... -- or a
     ``list[TransformMsg]`` (one TFMessage).  The log time is the receive time; each message's
     header stamp comes from its record.  The kind of log follows the path: ``.bag`` (ROS 1),

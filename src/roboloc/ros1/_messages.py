@@ -22,7 +22,7 @@ from geometry_msgs.msg import (
     TwistWithCovarianceStamped,
 )
 from nav_msgs.msg import Odometry
-from sensor_msgs.msg import Imu
+from sensor_msgs.msg import Imu, MagneticField
 
 from roboloc.config import SensorConfig
 from roboloc.config.sensor_kinds import SENSOR_TABLE
@@ -52,7 +52,8 @@ def _ros2_name(message_class: Any) -> str:
 #: The rospy classes of the sensor messages the live node can subscribe to, by ROS 2 type name.
 #: roboloc's own types (``roboloc_msgs``) are not built for ROS 1 and are not among them.
 ROS1_SENSOR_CLASSES: Mapping[str, Any] = {
-    _ros2_name(c): c for c in (Odometry, Imu, PoseWithCovarianceStamped, TwistWithCovarianceStamped)
+    _ros2_name(c): c
+    for c in (Odometry, Imu, MagneticField, PoseWithCovarianceStamped, TwistWithCovarianceStamped)
 }
 
 #: The message class a sensor of each kind subscribes with (the kinds that have one).

@@ -1,4 +1,4 @@
-"""Observations of range, landmark and wheels sensors -> model measurements.
+"""Observations of range, landmark, wheels and mag sensors -> model measurements.
 
 The sensor kinds fused through :mod:`roboloc.core.models` (roboloc's extensions; the peer has
 none of them).  :class:`~roboloc.sensing.sensors.SensorPipeline` owns one :class:`ModelSensors` and
@@ -17,6 +17,10 @@ A range sensor with ``rangeN_estimate_bias`` (``rangeN_estimate_scale``) gets
 :class:`RangeToBeacon` models whose ``bias_index`` (``scale_index``) is the filter's state of
 that bias (``bias_indices``, by bias name); a configured ``rangeN_bias`` is then the bias
 state's initial value, not a constant of the model.
+
+A mag sensor's field becomes a :class:`~roboloc.core.models.Heading` reading, levelled with the
+current roll and pitch and checked against its running reference
+(:mod:`roboloc.sensing._magnetometer`).
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ from roboloc.config.sensor_kinds import SENSOR_TABLE
 from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
 from roboloc.core.models import (
     DiffDriveWheelSpeeds,
+    Heading,
     MeasurementModel,
     ModelMeasurement,
     RangeBearingToLandmark,
@@ -41,8 +46,14 @@ from roboloc.core.models import (
 from roboloc.core.state import wrap_angle
 from roboloc.diagnostics import Diagnostics
 from roboloc.sensing._checks import DropError, check_stamp
+from roboloc.sensing._magnetometer import MagnetometerReference, read_field
 from roboloc.sensing.kinds import RECORD_OF_KIND
-from roboloc.sensing.messages import LandmarkObservationMsg, RangeObservationMsg, WheelSpeedsMsg
+from roboloc.sensing.messages import (
+    LandmarkObservationMsg,
+    MagneticFieldMsg,
+    RangeObservationMsg,
+    WheelSpeedsMsg,
+)
 
 __all__ = ["ModelSensors"]
 
@@ -85,9 +96,18 @@ class ModelSensors:
         self._min_variance = min_variance
         self._last_stamp: dict[tuple[str, str], int] = {}
         self._models: dict[tuple[str, str], MeasurementModel] = {}
+        self._tilt = (layout.find("roll"), layout.find("pitch"))
+        self._references: dict[str, MagnetometerReference] = {}
 
     def reset(self) -> None:
         self._last_stamp.clear()
+        for reference in self._references.values():
+            reference.reset()
+
+    def magnetometer_reference(self, sensor: str) -> MagnetometerReference | None:
+        """The running field reference of the mag sensor ``sensor`` (``None`` before its first
+        field)."""
+        return self._references.get(sensor)
 
     def convert(
         self, sensor: SensorConfig, topic: str, msg: object, out: list[ModelMeasurement]
@@ -146,7 +166,9 @@ class ModelSensors:
             z = np.array([msg.range, wrap_angle(msg.bearing)])
             R = np.diag([max(msg.range_variance, floor), max(msg.bearing_variance, floor)])
             R = R + self._map_noise(model, landmark)
-        else:  # pragma: no cover - the table's model kinds read only these three records
+        elif isinstance(msg, MagneticFieldMsg):
+            model, z, R = self._heading(sensor, msg)
+        else:  # pragma: no cover - the table's model kinds read only these four records
             raise DropError("unsupported type", f"{type(msg).__name__} messages")
         return ModelMeasurement(
             source=sensor.name,
@@ -158,6 +180,26 @@ class ModelSensors:
             threshold=_gate(sensor),
             robust_threshold=sensor.robust_threshold,
         )
+
+    def _heading(
+        self, sensor: SensorConfig, msg: MagneticFieldMsg
+    ) -> tuple[MeasurementModel, FloatArray, FloatArray]:
+        """The levelled heading of a field, after the stamp and disturbance checks."""
+        settings = sensor.magnetometer
+        if settings is None:  # pragma: no cover - the parser gives every mag sensor settings
+            raise DropError("unsupported type", f"{sensor.name} has no magnetometer settings")
+        x = self._state()
+        roll, pitch = (float(x[i]) if i >= 0 else 0.0 for i in self._tilt)
+        reading = read_field(msg, roll=roll, pitch=pitch, settings=settings)
+        self._check_stamp(sensor, "", msg.stamp_ns)
+        reference = self._references.get(sensor.name)
+        if reference is None:
+            reference = self._references.setdefault(sensor.name, MagnetometerReference(settings))
+        reference.check(reading, msg.stamp_ns * 1e-9)
+        model = self._models.get((sensor.name, "")) or Heading(layout=self._layout)
+        self._models[(sensor.name, "")] = model
+        variance = max(reading.yaw_variance, self._min_variance)
+        return model, np.array([reading.yaw]), np.array([[variance]])
 
     def _model(
         self, sensor: SensorConfig, landmark: Landmark, *, bearing: bool

@@ -24,6 +24,7 @@ __all__ = [
     "SENSOR_RECORD_TYPES",
     "ImuMsg",
     "LandmarkObservationMsg",
+    "MagneticFieldMsg",
     "NavSatFixMsg",
     "OdometryMsg",
     "PoseMsg",
@@ -82,6 +83,18 @@ class ImuMsg:
     angular_velocity_covariance: FloatArray
     linear_acceleration: FloatArray
     linear_acceleration_covariance: FloatArray
+
+
+@dataclass(frozen=True, slots=True)
+class MagneticFieldMsg:
+    """sensor_msgs/MagneticField: the field (3,) in tesla in ``frame_id``, its covariance (3, 3).
+
+    As in ROS, a covariance of zeros means "unknown"."""
+
+    stamp_ns: int
+    frame_id: str
+    field_tesla: FloatArray
+    covariance: FloatArray
 
 
 @dataclass(frozen=True, slots=True)
@@ -211,6 +224,7 @@ SENSOR_RECORD_TYPES: Mapping[str, type] = MappingProxyType(
     {
         "nav_msgs/msg/Odometry": OdometryMsg,
         "sensor_msgs/msg/Imu": ImuMsg,
+        "sensor_msgs/msg/MagneticField": MagneticFieldMsg,
         "geometry_msgs/msg/PoseWithCovarianceStamped": PoseMsg,
         "geometry_msgs/msg/TwistWithCovarianceStamped": TwistMsg,
         "roboloc_msgs/msg/RangeObservation": RangeObservationMsg,
