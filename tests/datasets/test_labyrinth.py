@@ -54,6 +54,7 @@ def test_synthetic_folder_converts_and_localizes(tmp_path: Path) -> None:
     data.mkdir()
     truth = _write(data)
     result = convert_labyrinth(data, tmp_path / "out")
+    assert result.map is not None
     beacons = load_landmark_map(result.map)
     assert sorted(beacons) == ["105", "107", "108", "109"]
     assert beacons["108"].position == (2.4, 2.4, 0.0)

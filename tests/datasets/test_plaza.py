@@ -49,6 +49,7 @@ def test_synthetic_file_converts_and_localizes(tmp_path: Path) -> None:
     savemat(mat, _arrays())
     result = convert_plaza(mat, tmp_path / "out")
     assert result.notes["ranges_out_of_order"] == 1
+    assert result.map is not None
     assert sorted(load_landmark_map(result.map)) == ["0", "1", "5", "6"]
     with open_log(result.log) as log:
         assert log.topics["/uwb"].msgtype == "roboloc_msgs/msg/RangeObservation"

@@ -11,13 +11,15 @@ DATASETS: dict[str, str] = {
     "mrclam": "an MRCLAM dataset folder (RobotN_*.dat, Landmark_Groundtruth.dat, Barcodes.dat)",
     "labyrinth": "the Labyrinth UWB folder (Indoor_UWB_Input.txt, Indoor_UWB_GT.txt)",
     "plaza": "a CMU Plaza .mat file (GT, DR, TD, TL arrays)",
+    "broad": "a BROAD trial .hdf5 file (imu_gyr, imu_acc, imu_mag, opt_quat, movement)",
 }
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = (
         "Convert a public dataset into OUT/log.mcap, OUT/truth.tum, the landmark or beacon map "
-        "and OUT/config.yaml, so that `roboloc run OUT/config.yaml --bag OUT/log.mcap` runs it "
+        "(BROAD: OUT/truth_movement.tum, the samples it scores) and OUT/config.yaml, so that "
+        "`roboloc run OUT/config.yaml --bag OUT/log.mcap` runs it "
         "(docs/datasets.md)."
     )
     actions = parser.add_subparsers(dest="action", required=True)
@@ -51,13 +53,18 @@ def run(args: argparse.Namespace) -> int:
         result = datasets.convert_mrclam(
             args.source, args.robot, args.output, odometry_only=args.odometry_only
         )
+    elif name == "broad":
+        result = datasets.convert_broad(args.source, args.output)
     elif name == "labyrinth":
         result = datasets.convert_labyrinth(args.source, args.output)
     else:
         result = datasets.convert_plaza(args.source, args.output)
     if not args.quiet:
         print(f"wrote {result.messages} messages to {result.log}")
-        print(f"truth {result.truth}, map {result.map}, config {result.config}")
+        where = f"map {result.map}" if result.map is not None else "no map"
+        print(f"truth {result.truth}, {where}, config {result.config}")
+        if result.scored_truth is not None:
+            print(f"scored samples only: {result.scored_truth} (evaluate against this one)")
         for reason, count in sorted(result.dropped.items()):
             print(f"dropped {count}: {reason}")
         for key, value in result.notes.items():

@@ -35,8 +35,10 @@ __all__ = [
     "Conversion",
     "load_table",
     "planar_process_noise",
+    "prepare_output",
     "truth_at",
     "velocity_noise",
+    "write_config_and_info",
     "write_conversion",
 ]
 
@@ -48,16 +50,22 @@ OUTPUT_NAMES = ("log.mcap", "truth.tum", "config.yaml", "conversion.yaml")
 
 @dataclass(frozen=True)
 class Conversion:
-    """The files a loader wrote and what it counted."""
+    """The files a loader wrote and what it counted.
+
+    ``map`` is ``None`` for a dataset without landmarks or beacons (BROAD); ``scored_truth``
+    is the truth of only the samples a benchmark scores, when it has such a subset (BROAD's
+    movement phases).
+    """
 
     folder: Path
     log: Path
     truth: Path
-    map: Path
+    map: Path | None
     config: Path
     messages: int
     dropped: Mapping[str, int] = field(default_factory=dict)
     notes: Mapping[str, object] = field(default_factory=dict)
+    scored_truth: Path | None = None
 
 
 def load_table(path: Path, *, columns: int, what: str) -> FloatArray:
@@ -170,6 +178,47 @@ def _truth_estimates(truth: FloatArray) -> list[Gaussian]:
     return out
 
 
+def prepare_output(folder: str | Path, names: Sequence[str]) -> Path:
+    """The output folder, created if needed, after checking it holds none of ``names``.
+
+    Raises:
+        DataError: if it is a file, its parent is missing, or it already holds one of them.
+    """
+    out = Path(folder)
+    if out.exists() and not out.is_dir():
+        raise DataError(f"Cannot write into {out}: it is a file.")
+    if not out.parent.is_dir():
+        raise DataError(f"Cannot write into {out}: the folder {out.parent} does not exist.")
+    existing = [n for n in names if (out / n).exists()]
+    if existing:
+        raise DataError(
+            f"{out} already holds {', '.join(existing)}; choose an empty or new output folder."
+        )
+    out.mkdir(exist_ok=True)
+    return out
+
+
+def write_config_and_info(
+    out: Path,
+    *,
+    params: Mapping[str, object],
+    config_header: str,
+    messages: int,
+    dropped: Mapping[str, int],
+    notes: Mapping[str, object],
+) -> None:
+    """``out/config.yaml`` (a ROS 2 parameter file, ``config_header`` as comments) and
+    ``out/conversion.yaml`` (the message count, the drops and the notes)."""
+    node = {"roboloc_ekf": {"ros__parameters": dict(params)}}
+    body = yaml.safe_dump(node, sort_keys=False, default_flow_style=None, width=100)
+    header = "".join(f"# {line}\n" if line else "#\n" for line in config_header.splitlines())
+    (out / "config.yaml").write_text(header + body, encoding="utf-8")
+    info = {"messages": messages, "dropped": dict(dropped), "notes": dict(notes)}
+    (out / "conversion.yaml").write_text(
+        yaml.safe_dump(info, sort_keys=False, width=100), encoding="utf-8"
+    )
+
+
 def write_conversion(
     folder: str | Path,
     *,
@@ -192,17 +241,7 @@ def write_conversion(
     Raises:
         DataError: if the folder's parent is missing or it already holds converted files.
     """
-    out = Path(folder)
-    if out.exists() and not out.is_dir():
-        raise DataError(f"Cannot write into {out}: it is a file.")
-    if not out.parent.is_dir():
-        raise DataError(f"Cannot write into {out}: the folder {out.parent} does not exist.")
-    existing = [n for n in (*OUTPUT_NAMES, map_name) if (out / n).exists()]
-    if existing:
-        raise DataError(
-            f"{out} already holds {', '.join(existing)}; choose an empty or new output folder."
-        )
-    out.mkdir(exist_ok=True)
+    out = prepare_output(folder, (*OUTPUT_NAMES, map_name))
     ordered = sorted(items, key=lambda item: item[1])
     write_records(out / "log.mcap", ordered)
     write_estimates(
@@ -213,13 +252,13 @@ def write_conversion(
         positions_only=not truth_has_heading,
     )
     (out / map_name).write_text(_map_text(landmarks, map_header), encoding="utf-8")
-    node = {"roboloc_ekf": {"ros__parameters": dict(params)}}
-    body = yaml.safe_dump(node, sort_keys=False, default_flow_style=None, width=100)
-    header = "".join(f"# {line}\n" if line else "#\n" for line in config_header.splitlines())
-    (out / "config.yaml").write_text(header + body, encoding="utf-8")
-    info = {"messages": len(ordered), "dropped": dict(dropped), "notes": dict(notes)}
-    (out / "conversion.yaml").write_text(
-        yaml.safe_dump(info, sort_keys=False, width=100), encoding="utf-8"
+    write_config_and_info(
+        out,
+        params=params,
+        config_header=config_header,
+        messages=len(ordered),
+        dropped=dropped,
+        notes=notes,
     )
     return Conversion(
         folder=out,
