@@ -49,10 +49,9 @@ from roboloc.datasets._common import (
     write_config_and_info,
 )
 from roboloc.errors import DataError
-from roboloc.frames import rpy_from_quaternion
+from roboloc.frames import matrix_from_rpy, rpy_from_quaternion
 from roboloc.io import write_estimates, write_records
 from roboloc.peer import PEER_INDEX, PEER_SIZE
-from roboloc.sensing._magnetometer import level_field
 from roboloc.sensing.messages import ImuMsg, MagneticFieldMsg
 
 __all__ = [
@@ -168,7 +167,8 @@ def initial_orientation(acc: FloatArray, mag_ut: FloatArray) -> tuple[float, flo
     ax, ay, az = (float(v) for v in acc)
     roll = math.atan2(ay, az)
     pitch = math.atan2(-ax, math.hypot(ay, az))
-    h = level_field(np.asarray(mag_ut, dtype=np.float64), roll, pitch)
+    # Rz(0) Ry(pitch) Rx(roll): the field in the frame that turns with the heading only
+    h = matrix_from_rpy(roll, pitch, 0.0) @ np.asarray(mag_ut, dtype=np.float64)
     yaw = math.remainder(0.5 * math.pi - math.atan2(float(h[1]), float(h[0])), 2.0 * math.pi)
     return roll, pitch, yaw
 
