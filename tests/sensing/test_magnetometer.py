@@ -213,10 +213,12 @@ def test_bad_config_values_are_named(key: str, value: object, match: str) -> Non
         parse_filter_params({"mag0": "/mag", f"mag0_{key}": value}, source="test")
 
 
-def test_the_filter_turns_to_the_magnetometer_heading() -> None:
+@pytest.mark.parametrize("filter_type", ["ekf", "ukf"])
+def test_the_filter_turns_to_the_magnetometer_heading(filter_type: str) -> None:
     """A standing robot that starts at yaw 0 turns to the heading its magnetometer reads."""
     truth_yaw = math.radians(-120.0)
     params: dict[str, object] = {
+        "filter_type": filter_type,
         "frequency": 50,
         "mag0": "/mag",
         "mag0_magnetic_declination_radians": 0.05,
