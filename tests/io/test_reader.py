@@ -433,8 +433,9 @@ def test_to_record_tf_and_static_flag() -> None:
 
 
 def test_to_record_leaves_other_types_alone() -> None:
-    msg = _ns(magnetic_field=1.0)  # NavSatFix is converted since issue 4
-    assert to_record(msg, "sensor_msgs/msg/MagneticField", topic="/mag") is msg
+    # NavSatFix is converted since issue 4, MagneticField since issue 11
+    msg = _ns(temperature=21.5)
+    assert to_record(msg, "sensor_msgs/msg/Temperature", topic="/temp") is msg
 
 
 def test_to_record_missing_field() -> None:
