@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import numpy.typing as npt
 import pytest
 from scipy.spatial.transform import Rotation
 
+from roboloc.cli import EXIT_CONFIG, main
 from roboloc.config import load_filter_config
 from roboloc.datasets import convert_broad
 from roboloc.datasets.broad import IMU_TOPIC, MAG_TOPIC, START_S, initial_orientation, read_broad
@@ -172,3 +174,21 @@ def test_real_trials_read(
     assert int((~trial.tracked).sum()) == untracked
     # BROAD's RMSE skips the movement samples without tracking (NaN); so does truth_movement.tum
     assert int((trial.tracked & trial.movement).sum()) == scored
+
+
+def test_command_line_convert_and_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    source = _write(tmp_path / "03_synthetic.hdf5", _trial())
+    out = tmp_path / "out"
+    assert main(["dataset", "convert", "broad", str(source), "--output", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "no map" in printed and "truth_movement.tum" in printed
+    assert main(["dataset", "convert", "broad", str(source), "-o", str(tmp_path / "x"),
+                 "--robot", "1"]) == EXIT_CONFIG  # fmt: skip
+    capsys.readouterr()
+    # the truth against itself: every orientation error is zero
+    scored = str(out / "truth_movement.tum")
+    assert main(["eval", "-e", scored, "-r", scored, "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["pairs"] == 190
+    for key in ("rotation_rmse_deg", "heading_rmse_deg", "inclination_rmse_deg"):
+        assert result[key] == pytest.approx(0.0, abs=1e-6)
