@@ -15,7 +15,7 @@ import roboloc.io.writers as writers
 from roboloc.core.state import STATE_NAMES, STATE_SIZE, Gaussian
 from roboloc.errors import DataError
 from roboloc.frames import quaternion_from_rpy
-from roboloc.io import open_log, read_tum, write_estimates, write_records
+from roboloc.io import EstimateWriter, open_log, read_tum, write_estimates, write_records
 from roboloc.sensing.messages import OdometryMsg, PoseMsg, PoseWithCovariance, TransformMsg
 
 
@@ -87,6 +87,13 @@ def test_empty_trajectory(tmp_path: Path) -> None:
     write_estimates(path, [], **FRAMES)
     times, poses = read_tum(path)
     assert times.shape == (0,) and poses.shape == (0, 7)
+
+
+def test_empty_csv_names_the_peer_variables(tmp_path: Path) -> None:
+    path = tmp_path / "empty.csv"
+    write_estimates(path, [], **FRAMES)
+    header = ",".join(["t", *STATE_NAMES, *(f"var_{n}" for n in STATE_NAMES)])
+    assert path.read_text(encoding="utf-8") == header + "\n"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -350,3 +357,77 @@ def test_write_records_will_not_replace_a_directory(tmp_path: Path) -> None:
     write_records(tmp_path / "bagdir", [])
     with pytest.raises(DataError, match=r"a directory of that name exists"):
         write_records(tmp_path / "bagdir", [])
+
+
+# ---------------------------------------------------------------------------------------------
+# streaming: EstimateWriter
+
+
+@pytest.mark.parametrize("name", ["out.tum", "out.csv", "out.bag", "out.mcap"])
+def test_estimates_streamed_one_by_one_write_the_same_file(tmp_path: Path, name: str) -> None:
+    estimates = _estimates(7)
+    (tmp_path / "list").mkdir()
+    (tmp_path / "stream").mkdir()
+    write_estimates(tmp_path / "list" / name, estimates, **FRAMES)
+    path = tmp_path / "stream" / name
+    with EstimateWriter(path, **FRAMES) as out:
+        for k, estimate in enumerate(estimates):
+            out.add(estimate)
+            assert out.count == k + 1
+            # nothing at the target while the run goes on: it appears whole at the end
+            assert not path.exists()
+    assert path.read_bytes() == (tmp_path / "list" / name).read_bytes()
+    assert _leftovers(tmp_path / "stream") == [name]
+
+
+def test_write_estimates_takes_a_generator(tmp_path: Path) -> None:
+    estimates = _estimates(5)
+    write_estimates(tmp_path / "out.tum", (e for e in estimates), **FRAMES)
+    times, _ = read_tum(tmp_path / "out.tum")
+    np.testing.assert_array_equal(times, [e.stamp for e in estimates])
+
+
+@pytest.mark.parametrize("name", ["out.tum", "out.csv", "out.bag", "out.mcap"])
+def test_a_run_that_fails_midway_keeps_the_old_file(tmp_path: Path, name: str) -> None:
+    path = tmp_path / name
+    path.write_bytes(b"old")
+    with (
+        pytest.raises(RuntimeError, match="the run failed"),
+        EstimateWriter(path, **FRAMES) as out,
+    ):
+        for estimate in _estimates(3):
+            out.add(estimate)
+        raise RuntimeError("the run failed")
+    assert path.read_bytes() == b"old"
+    assert _leftovers(tmp_path) == [name]
+
+
+def test_a_bad_estimate_midway_leaves_nothing(tmp_path: Path) -> None:
+    bad = Gaussian(stamp=math.inf, x=np.zeros(STATE_SIZE), P=np.eye(STATE_SIZE))
+    with (
+        pytest.raises(DataError, match=r"estimate 3 has the stamp inf"),
+        EstimateWriter(tmp_path / "out.csv", **FRAMES) as out,
+    ):
+        for estimate in [*_estimates(3), bad]:
+            out.add(estimate)
+    assert _leftovers(tmp_path) == []
+
+
+def test_a_csv_holds_one_state_layout(tmp_path: Path) -> None:
+    from roboloc.core.layout import PLANAR
+
+    planar = Gaussian(stamp=2e9, x=np.zeros(PLANAR.size), P=np.eye(PLANAR.size), layout=PLANAR)
+    with pytest.raises(DataError, match=r"estimate 2 has the state .* one file holds one state"):
+        write_estimates(tmp_path / "out.csv", [*_estimates(2), planar], **FRAMES)
+    assert _leftovers(tmp_path) == []
+
+
+def test_adding_to_a_writer_that_is_not_open(tmp_path: Path) -> None:
+    out = EstimateWriter(tmp_path / "out.tum", **FRAMES)
+    with pytest.raises(DataError, match=r"out\.tum: the writer is not open"):
+        out.add(_estimates(1)[0])
+    with out:
+        out.add(_estimates(1)[0])
+    with pytest.raises(DataError, match=r"out\.tum: the writer is not open"):
+        out.add(_estimates(1)[0])
+    assert read_tum(tmp_path / "out.tum")[0].shape == (1,)

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 import pytest
+import yaml
 
 from roboloc.config import FilterConfig
 from roboloc.core.fusion import AnyMeasurement
@@ -11,7 +15,8 @@ from roboloc.core.measurement import Outcome
 from roboloc.core.state import STATE_SIZE, Gaussian
 from roboloc.errors import FrameError
 from roboloc.frames import Transform, TransformTree
-from roboloc.localize.runner import Localizer, LogPass
+from roboloc.io import write_estimates, write_records
+from roboloc.localize.runner import Localizer, LogPass, RunResult, run_log
 from roboloc.sensing.messages import TransformMsg
 
 from .._records import NS_PER_S, T0_NS, config, drive, odom_msg, update_vector
@@ -152,3 +157,73 @@ def test_run_result_takes_the_counts_of_the_localizer() -> None:
     assert result.fusion.processed == 8 and result.topics[ODOM].fused == 8
     assert (result.messages, result.data_duration_s, result.log_duration_s) == (8, 0.7, 0.9)
     assert result.realtime_factor == pytest.approx(1.4)
+
+
+UPDATE = update_vector("x", "y", "yaw")
+
+
+def _log(tmp_path: Path, n: int = 30) -> Path:
+    path = tmp_path / "odom.mcap"
+    write_records(
+        path, [(ODOM, T0_NS + k * (NS_PER_S // 10), msg) for k, (_, msg) in enumerate(_odometry(n))]
+    )
+    return path
+
+
+def test_run_log_streams_every_estimate_to_a_sink_and_keeps_none(tmp_path: Path) -> None:
+    log = _log(tmp_path)
+    kept = run_log(_config(), log)
+    streamed: list[Gaussian] = []
+    result = run_log(_config(), log, sink=streamed.append)
+    assert result.estimates == [] and result.estimate_count == len(streamed) > 20
+    assert kept.estimate_count == len(kept.estimates) == len(streamed)
+    for a, b in zip(kept.estimates, streamed, strict=True):
+        assert a.stamp == b.stamp
+        np.testing.assert_array_equal(a.x, b.x)
+    assert result.final is not None and kept.final is not None
+    np.testing.assert_array_equal(result.final.x, kept.final.x)
+
+
+def test_roboloc_run_streams_its_output_and_keeps_no_estimate(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import roboloc.commands.run as command
+    from roboloc.cli import main
+
+    log = _log(tmp_path)
+    cfg = tmp_path / "ekf.yaml"
+    cfg.write_text(yaml.safe_dump({"frequency": 20, "odom0": ODOM, "odom0_config": UPDATE}))
+    results: list[RunResult] = []
+
+    def recording_run_log(*args: Any, **kwargs: Any) -> RunResult:
+        results.append(run_log(*args, **kwargs))
+        return results[-1]
+
+    monkeypatch.setattr(command, "run_log", recording_run_log)
+    for suffix in (".tum", ".csv"):
+        out = tmp_path / f"out{suffix}"
+        assert main(["run", str(cfg), "--bag", str(log), "--output", str(out)]) == 0
+        written = results[-1]
+        assert written.estimates == [] and written.estimate_count > 20
+        assert f"wrote {written.estimate_count} estimates to {out}" in capsys.readouterr().out
+        # the file is the one the kept estimates give
+        kept = run_log(_config(), log).estimates
+        write_estimates(
+            tmp_path / f"kept{suffix}", kept, world_frame="odom", base_link_frame="base_link"
+        )
+        assert out.read_bytes() == (tmp_path / f"kept{suffix}").read_bytes()
+
+
+def test_roboloc_run_that_fuses_nothing_writes_no_output(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from roboloc.cli import main
+
+    path = tmp_path / "zero.mcap"
+    write_records(path, [(ODOM, 5, odom_msg(0))])  # a zero stamp: dropped
+    cfg = tmp_path / "ekf.yaml"
+    cfg.write_text(yaml.safe_dump({"frequency": 20, "odom0": ODOM, "odom0_config": UPDATE}))
+    out = tmp_path / "out.tum"
+    assert main(["run", str(cfg), "--bag", str(path), "--output", str(out)]) != 0
+    assert "No measurement" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ekf.yaml", "zero.mcap"]

@@ -6,6 +6,7 @@ import argparse
 import math
 import sys
 from collections.abc import Sequence
+from contextlib import nullcontext
 from pathlib import Path
 from typing import TextIO
 
@@ -14,10 +15,10 @@ from roboloc.config.navsat import is_chain_file
 from roboloc.core.layout import OMNI_3D
 from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import estimate_pose, parse_static_transform_args
-from roboloc.io import SalvageReport, write_estimates
+from roboloc.io import EstimateWriter, SalvageReport, write_estimates
 from roboloc.localize.runner import RunResult, StaticTf, run_log
 
-__all__ = ["add_arguments", "format_summary", "run", "write_and_report"]
+__all__ = ["add_arguments", "format_summary", "report", "run", "write_and_report"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -159,37 +160,56 @@ def _check_arguments(args: argparse.Namespace) -> list[StaticTf]:
     return static
 
 
+def _output(args: argparse.Namespace, config: FilterConfig) -> EstimateWriter:
+    """The ``--output`` file, written as the estimates come."""
+    return EstimateWriter(
+        args.output, world_frame=config.world_frame, base_link_frame=config.base_link_frame_output
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     if args.node is None and is_chain_file(args.config):
         return _run_chain(args, _check_arguments(args))
     config = load_filter_config(args.config, node=args.node)
     static = _check_arguments(args)
     progress = None if args.quiet else _Progress(sys.stderr)
-    result = run_log(config, args.bag, static_transforms=static, progress=progress)
-    if result.final is None:
-        raise DataError(
-            f"No measurement of {args.bag} could be fused, so there is no estimate "
-            "(see the warnings above)."
+    # the estimates stream into --output as they are made (none is kept in memory); the file
+    # appears only when the run succeeds
+    with _output(args, config) if args.output else nullcontext() as out:
+        result = run_log(
+            config,
+            args.bag,
+            static_transforms=static,
+            progress=progress,
+            sink=None if out is None else out.add,
         )
-    return write_and_report(args, config, result)
+        if result.final is None:
+            raise DataError(
+                f"No measurement of {args.bag} could be fused, so there is no estimate "
+                "(see the warnings above)."
+            )
+    return report(args, result)
 
 
 def write_and_report(
     args: argparse.Namespace, config: FilterConfig, result: RunResult, *, note: str = ""
 ) -> int:
-    """Write ``--output``, print the summary (and ``note``) unless ``--quiet``; the exit code."""
+    """Write the estimates of ``result`` to ``--output``, then :func:`report`."""
     if args.output:
-        write_estimates(
-            args.output,
-            result.estimates,
-            world_frame=config.world_frame,
-            base_link_frame=config.base_link_frame_output,
-        )
+        with _output(args, config) as out:
+            for estimate in result.estimates:
+                out.add(estimate)
+    return report(args, result, note=note)
+
+
+def report(args: argparse.Namespace, result: RunResult, *, note: str = "") -> int:
+    """Print the summary (and ``note``, and what went to ``--output``) unless ``--quiet``; the
+    exit code: 0, or 1 when the final state is not finite."""
     if not args.quiet:
         print(format_summary(result))
         if note:
             print(note)
         if args.output:
-            print(f"wrote {len(result.estimates)} estimates to {args.output}")
+            print(f"wrote {result.estimate_count} estimates to {args.output}")
     final = result.final
     return 0 if final is not None and all(math.isfinite(v) for v in final.x) else 1

@@ -4,8 +4,8 @@ Reading: :func:`open_log` returns a :class:`LogReader` whose ``messages(topics)`
 ``(topic, log_time_ns, record)`` with the records of :mod:`roboloc.sensing.messages`;
 :func:`to_record` is the converter it uses, public for the live node; ``open_log(path,
 salvage=True)`` reads a damaged log up to its last whole message (:class:`SalvageReport`).  Writing:
-:func:`write_estimates` (TUM, CSV, bag, MCAP), :func:`write_records` (records into a bag, MCAP,
-``.db3`` or bag directory) and :func:`read_tum`.
+:func:`write_estimates` (TUM, CSV, bag, MCAP; :class:`EstimateWriter` writes them as they come),
+:func:`write_records` (records into a bag, MCAP, ``.db3`` or bag directory) and :func:`read_tum`.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from roboloc.io.writers import (
     ESTIMATE_SUFFIXES,
     ODOMETRY_TOPIC,
     TUM_POSITIONS_ONLY,
+    EstimateWriter,
     read_tum,
     write_estimates,
     write_records,
@@ -28,6 +29,7 @@ __all__ = [
     "ODOMETRY_TOPIC",
     "TF_TOPICS",
     "TUM_POSITIONS_ONLY",
+    "EstimateWriter",
     "LogReader",
     "SalvageReport",
     "TopicInfo",

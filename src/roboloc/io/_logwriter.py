@@ -19,9 +19,10 @@ import functools
 import os
 import shutil
 import tempfile
-from collections.abc import Iterable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Iterable, Iterator
+from contextlib import ExitStack, contextmanager, suppress
 from pathlib import Path
+from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -59,7 +60,7 @@ from roboloc.sensing.messages import (
     WheelSpeedsMsg,
 )
 
-__all__ = ["LOG_SUFFIXES", "staged_output", "write_records"]
+__all__ = ["LOG_SUFFIXES", "LogFileWriter", "staged_output", "write_records"]
 
 #: Target kinds of :func:`write_records`; ``""`` is a ROS 2 bag directory.
 LOG_SUFFIXES: tuple[str, ...] = (".bag", ".mcap", ".db3", "")
@@ -325,70 +326,137 @@ def _checked_stamp(index: int, topic: str, stamp_ns: object, limit: int) -> int:
     return value
 
 
-def _fill(
-    writer: Rosbag1Writer | Rosbag2Writer,
-    factory: _MessageFactory,
-    messages: Iterable[tuple[str, int, object]],
-) -> None:
-    limit = _ROS1_MAX_NS if factory.ros1 else _ROS2_MAX_NS
-    connections: dict[str, Any] = {}
-    for index, (topic, stamp_ns, record) in enumerate(messages):
-        log_ns = _checked_stamp(index, topic, stamp_ns, limit)
+class LogFileWriter:
+    """Messages into one log as they come, all or nothing: a context manager.
+
+    ``with LogFileWriter(target, suffix=".mcap") as out: out.write(topic, log_ns, record)``
+    writes into a temporary name next to ``target`` (see :func:`staged_output`); a block that
+    ends normally renames the finished log onto ``target``, one that raises leaves nothing.  Only
+    the connections and the writer's buffers are held, so memory does not grow with the log.
+
+    Raises:
+        DataError: as :func:`write_records`, from the ``with`` (a missing directory), from
+            :meth:`write` (a bad stamp or record) or from the close.
+    """
+
+    def __init__(self, target: Path, *, suffix: str) -> None:
+        self.target = target
+        self.suffix = suffix
+        self.count = 0
+        self._factory = _MessageFactory(ros1=suffix == ".bag")
+        self._limit = _ROS1_MAX_NS if suffix == ".bag" else _ROS2_MAX_NS
+        self._connections: dict[str, Any] = {}
+        self._stack = ExitStack()
+        self._writer: Rosbag1Writer | Rosbag2Writer | None = None
+        self._bag_dir: Path | None = None
+        self._staged: Path | None = None
+
+    def __enter__(self) -> LogFileWriter:
+        with ExitStack() as stack:
+            staged = stack.enter_context(staged_output(self.target, directory=self.suffix == ""))
+            self._staged = staged
+            writer: Rosbag1Writer | Rosbag2Writer
+            if self.suffix == ".bag":
+                writer = Rosbag1Writer(staged)
+            elif self.suffix == "":
+                writer = Rosbag2Writer(staged, version=8)
+            else:
+                plugin = StoragePlugin.MCAP if self.suffix == ".mcap" else StoragePlugin.SQLITE3
+                self._bag_dir = staged.parent / staged.stem
+                writer = Rosbag2Writer(self._bag_dir, version=8, storage_plugin=plugin)
+            try:
+                writer.open()
+            except _WRITE_ERRORS as err:
+                raise DataError(f"Cannot write {self.target}: {err}") from err
+            self._writer = writer
+            self._stack = stack.pop_all()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        writer, self._writer = self._writer, None
+        if writer is None:
+            return
+        if exc_type is not None:  # the block failed: nothing is left behind
+            with suppress(Exception):
+                writer.abort()
+            self._stack.__exit__(exc_type, exc, traceback)
+            return
+        with self._stack:  # renames the staged log onto the target
+            try:
+                writer.close()
+                if self._bag_dir is not None and self._staged is not None:
+                    (self._bag_dir / f"{self._bag_dir.name}{self.suffix}").replace(self._staged)
+            except _WRITE_ERRORS as err:
+                with suppress(Exception):
+                    writer.abort()
+                raise DataError(f"Cannot write {self.target}: {err}") from err
+
+    def write(self, topic: str, stamp_ns: object, record: object) -> None:
+        """Append one message: ``record`` on ``topic`` at log time ``stamp_ns`` (integer ns)."""
+        writer = self._writer
+        if writer is None:
+            raise DataError(f"Cannot write {self.target}: the writer is not open.")
+        index = self.count
+        log_ns = _checked_stamp(index, topic, stamp_ns, self._limit)
+        factory = self._factory
         try:
             msgtype, msg = factory.message(record, topic)
         except (TypeError, ValueError) as err:
             raise DataError(f"Message {index} on '{topic}' cannot be written: {err}.") from err
-        connection = connections.get(topic)
-        if connection is None:
-            static = topic == "/tf_static"
-            if isinstance(writer, Rosbag1Writer):
-                connection = writer.add_connection(
-                    topic, msgtype, typestore=factory.store, latching=1 if static else None
+        connection = self._connections.get(topic)
+        try:
+            if connection is None:
+                connection = self._connect(writer, topic, msgtype)
+            elif connection.msgtype != msgtype:
+                raise DataError(
+                    f"Message {index} on '{topic}' is a {msgtype}, but the topic already has "
+                    f"{connection.msgtype} messages."
                 )
-            else:
-                connection = writer.add_connection(
-                    topic,
-                    msgtype,
-                    typestore=factory.store,
-                    offered_qos_profiles=[_STATIC_QOS] if static else (),
-                )
-            connections[topic] = connection
-        elif connection.msgtype != msgtype:
-            raise DataError(
-                f"Message {index} on '{topic}' is a {msgtype}, but the topic already has "
-                f"{connection.msgtype} messages."
+            writer.write(connection, log_ns, factory.serialize(msg, msgtype))
+        except _WRITE_ERRORS as err:
+            raise DataError(f"Cannot write {self.target}: {err}") from err
+        self.count = index + 1
+
+    def _connect(self, writer: Rosbag1Writer | Rosbag2Writer, topic: str, msgtype: str) -> Any:
+        static = topic == "/tf_static"
+        store = self._factory.store
+        connection: Any
+        if isinstance(writer, Rosbag1Writer):
+            connection = writer.add_connection(
+                topic, msgtype, typestore=store, latching=1 if static else None
             )
-        writer.write(connection, log_ns, factory.serialize(msg, msgtype))
+        else:
+            connection = writer.add_connection(
+                topic,
+                msgtype,
+                typestore=store,
+                offered_qos_profiles=[_STATIC_QOS] if static else (),
+            )
+        self._connections[topic] = connection
+        return connection
 
 
 def write_log_file(
     target: Path, messages: Iterable[tuple[str, int, object]], *, suffix: str
 ) -> None:
     """Write ``messages`` into a log of kind ``suffix`` (one of :data:`LOG_SUFFIXES`)."""
-    ros1 = suffix == ".bag"
-    factory = _MessageFactory(ros1=ros1)
-    with staged_output(target, directory=suffix == "") as staged:
-        try:
-            if ros1:
-                with Rosbag1Writer(staged) as writer1:
-                    _fill(writer1, factory, messages)
-            elif suffix == "":
-                with Rosbag2Writer(staged, version=8) as writer2:
-                    _fill(writer2, factory, messages)
-            else:
-                plugin = StoragePlugin.MCAP if suffix == ".mcap" else StoragePlugin.SQLITE3
-                bag_dir = staged.parent / staged.stem
-                with Rosbag2Writer(bag_dir, version=8, storage_plugin=plugin) as writer2:
-                    _fill(writer2, factory, messages)
-                (bag_dir / f"{bag_dir.name}{suffix}").replace(staged)
-        except _WRITE_ERRORS as err:
-            raise DataError(f"Cannot write {target}: {err}") from err
+    with LogFileWriter(target, suffix=suffix) as out:
+        for topic, stamp_ns, record in messages:
+            out.write(topic, stamp_ns, record)
 
 
 def write_records(
-    path: str | os.PathLike[str], messages: Sequence[tuple[str, int, object]]
+    path: str | os.PathLike[str], messages: Iterable[tuple[str, int, object]]
 ) -> None:
     """Write ``(topic, log_time_ns, record)`` items into a ROS log, all or nothing.
+
+    ``messages`` may be a generator: each item is written as it comes, so a long log is written
+    in constant memory.
 
     Records are those of :mod:`roboloc.sensing.messages` -- OdometryMsg, ImuMsg, PoseMsg, TwistMsg,
     VelocityCommandMsg (a Twist, or a TwistStamped when ``stamped``), ... -- or a

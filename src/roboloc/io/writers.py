@@ -20,16 +20,20 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Sequence
+from contextlib import ExitStack
 from pathlib import Path
+from types import TracebackType
+from typing import TextIO
 
 import numpy as np
 import numpy.typing as npt
 
+from roboloc.core.layout import StateLayout
 from roboloc.core.state import Gaussian
 from roboloc.errors import DataError
 from roboloc.frames import estimate_pose
-from roboloc.io._logwriter import staged_output, write_log_file, write_records
+from roboloc.io._logwriter import LogFileWriter, staged_output, write_records
 from roboloc.peer import PEER_VARIABLES
 from roboloc.sensing.messages import (
     OdometryMsg,
@@ -43,6 +47,7 @@ __all__ = [
     "ODOMETRY_TOPIC",
     "TUM_HEADER",
     "TUM_POSITIONS_ONLY",
+    "EstimateWriter",
     "read_tum",
     "write_estimates",
     "write_records",
@@ -64,24 +69,6 @@ def _csv_header(names: Sequence[str]) -> str:
     return ",".join(["t", *names, *(f"var_{name}" for name in names)])
 
 
-def _csv_columns(target: Path, estimates: Sequence[Gaussian]) -> tuple[str, ...]:
-    """The variables a CSV names: those of the estimates' layout (the peer's 15 for estimates
-    made without one, whatever follows them unnamed and not written)."""
-    if not estimates:
-        return _POSE_VARIABLES
-    layout = estimates[0].layout
-    for index, estimate in enumerate(estimates):
-        if estimate.layout != layout:
-            raise DataError(
-                f"Cannot write {target}: estimate {index} has the state "
-                f"{estimate.layout.describe()}, estimate 0 {layout.describe()}; one file holds "
-                "one state layout."
-            )
-    if layout.size == np.asarray(estimates[0].x).shape[0]:
-        return layout.names
-    return layout.motion
-
-
 def _stamp_ns(stamp: float) -> int:
     """Seconds to the nearest integer nanosecond, without the rounding of ``stamp * 1e9``."""
     whole = math.floor(stamp)
@@ -92,82 +79,216 @@ def _number(value: float) -> str:
     return repr(float(value))
 
 
-def _check_estimates(target: Path, estimates: Sequence[Gaussian]) -> None:
-    for index, estimate in enumerate(estimates):
-        x = np.asarray(estimate.x)
-        P = np.asarray(estimate.P)
-        n = x.shape[0] if x.ndim == 1 else -1
-        m = estimate.layout.motion_size
-        if n < m or P.shape != (n, n):
-            raise DataError(
-                f"Cannot write {target}: estimate {index} must have x of shape (n,) and P of "
-                f"shape (n, n), n >= {m} ({m} motion variables plus any bias states). "
-                f"Got {x.shape} and {P.shape}."
-            )
-        if not math.isfinite(estimate.stamp):
-            raise DataError(
-                f"Cannot write {target}: estimate {index} has the stamp {estimate.stamp}."
-            )
+def _check_estimate(target: Path, index: int, estimate: Gaussian, *, log: bool) -> None:
+    """An estimate a file can hold: x (n,) and P (n, n) with n no smaller than its layout's
+    motion variables, a finite stamp (not negative in a ``log``)."""
+    x = np.asarray(estimate.x)
+    P = np.asarray(estimate.P)
+    n = x.shape[0] if x.ndim == 1 else -1
+    m = estimate.layout.motion_size
+    if n < m or P.shape != (n, n):
+        raise DataError(
+            f"Cannot write {target}: estimate {index} must have x of shape (n,) and P of "
+            f"shape (n, n), n >= {m} ({m} motion variables plus any bias states). "
+            f"Got {x.shape} and {P.shape}."
+        )
+    if not math.isfinite(estimate.stamp):
+        raise DataError(f"Cannot write {target}: estimate {index} has the stamp {estimate.stamp}.")
+    if log and estimate.stamp < 0.0:
+        raise DataError(
+            f"Cannot write {target}: estimate {index} has the negative stamp "
+            f"{estimate.stamp}; ROS logs start at 0."
+        )
 
 
-def _write_tum(staged: Path, estimates: Sequence[Gaussian], positions_only: bool) -> None:
-    with staged.open("w", encoding="utf-8", newline="\n") as out:
-        out.write(TUM_HEADER + "\n")
-        if positions_only:
-            out.write(TUM_POSITIONS_ONLY + "\n")
-        for estimate in estimates:
-            pose = estimate_pose(estimate)
-            values = [*pose.position.tolist(), *pose.q_xyzw.tolist()]
-            out.write(f"{estimate.stamp:.9f} " + " ".join(map(_number, values)) + "\n")
+def _tum_line(estimate: Gaussian) -> str:
+    pose = estimate_pose(estimate)
+    values = [*pose.position.tolist(), *pose.q_xyzw.tolist()]
+    return f"{estimate.stamp:.9f} " + " ".join(map(_number, values)) + "\n"
 
 
-def _write_csv(staged: Path, estimates: Sequence[Gaussian], names: Sequence[str]) -> None:
-    with staged.open("w", encoding="utf-8", newline="\n") as out:
-        out.write(_csv_header(names) + "\n")
-        count = len(names)
-        for estimate in estimates:
-            values = [  # the layout's variables in its order
-                *np.asarray(estimate.x, dtype=np.float64)[:count].tolist(),
-                *np.diag(np.asarray(estimate.P, dtype=np.float64))[:count].tolist(),
-            ]
-            out.write(f"{estimate.stamp:.9f}," + ",".join(map(_number, values)) + "\n")
+def _csv_line(estimate: Gaussian, count: int) -> str:
+    values = [  # the layout's first ``count`` variables, in its order
+        *np.asarray(estimate.x, dtype=np.float64)[:count].tolist(),
+        *np.diag(np.asarray(estimate.P, dtype=np.float64))[:count].tolist(),
+    ]
+    return f"{estimate.stamp:.9f}," + ",".join(map(_number, values)) + "\n"
 
 
 def _log_messages(
-    estimates: Sequence[Gaussian], world_frame: str, base_link_frame: str
-) -> Iterator[tuple[str, int, object]]:
-    for estimate in estimates:
-        stamp_ns = _stamp_ns(estimate.stamp)
-        pose = estimate_pose(estimate)
-        q_xyzw = pose.q_xyzw
-        odometry = OdometryMsg(
-            stamp_ns=stamp_ns,
-            frame_id=world_frame,
-            child_frame_id=base_link_frame,
-            pose=PoseWithCovariance(
-                position=pose.position, q_xyzw=q_xyzw, covariance=pose.pose_covariance
-            ),
-            twist=TwistWithCovariance(
-                linear=pose.linear_velocity,
-                angular=pose.angular_velocity,
-                covariance=pose.twist_covariance,
-            ),
-        )
-        transform = TransformMsg(
-            stamp_ns=stamp_ns,
-            parent_frame=world_frame,
-            child_frame=base_link_frame,
-            translation=pose.position.copy(),
-            q_xyzw=q_xyzw,
-            static=False,
-        )
-        yield ODOMETRY_TOPIC, stamp_ns, odometry
-        yield "/tf", stamp_ns, [transform]
+    estimate: Gaussian, world_frame: str, base_link_frame: str
+) -> tuple[tuple[str, int, object], tuple[str, int, object]]:
+    """The filtered odometry and the ``world_frame -> base_link_frame`` transform of one
+    estimate, as ``(topic, log_ns, record)``."""
+    stamp_ns = _stamp_ns(estimate.stamp)
+    pose = estimate_pose(estimate)
+    q_xyzw = pose.q_xyzw
+    odometry = OdometryMsg(
+        stamp_ns=stamp_ns,
+        frame_id=world_frame,
+        child_frame_id=base_link_frame,
+        pose=PoseWithCovariance(
+            position=pose.position, q_xyzw=q_xyzw, covariance=pose.pose_covariance
+        ),
+        twist=TwistWithCovariance(
+            linear=pose.linear_velocity,
+            angular=pose.angular_velocity,
+            covariance=pose.twist_covariance,
+        ),
+    )
+    transform = TransformMsg(
+        stamp_ns=stamp_ns,
+        parent_frame=world_frame,
+        child_frame=base_link_frame,
+        translation=pose.position.copy(),
+        q_xyzw=q_xyzw,
+        static=False,
+    )
+    return (ODOMETRY_TOPIC, stamp_ns, odometry), ("/tf", stamp_ns, [transform])
+
+
+class EstimateWriter:
+    """State estimates into a file as they are made, all or nothing: a context manager.
+
+    ``with EstimateWriter(path, world_frame=..., base_link_frame=...) as out: out.add(estimate)``
+    writes each estimate when it is added, in the format of the extension (see the module doc),
+    to a temporary name next to ``path``; a block that ends normally puts the finished file at
+    ``path`` (replacing one there), a block that raises leaves ``path`` as it was and nothing
+    new behind.  Only the open file is held, so memory does not grow with the number of
+    estimates: ``roboloc run`` streams its estimates through one (the ``sink`` of
+    :func:`roboloc.localize.runner.run_log`), and :func:`write_estimates` writes a list with one.
+
+    A CSV names the variables of the first estimate's layout; every later estimate must have
+    that layout.  :attr:`count` is the number of estimates written.
+
+    Raises:
+        DataError: when made: an unsupported extension, or ``positions_only`` for a file that
+            is not TUM; when opened: a missing output directory or a directory at ``path``;
+            from :meth:`add`: an estimate of the wrong shape or layout, or with a stamp that is
+            not finite (or negative, for a log); from any of them or the close: a failed write.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        world_frame: str,
+        base_link_frame: str,
+        positions_only: bool = False,
+    ) -> None:
+        target = Path(path)
+        suffix = target.suffix
+        if suffix not in ESTIMATE_SUFFIXES:
+            raise DataError(
+                f"Cannot write {target}: unsupported extension {suffix!r}; "
+                f"supported are {', '.join(ESTIMATE_SUFFIXES)}."
+            )
+        if positions_only and suffix != ".tum":
+            raise DataError(f"Cannot write {target}: only a TUM file can be marked positions only.")
+        self.target = target
+        self.world_frame = world_frame
+        self.base_link_frame = base_link_frame
+        self.positions_only = positions_only
+        self.count = 0
+        self._suffix = suffix
+        self._stack = ExitStack()
+        self._text: TextIO | None = None
+        self._log: LogFileWriter | None = None
+        self._layout: StateLayout | None = None
+        self._columns = 0  # how many variables a CSV line holds (0: no header written yet)
+
+    def __enter__(self) -> EstimateWriter:
+        with ExitStack() as stack:
+            if self._suffix in (".bag", ".mcap"):
+                self._log = stack.enter_context(LogFileWriter(self.target, suffix=self._suffix))
+            else:
+                staged = stack.enter_context(staged_output(self.target))
+                try:
+                    self._text = stack.enter_context(
+                        staged.open("w", encoding="utf-8", newline="\n")
+                    )
+                    if self._suffix == ".tum":
+                        self._text.write(TUM_HEADER + "\n")
+                        if self.positions_only:
+                            self._text.write(TUM_POSITIONS_ONLY + "\n")
+                except OSError as err:
+                    raise DataError(f"Cannot write {self.target}: {err}") from err
+            self._stack = stack.pop_all()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        if exc_type is None and self._suffix == ".csv" and not self._columns:
+            self._put(_csv_header(_POSE_VARIABLES) + "\n")  # no estimate: the peer's names
+        self._text = None
+        self._log = None
+        if exc_type is not None:  # the block failed: the target stays as it was
+            self._stack.__exit__(exc_type, exc, traceback)
+            return
+        try:
+            self._stack.close()  # closes the file, then renames it onto the target
+        except OSError as err:
+            raise DataError(f"Cannot write {self.target}: {err}") from err
+
+    def add(self, estimate: Gaussian) -> None:
+        """Write one estimate (the next line, or an odometry message and its transform)."""
+        index = self.count
+        log = self._log
+        if log is None and self._text is None:
+            raise DataError(f"Cannot write {self.target}: the writer is not open.")
+        _check_estimate(self.target, index, estimate, log=log is not None)
+        if log is not None:
+            for topic, stamp_ns, record in _log_messages(
+                estimate, self.world_frame, self.base_link_frame
+            ):
+                log.write(topic, stamp_ns, record)
+        else:
+            tum = self._suffix == ".tum"
+            try:
+                self._put(
+                    _tum_line(estimate)
+                    if tum
+                    else _csv_line(estimate, self._csv_columns(index, estimate))
+                )
+            except OSError as err:
+                raise DataError(f"Cannot write {self.target}: {err}") from err
+        self.count = index + 1
+
+    def _csv_columns(self, index: int, estimate: Gaussian) -> int:
+        """How many variables the CSV holds: those of the first estimate's layout (the motion
+        variables when its state is longer than the layout names), in a header written then."""
+        layout = self._layout
+        if layout is None:
+            layout = self._layout = estimate.layout
+            names = (
+                layout.names if layout.size == np.asarray(estimate.x).shape[0] else layout.motion
+            )
+            self._put(_csv_header(names) + "\n")
+            self._columns = len(names)
+        elif estimate.layout != layout:
+            raise DataError(
+                f"Cannot write {self.target}: estimate {index} has the state "
+                f"{estimate.layout.describe()}, estimate 0 {layout.describe()}; one file holds "
+                "one state layout."
+            )
+        return self._columns
+
+    def _put(self, text: str) -> None:
+        if self._text is None:
+            return
+        try:
+            self._text.write(text)
+        except OSError as err:
+            raise DataError(f"Cannot write {self.target}: {err}") from err
 
 
 def write_estimates(
     path: str | os.PathLike[str],
-    estimates: Sequence[Gaussian],
+    estimates: Iterable[Gaussian],
     *,
     world_frame: str,
     base_link_frame: str,
@@ -181,42 +302,22 @@ def write_estimates(
     The pose (quaternion from roll, pitch, yaw), the twist and their covariance blocks come from
     :func:`roboloc.frames.estimate_pose`; stamps are rounded to the nearest nanosecond in logs.  An
     existing file at ``path`` is replaced; a failed write leaves it untouched and leaves nothing new
-    behind.
+    behind.  The estimates go through an :class:`EstimateWriter` one by one, so ``estimates``
+    may be a generator.
 
     Raises:
         DataError: for an unsupported extension (listing the supported ones), a missing output
             directory, an estimate of the wrong shape or with a stamp that is not finite (or
             negative, for a log), or a failed write.
     """
-    target = Path(path)
-    suffix = target.suffix
-    if suffix not in ESTIMATE_SUFFIXES:
-        raise DataError(
-            f"Cannot write {target}: unsupported extension {suffix!r}; "
-            f"supported are {', '.join(ESTIMATE_SUFFIXES)}."
-        )
-    _check_estimates(target, estimates)
-    if positions_only and suffix != ".tum":
-        raise DataError(f"Cannot write {target}: only a TUM file can be marked positions only.")
-    if suffix in (".bag", ".mcap"):
-        for index, estimate in enumerate(estimates):
-            if estimate.stamp < 0.0:
-                raise DataError(
-                    f"Cannot write {target}: estimate {index} has the negative stamp "
-                    f"{estimate.stamp}; ROS logs start at 0."
-                )
-        write_log_file(
-            target, _log_messages(estimates, world_frame, base_link_frame), suffix=suffix
-        )
-        return
-    with staged_output(target) as staged:
-        try:
-            if suffix == ".tum":
-                _write_tum(staged, estimates, positions_only)
-            else:
-                _write_csv(staged, estimates, _csv_columns(target, estimates))
-        except OSError as err:
-            raise DataError(f"Cannot write {target}: {err}") from err
+    with EstimateWriter(
+        path,
+        world_frame=world_frame,
+        base_link_frame=base_link_frame,
+        positions_only=positions_only,
+    ) as out:
+        for estimate in estimates:
+            out.add(estimate)
 
 
 def read_tum(path: str | os.PathLike[str]) -> tuple[FloatArray, FloatArray]:

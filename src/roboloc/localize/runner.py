@@ -161,6 +161,7 @@ class Localizer:
         self._on_outcome = on_outcome
         self._on_estimate = on_estimate
         self._last_estimate_stamp = -math.inf
+        self.estimate_count = 0
         self.diagnostics = diagnostics if diagnostics is not None else Diagnostics()
         self.tree = tree if tree is not None else TransformTree()
         for spec in config.static_transforms:
@@ -222,6 +223,7 @@ class Localizer:
     def _emit(self, estimate: Gaussian | None) -> None:
         if estimate is not None and estimate.stamp > self._last_estimate_stamp:
             self._last_estimate_stamp = estimate.stamp
+            self.estimate_count += 1
             if self._on_estimate is not None:
                 self._on_estimate(estimate)
 
@@ -422,7 +424,8 @@ class Localizer:
         log_pass: LogPass,
         wall_s: float,
     ) -> RunResult:
-        """What an offline run of this localizer produced and counted."""
+        """What an offline run of this localizer produced and counted; ``estimates`` are those
+        kept (none when they were streamed), :attr:`estimate_count` says how many were made."""
         return RunResult(
             estimates=estimates,
             final=final,
@@ -432,6 +435,7 @@ class Localizer:
             data_duration_s=log_pass.data_duration_s,
             wall_s=wall_s,
             messages=log_pass.messages,
+            estimate_count=self.estimate_count,
         )
 
 
@@ -446,7 +450,12 @@ def _transform_problem(tf: TransformMsg) -> str | None:
 
 @dataclass
 class RunResult:
-    """What a run produced and counted."""
+    """What a run produced and counted.
+
+    ``estimates`` holds the estimates kept in memory: every one of the run, or none when they
+    went to a ``sink`` as they were made (:func:`run_log`); ``estimate_count`` is how many were
+    made either way (given as -1, the length of ``estimates``).
+    """
 
     estimates: list[Gaussian]
     final: Gaussian | None
@@ -457,6 +466,11 @@ class RunResult:
     wall_s: float
     messages: int
     extra: dict[str, object] = field(default_factory=dict)
+    estimate_count: int = -1
+
+    def __post_init__(self) -> None:
+        if self.estimate_count < 0:
+            self.estimate_count = len(self.estimates)
 
     @property
     def realtime_factor(self) -> float:
@@ -570,8 +584,15 @@ def run_log(
     progress: Callable[[int, int], None] | None = None,
     on_outcome: OutcomeCallback | None = None,
     observer: StepRecorder | None = None,
+    sink: Callable[[Gaussian], None] | None = None,
 ) -> RunResult:
     """Fuse the configured sensor topics of a log; return every tick's estimate and the last.
+
+    Without a ``sink`` every estimate is kept in the result (``estimates``: what an evaluation
+    or a plot needs, about 240 MB per hour of data at 30 Hz).  With one, ``sink(estimate)`` is
+    called with each estimate as it is made and none is kept, so memory stays flat however long
+    the log: ``roboloc run`` passes an :class:`~roboloc.io.EstimateWriter`'s ``add``, which
+    writes the output file as the run goes.  ``estimate_count`` of the result counts them.
 
     ``on_outcome(measurement, outcome)`` is called once per measurement with what the filter did
     with it (see :class:`Localizer`); :class:`roboloc.eval.nis.OutcomeCollector` collects them.
@@ -587,7 +608,7 @@ def run_log(
         ConfigError: the configuration cannot be run (e.g. an unavailable filter type).
     """
     started = time.perf_counter()
-    estimates: list[Gaussian] = []
+    estimates: list[Gaussian] = []  # kept only without a sink
     period = 1.0 / config.frequency
     next_tick = math.inf
     # a damaged log (cut short, bad bytes) is read up to its last whole message
@@ -596,7 +617,7 @@ def run_log(
             config,
             static_transforms=static_transforms,
             on_outcome=on_outcome,
-            on_estimate=estimates.append,
+            on_estimate=estimates.append if sink is None else sink,
             control_topic=CONTROL_TOPIC if config.control is None else _control_topic(config, log),
             observer=observer,
         )
