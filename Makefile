@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= out
 
-.PHONY: demo test lint setup clean bench fuzz
+.PHONY: demo test lint setup clean bench fuzz soak
 
 $(BIN)/roboloc: pyproject.toml
 	$(PY) -m venv --system-site-packages $(VENV)
@@ -25,12 +25,21 @@ lint: setup
 test: setup lint
 	$(BIN)/python -m pytest --cov=roboloc --cov-report=term
 
-# The config fuzz tests with 10,000 examples each instead of make test's 200 (a few minutes per
-# test); FUZZ_SEED picks the examples, so a run can be repeated.
+# The config and pipeline fuzz tests with their large budgets (10,000 examples a config test
+# instead of make test's 200, 2,000 message streams a pipeline test instead of 30: a few minutes
+# per test); FUZZ_SEED picks the examples, so a run can be repeated.
 FUZZ_SEED ?= 13
 fuzz: setup
-	ROBOLOC_HYPOTHESIS_PROFILE=fuzz $(BIN)/python -m pytest tests/config/test_fuzz.py -q \
-		-p no:cacheprovider --hypothesis-seed=$(FUZZ_SEED) --hypothesis-show-statistics
+	ROBOLOC_HYPOTHESIS_PROFILE=fuzz $(BIN)/python -m pytest tests/config/test_fuzz.py \
+		tests/localize/test_pipeline_fuzz.py -q -p no:cacheprovider \
+		--hypothesis-seed=$(FUZZ_SEED) --hypothesis-show-statistics
+
+# Memory and time over long runs (benchmarks/bench_soak.py): 10^7 measurements through one
+# localizer, then roboloc run on 1, 6 and 24 h logs; about an hour.  SOAK_ARGS makes it shorter,
+# e.g. make soak SOAK_ARGS="--measurements 1000000 --hours 1 4".
+SOAK_ARGS ?=
+soak: setup
+	$(BIN)/python benchmarks/bench_soak.py $(SOAK_ARGS)
 
 bench: setup
 	$(BIN)/python benchmarks/bench_core.py

@@ -4,8 +4,9 @@ Part (a), the filter: ``--measurements`` (default 10^7) measurements through one
 :class:`~roboloc.localize.runner.Localizer`, from wheel odometry and IMU messages made on the fly
 (a robot driving a wide circle; nothing is read from a file or kept), ticked at 30 Hz of data time
 as the offline runner ticks it.  Every tenth of the run the process's resident memory (RSS) and the
-mean time per measurement since the last sample are printed, then the slope of each over the run
-(after the first sample, the warm-up): flat is a slope near zero.
+mean wall and CPU time per measurement since the last sample are printed, then the slope of RSS
+and of CPU time over the run (after the first sample, the warm-up): flat is a slope near zero.
+CPU time is the one to judge on a shared machine; wall time also measures the other processes.
 
 Part (b), the command: ``roboloc run`` over simulated logs of growing length (``--hours``, default
 1, 6 and 24 h of wheel odometry at 30 Hz, the filter at 30 Hz), each written into a temporary
@@ -147,11 +148,12 @@ def soak_localizer(config: FilterConfig, measurements: int) -> None:
     every = max(measurements // SAMPLES, 1)
     done = 0
     next_sample = every
-    rows: list[tuple[int, float, float, float]] = []
-    mark_time, mark_done = time.perf_counter(), 0
+    rows: list[tuple[int, float, float, float, float]] = []
+    mark_time, mark_cpu, mark_done = time.perf_counter(), time.process_time(), 0
     print(f"(a) {measurements:,} measurements through one Localizer (odometry {ODOM_HZ:g} Hz, "
           f"IMU {IMU_HZ:g} Hz, filter {FILTER_HZ:g} Hz)")  # fmt: skip
-    print(f"{'measurements':>14} {'data h':>8} {'RSS MiB':>9} {'us/measurement':>15}")
+    print(f"{'measurements':>14} {'data h':>8} {'RSS MiB':>9} {'wall us/meas.':>14} "
+          f"{'CPU us/meas.':>13}")  # fmt: skip
     for topic, stamp_ns, record in _stream(_Robot()):
         clock = stamp_ns * 1e-9
         while next_tick <= clock:  # the runner's timer: every tick due before the message
@@ -159,21 +161,25 @@ def soak_localizer(config: FilterConfig, measurements: int) -> None:
             next_tick += period
         done += localizer.handle(topic, record)
         if done >= next_sample:
-            now = time.perf_counter()
-            per = (now - mark_time) / max(done - mark_done, 1) * 1e6
+            now, cpu = time.perf_counter(), time.process_time()
+            wall_us = (now - mark_time) / max(done - mark_done, 1) * 1e6
+            cpu_us = (cpu - mark_cpu) / max(done - mark_done, 1) * 1e6
             hours = (stamp_ns - START_NS) / NS_PER_S / 3600
-            rows.append((done, hours, _resident_mib(), per))
-            print(f"{done:>14,} {hours:>8.2f} {rows[-1][2]:>9.1f} {per:>15.2f}", flush=True)
-            mark_time, mark_done = now, done
+            rows.append((done, hours, _resident_mib(), wall_us, cpu_us))
+            print(f"{done:>14,} {hours:>8.2f} {rows[-1][2]:>9.1f} {wall_us:>14.2f} "
+                  f"{cpu_us:>13.2f}", flush=True)  # fmt: skip
+            mark_time, mark_cpu, mark_done = now, cpu, done
             next_sample += every
             if done >= measurements:
                 break
     localizer.finish()
     steady = rows[1:]  # after the first sample (warm-up: imports, compilation, caches)
     x = [r[0] / 1e6 for r in steady]
-    rss, per = _slope(x, [r[2] for r in steady]), _slope(x, [r[3] for r in steady])
-    print(f"slope after the first sample: RSS {rss:+.3f} MiB per 10^6 measurements, "
-          f"time {per:+.3f} us per 10^6")  # fmt: skip
+    rss, cpu_slope = _slope(x, [r[2] for r in steady]), _slope(x, [r[4] for r in steady])
+    print(
+        f"slope after the first sample: RSS {rss:+.3f} MiB per 10^6 measurements, CPU time "
+        f"{cpu_slope:+.3f} us a measurement per 10^6 (wall time follows the machine's load)"
+    )
     stats = localizer.topic_stats
     dropped = sum(s.dropped_total for s in stats.values())
     fused = sum(s.fused for s in stats.values())

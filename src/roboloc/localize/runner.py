@@ -43,6 +43,7 @@ from roboloc.diagnostics import Diagnostics, TopicStats
 from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import Transform, TransformTree, normalize_frame_id
 from roboloc.io import LogReader, open_log
+from roboloc.sensing._shapes import MALFORMED, record_problem
 from roboloc.sensing.kinds import DIRECT_RECORD_TYPES, MODEL_RECORD_TYPES
 from roboloc.sensing.messages import (
     SensorMsg,
@@ -302,7 +303,13 @@ class Localizer:
         self.diagnostics.drop(topic, reason, message)
 
     def handle(self, topic: str, record: object) -> int:
-        """Convert a message into measurements and queue them; returns how many were queued."""
+        """Convert a message into measurements and queue them; returns how many were queued.
+
+        A record whose arrays have the wrong shapes is dropped as "malformed message"."""
+        problem = record_problem(record)
+        if problem is not None:
+            self.count_dropped(topic, MALFORMED, f"{type(record).__name__}: {problem}")
+            return 0
         if topic == self.control_topic and self.filter.control is not None:
             self._command(topic, record)
             return 0
@@ -441,6 +448,9 @@ class Localizer:
 
 def _transform_problem(tf: TransformMsg) -> str | None:
     """What makes a TF record unusable before the tree sees it (None: nothing)."""
+    shapes = record_problem(tf)
+    if shapes is not None:
+        return shapes
     if not np.all(np.isfinite(tf.translation)):
         return "its translation is not finite"
     if not normalize_frame_id(tf.parent_frame) or not normalize_frame_id(tf.child_frame):
