@@ -431,8 +431,7 @@ class Localizer:
         log_pass: LogPass,
         wall_s: float,
     ) -> RunResult:
-        """What an offline run of this localizer produced and counted; ``estimates`` are those
-        kept (none when they were streamed), :attr:`estimate_count` says how many were made."""
+        """What an offline run of this localizer produced and counted."""
         return RunResult(
             estimates=estimates,
             final=final,
