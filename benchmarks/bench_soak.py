@@ -196,8 +196,8 @@ def write_log(path: Path, hours: float) -> int:
     return count
 
 
-def _peak_rss_of(command: list[str]) -> tuple[float, float, int]:
-    """Run ``command``; its peak RSS (MiB), wall time (s) and exit code."""
+def _peak_rss_of(command: list[str]) -> tuple[float, float, float, int]:
+    """Run ``command``; its peak RSS (MiB), wall and CPU time (s) and exit code."""
     started = time.perf_counter()
     child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     _, status, usage = os.wait4(child.pid, 0)
@@ -206,7 +206,7 @@ def _peak_rss_of(command: list[str]) -> tuple[float, float, int]:
         child.stdout.read()
         child.stdout.close()
     code = os.waitstatus_to_exitcode(status)
-    return usage.ru_maxrss / 1024, wall, code
+    return usage.ru_maxrss / 1024, wall, usage.ru_utime + usage.ru_stime, code
 
 
 def soak_run(hours: list[float], suffix: str) -> None:
@@ -215,8 +215,8 @@ def soak_run(hours: list[float], suffix: str) -> None:
     del params["imu0"], params["imu0_config"]
     print(f"\n(b) roboloc run on simulated {suffix} logs: wheel odometry at {ODOM_HZ:g} Hz, filter "
           f"at {FILTER_HZ:g} Hz, --output a TUM file")  # fmt: skip
-    print(f"{'log h':>6} {'messages':>11} {'log MiB':>8} {'write s':>8} {'run s':>8} "
-          f"{'estimates':>10} {'peak RSS MiB':>13}")  # fmt: skip
+    print(f"{'log h':>6} {'messages':>11} {'log MiB':>8} {'write CPU s':>12} {'run s':>7} "
+          f"{'run CPU s':>10} {'estimates':>10} {'peak RSS MiB':>13}")  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="roboloc-soak-") as tmp:
         folder = Path(tmp)
         config = folder / "ekf.yaml"
@@ -224,18 +224,18 @@ def soak_run(hours: list[float], suffix: str) -> None:
         for length in hours:
             log = folder / f"walk{suffix}"
             out = folder / "out.tum"
-            started = time.perf_counter()
+            started = time.process_time()
             messages = write_log(log, length)
-            written = time.perf_counter() - started
+            written = time.process_time() - started
             command = [sys.executable, "-c", "import sys; from roboloc.cli import main; "
                        "sys.exit(main())", "run", str(config), "--bag", str(log),
                        "--output", str(out), "--quiet"]  # fmt: skip
-            peak, wall, code = _peak_rss_of(command)
+            peak, wall, cpu, code = _peak_rss_of(command)
             estimates = sum(1 for _ in out.open()) - 1 if code == 0 else 0
             size = log.stat().st_size / 2**20
-            print(f"{length:>6g} {messages:>11,} {size:>8.0f} {written:>8.0f} {wall:>8.0f} "
-                  f"{estimates:>10,} {peak:>13.0f}" + ("" if code == 0 else f"  exit {code}"),
-                  flush=True)  # fmt: skip
+            print(f"{length:>6g} {messages:>11,} {size:>8.0f} {written:>12.0f} {wall:>7.0f} "
+                  f"{cpu:>10.0f} {estimates:>10,} {peak:>13.0f}"
+                  + ("" if code == 0 else f"  exit {code}"), flush=True)  # fmt: skip
             log.unlink()
             out.unlink(missing_ok=True)
 
