@@ -455,15 +455,13 @@ def write_records(
 ) -> None:
     """Write ``(topic, log_time_ns, record)`` items into a ROS log, all or nothing.
 
-    ``messages`` may be a generator: each item is written as it comes, so a long log is written
-    in constant memory.
-
     Records are those of :mod:`roboloc.sensing.messages` -- OdometryMsg, ImuMsg, PoseMsg, TwistMsg,
     VelocityCommandMsg (a Twist, or a TwistStamped when ``stamped``), ... -- or a
     ``list[TransformMsg]`` (one TFMessage).  The log time is the receive time; each message's
     header stamp comes from its record.  The kind of log follows the path: ``.bag`` (ROS 1),
     ``.mcap`` or ``.db3`` (one ROS 2 storage file), or no extension (a ROS 2 bag directory).
-    :func:`~roboloc.io.open_log` reads all of them back.
+    :func:`~roboloc.io.open_log` reads all of them back.  ``messages`` may be a generator:
+    each item is written as it comes, so a long log is written in constant memory.
 
     Raises:
         DataError: for an unsupported extension, a missing output directory, an existing
