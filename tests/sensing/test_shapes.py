@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from roboloc.localize.runner import Localizer
-from roboloc.sensing._shapes import MALFORMED, record_problem
 from roboloc.sensing.messages import PoseWithCovariance, TransformMsg, VelocityCommandMsg
+from roboloc.sensing.record_shapes import MALFORMED, record_problem
 from tests._records import T0_NS, config, imu_msg, odom_msg, pose_msg, twist_msg, update_vector
 
 

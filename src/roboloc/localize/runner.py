@@ -43,7 +43,6 @@ from roboloc.diagnostics import Diagnostics, TopicStats
 from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import Transform, TransformTree, normalize_frame_id
 from roboloc.io import LogReader, open_log
-from roboloc.sensing._shapes import MALFORMED, record_problem
 from roboloc.sensing.kinds import DIRECT_RECORD_TYPES, MODEL_RECORD_TYPES
 from roboloc.sensing.messages import (
     SensorMsg,
@@ -51,6 +50,7 @@ from roboloc.sensing.messages import (
     VelocityCommandMsg,
     add_transforms_to_tree,
 )
+from roboloc.sensing.record_shapes import MALFORMED, record_problem
 from roboloc.sensing.sensors import SensorPipeline
 
 __all__ = [
