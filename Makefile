@@ -35,7 +35,7 @@ fuzz: setup
 		--hypothesis-seed=$(FUZZ_SEED) --hypothesis-show-statistics
 
 # Memory and time over long runs (benchmarks/bench_soak.py): 10^7 measurements through one
-# localizer, then roboloc run on 1, 6 and 24 h logs; about an hour.  SOAK_ARGS makes it shorter,
+# localizer, then roboloc run on 1, 6 and 24 h logs; about 40 minutes.  SOAK_ARGS shortens it,
 # e.g. make soak SOAK_ARGS="--measurements 1000000 --hours 1 4".
 SOAK_ARGS ?=
 soak: setup

@@ -14,7 +14,8 @@ folder by a generator of this script (a log is written message by message, not b
 and run in a child process with ``--output`` a TUM file, whose peak RSS is read from the kernel's
 accounting of the child.  The issue's bound for 24 h is 500 MB.
 
-Run: ``make soak`` (the full sizes take about an hour on a quiet machine), or a quick look:
+Run: ``make soak`` (the full sizes take about 40 minutes of CPU: some 60 us a measurement in (a),
+10 s to write and 50 s to run each hour of log in (b)), or a quick look:
 ``python benchmarks/bench_soak.py --measurements 1000000 --hours 0.5 2``.
 """
 
