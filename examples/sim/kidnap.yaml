@@ -13,8 +13,9 @@
 # would reject every fix and AHRS heading after the kidnap forever (they all disagree with the
 # estimate by far more than 4 sigma), so the estimate would never come back.  Without a gate the
 # AHRS heading and the fixes pull it back within a few seconds (docs/simulation.md).
-# roboloc's default pose gate (docs/reliability.md) still applies to the fixes and the AHRS
-# heading: it rejects the first few after the kidnap, then re-admits them (gate_recovery_count).
+# That includes roboloc's default pose gate (docs/reliability.md), turned off below: left on,
+# it rejects the first five fixes and AHRS headings after the kidnap before re-admitting them
+# (gate_recovery_count), and the estimate comes back 0.8 s later.
 ekf_filter_node:
   ros__parameters:
     frequency: 30.0
@@ -27,6 +28,8 @@ ekf_filter_node:
     # the fixes arrive 100 ms late: fuse them in stamp order by replaying the last second
     smooth_lagged_data: true
     history_length: 1.0
+    # no gate at all, not even roboloc's default one (see above)
+    default_pose_rejection_probability: 0.0
 
     odom0: /wheel/odom
     odom0_config: [false, false, false,
