@@ -1,5 +1,6 @@
 """Issue 13's single-message faults on a simulated log with a GPS-like fix, end to end: one
-odometry vx = 1e6, an infinite acceleration with a repeated stamp, a NaN static transform."""
+odometry vx = 1e6, an infinite acceleration with a repeated stamp, a NaN static transform; the
+first two also on the peer's test2.bag."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 
 from roboloc.cli import main
@@ -21,6 +23,8 @@ from roboloc.io import write_records
 from roboloc.localize.runner import RunResult, run_log
 from roboloc.sensing.messages import ImuMsg, OdometryMsg, TransformMsg, TwistWithCovariance
 from roboloc.sim import SimulatedRun, get_scenario, simulate
+from tests.conftest import PEER
+from tests.localize._time_faults import nth_of, read_items, write
 
 SIM_CONFIGS = Path(__file__).resolve().parents[2] / "examples" / "sim"
 SCENARIO = "gradual_turns"  # odometry, IMU and a 5 Hz position fix with a 4-sigma gate
@@ -170,3 +174,69 @@ def test_the_run_summary_lists_what_the_protections_did() -> None:
     assert "implausible value: 1" in text
     quiet = RunResult([], None, {"/a": TopicStats()}, FusionStats(), 1.0, 1.0, 1.0, 0)
     assert "protections" not in format_summary(quiet)
+
+
+# -- the same single-message faults on the peer's test2.bag ------------------------------------
+PEER_ODOM, PEER_IMU = "/jackal_velocity_controller/odom", "/imu/data"
+
+
+@pytest.fixture(scope="module")
+def peer_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, FilterConfig, list[Item]]:
+    if not (PEER / "test2.bag").exists():
+        pytest.skip(f"robot_localization regression data not found at {PEER}")
+    config = load_filter_config(PEER / "config" / "ros2_test_ekf_localization_node_bag2.yaml")
+    return tmp_path_factory.mktemp("peer"), config, read_items(PEER / "test2.bag")
+
+
+@pytest.fixture(scope="module")
+def peer_clean(peer_bag: tuple[Path, FilterConfig, list[Item]]) -> RunResult:
+    tmp, config, items = peer_bag
+    return run_log(config, write(tmp / "clean.bag", items))
+
+
+def _final_xy(result: RunResult) -> npt.NDArray[np.float64]:
+    assert result.final is not None
+    assert np.all(np.isfinite(result.final.x)) and np.all(np.isfinite(result.final.P))
+    return np.asarray(result.final.x[:2])
+
+
+@pytest.mark.integration
+def test_test2_one_odometry_vx_of_1e6_is_dropped_and_the_run_ends_where_the_clean_one_does(
+    peer_bag: tuple[Path, FilterConfig, list[Item]], peer_clean: RunResult
+) -> None:
+    tmp, config, items = peer_bag
+    items = list(items)
+    k = nth_of(items, PEER_ODOM, 1000)
+    topic, receive_ns, record = items[k]
+    assert isinstance(record, OdometryMsg)
+    twist = record.twist
+    fast = TwistWithCovariance(np.array([1e6, 0.0, 0.0]), twist.angular, twist.covariance)
+    items[k] = (topic, receive_ns, dataclasses.replace(record, twist=fast))
+    result = run_log(config, write(tmp / "vx.bag", items))
+    assert result.topics[PEER_ODOM].dropped["implausible value"] == 1
+    assert np.linalg.norm(_final_xy(result) - _final_xy(peer_clean)) < 0.05
+
+
+@pytest.mark.integration
+def test_test2_an_infinite_acceleration_and_a_repeated_stamp_leave_a_sane_state(
+    peer_bag: tuple[Path, FilterConfig, list[Item]], peer_clean: RunResult
+) -> None:
+    """The "mixed" row of issue 13 on the peer's bag (there: final position 4e35 m away)."""
+    tmp, config, items = peer_bag
+    items = list(items)
+    k = nth_of(items, PEER_IMU, 1000)
+    topic, receive_ns, record = items[k]
+    assert isinstance(record, ImuMsg)
+    acc = record.linear_acceleration.copy()
+    acc[2] = math.inf
+    items[k] = (topic, receive_ns, dataclasses.replace(record, linear_acceleration=acc))
+    j = nth_of(items, PEER_IMU, 1010)
+    previous = items[nth_of(items, PEER_IMU, 1009)][2]
+    topic, receive_ns, later = items[j]
+    assert isinstance(later, ImuMsg) and isinstance(previous, ImuMsg)
+    items[j] = (topic, receive_ns, dataclasses.replace(later, stamp_ns=previous.stamp_ns))
+    result = run_log(config, write(tmp / "mixed.bag", items))
+    imu = result.topics[PEER_IMU]
+    assert imu.dropped["repeated timestamp"] == 1
+    assert sum(imu.dropped.values()) == 2, imu.dropped
+    assert np.linalg.norm(_final_xy(result) - _final_xy(peer_clean)) < 0.05
