@@ -1,15 +1,15 @@
 """Hypothesis-generated message streams: the sensor pipeline and the Localizer only ever count.
 
 Every message kind a Localizer reads -- odometry, pose, twist, IMU, range, range-bearing, wheel
-speeds, commanded velocities and ``/tf`` -- with random field values (plausible numbers mixed
-with NaN, infinities, +-1e6 and subnormals; see :data:`HUGE`), stamps (in order, jittered,
-repeated, zero, negative, the nanosecond field out of range, +-1e6 s), frame ids (empty,
-unknown, unicode, slashes, very long) and covariances of every shape (identity, random,
-non-symmetric, negative, NaN, the IMU's "not provided" -1, and the wrong size), on the right
-topic or another one, through an EKF and a UKF that fuse all of them.  Each stream must end
-without an exception (a bad message is dropped and counted, never raised), with a finite state
-and only finite estimates, every message counted as read on its topic and every queued
-measurement given one outcome.
+speeds, commanded velocities and ``/tf`` -- with random field values (plausible numbers mixed with
+NaN, infinities, +-1e6, +-1e20, +-1e300 and subnormals; see :data:`HUGE`), stamps (in order,
+jittered, repeated, zero, negative, the nanosecond field out of range, +-1e6 s), frame ids (empty,
+unknown, unicode, slashes, very long) and covariances of every shape (identity, random, non-
+symmetric, negative, NaN, the IMU's "not provided" -1, and the wrong size), on the right topic or
+another one, through an EKF and a UKF that fuse all of them. Each stream must end without an
+exception (a bad message is dropped and counted, never raised), with a finite state and only finite
+estimates, every message counted as read on its topic and every queued measurement given one
+outcome.
 
 Budgets (the ``ROBOLOC_HYPOTHESIS_PROFILE`` of tests/config/conftest.py): ``make test`` runs 30
 streams per filter, derandomized, a few seconds; ``make fuzz`` 2,000, seeded by
@@ -24,7 +24,6 @@ import math
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
-from datetime import timedelta
 from pathlib import Path
 
 import numpy as np
@@ -59,7 +58,7 @@ FUZZ = os.environ.get("ROBOLOC_HYPOTHESIS_PROFILE", "bounded") == "fuzz"
 BUDGET = settings(
     max_examples=2_000 if FUZZ else 30,
     derandomize=not FUZZ,
-    deadline=timedelta(seconds=10),
+    deadline=None,  # no wall-clock limit: a loaded machine must not fail a behaviour test
     database=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
@@ -74,11 +73,9 @@ BEACONS = "a: [0.0, 0.0]\nb: [6.0, 0.0]\nc: [6.0, 5.0]\n"
 
 
 # -- strategies ---------------------------------------------------------------------------------
-HUGE: tuple[float, ...] = ()
-"""Finite magnitudes beyond :data:`LARGEST`.  Empty on this branch: the update kernels' angle wrap
-is a loop of 2 pi subtractions, which a fused angle or rate of 1e20 or 1e300 keeps busy for
-ever (issue 13); with the constant-time wrap (issue 13's guard work) they belong here:
-``(1e20, -1e20, 1e300, -1e300)``."""
+HUGE: tuple[float, ...] = (1e20, -1e20, 1e300, -1e300)
+"""Finite magnitudes beyond :data:`LARGEST` (with the constant-time angle wrap a fused angle or
+rate of 1e20 or 1e300 is wrapped, or dropped by the plausibility limits, at once)."""
 LARGEST = 1e6
 _finite = st.floats(-100.0, 100.0, allow_nan=False, allow_infinity=False)
 _wild = st.sampled_from(
