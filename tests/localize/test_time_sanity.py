@@ -65,7 +65,10 @@ def _peak_rss_mb(config: Path, log: Path) -> float:
         "run_log(load_filter_config(sys.argv[1]), sys.argv[2])\n"
         "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
     )
-    env = dict(os.environ, PYTHONPATH=str(Path(roboloc.__file__).resolve().parents[1]))
+    # without pytest-cov's subprocess tracing (its COV_CORE_* variables): under `make test`
+    # coverage of the child more than doubled its peak, which is the harness's, not roboloc's
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("COV_CORE_", "COVERAGE_"))}
+    env["PYTHONPATH"] = str(Path(roboloc.__file__).resolve().parents[1])
     done = subprocess.run(
         [sys.executable, "-c", code, str(config), str(log)],
         capture_output=True, text=True, env=env, check=True, timeout=600,
