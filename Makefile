@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= out
 
-.PHONY: demo test lint setup clean bench fuzz soak
+.PHONY: demo test coverage lint setup clean bench fuzz soak
 
 $(BIN)/roboloc: pyproject.toml
 	$(PY) -m venv --system-site-packages $(VENV)
@@ -23,7 +23,12 @@ lint: setup
 	$(BIN)/mypy
 
 test: setup lint
-	$(BIN)/python -m pytest --cov=roboloc --cov-report=term
+	$(BIN)/python -m pytest --durations=15
+
+# The same suite under coverage: line tracing makes it two to four times slower, which is why it
+# is not what CI runs.
+coverage: setup
+	$(BIN)/python -m pytest --cov=roboloc --cov-report=term -q
 
 # The config and pipeline fuzz tests with their large budgets (10,000 examples a config test
 # instead of make test's 200, 2,000 message streams a pipeline test instead of 30: a few minutes

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
+import re
 import resource
 import subprocess
 import sys
@@ -197,17 +197,32 @@ def write_log(path: Path, hours: float) -> int:
     return count
 
 
+def _high_water_mib(pid: int) -> float | None:
+    """``VmHWM`` of a live process (MiB), None once it is gone."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text(encoding="ascii")
+    except OSError:
+        return None
+    found = re.search(r"VmHWM:\s+(\d+) kB", status)
+    return int(found.group(1)) / 1024 if found else None
+
+
 def _peak_rss_of(command: list[str]) -> tuple[float, float, float, int]:
-    """Run ``command``; its peak RSS (MiB), wall and CPU time (s) and exit code."""
+    """Run ``command``; its peak RSS (MiB), wall and CPU time (s) and exit code.  The peak is the
+    child's own ``VmHWM``, read every 50 ms while it runs (``ru_maxrss`` from ``wait4`` would
+    carry this process's high-water mark over fork and exec, as Linux does)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.perf_counter()
-    child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    _, status, usage = os.wait4(child.pid, 0)
+    peak = 0.0
+    with tempfile.TemporaryFile() as output:
+        child = subprocess.Popen(command, stdout=output, stderr=subprocess.STDOUT)
+        while child.poll() is None:
+            peak = max(peak, _high_water_mib(child.pid) or 0.0)
+            time.sleep(0.05)
     wall = time.perf_counter() - started
-    if child.stdout is not None:
-        child.stdout.read()
-        child.stdout.close()
-    code = os.waitstatus_to_exitcode(status)
-    return usage.ru_maxrss / 1024, wall, usage.ru_utime + usage.ru_stime, code
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+    return peak, wall, cpu, child.returncode
 
 
 def soak_run(hours: list[float], suffix: str) -> None:

@@ -57,28 +57,26 @@ def _drops(result: RunResult) -> dict[str, dict[str, int]]:
 
 def _peak_rss_mb(config: Path, log: Path) -> float:
     """Peak resident memory (MiB) of ``roboloc run``'s library call on ``log`` in a fresh
-    interpreter: a coarse bound, not a measurement.  A first child run compiles and caches the
-    kernels (numba's one-time compilation, 390 MiB at its peak on a fresh clone); the second
-    one is measured."""
+    interpreter: a coarse bound, not a measurement.  The child reads its own ``VmHWM``: its
+    ``ru_maxrss`` would not do, as Linux carries the parent's high-water mark over fork and exec
+    (inside a long pytest session that is the session's memory, 800+ MiB, not the run's)."""
     code = (
-        "import resource, sys\n"
+        "import re, sys\n"
         "from roboloc.config import load_filter_config\n"
         "from roboloc.localize.runner import run_log\n"
         "run_log(load_filter_config(sys.argv[1]), sys.argv[2])\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+        "status = open('/proc/self/status', encoding='ascii').read()\n"
+        "print(re.search(r'VmHWM:\\s+(\\d+) kB', status).group(1))\n"
     )
-    # without pytest-cov's subprocess tracing (its COV_CORE_* variables): under `make test`
-    # coverage of the child more than doubled its peak, which is the harness's, not roboloc's
+    # without pytest-cov's subprocess tracing (its COV_CORE_* variables): coverage of the child
+    # more than doubles its peak, which is the harness's, not roboloc's
     env = {k: v for k, v in os.environ.items() if not k.startswith(("COV_CORE_", "COVERAGE_"))}
     env["PYTHONPATH"] = str(Path(roboloc.__file__).resolve().parents[1])
-    peaks = []
-    for _ in range(2):
-        done = subprocess.run(
-            [sys.executable, "-c", code, str(config), str(log)],
-            capture_output=True, text=True, env=env, check=True, timeout=600,
-        )  # fmt: skip
-        peaks.append(int(done.stdout.split()[-1]) / 1024)
-    return peaks[-1]
+    done = subprocess.run(
+        [sys.executable, "-c", code, str(config), str(log)],
+        capture_output=True, text=True, env=env, check=True, timeout=600,
+    )  # fmt: skip
+    return int(done.stdout.split()[-1]) / 1024
 
 
 def _check_nanosec_case(
