@@ -22,8 +22,11 @@ lint: setup
 	$(BIN)/ruff format --check src tests benchmarks
 	$(BIN)/mypy
 
+# One pytest worker per core (pytest-xdist); the ROS 1 tests run one after another in one of them
+# (tests/ros1/conftest.py), as each starts a master and several nodes.
+WORKERS ?= auto
 test: setup lint
-	$(BIN)/python -m pytest --durations=15
+	$(BIN)/python -m pytest -n $(WORKERS) --dist loadgroup --durations=15
 
 # The same suite under coverage: line tracing makes it two to four times slower, which is why it
 # is not what CI runs.
