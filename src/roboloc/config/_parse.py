@@ -32,6 +32,7 @@ from ._limits import (
     MIN_FREQUENCY,
 )
 from ._magnetometer import parse_magnetometer
+from ._nonholonomic import nonholonomic_settings
 from ._values import Where
 from .maps import LandmarkMap, load_landmark_map
 from .schema import (
@@ -275,6 +276,7 @@ def parse_filter_params(
         sensors=sensors,
         control=control,
         zero_velocity=zero_velocity_settings(where, p, sensors),
+        nonholonomic=nonholonomic_settings(where, p, sensors),
         static_transforms=static_transforms,
         live_only=live_only,
         inactive=inactive,

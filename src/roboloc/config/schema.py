@@ -16,6 +16,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from roboloc.core.constraints import DEFAULT_NONHOLONOMIC_VARIANCE, DEFAULT_REVERSAL_THRESHOLD
 from roboloc.core.control import ControlSettings
 from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
 from roboloc.errors import ConfigError
@@ -55,6 +56,7 @@ __all__ = [
     "FilterConfig",
     "FilterType",
     "MagnetometerSettings",
+    "NonholonomicSettings",
     "ProcessModelName",
     "SensorConfig",
     "SensorKind",
@@ -143,6 +145,10 @@ FILTER_KEYS: frozenset[str] = frozenset(
         "zero_velocity_hold_time",
         "zero_velocity_linear_variance",
         "zero_velocity_angular_variance",
+        # the motion constraints of a non-holonomic robot (NonholonomicSettings)
+        "nonholonomic",
+        "nonholonomic_variance",
+        "nonholonomic_reversal_threshold",
         # the IMU-driven process model (docs/imu.md)
         "process_model",
         "process_model_imu",
@@ -250,6 +256,21 @@ class ZeroVelocitySettings:
     hold_time: float = 1.0
     linear_variance: float = 1e-4
     angular_variance: float = 1e-6
+
+
+@dataclass(frozen=True, kw_only=True)
+class NonholonomicSettings:
+    """The motion constraints of a non-holonomic robot (``nonholonomic: true``; docs/config.md).
+
+    With every message of a wheel-odometry sensor (an odom or twist sensor fusing ``vx``, or a
+    wheels sensor) the filter also fuses a zero lateral and vertical body velocity (variance
+    ``variance``, on the pseudo-topic ``nonholonomic``), and tests the sign of the odometry's
+    forward speed against the filter's: past ``reversal_threshold`` (a log-likelihood ratio)
+    the state is turned by 180 degrees (:mod:`roboloc.core.constraints`).
+    """
+
+    variance: float = DEFAULT_NONHOLONOMIC_VARIANCE
+    reversal_threshold: float = DEFAULT_REVERSAL_THRESHOLD
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -419,6 +440,8 @@ class FilterConfig:
     control: ControlSettings | None = None
     #: zero-velocity updates (``zero_velocity_update: true``), or none
     zero_velocity: ZeroVelocitySettings | None = None
+    #: the non-holonomic constraints (``nonholonomic: true``), or none
+    nonholonomic: NonholonomicSettings | None = None
     static_transforms: tuple[StaticTransformSpec, ...] = ()
     live_only: Mapping[str, object] = field(default_factory=_empty_mapping)
     inactive: Mapping[str, object] = field(default_factory=_empty_mapping)

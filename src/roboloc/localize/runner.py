@@ -27,6 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from roboloc.config import FilterConfig, SensorConfig
+from roboloc.core.constraints import NonholonomicMeasurement
 from roboloc.core.control import ControlInput
 from roboloc.core.ekf import Ekf
 from roboloc.core.filter_base import KalmanFilter
@@ -56,6 +57,7 @@ from roboloc.sensing.messages import (
     VelocityCommandMsg,
     add_transforms_to_tree,
 )
+from roboloc.sensing.nonholonomic import NonholonomicConstraint
 from roboloc.sensing.record_shapes import MALFORMED, record_problem
 from roboloc.sensing.sensors import SensorPipeline
 from roboloc.sensing.stamps import NANOSEC_REASON, NANOSEC_TEXT, StampSanity
@@ -221,6 +223,17 @@ class Localizer:
         if isinstance(self.filter, ImuEkf):
             (driving,) = (s for s in config.sensors if s.name == config.process_model_imu)
             self.imu_input = ImuInput(config, driving, self.tree, self.diagnostics)
+        #: the non-holonomic constraints (``nonholonomic: true``), or None
+        self.nonholonomic: NonholonomicConstraint | None = None
+        if config.nonholonomic is not None:
+            if isinstance(self.filter, ImuEkf):
+                raise ConfigError(
+                    f"The 'nonholonomic' parameter ({config.source}) is available with "
+                    "process_model 'omni' only. Got process_model 'imu'."
+                )
+            self.nonholonomic = NonholonomicConstraint(
+                config, config.nonholonomic, self.filter.layout
+            )
         self._fallbacks_warned = 0
         self.settings = settings if settings is not None else settings_from(config)
         self.loop = FusionLoop(self.filter, self.settings, self._count, self._event)
@@ -236,6 +249,8 @@ class Localizer:
         status = outcome.status
         if status == "fused" or status == "initialized":
             stats.fused += 1
+            if isinstance(measurement, NonholonomicMeasurement) and status == "fused":
+                self._check_heading(measurement)
         elif status == "rejected":
             stats.rejected += 1
             self.diagnostics.warn(
@@ -276,6 +291,29 @@ class Localizer:
             )
         if self._on_outcome is not None:
             self._on_outcome(measurement, outcome)
+
+    def _check_heading(self, measurement: NonholonomicMeasurement) -> None:
+        """The sign test of the forward speed; a reversal is applied, counted and warned
+        about (see :mod:`roboloc.core.constraints`)."""
+        constraint = self.nonholonomic
+        filt = self.filter
+        if constraint is None:
+            return
+        observer = filt.observer
+        before = (filt.x.copy(), filt.P.copy()) if observer is not None else None
+        if not constraint.check(filt.x, filt.P, measurement):
+            return
+        if observer is not None and before is not None:  # the jump starts a new segment
+            observer.finish(measurement.stamp, before[0], before[1])
+            observer.restarted()
+            observer.started(measurement.stamp, filt.x, filt.P)
+        self._event(
+            measurement,
+            "heading reversed",
+            f"the forward speed of the odometry ({measurement.forward_speed:.3g} m/s at "
+            f"{measurement.stamp:.3f} s) disagrees in sign with the filter's: heading turned "
+            "by 180 degrees, body velocities negated",
+        )
 
     def _event(self, measurement: AnyMeasurement, kind: str, message: str) -> None:
         """A protection acted on ``measurement``: counted per topic and warned about."""
@@ -392,13 +430,19 @@ class Localizer:
         else:  # a record of a kind the pipeline measures directly (sensing.kinds)
             measurements = self.pipeline.convert(topic, cast(SensorMsg, record))
         add = self.loop.add
+        count = len(measurements)
+        if self.nonholonomic is not None:  # queued first: the sign test reads the prior
+            pseudo = self.nonholonomic.pseudo(topic, record, measurements)
+            if pseudo is not None:
+                add(pseudo)
+                self.diagnostics.stats(pseudo.topic).measurements += 1
+                count += 1
         for m in measurements:
             add(m)
             if m.topic != topic:  # a zero-velocity update: counted on its own pseudo-topic
                 self.diagnostics.stats(m.topic).measurements += 1
             else:
                 stats.measurements += 1
-        count = len(measurements)
         imu_input = self.imu_input
         if imu_input is not None and topic == imu_input.topic and isinstance(record, ImuMsg):
             sample = imu_input.convert(record)
@@ -522,6 +566,8 @@ class Localizer:
         self.pipeline.reset()
         if self.imu_input is not None:
             self.imu_input.reset()
+        if self.nonholonomic is not None:
+            self.nonholonomic.reset()
         self.filter.reset()
         self.restart()
 
@@ -529,6 +575,8 @@ class Localizer:
         """Put the filter at state ``x`` with covariance ``P`` at ``stamp`` seconds, forgetting
         queue, history and sensor references; the new estimate."""
         self.pipeline.reset()
+        if self.nonholonomic is not None:
+            self.nonholonomic.reset()
         self.filter.set_state(x, P, stamp)
         self.restart()
         return self.filter.estimate()
