@@ -12,8 +12,9 @@ from .schema import NonholonomicSettings, SensorConfig
 
 __all__ = ["nonholonomic_settings", "reads_forward_speed"]
 
-#: Largest reversal threshold accepted (a log-likelihood ratio; e^1e6 is beyond any evidence).
-_MAX_REVERSAL_THRESHOLD = 1e6
+#: The keys after ``nonholonomic_`` (each a field of the settings) and their upper bounds (each
+#: > 0); a reversal threshold is a log-likelihood ratio, and e^1e6 is beyond any evidence.
+_LIMITS = {"variance": MAX_COVARIANCE_MAGNITUDE, "reversal_threshold": 1e6}
 
 
 def reads_forward_speed(sensor: SensorConfig) -> bool:
@@ -33,22 +34,10 @@ def nonholonomic_settings(
             sensor of the forward speed (nothing to fuse it with, nothing to tell its sign).
     """
     values: dict[str, float] = {}
-    if "nonholonomic_variance" in params:
-        values["variance"] = v.number(
-            where,
-            "nonholonomic_variance",
-            params["nonholonomic_variance"],
-            positive=True,
-            maximum=MAX_COVARIANCE_MAGNITUDE,
-        )
-    if "nonholonomic_reversal_threshold" in params:
-        values["reversal_threshold"] = v.number(
-            where,
-            "nonholonomic_reversal_threshold",
-            params["nonholonomic_reversal_threshold"],
-            positive=True,
-            maximum=_MAX_REVERSAL_THRESHOLD,
-        )
+    for field, maximum in _LIMITS.items():
+        key = f"nonholonomic_{field}"
+        if key in params:
+            values[field] = v.number(where, key, params[key], positive=True, maximum=maximum)
     if not v.flag(where, "nonholonomic", params.get("nonholonomic", False)):
         return None
     if not any(reads_forward_speed(s) for s in sensors):
