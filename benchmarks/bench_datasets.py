@@ -7,8 +7,18 @@ over the span the truth covers.  "Dead reckoning" is the same configuration with
 odometry / wheel sensor; "no bias states" the configuration with its bias estimation turned off;
 "+ RTS smoother" the same filter with ``roboloc smooth``'s backward pass, "+ batch" with its
 full-log optimisation (``--method batch``).
+
+With ``--variants`` it prints instead the table of issue 18, item 5: each recording and its
+perturbed variants (:mod:`roboloc.datasets.perturb`: start heading +-30 and +-90 degrees off
+with a matching variance, range bias +0.5 m, odometry scale +-5 %, every other landmark or
+beacon removed), each run with the loader's unchanged default configuration (EKF); columns:
+ATE RMSE, ATE over the unperturbed one, the largest position error after the first 60 s, the
+settled heading error (median absolute error over the last 60 s; against the truth's heading,
+or, for a truth of positions only, against its direction of travel where it moves), and
+whether the variant meets the acceptance (ATE at most 2x, no error above 5 m after 60 s,
+settled heading error at most 30 degrees).
 Nothing is asserted.
-Run: ``.venv/bin/python benchmarks/bench_datasets.py``.
+Run: ``.venv/bin/python benchmarks/bench_datasets.py [--variants]``.
 """
 
 from __future__ import annotations
@@ -21,9 +31,16 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from roboloc.config import FilterConfig, FilterType, load_filter_config
 from roboloc.datasets import Conversion, convert_labyrinth, convert_mrclam, convert_plaza
+from roboloc.datasets.perturb import (
+    STANDARD_VARIANTS,
+    Perturbation,
+    every_other,
+    perturb_conversion,
+)
 from roboloc.errors import RobolocError
 from roboloc.eval import Trajectory, evaluate, read_trajectory
 from roboloc.localize.runner import RunResult, run_log
@@ -113,7 +130,106 @@ def _row(
     )
 
 
+#: the acceptance of issue 18, item 5
+ATE_RATIO_LIMIT, LATE_ERROR_LIMIT_M, HEADING_LIMIT_DEG, SETTLE_S = 2.0, 5.0, 30.0, 60.0
+
+
+def _yaw_of(q_xyzw: np.ndarray) -> np.ndarray:
+    return np.asarray(
+        2.0 * np.arctan2(q_xyzw[:, 2], q_xyzw[:, 3]), dtype=np.float64
+    )  # planar rotations
+
+
+def _truth_heading(truth: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps, heading) of the truth: its own, or its direction of travel over 0.3 m."""
+    if truth.orientation:
+        return truth.stamps, _yaw_of(truth.q_xyzw)
+    p = truth.positions
+    stamps, heading = [], []
+    j = 0
+    for i in range(len(p)):
+        j = max(j, i)
+        while j < len(p) - 1 and np.hypot(*(p[j, :2] - p[i, :2])) < 0.3:
+            j += 1
+        step = p[j, :2] - p[i, :2]
+        if np.hypot(*step) >= 0.3 and truth.stamps[j] - truth.stamps[i] < 3.0:
+            stamps.append(truth.stamps[i])
+            heading.append(np.arctan2(step[1], step[0]))
+    return np.array(stamps), np.array(heading)
+
+
+def _variant_row(
+    label: str, conv: Conversion, max_dt: float, unperturbed: float | None
+) -> tuple[str, float | None]:
+    config = load_filter_config(conv.config)
+    try:
+        run = run_log(config, conv.log)
+    except RobolocError as err:
+        return f"| {label} | failed: {err} | | | | |", None
+    estimate = _trajectory(run)
+    truth = read_trajectory(conv.truth)
+    result = evaluate(estimate, truth, max_dt=max_dt)
+    ate = result.ate
+    late = ate.stamps >= ate.stamps[0] + SETTLE_S
+    late_max = float(ate.errors[late].max()) if np.any(late) else float("nan")
+    t_heading, heading = _truth_heading(truth)
+    at = np.clip(np.searchsorted(estimate.stamps, t_heading), 0, len(estimate.stamps) - 1)
+    error = np.degrees(np.abs(np.angle(np.exp(1j * (_yaw_of(estimate.q_xyzw)[at] - heading)))))
+    settled = error[t_heading >= t_heading[-1] - SETTLE_S]
+    heading_err = float(np.median(settled)) if settled.size else float("nan")
+    ratio = ate.rmse / unperturbed if unperturbed else 1.0
+    ok = ratio <= ATE_RATIO_LIMIT and late_max <= LATE_ERROR_LIMIT_M
+    ok = ok and heading_err <= HEADING_LIMIT_DEG
+    row = (
+        f"| {label} | {ate.rmse:.3f} | {ratio:.2f} | {late_max:.2f} | {heading_err:.1f} | "
+        f"{'yes' if ok else 'NO'} |"
+    )
+    return row, ate.rmse
+
+
+def _landmark_ids(conv: Conversion) -> list[str]:
+    if conv.map is None:
+        return []
+    document = yaml.safe_load(conv.map.read_text(encoding="utf-8"))
+    return [str(k) for k in document] if isinstance(document, dict) else []
+
+
+def _variants_of(name: str, convert: Callable[[Path], Conversion], max_dt: float) -> None:
+    """The rows of one recording: as recorded, then each variant (in a temporary folder)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        conv = convert(Path(tmp) / "out")
+        row, base = _variant_row(f"{name}, as recorded", conv, max_dt, None)
+        print(row, flush=True)
+        ids = _landmark_ids(conv)
+        removed = every_other(ids)
+        chosen: list[Perturbation] = list(STANDARD_VARIANTS)
+        if removed:
+            what = f"{len(removed)} of {len(ids)} landmarks removed"
+            chosen.append(Perturbation(name=what, removed_landmarks=removed))
+        for perturbation in chosen:
+            variant = perturb_conversion(conv, perturbation)
+            row, _ = _variant_row(f"{name}, {perturbation.name}", variant, max_dt, base)
+            print(row, flush=True)
+
+
+def variants() -> int:
+    """The perturbed-variants table (see the module docstring)."""
+    print(
+        "| recording / variant | ATE RMSE (m) | ATE / unperturbed | max error after 60 s (m) "
+        "| settled heading error (deg) | meets |"
+    )
+    print("|---|---|---|---|---|---|")
+    for name, source, convert, max_dt in DATASETS:
+        if source.exists():
+            _variants_of(name, convert, max_dt)
+        else:
+            print(f"| {name}: skipped, {source} not found | | | | | |")
+    return 0
+
+
 def main() -> int:
+    if "--variants" in sys.argv[1:]:
+        return variants()
     print(
         "| dataset | filter | ATE RMSE (m) | max error (m) | RPE 1 s (m) | NEES x,y | wall "
         "| estimated biases |"
