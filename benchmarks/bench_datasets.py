@@ -18,7 +18,8 @@ or, for a truth of positions only, against its direction of travel where it move
 whether the variant meets the acceptance (ATE at most 2x, no error above 5 m after 60 s,
 settled heading error at most 30 degrees).
 Nothing is asserted.
-Run: ``.venv/bin/python benchmarks/bench_datasets.py [--variants]``.
+Run: ``.venv/bin/python benchmarks/bench_datasets.py [--variants [RECORDING ...]]`` (a word of
+a recording's name selects it, e.g. ``plaza``).
 """
 
 from __future__ import annotations
@@ -212,14 +213,17 @@ def _variants_of(name: str, convert: Callable[[Path], Conversion], max_dt: float
             print(row, flush=True)
 
 
-def variants() -> int:
-    """The perturbed-variants table (see the module docstring)."""
+def variants(only: list[str]) -> int:
+    """The perturbed-variants table (see the module docstring); ``only``: the recordings whose
+    name holds one of these words (all when empty)."""
     print(
         "| recording / variant | ATE RMSE (m) | ATE / unperturbed | max error after 60 s (m) "
         "| settled heading error (deg) | meets |"
     )
     print("|---|---|---|---|---|---|")
     for name, source, convert, max_dt in DATASETS:
+        if only and not any(word.lower() in name.lower() for word in only):
+            continue
         if source.exists():
             _variants_of(name, convert, max_dt)
         else:
@@ -228,8 +232,8 @@ def variants() -> int:
 
 
 def main() -> int:
-    if "--variants" in sys.argv[1:]:
-        return variants()
+    if sys.argv[1:2] == ["--variants"]:
+        return variants(sys.argv[2:])
     print(
         "| dataset | filter | ATE RMSE (m) | max error (m) | RPE 1 s (m) | NEES x,y | wall "
         "| estimated biases |"

@@ -153,6 +153,10 @@ def test_a_conversion_is_perturbed_next_to_its_files(tmp_path: Path) -> None:
     assert (unchanged.log, unchanged.config) == (conv.log, conv.config)
     with pytest.raises(DataError, match=r"exists already"):
         perturb_conversion(conv, p)
+    # signs are spelled out: the two odometry scales get files of their own
+    up = perturb_conversion(conv, Perturbation(name="scale +5 %", odometry_scale=1.05))
+    down = perturb_conversion(conv, Perturbation(name="scale -5 %", odometry_scale=0.95))
+    assert (up.log.name, down.log.name) == ("log_scale_plus_5.mcap", "log_scale_minus_5.mcap")
 
 
 def test_a_configuration_that_is_not_one_nodes_is_refused(tmp_path: Path) -> None:

@@ -174,7 +174,8 @@ def perturb_conversion(conversion: Conversion, perturbation: Perturbation) -> Co
         DataError: if the files exist already or the configuration is not a ROS 2 parameter
             file of one node.
     """
-    slug = "".join(c if c.isalnum() else "_" for c in perturbation.name).strip("_")
+    spelled = perturbation.name.replace("+", " plus ").replace("-", " minus ")
+    slug = "_".join("".join(c if c.isalnum() else " " for c in spelled).split())
     folder = conversion.folder
     log = conversion.log
     if perturbation.changes_log:
