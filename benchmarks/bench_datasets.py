@@ -13,7 +13,8 @@ perturbed variants (:mod:`roboloc.datasets.perturb`: start heading +-30 and +-90
 with a matching variance, range bias +0.5 m, odometry scale +-5 %, every other landmark or
 beacon removed), each run with the loader's unchanged default configuration (EKF); columns:
 ATE RMSE, ATE over the unperturbed one, the largest position error after the first 60 s, the
-settled heading error (median absolute error over the last 60 s; against the truth's heading,
+settled heading error (median absolute error over the last 60 s, or the second half of a
+shorter run; against the truth's heading,
 or, for a truth of positions only, against its direction of travel where it moves), and
 whether the variant meets the acceptance (ATE at most 2x, no error above 5 m after 60 s,
 settled heading error at most 30 degrees).
@@ -173,16 +174,19 @@ def _variant_row(
     ate = result.ate
     late = ate.stamps >= ate.stamps[0] + SETTLE_S
     late_max = float(ate.errors[late].max()) if np.any(late) else float("nan")
+    late_text = f"{late_max:.2f}" if np.any(late) else "- (run < 60 s)"
     t_heading, heading = _truth_heading(truth)
     at = np.clip(np.searchsorted(estimate.stamps, t_heading), 0, len(estimate.stamps) - 1)
     error = np.degrees(np.abs(np.angle(np.exp(1j * (_yaw_of(estimate.q_xyzw)[at] - heading)))))
-    settled = error[t_heading >= t_heading[-1] - SETTLE_S]
+    # the last 60 s, or the second half of a shorter run
+    window = min(SETTLE_S, 0.5 * (t_heading[-1] - t_heading[0]))
+    settled = error[t_heading >= t_heading[-1] - window]
     heading_err = float(np.median(settled)) if settled.size else float("nan")
     ratio = ate.rmse / unperturbed if unperturbed else 1.0
-    ok = ratio <= ATE_RATIO_LIMIT and late_max <= LATE_ERROR_LIMIT_M
+    ok = ratio <= ATE_RATIO_LIMIT and not late_max > LATE_ERROR_LIMIT_M
     ok = ok and heading_err <= HEADING_LIMIT_DEG
     row = (
-        f"| {label} | {ate.rmse:.3f} | {ratio:.2f} | {late_max:.2f} | {heading_err:.1f} | "
+        f"| {label} | {ate.rmse:.3f} | {ratio:.2f} | {late_text} | {heading_err:.1f} | "
         f"{'yes' if ok else 'NO'} |"
     )
     return row, ate.rmse
