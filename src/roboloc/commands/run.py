@@ -102,6 +102,9 @@ def format_summary(result: RunResult) -> str:
     ]
     if events:
         lines.append("protections: " + "; ".join(events))
+    adaptive = _adaptive_line(result.extra)
+    if adaptive:
+        lines.append(adaptive)
     salvage = result.extra.get("salvage")
     if isinstance(salvage, SalvageReport):
         lines.append(f"damaged log: {salvage.describe()}")
@@ -132,6 +135,19 @@ def format_summary(result: RunResult) -> str:
         if layout.biases and x.shape[0] == layout.size:
             lines.append("estimated biases: " + named([int(i) for i in layout.bias_indices]))
     return "\n".join(lines)
+
+
+def _adaptive_line(extra: dict[str, object]) -> str:
+    """The adaptive noise scales at the end of the run, per topic (empty: none configured)."""
+    parts = []
+    scales = extra.get("noise_scales")
+    if isinstance(scales, dict):
+        for source, (topic, value) in sorted(scales.items(), key=lambda item: item[1]):
+            parts.append(f"{topic}: {source} x{value:.3g}")
+    process = extra.get("process_noise_scale")
+    if isinstance(process, float):
+        parts.append(f"process noise x{process:.3g}")
+    return "adaptive noise scales: " + "; ".join(parts) if parts else ""
 
 
 def _run_chain(args: argparse.Namespace, static: list[StaticTf]) -> int:

@@ -19,6 +19,7 @@ from roboloc.frames import normalize_frame_id
 from roboloc.peer import PEER_INDEX, PEER_SIZE
 
 from . import _values as v
+from ._adaptive import adaptive_noise_of_sensor, adaptive_process_noise, divergence_settings
 from ._imu import imu_bias_states, zero_velocity_settings
 from ._limits import (
     MAX_COVARIANCE_MAGNITUDE,
@@ -272,6 +273,8 @@ def parse_filter_params(
         process_model=process_model,
         process_model_imu=process_imu,
         process_model_imu_timeout=imu_timeout,
+        adaptive_process_noise=adaptive_process_noise(where, p),
+        divergence=divergence_settings(where, p),
         sensors=sensors,
         control=control,
         zero_velocity=zero_velocity_settings(where, p, sensors),
@@ -706,6 +709,7 @@ def _sensor(
         accel_bias_states=(
             imu_bias_states(where, params, name, "accel_bias") if "accel_bias" in suffixes else ()
         ),
+        adaptive_noise=adaptive_noise_of_sensor(where, params, name),
     )
 
 
@@ -883,4 +887,5 @@ def _model_sensor(
         ),
         track=track,
         magnetometer=parse_magnetometer(where, params, name) if spec.kind == "mag" else None,
+        adaptive_noise=adaptive_noise_of_sensor(where, params, name),
     )

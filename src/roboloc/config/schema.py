@@ -16,12 +16,14 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from roboloc.core.adaptive import AdaptiveNoise, DivergenceSettings
 from roboloc.core.control import ControlSettings
 from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
 from roboloc.errors import ConfigError
 from roboloc.frames import Transform
 from roboloc.peer import PEER_INDEX, PEER_SIZE, PEER_VARIABLES
 
+from ._adaptive import ADAPTIVE_FILTER_KEYS
 from .maps import LandmarkMap
 from .sensor_kinds import (
     MODEL_SENSOR_KINDS,
@@ -147,6 +149,8 @@ FILTER_KEYS: frozenset[str] = frozenset(
         "process_model",
         "process_model_imu",
         "process_model_imu_timeout",
+        # adaptive process noise and divergence recovery (docs/adaptive.md)
+        *ADAPTIVE_FILTER_KEYS,
     }
 )
 """Node-wide keys that become fields of :class:`FilterConfig`."""
@@ -318,6 +322,9 @@ class SensorConfig:
     accel_bias_states: tuple[BiasState, ...] = ()
     # a magnetometer's heading and disturbance settings (magN sensors only)
     magnetometer: MagnetometerSettings | None = None
+    #: the estimator of a scale on this sensor's reported noise (``<name>_adaptive_noise``;
+    #: None: the noise as reported; docs/adaptive.md)
+    adaptive_noise: AdaptiveNoise | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in SENSOR_TABLE:
@@ -414,6 +421,10 @@ class FilterConfig:
     process_model_imu: str = ""
     #: seconds without a good sample after which the ``imu`` model falls back to ``omni``
     process_model_imu_timeout: float = DEFAULT_PROCESS_MODEL_IMU_TIMEOUT
+    #: the process-noise scale's estimator (``adaptive_process_noise``; None: Q as configured)
+    adaptive_process_noise: AdaptiveNoise | None = None
+    #: the divergence monitor and recovery (``divergence_recovery``; None: off)
+    divergence: DivergenceSettings | None = None
     sensors: tuple[SensorConfig, ...] = ()
     #: the control term (``use_control: true``): commanded velocities from ``cmd_vel``
     control: ControlSettings | None = None

@@ -19,6 +19,7 @@ from types import MappingProxyType
 from roboloc.errors import ConfigError
 
 __all__ = [
+    "ADAPTIVE_NOISE_SUFFIXES",
     "IMU_BIAS_SUFFIXES",
     "MAGNETOMETER_SUFFIXES",
     "MODEL_SENSOR_KINDS",
@@ -79,8 +80,13 @@ IMU_BIAS_SUFFIXES: tuple[str, ...] = tuple(
 )
 """roboloc's suffixes of an IMU for its gyro and accelerometer bias blocks (three states each)."""
 
-#: Suffixes every kind accepts (the subscriber's settings, live only).
-_SUBSCRIBER = frozenset({"queue_size", "nodelay"})
+#: roboloc's suffixes (not the peer's) of a sensor whose measurement noise is scaled from its
+#: innovations (docs/adaptive.md).
+ADAPTIVE_NOISE_SUFFIXES = frozenset(
+    {"adaptive_noise", "adaptive_noise_window", "adaptive_noise_bounds"}
+)
+#: Suffixes every kind accepts (the subscriber's settings, live only, and the adaptive noise).
+_SUBSCRIBER = frozenset({"queue_size", "nodelay"}) | ADAPTIVE_NOISE_SUFFIXES
 #: Suffixes of the peer's pose-measuring kinds.
 _POSE_MODES = frozenset({"config", "differential", "relative"})
 #: Suffixes of the model sensors that see a mapped landmark or beacon.

@@ -30,6 +30,13 @@ Two protections live here (docs/reliability.md):
 Both are told to ``on_event(measurement, kind, message)`` ("readmitted", "estimate jump") and
 counted in :class:`FusionStats`.
 
+Three more are opt-in (:mod:`roboloc.core.adaptive`, docs/adaptive.md): measurement-noise
+scales per source (``adaptive_noise``), a process-noise scale (``adaptive_process_noise``) and
+the divergence recovery (``divergence``: a source whose windowed squared distances fail a
+chi-square test, or that the gate recovery re-admits, has the covariance of the states it
+measures inflated; told as "divergence" and counted).  A replayed measurement does not teach
+them twice.
+
 With a control input on the filter (``use_control``), a replay re-fuses each measurement with
 the command it was first fused with (kept in its snapshot); the lagged one takes the command of
 the state it is fused into, and the newest command is back in force when the replay is done.
@@ -49,6 +56,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from roboloc.core.adaptive import Adaptation, AdaptiveNoise, DivergenceSettings, Recovery
 from roboloc.core.control import ControlCommand
 from roboloc.core.filter_base import FilterSnapshot, KalmanFilter
 from roboloc.core.measurement import Measurement, Outcome
@@ -87,6 +95,12 @@ class FusionSettings:
     gate_recovery_count: int = 0
     #: the fastest plausible motion (m/s); a larger jump of the estimate is reported (inf: off)
     max_step_speed: float = math.inf
+    #: ``(sensor name, estimator)``: the sensors whose measurement noise is scaled
+    adaptive_noise: tuple[tuple[str, AdaptiveNoise], ...] = ()
+    #: the process-noise scale's estimator (None: ``Q`` as configured)
+    adaptive_process_noise: AdaptiveNoise | None = None
+    #: the divergence monitor (None: off)
+    divergence: DivergenceSettings | None = None
 
     @property
     def replay_window(self) -> float:
@@ -106,6 +120,7 @@ class FusionStats:
     late_corrected: int = 0
     readmitted: int = 0
     estimate_jumps: int = 0
+    divergences: int = 0
 
 
 @dataclass
@@ -141,6 +156,14 @@ class FusionLoop:
         self._on_outcome = on_outcome
         self._on_event = on_event
         self._recovery = _GateRecovery(settings.gate_recovery_count)
+        adaptation = Adaptation(
+            filter,
+            noise=dict(settings.adaptive_noise),
+            process=settings.adaptive_process_noise,
+            divergence=settings.divergence,
+        )
+        #: the noise scales and the divergence monitor (None when none is configured)
+        self.adaptation = adaptation if adaptation.active else None
         position = [filter.layout.find(name) for name in ("x", "y", "z")]
         self._position = tuple(i for i in position if i >= 0)
         self._jump_check = math.isfinite(settings.max_step_speed) and bool(self._position)
@@ -164,6 +187,8 @@ class FusionLoop:
         self._queue.clear()
         self._history.clear()
         self._recovery.reset()
+        if self.adaptation is not None:
+            self.adaptation.reset()
         self.filter.reset()
         self._base = self.filter.snapshot()
         self.last_update_time = None
@@ -210,7 +235,7 @@ class FusionLoop:
             if self.filter.initialized and stamp < self.filter.last_measurement_time:
                 if not (keep_history and self._revert_to(stamp)):
                     if self.settings.late_without_prediction:
-                        outcome = self._process(measurement)  # correct only: it is older
+                        outcome = self._process(measurement, replayed)  # correct only: older
                         if outcome.status == "fused":
                             last = measurement
                         self.stats.processed += 1
@@ -223,7 +248,7 @@ class FusionLoop:
                         report(measurement, Outcome("lagged"))
                     continue
                 self.stats.lagged_replayed += 1
-            outcome = self._process(measurement)
+            outcome = self._process(measurement, replayed)
             if outcome.status == "fused":
                 last = measurement
             self.stats.processed += 1
@@ -238,8 +263,9 @@ class FusionLoop:
         if keep_history:
             self._trim_history()
 
-    def _process(self, measurement: AnyMeasurement) -> Outcome:
-        """The filter's ``process``, through the gate recovery and the jump report."""
+    def _process(self, measurement: AnyMeasurement, replayed: bool = False) -> Outcome:
+        """The filter's ``process``, through the gate recovery, the adaptive noise and the
+        divergence recovery (which a replayed measurement does not teach again)."""
         recovery = self._recovery
         gated: Measurement | None = None
         if recovery.active and isinstance(measurement, Measurement) and measurement.default_gate:
@@ -247,8 +273,13 @@ class FusionLoop:
         fused = measurement
         if gated is not None and gated.source in recovery.open:
             fused = dataclasses.replace(gated, threshold=math.inf)
+        adaptation = self.adaptation
+        if adaptation is not None:
+            fused = adaptation.prepare(fused)
         outcome = self.filter.process(fused)
+        readmitted = False
         if gated is not None and recovery.record(gated, outcome):
+            readmitted = True
             self.stats.readmitted += 1
             if self._on_event is not None:
                 self._on_event(
@@ -258,7 +289,29 @@ class FusionLoop:
                     "row by the default gate (fused without it until as many in a row fall "
                     "inside it)",
                 )
+        if adaptation is not None and not replayed and self.filter.initialized:
+            done = adaptation.learn(measurement, outcome, readmitted)
+            if done is not None:
+                self._report_recovery(measurement, done)
         return outcome
+
+    def _report_recovery(self, measurement: AnyMeasurement, done: Recovery) -> None:
+        self.stats.divergences += 1
+        if self._on_event is None:
+            return
+        names = self.filter.layout.names
+        why = (
+            "re-admitted by the gate recovery"
+            if done.readmitted
+            else "its windowed squared distances failed the chi-square test"
+        )
+        self._on_event(
+            measurement,
+            "divergence",
+            f"{done.source} inconsistent with the estimate at {measurement.stamp:.3f} s ({why}): "
+            f"the covariance of {', '.join(names[i] for i in done.states)} inflated "
+            f"{done.factor:.3g}x",
+        )
 
     def _positions(self) -> list[float]:
         item = self.filter.x.item

@@ -151,6 +151,11 @@ def settings_from(config: FilterConfig) -> FusionSettings:
         late_without_prediction=not (config.smooth_lagged_data or config.drop_late_measurements),
         gate_recovery_count=config.gate_recovery_count,
         max_step_speed=config.plausibility_limits["linear_speed"],
+        adaptive_noise=tuple(
+            (s.name, s.adaptive_noise) for s in config.sensors if s.adaptive_noise is not None
+        ),
+        adaptive_process_noise=config.adaptive_process_noise,
+        divergence=config.divergence,
     )
 
 
@@ -319,6 +324,42 @@ class Localizer:
                 for f in dataclasses.fields(FusionStats)
             }
         )
+
+    @property
+    def noise_scales(self) -> Mapping[str, tuple[str, float]]:
+        """The adaptive measurement-noise scale of each source seen so far, with its topic
+        (``{"odom0_twist": ("/odom", 9.1)}``; empty without ``*_adaptive_noise``)."""
+        adaptation = self.loop.adaptation
+        if adaptation is None:
+            return MappingProxyType({})
+        topics = {s.name: s.topic for s in self.config.sensors}
+        out = {}
+        for source, scale in adaptation.scales.items():
+            sensor = next((n for n in topics if source == n or source.startswith(n + "_")), "")
+            out[source] = (topics.get(sensor, ""), scale.value)
+        return MappingProxyType(out)
+
+    @property
+    def process_noise_scale(self) -> float | None:
+        """The scale on the process noise in force (None without ``adaptive_process_noise``)."""
+        adaptation = self.loop.adaptation
+        if adaptation is None or adaptation.process is None:
+            return None
+        return adaptation.process_scale
+
+    def adaptation_report(self) -> dict[str, str]:
+        """The noise scales and the divergence count as text, for a live node's diagnostics
+        (empty when nothing adapts)."""
+        out = {
+            f"noise scale {source} ({topic})": f"{value:.4g}"
+            for source, (topic, value) in sorted(self.noise_scales.items())
+        }
+        process = self.process_noise_scale
+        if process is not None:
+            out["process noise scale"] = f"{process:.4g}"
+        if self.config.divergence is not None:
+            out["divergences recovered"] = str(self.fusion_stats.divergences)
+        return out
 
     @property
     def initialized(self) -> bool:
@@ -544,7 +585,8 @@ class Localizer:
     ) -> RunResult:
         """What an offline run of this localizer produced and counted (``extra`` holds the
         stamp re-anchorings as "stamp_reanchors" and the skipped timer ticks as
-        "ticks_skipped" when there were any)."""
+        "ticks_skipped" when there were any, the adaptive noise scales as "noise_scales"
+        (:attr:`noise_scales`) and "process_noise_scale" when they are configured)."""
         result = RunResult(
             estimates=estimates,
             final=final,
@@ -560,6 +602,10 @@ class Localizer:
             result.extra["stamp_reanchors"] = list(self.stamps.reanchors)
         if self.ticks_skipped:
             result.extra["ticks_skipped"] = self.ticks_skipped
+        if self.noise_scales:
+            result.extra["noise_scales"] = dict(self.noise_scales)
+        if self.process_noise_scale is not None:
+            result.extra["process_noise_scale"] = self.process_noise_scale
         return result
 
 

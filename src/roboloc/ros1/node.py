@@ -348,6 +348,7 @@ class LocalizationNode:
                 "replays": fusion.replays,
                 "late measurements fused without prediction": self.localizer.late_corrected,
                 "estimates published": self.published,
+                **self.localizer.adaptation_report(),
             }
             message = diagnostics_message(
                 node_name=self.name,

@@ -1,0 +1,408 @@
+"""Honest covariances: noise scales estimated from the innovations, and a divergence monitor.
+
+Three opt-in mechanisms the fusion loop (:class:`~roboloc.core.fusion.FusionLoop`) runs around
+each fused measurement; docs/adaptive.md explains each estimator and its defaults.
+
+* :class:`NoiseScale`: a scale ``s`` on a source's reported ``R`` (or on the process noise
+  ``Q``) that makes the mean normalised innovation squared per degree of freedom equal to 1.
+  After each measurement of ``m`` variables with squared Mahalanobis distance ``nis`` (computed
+  with the scaled noise), ``s <- clip(s * (1 + (nis / m - 1) / N), lower, upper)``: a
+  stochastic approximation (constant gain ``1 / N``) whose memory is an exponentially weighted
+  window of about ``N`` measurements.  Its fixed point is ``E[nis / m] = 1`` whatever part of
+  the innovation covariance ``HPH'`` takes, and a measurement further than ``outlier`` per
+  degree of freedom is left out (a jump is the monitor's business, not the noise's).
+* :class:`DivergenceMonitor`: per source, the sum of the last ``window`` squared distances
+  (each capped at its own chi-square quantile, so that one outlier alone cannot trip it)
+  against the chi-square quantile of their summed degrees of freedom at ``probability``.  A
+  source whose noise is adapted is watched only once its scale has taken ``window`` of its
+  own measurements: before that its innovations are large because its noise is being learnt.
+* :func:`inflate`: the covariance of the states a source measures scaled by a factor, with
+  their cross-covariances scaled by its square root (``P <- D P D``, so ``P`` stays positive
+  semi-definite).
+
+The chi-square quantiles are computed here (the core imports no scipy): the Wilson-Hilferty
+approximation refined by Newton steps on the exact survival function.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from roboloc.core.filter_base import KalmanFilter
+from roboloc.core.measurement import Measurement, Outcome
+from roboloc.core.models import ModelMeasurement
+from roboloc.core.strapdown import ImuSample
+from roboloc.errors import ConfigError
+
+__all__ = [
+    "Adaptation",
+    "AdaptiveNoise",
+    "DivergenceMonitor",
+    "DivergenceSettings",
+    "NoiseScale",
+    "Recovery",
+    "chi2_survival",
+    "chi2_upper_quantile",
+    "inflate",
+    "normal_upper_quantile",
+]
+
+FloatArray = npt.NDArray[np.float64]
+#: what the fusion loop hands over: measurements, and the samples of a driving IMU
+AnyObservation = Measurement | ModelMeasurement | ImuSample
+
+
+@dataclass(frozen=True, kw_only=True)
+class AdaptiveNoise:
+    """How a noise scale is estimated (docs/adaptive.md).
+
+    Attributes:
+        window: the estimator's memory in measurements (its gain is ``1 / window``), >= 2.
+        lower: the smallest scale, > 0.
+        upper: the largest scale, >= ``lower``.
+        outlier: a measurement whose squared distance per degree of freedom exceeds this is
+            left out of the estimate, > 1.
+    """
+
+    window: int = 50
+    lower: float = 0.1
+    upper: float = 100.0
+    outlier: float = 25.0
+
+    def __post_init__(self) -> None:
+        if self.window < 2:
+            raise ConfigError(f"The 'window' parameter must be at least 2. Got {self.window}.")
+        if not (0.0 < self.lower <= self.upper < math.inf):
+            raise ConfigError(
+                "The 'bounds' parameter must be two finite numbers 0 < lower <= upper. "
+                f"Got [{self.lower}, {self.upper}]."
+            )
+        if not (1.0 < self.outlier < math.inf):
+            raise ConfigError(
+                f"The 'outlier' parameter must be a finite number above 1. Got {self.outlier}."
+            )
+
+
+@dataclass(frozen=True, kw_only=True)
+class DivergenceSettings:
+    """When a source is judged inconsistent with the estimate, and what is done then.
+
+    Attributes:
+        window: the number of a source's last measurements tested together, >= 1.
+        probability: the chance that a consistent source trips the test, in (0, 0.5).
+        max_inflation: the largest factor on the affected states' covariance, >= 1.
+    """
+
+    window: int = 10
+    probability: float = 1e-4
+    max_inflation: float = 1e4
+
+    def __post_init__(self) -> None:
+        if self.window < 1:
+            raise ConfigError(f"The 'window' parameter must be at least 1. Got {self.window}.")
+        if not (0.0 < self.probability < 0.5):
+            raise ConfigError(
+                f"The 'probability' parameter must be in (0, 0.5). Got {self.probability}."
+            )
+        if not (1.0 <= self.max_inflation < math.inf):
+            raise ConfigError(
+                f"The 'max_inflation' parameter must be a finite number >= 1. "
+                f"Got {self.max_inflation}."
+            )
+
+
+def normal_upper_quantile(probability: float) -> float:
+    """``z`` with ``P(Z > z) = probability`` for a standard normal ``Z``: the rational start of
+    Abramowitz and Stegun 26.2.23 (error below 4.5e-4), then three Newton steps on ``erfc``."""
+    if not (0.0 < probability < 1.0):
+        raise ValueError(f"The 'probability' must be in (0, 1). Got {probability}.")
+    p = probability
+    # a start from the tail approximation, then Newton on Q(z) = erfc(z / sqrt 2) / 2
+    t = math.sqrt(-2.0 * math.log(min(p, 1.0 - p)))
+    z = t - (2.515517 + 0.802853 * t + 0.010328 * t * t) / (
+        1.0 + 1.432788 * t + 0.189269 * t * t + 0.001308 * t * t * t
+    )
+    if p > 0.5:
+        z = -z
+    for _ in range(3):
+        q = 0.5 * math.erfc(z / math.sqrt(2.0))
+        density = math.exp(-0.5 * z * z) / math.sqrt(2.0 * math.pi)
+        z += (q - p) / density
+    return z
+
+
+def chi2_survival(x: float, dof: int) -> float:
+    """``P(X > x)`` for ``X`` chi-square with ``dof`` degrees of freedom, by the finite sums of
+    the regularised upper incomplete gamma function at integer and half-integer order."""
+    if x <= 0.0:
+        return 1.0
+    h = 0.5 * x
+    log_h = math.log(h)
+    if dof % 2 == 0:
+        terms = (math.exp(i * log_h - h - math.lgamma(i + 1.0)) for i in range(dof // 2))
+        return min(math.fsum(terms), 1.0)
+    terms = (math.exp((i + 0.5) * log_h - h - math.lgamma(i + 1.5)) for i in range((dof - 1) // 2))
+    return min(math.erfc(math.sqrt(h)) + math.fsum(terms), 1.0)
+
+
+def chi2_upper_quantile(dof: int, probability: float) -> float:
+    """``q`` with ``P(X > q) = probability`` for ``X`` chi-square with ``dof`` degrees of
+    freedom: the Wilson-Hilferty cube-root approximation, then Newton steps on
+    :func:`chi2_survival` (relative error below 1e-9)."""
+    if dof < 1:
+        raise ValueError(f"The 'dof' must be at least 1. Got {dof}.")
+    z = normal_upper_quantile(probability)
+    c = 2.0 / (9.0 * dof)
+    q = max(dof * (1.0 - c + z * math.sqrt(c)) ** 3, 1e-3)
+    k = 0.5 * dof
+    for _ in range(50):
+        log_density = (k - 1.0) * math.log(q) - 0.5 * q - k * math.log(2.0) - math.lgamma(k)
+        step = (chi2_survival(q, dof) - probability) / math.exp(log_density)
+        q = max(q + step, 0.5 * q)
+        if abs(step) <= 1e-12 * q:
+            break
+    return q
+
+
+class NoiseScale:
+    """One noise scale and its estimator (see the module docstring)."""
+
+    def __init__(self, settings: AdaptiveNoise) -> None:
+        self.settings = settings
+        self._gain = 1.0 / settings.window
+        #: the current scale on the reported noise
+        self.value = 1.0
+        #: the measurements that moved it
+        self.samples = 0
+
+    def reset(self) -> None:
+        self.value = 1.0
+        self.samples = 0
+
+    def update(self, nis: float, size: int) -> None:
+        """Take one squared distance ``nis`` of a measurement of ``size`` variables (computed
+        with the scaled noise); NaN, infinite or beyond the outlier limit is left out."""
+        ratio = nis / size
+        if not (0.0 <= ratio <= self.settings.outlier):
+            return
+        s = self.value * (1.0 + (ratio - 1.0) * self._gain)
+        self.value = min(max(s, self.settings.lower), self.settings.upper)
+        self.samples += 1
+
+
+class DivergenceMonitor:
+    """The windowed chi-square test of each source's squared distances."""
+
+    def __init__(self, settings: DivergenceSettings) -> None:
+        self.settings = settings
+        self._windows: dict[str, deque[tuple[float, int, float]]] = {}
+        self._cap: dict[int, float] = {}
+        self._limit: dict[int, float] = {}
+
+    def reset(self) -> None:
+        self._windows.clear()
+
+    def forget(self, source: str) -> None:
+        """Start the source's window afresh (after a recovery)."""
+        self._windows.pop(source, None)
+
+    def _quantile(self, table: dict[int, float], dof: int) -> float:
+        q = table.get(dof)
+        if q is None:
+            q = table[dof] = chi2_upper_quantile(dof, self.settings.probability)
+        return q
+
+    def record(self, source: str, nis: float, size: int) -> float:
+        """Take one squared distance; the factor by which the source's window exceeds its
+        consistent size when the test trips (then > 1), else 0.
+
+        The factor is the larger of the window's mean squared distance per degree of freedom
+        (uncapped) and the last one's: how much larger the innovations are than the covariance
+        says, at least enough to make the innovation that tripped the test consistent.
+        """
+        if not (nis >= 0.0) or size < 1:
+            return 0.0
+        window = self._windows.get(source)
+        if window is None:
+            window = self._windows[source] = deque(maxlen=self.settings.window)
+        cap = self._quantile(self._cap, size)
+        window.append((min(nis, cap), size, nis))
+        if len(window) < self.settings.window:
+            return 0.0
+        capped = 0.0
+        raw = 0.0
+        dof = 0
+        for c, m, r in window:
+            capped += c
+            raw += r
+            dof += m
+        if capped <= self._quantile(self._limit, dof):
+            return 0.0
+        return max(raw / dof, nis / size, 1.0 + 1e-9)
+
+
+def inflate(P: FloatArray, indices: npt.ArrayLike, factor: float) -> None:
+    """Scale in place the variances of ``indices`` by ``factor`` (>= 1) and their covariances
+    with the other states by ``sqrt(factor)``: ``P <- D P D`` with ``D`` = ``sqrt(factor)`` on
+    ``indices`` and 1 elsewhere."""
+    idx = np.asarray(indices, dtype=np.int64)
+    if idx.size == 0 or not factor > 1.0:
+        return
+    d = np.ones(P.shape[0])
+    d[idx] = math.sqrt(factor)
+    P *= d[:, None]
+    P *= d[None, :]
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """What the divergence recovery did after one measurement: the source judged inconsistent,
+    the factor on the covariance of the states it measures, and those states' indices."""
+
+    source: str
+    factor: float
+    states: tuple[int, ...]
+    readmitted: bool
+
+
+class Adaptation:
+    """The adaptive noise scales and the divergence recovery of one filter.
+
+    Args:
+        filt: the filter (its ``Q`` is rescaled in place of the original, which is kept).
+        noise: the measurement-noise estimator of each sensor by name (``odom0``): its sources
+            (``odom0_twist``, ``odom0_pose``, or ``odom0`` for a model sensor) get one scale
+            each.
+        process: the process-noise estimator (``None``: ``Q`` fixed); it learns from the
+            sources without a measurement-noise scale, whose reported noise is trusted.
+        divergence: the divergence monitor's settings (``None``: no monitor).
+    """
+
+    def __init__(
+        self,
+        filt: KalmanFilter,
+        *,
+        noise: Mapping[str, AdaptiveNoise],
+        process: AdaptiveNoise | None,
+        divergence: DivergenceSettings | None,
+    ) -> None:
+        self.filter = filt
+        self._noise = dict(noise)
+        self._Q0 = filt.Q.copy()
+        self._applied_q = 1.0
+        self.process = None if process is None else NoiseScale(process)
+        self.monitor = None if divergence is None else DivergenceMonitor(divergence)
+        #: the measurement-noise scale of each source seen so far
+        self.scales: dict[str, NoiseScale] = {}
+        self._of_source: dict[str, NoiseScale | None] = {}
+        self.active = bool(self._noise) or self.process is not None or self.monitor is not None
+
+    def reset(self) -> None:
+        """Every scale back to 1 and the monitor's windows emptied (a filter reset)."""
+        for scale in self.scales.values():
+            scale.reset()
+        if self.process is not None:
+            self.process.reset()
+            self._apply_q(force=True)
+        if self.monitor is not None:
+            self.monitor.reset()
+
+    def scale_of(self, source: str) -> NoiseScale | None:
+        """The measurement-noise scale of ``source`` (None: its noise is not adapted)."""
+        try:
+            return self._of_source[source]
+        except KeyError:
+            pass
+        settings = None
+        for name, candidate in self._noise.items():
+            if source == name or source.startswith(name + "_"):
+                settings = candidate
+                break
+        scale = None if settings is None else NoiseScale(settings)
+        if scale is not None:
+            self.scales[source] = scale
+        self._of_source[source] = scale
+        return scale
+
+    def prepare(self, measurement: AnyObservation) -> AnyObservation:
+        """The measurement to fuse: its noise times its source's scale (itself when the scale
+        is 1 or not adapted); the filter's ``Q`` brought up to the process scale."""
+        if self.process is not None:
+            self._apply_q()
+        if isinstance(measurement, Measurement):
+            scale = self.scale_of(measurement.source)
+            if scale is None or scale.value == 1.0:
+                return measurement
+            packed = measurement.packed.copy()
+            m = measurement.size
+            packed[1 + 2 * m :] *= scale.value
+            return dataclasses.replace(measurement, packed=packed)
+        if isinstance(measurement, ModelMeasurement):
+            scale = self.scale_of(measurement.source)
+            if scale is None or scale.value == 1.0:
+                return measurement
+            return dataclasses.replace(measurement, R=measurement.R * scale.value)
+        return measurement
+
+    def learn(
+        self, measurement: AnyObservation, outcome: Outcome, readmitted: bool
+    ) -> Recovery | None:
+        """Take what the filter did with ``measurement`` (as queued, not scaled); a recovery
+        when the monitor judged its source inconsistent (or the gate recovery re-admitted it)
+        and the covariance was inflated."""
+        if not isinstance(measurement, (Measurement, ModelMeasurement)):
+            return None
+        if outcome.status not in ("fused", "rejected"):
+            return None
+        size = measurement.size if isinstance(measurement, Measurement) else measurement.model.size
+        nis = outcome.nis
+        scale = self.scale_of(measurement.source)
+        if scale is not None:
+            scale.update(nis, size)
+        elif self.process is not None:
+            self.process.update(nis, size)
+        if self.monitor is None:
+            return None
+        if scale is not None and scale.samples < scale.settings.window:
+            return None  # its noise is still being learnt: large innovations are expected
+        factor = self.monitor.record(measurement.source, nis, size)
+        if factor <= 1.0 and not readmitted:
+            return None
+        if factor <= 1.0:
+            factor = max(nis / size, 1.0)
+        factor = min(factor, self.monitor.settings.max_inflation)
+        states = self._states_of(measurement)
+        inflate(self.filter.P, states, factor)
+        self.monitor.forget(measurement.source)
+        return Recovery(measurement.source, factor, states, readmitted)
+
+    def _states_of(self, measurement: Measurement | ModelMeasurement) -> tuple[int, ...]:
+        """The motion states a measurement observes (a model's: nonzero Jacobian columns)."""
+        motion = self.filter.layout.motion_size
+        if isinstance(measurement, Measurement):
+            return tuple(int(i) for i in measurement.indices if i < motion)
+        J = measurement.model.jacobian(self.filter.x)
+        return tuple(int(i) for i in np.flatnonzero(np.any(J[:, :motion] != 0.0, axis=0)))
+
+    def _apply_q(self, *, force: bool = False) -> None:
+        """Give the filter ``Q0`` times the process scale when it moved by more than 1 % (a new
+        array: the filters rebuild their noise density when ``Q`` is another object)."""
+        process = self.process
+        if process is None:
+            return
+        value = process.value
+        if force or abs(value - self._applied_q) > 0.01 * self._applied_q:
+            self.filter.Q = self._Q0 * value
+            self._applied_q = value
+
+    @property
+    def process_scale(self) -> float:
+        """The scale on ``Q`` now in force (1 without adaptive process noise)."""
+        return self._applied_q

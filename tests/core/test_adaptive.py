@@ -1,0 +1,240 @@
+"""The adaptive noise scales, the chi-square quantiles and the divergence recovery of the
+fusion loop (issue 18, items 1-3)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import chi2, norm
+
+from roboloc.core.adaptive import (
+    AdaptiveNoise,
+    DivergenceMonitor,
+    DivergenceSettings,
+    NoiseScale,
+    chi2_survival,
+    chi2_upper_quantile,
+    inflate,
+    normal_upper_quantile,
+)
+from roboloc.core.ekf import Ekf
+from roboloc.core.fusion import FusionLoop, FusionSettings
+from roboloc.core.measurement import Measurement
+from roboloc.core.state import STATE_SIZE
+from roboloc.core.ukf import Ukf
+from roboloc.errors import ConfigError
+
+VX, VY, VYAW = 6, 7, 11
+
+
+@pytest.mark.parametrize("p", [0.4, 0.05, 1e-3, 1e-4, 1e-9])
+def test_the_normal_quantile_matches_scipy(p: float) -> None:
+    assert normal_upper_quantile(p) == pytest.approx(float(norm.isf(p)), rel=1e-10)
+
+
+@pytest.mark.parametrize("dof", [1, 2, 3, 6, 20, 60, 300])
+@pytest.mark.parametrize("p", [0.3, 1e-4, 1e-9])
+def test_the_chi2_quantile_matches_scipy(dof: int, p: float) -> None:
+    assert chi2_upper_quantile(dof, p) == pytest.approx(float(chi2.isf(p, dof)), rel=1e-8)
+    assert chi2_survival(float(chi2.isf(p, dof)), dof) == pytest.approx(p, rel=1e-8)
+
+
+def test_quantile_arguments_are_checked() -> None:
+    with pytest.raises(ValueError, match="'probability' must be in"):
+        normal_upper_quantile(0.0)
+    with pytest.raises(ValueError, match="'dof' must be at least 1"):
+        chi2_upper_quantile(0, 1e-4)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"window": 1}, "'window' parameter must be at least 2"),
+        ({"lower": 0.0}, "'bounds' parameter must be two finite numbers"),
+        ({"lower": 2.0, "upper": 1.0}, "'bounds' parameter must be two finite numbers"),
+        ({"outlier": 1.0}, "'outlier' parameter must be a finite number above 1"),
+    ],
+)
+def test_adaptive_noise_settings_are_checked(kwargs: dict[str, float], match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        AdaptiveNoise(**kwargs)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"window": 0}, "'window' parameter must be at least 1"),
+        ({"probability": 0.5}, "'probability' parameter must be in"),
+        ({"max_inflation": 0.5}, "'max_inflation' parameter must be a finite number >= 1"),
+    ],
+)
+def test_divergence_settings_are_checked(kwargs: dict[str, float], match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        DivergenceSettings(**kwargs)  # type: ignore[arg-type]
+
+
+def test_a_scale_stays_in_its_bounds_and_ignores_outliers() -> None:
+    scale = NoiseScale(AdaptiveNoise(window=2, lower=0.5, upper=4.0, outlier=10.0))
+    for _ in range(20):
+        scale.update(0.0, 2)
+    assert scale.value == 0.5
+    for _ in range(20):
+        scale.update(18.0, 2)  # 9 per dof: inside the outlier limit
+    assert scale.value == 4.0
+    before = scale.samples
+    scale.update(30.0, 2)  # 15 per dof: an outlier
+    scale.update(math.nan, 2)
+    assert scale.value == 4.0 and scale.samples == before
+
+
+def test_inflate_scales_the_block_and_keeps_the_covariance_positive() -> None:
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(5, 5))
+    P = A @ A.T + np.eye(5)
+    before = P.copy()
+    inflate(P, [1, 3], 16.0)
+    assert P[1, 1] == pytest.approx(16.0 * before[1, 1])
+    assert P[1, 3] == pytest.approx(16.0 * before[1, 3])
+    assert P[1, 0] == pytest.approx(4.0 * before[1, 0])
+    assert P[0, 2] == before[0, 2]
+    assert np.all(np.linalg.eigvalsh(P) > 0.0)
+
+
+def test_the_monitor_trips_on_a_persistent_offset_not_on_one_outlier() -> None:
+    monitor = DivergenceMonitor(DivergenceSettings(window=10, probability=1e-4))
+    rng = np.random.default_rng(5)
+    consistent = [monitor.record("s", float(v), 2) for v in rng.chisquare(2, 200)]
+    assert max(consistent) == 0.0
+    assert monitor.record("s", 1e4, 2) == 0.0  # one outlier alone: capped at its quantile
+    factors = [monitor.record("s", 400.0, 2) for _ in range(5)]
+    assert factors[0] == 0.0 and max(factors) > 100.0  # a few in a row trip it
+
+
+# -- the constructed case of the issue: a sensor whose true noise is 3x its reported one -------
+def _filter(kind: str) -> Ekf | Ukf:
+    q = np.eye(STATE_SIZE) * 1e-3
+    if kind == "ukf":
+        return Ukf(process_noise=q, initial_covariance=np.eye(STATE_SIZE))
+    return Ekf(process_noise=q, initial_covariance=np.eye(STATE_SIZE))
+
+
+@pytest.mark.parametrize("kind", ["ekf", "ukf"])
+def test_a_3x_noisier_sensor_gets_a_scale_of_9_within_20_percent(kind: str) -> None:
+    """A robot driving straight at 1 m/s: trusted position fixes (0.1 m, as reported) and an
+    odometry twist (vx, vy, vyaw) reporting a standard deviation 3x below its real noise."""
+    rng = np.random.default_rng(18)
+    settings = FusionSettings(adaptive_noise=(("odom0", AdaptiveNoise()),))
+    loop = FusionLoop(_filter(kind), settings)
+    reported = np.array([0.02, 0.02, 0.01])
+    history = []
+    for k in range(3000):  # 60 s at 50 Hz
+        t = 0.02 * k
+        twist = np.array([1.0, 0.0, 0.0]) + rng.normal(0.0, 3.0 * reported)
+        loop.add(
+            Measurement.create("odom0_twist", "/odom", t, [VX, VY, VYAW], twist,
+                               np.diag(reported**2))
+        )  # fmt: skip
+        if k % 10 == 0:
+            xy = np.array([t, 0.0]) + rng.normal(0.0, 0.1, 2)
+            loop.add(Measurement.create("pose0_pose", "/gps", t, [0, 1], xy, np.eye(2) * 0.01))
+        loop.update(t)
+        assert loop.adaptation is not None
+        history.append(loop.adaptation.scales["odom0_twist"].value)
+    assert loop.adaptation is not None
+    assert "pose0_pose" not in loop.adaptation.scales  # its noise is not adapted
+    assert history[-1] == pytest.approx(9.0, rel=0.2)
+    assert float(np.mean(history[1500:])) == pytest.approx(9.0, rel=0.1)
+    assert history[200] > 6.0  # within 4 s of data most of the way there
+
+
+def test_a_consistent_sensor_keeps_a_scale_near_1() -> None:
+    rng = np.random.default_rng(4)
+    settings = FusionSettings(adaptive_noise=(("pose0", AdaptiveNoise()),))
+    loop = FusionLoop(_filter("ekf"), settings)
+    values = []
+    for k in range(2000):
+        t = 0.1 * k
+        xy = rng.normal(0.0, 0.3, 2)
+        loop.add(Measurement.create("pose0_pose", "/gps", t, [0, 1], xy, np.eye(2) * 0.09))
+        loop.update(t)
+        assert loop.adaptation is not None
+        values.append(loop.adaptation.scales["pose0_pose"].value)
+    assert float(np.mean(values[500:])) == pytest.approx(1.0, rel=0.1)
+
+
+def test_the_process_scale_grows_when_the_motion_noise_is_too_small() -> None:
+    """A random walk of the position 10x (std) the configured process noise: trusted fixes
+    tell the process-noise scale, which rises far above 1."""
+    rng = np.random.default_rng(6)
+    q = np.eye(STATE_SIZE) * 1e-4
+    ekf = Ekf(process_noise=q, initial_covariance=np.eye(STATE_SIZE))
+    settings = FusionSettings(adaptive_process_noise=AdaptiveNoise(window=50, upper=1000.0))
+    loop = FusionLoop(ekf, settings)
+    position = np.zeros(2)
+    for k in range(3000):
+        t = 0.1 * k
+        position += rng.normal(0.0, math.sqrt(100.0 * 1e-4 * 0.1), 2)
+        z = position + rng.normal(0.0, 0.01, 2)
+        loop.add(Measurement.create("pose0_pose", "/gps", t, [0, 1], z, np.eye(2) * 1e-4))
+        loop.update(t)
+    assert loop.adaptation is not None
+    assert loop.adaptation.process_scale > 20.0
+    assert ekf.Q[0, 0] == pytest.approx(1e-4 * loop.adaptation.process_scale)
+
+
+def _kidnap(loop: FusionLoop) -> list[float]:
+    """Fixes at 5 Hz and a still robot's odometry at 10 Hz; at 20 s the robot is carried
+    10 m along x: the errors of x after each fix."""
+    errors = []
+    for k in range(240):
+        t = 0.1 * k
+        still = np.zeros(3)
+        loop.add(Measurement.create("odom0_twist", "/odom", t, [VX, VY, VYAW], still,
+                                    np.eye(3) * 1e-4))  # fmt: skip
+        if k % 2 == 0:
+            x = 0.0 if t < 20.0 else 10.0
+            loop.add(
+                Measurement.create("pose0_pose", "/gps", t, [0, 1], [x, 0.0], np.eye(2) * 0.25)
+            )
+        loop.update(t)
+        if k % 2 == 0:
+            errors.append(abs(loop.filter.x[0] - x))
+    return errors
+
+
+def test_a_jump_is_detected_and_the_position_covariance_inflated() -> None:
+    events: list[tuple[str, str]] = []
+    settings = FusionSettings(divergence=DivergenceSettings(window=10))
+    loop = FusionLoop(
+        _filter("ekf"), settings, on_event=lambda m, kind, text: events.append((kind, text))
+    )
+    errors = _kidnap(loop)
+    assert loop.stats.divergences == 1
+    assert events[0][0] == "divergence"
+    assert "pose0_pose inconsistent with the estimate at 20.4" in events[0][1]
+    assert "the covariance of x, y inflated" in events[0][1]
+    fixed = _kidnap(FusionLoop(_filter("ekf"), FusionSettings()))
+    back = next(i for i, e in enumerate(errors) if i > 100 and e < 1.0)
+    assert back <= 104  # back within 1 m 0.8 s after the jump
+    assert min(fixed[100:]) > 5.0  # where the fixed filter, 4 s after it, is still 5 m off
+    assert max(errors[102:]) < 10.0
+
+
+def test_a_readmission_by_the_gate_recovery_inflates_too() -> None:
+    settings = FusionSettings(gate_recovery_count=3, divergence=DivergenceSettings(window=50))
+    loop = FusionLoop(_filter("ekf"), settings)
+    for k in range(40):
+        t = 0.2 * k
+        x = 0.0 if k < 30 else 10.0
+        m = Measurement.create("pose0_pose", "/gps", t, [0, 1], [x, 0.0], np.eye(2) * 0.25)
+        loop.add(Measurement(m.source, m.topic, t, m.packed, 6.0, (), True))
+        loop.update(t)
+    assert loop.stats.readmitted == 1 and loop.stats.divergences == 1
+    assert abs(loop.filter.x[0] - 10.0) < 0.5
+
+
+def test_without_settings_the_loop_adapts_nothing() -> None:
+    loop = FusionLoop(_filter("ekf"), FusionSettings())
+    assert loop.adaptation is None
