@@ -14,7 +14,7 @@ from roboloc.config._adaptive import (
 )
 from roboloc.core.adaptive import AdaptiveNoise
 from roboloc.errors import ConfigError
-from roboloc.localize.runner import LogPass, Localizer
+from roboloc.localize.runner import Localizer, LogPass
 from tests._records import config, drive, odom_msg, pose_msg, stamps, update_vector
 
 ODOM = {"odom0": "/odom", "odom0_config": update_vector("vx", "vy", "vyaw")}
@@ -22,8 +22,8 @@ FIXES = {"pose0": "/fix", "pose0_config": update_vector("x", "y")}
 
 
 def test_the_defaults_are_the_documented_values_and_off() -> None:
-    assert DEFAULT_ADAPTIVE_NOISE == AdaptiveNoise(window=50, lower=0.1, upper=100.0)
-    assert DEFAULT_ADAPTIVE_PROCESS_NOISE == AdaptiveNoise(window=200, lower=0.1, upper=10.0)
+    assert AdaptiveNoise(window=50, lower=0.1, upper=100.0) == DEFAULT_ADAPTIVE_NOISE
+    assert AdaptiveNoise(window=200, lower=0.1, upper=10.0) == DEFAULT_ADAPTIVE_PROCESS_NOISE
     assert (DEFAULT_DIVERGENCE.window, DEFAULT_DIVERGENCE.probability) == (10, 1e-4)
     c = config(ODOM)
     assert c.sensors[0].adaptive_noise is None
@@ -98,8 +98,8 @@ def test_a_3x_noisier_odometry_is_scaled_and_reported() -> None:
         stream.append(("/odom", odom_msg(ns, linear=(1.0 + vx, vy, 0.0), angular=(0.0, 0.0, w),
                                          twist_covariance=0.02**2)))  # fmt: skip
         if k % 10 == 0:
-            xy = rng.normal(0.0, 0.3, 2) + (t, 0.0)
-            stream.append(("/fix", pose_msg(ns, (xy[0], xy[1], 0.0), covariance=0.09)))
+            x, y = rng.normal(0.0, 0.3, 2)
+            stream.append(("/fix", pose_msg(ns, (t + x, y, 0.0), covariance=0.09)))
     drive(localizer, stream)
     scales = localizer.noise_scales
     assert set(scales) == {"odom0_twist"}
@@ -118,14 +118,30 @@ def test_a_3x_noisier_odometry_is_scaled_and_reported() -> None:
     assert f"adaptive noise scales: /odom: odom0_twist x{value:.3g}; process noise x" in text
 
 
-def test_a_kidnapped_fix_is_reported_as_a_divergence() -> None:
-    c = config({**FIXES, "pose0_rejection_threshold": 4.0, "divergence_recovery": True})
+def test_a_kidnapped_fix_readmitted_by_the_gate_recovery_is_a_divergence() -> None:
+    """Fixes under the default gate jump 20 m: rejected five times, re-admitted, and the
+    position covariance inflated, so the estimate is back at once."""
+    c = config({**FIXES, "divergence_recovery": True})
     localizer = Localizer(c)
     stream: list[tuple[str, object]] = []
-    for k, ns in enumerate(stamps(200, rate_hz=5.0)):
+    for k, ns in enumerate(stamps(110, rate_hz=5.0)):
         x = 0.0 if k < 100 else 20.0
         stream.append(("/fix", pose_msg(ns, (x, 0.0, 0.0), covariance=0.25)))
     final = drive(localizer, stream)
-    assert final is not None and abs(final.x[0] - 20.0) < 1.0  # a configured gate, passed
-    assert localizer.fusion_stats.divergences >= 1
-    assert localizer.topic_stats["/fix"].events["divergence"] >= 1
+    assert final is not None and abs(final.x[0] - 20.0) < 0.5
+    assert localizer.fusion_stats.readmitted == 1
+    assert localizer.fusion_stats.divergences == 1
+    assert localizer.topic_stats["/fix"].events["divergence"] == 1
+
+
+def test_a_configured_gate_keeps_rejecting_a_jump() -> None:
+    c = config({**FIXES, "pose0_rejection_threshold": 4.0, "divergence_recovery": True})
+    localizer = Localizer(c)
+    stream: list[tuple[str, object]] = []
+    for k, ns in enumerate(stamps(120, rate_hz=5.0)):
+        x = 0.0 if k < 100 else 20.0
+        stream.append(("/fix", pose_msg(ns, (x, 0.0, 0.0), covariance=0.25)))
+    final = drive(localizer, stream)
+    assert final is not None and abs(final.x[0]) < 0.5
+    assert localizer.fusion_stats.divergences == 0
+    assert localizer.topic_stats["/fix"].rejected == 20

@@ -16,6 +16,9 @@ each fused measurement; docs/adaptive.md explains each estimator and its default
   against the chi-square quantile of their summed degrees of freedom at ``probability``.  A
   source whose noise is adapted is watched only once its scale has taken ``window`` of its
   own measurements: before that its innovations are large because its noise is being learnt.
+  Only fused measurements count: one a gate rejected is kept out already, and a configured
+  gate keeps its meaning (rejected for ever, as the peer does); a source that the *default*
+  gate rejected until the gate recovery re-admitted it is treated as a divergence too.
 * :func:`inflate`: the covariance of the states a source measures scaled by a factor, with
   their cross-covariances scaled by its square root (``P <- D P D``, so ``P`` stays positive
   semi-definite).
@@ -283,6 +286,8 @@ class Adaptation:
         process: the process-noise estimator (``None``: ``Q`` fixed); it learns from the
             sources without a measurement-noise scale, whose reported noise is trusted.
         divergence: the divergence monitor's settings (``None``: no monitor).
+        pinned: the states measured as constants alongside every measurement (two_d_mode's
+            z, roll, pitch, ...), never inflated.
     """
 
     def __init__(
@@ -292,8 +297,10 @@ class Adaptation:
         noise: Mapping[str, AdaptiveNoise],
         process: AdaptiveNoise | None,
         divergence: DivergenceSettings | None,
+        pinned: tuple[int, ...] = (),
     ) -> None:
         self.filter = filt
+        self._pinned = frozenset(pinned)
         self._noise = dict(noise)
         self._Q0 = filt.Q.copy()
         self._applied_q = 1.0
@@ -372,7 +379,9 @@ class Adaptation:
             return None
         if scale is not None and scale.samples < scale.settings.window:
             return None  # its noise is still being learnt: large innovations are expected
-        factor = self.monitor.record(measurement.source, nis, size)
+        factor = 0.0
+        if outcome.status == "fused":  # a gate keeps a rejected one out already
+            factor = self.monitor.record(measurement.source, nis, size)
         if factor <= 1.0 and not readmitted:
             return None
         if factor <= 1.0:
@@ -387,9 +396,11 @@ class Adaptation:
         """The motion states a measurement observes (a model's: nonzero Jacobian columns)."""
         motion = self.filter.layout.motion_size
         if isinstance(measurement, Measurement):
-            return tuple(int(i) for i in measurement.indices if i < motion)
-        J = measurement.model.jacobian(self.filter.x)
-        return tuple(int(i) for i in np.flatnonzero(np.any(J[:, :motion] != 0.0, axis=0)))
+            observed = [int(i) for i in measurement.indices]
+        else:
+            J = measurement.model.jacobian(self.filter.x)
+            observed = [int(i) for i in np.flatnonzero(np.any(J[:, :motion] != 0.0, axis=0))]
+        return tuple(i for i in observed if i < motion and i not in self._pinned)
 
     def _apply_q(self, *, force: bool = False) -> None:
         """Give the filter ``Q0`` times the process scale when it moved by more than 1 % (a new

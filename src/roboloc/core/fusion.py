@@ -101,6 +101,8 @@ class FusionSettings:
     adaptive_process_noise: AdaptiveNoise | None = None
     #: the divergence monitor (None: off)
     divergence: DivergenceSettings | None = None
+    #: the states measured as constants with every measurement (two_d_mode), never inflated
+    pinned_states: tuple[int, ...] = ()
 
     @property
     def replay_window(self) -> float:
@@ -161,6 +163,7 @@ class FusionLoop:
             noise=dict(settings.adaptive_noise),
             process=settings.adaptive_process_noise,
             divergence=settings.divergence,
+            pinned=settings.pinned_states,
         )
         #: the noise scales and the divergence monitor (None when none is configured)
         self.adaptation = adaptation if adaptation.active else None
