@@ -75,7 +75,7 @@ def test_divergence_settings_are_checked(kwargs: dict[str, float], match: str) -
         DivergenceSettings(**kwargs)  # type: ignore[arg-type]
 
 
-def test_a_scale_stays_in_its_bounds_and_ignores_outliers() -> None:
+def test_a_scale_stays_in_its_bounds_and_bounds_an_outliers_influence() -> None:
     scale = NoiseScale(AdaptiveNoise(window=2, lower=0.5, upper=4.0, outlier=10.0))
     for _ in range(20):
         scale.update(0.0, 2)
@@ -83,10 +83,11 @@ def test_a_scale_stays_in_its_bounds_and_ignores_outliers() -> None:
     for _ in range(20):
         scale.update(18.0, 2)  # 9 per dof: inside the outlier limit
     assert scale.value == 4.0
-    before = scale.samples
-    scale.update(30.0, 2)  # 15 per dof: an outlier
+    scale = NoiseScale(AdaptiveNoise(window=10, outlier=10.0))
+    scale.update(1e9, 2)  # counted as 10 per dof: at most (10 - 1) / 10 more
+    assert scale.value == pytest.approx(1.9)
     scale.update(math.nan, 2)
-    assert scale.value == 4.0 and scale.samples == before
+    assert scale.value == pytest.approx(1.9) and scale.samples == 1
 
 
 def test_inflate_scales_the_block_and_keeps_the_covariance_positive() -> None:

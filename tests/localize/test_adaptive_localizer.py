@@ -75,10 +75,12 @@ def test_bad_values_are_refused(params: dict[str, object], message: str) -> None
         config({**ODOM, **params})
 
 
-def test_a_3x_noisier_odometry_is_scaled_and_reported() -> None:
+@pytest.mark.parametrize("two_d", [False, True])
+def test_a_3x_noisier_odometry_is_scaled_and_reported(two_d: bool) -> None:
     """Odometry at 50 Hz reporting 0.02 m/s where its noise is 0.06 m/s, trusted fixes at
     5 Hz, a constant velocity the process noise allows for: the scale of odom0_twist ends
-    near 9, in the summary and the diagnostics."""
+    near 9, in the summary and the diagnostics.  In two_d_mode the pinned variables measured
+    with every message are not degrees of freedom (counted, they would pull the scale to 1/2)."""
     rng = np.random.default_rng(11)
     c = config(
         {
@@ -88,6 +90,7 @@ def test_a_3x_noisier_odometry_is_scaled_and_reported() -> None:
             "adaptive_process_noise": True,
             "divergence_recovery": True,
             "process_noise_covariance": [1e-4] * 15,
+            "two_d_mode": two_d,
         }
     )
     localizer = Localizer(c)

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from roboloc.cli import EXIT_CONFIG, EXIT_DATA, main
-from roboloc.report.table import demo_table, format_table, smoothing_table
+from roboloc.report.table import adaptive_table, demo_table, format_table, smoothing_table
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -63,6 +63,53 @@ def test_demo_writes_summary_report_and_plots(demo_dir: Path) -> None:
         assert (demo_dir / "kidnap" / name).stat().st_size > 1000
     for name in ("trajectory.png", "errors.png", "nees.png"):
         assert (demo_dir / "kidnap" / name).read_bytes()[:8] == PNG_SIGNATURE
+
+
+def test_demo_fuses_each_log_again_with_adaptive_noise(demo_dir: Path) -> None:
+    """Issue 18: the adaptive setting beside the fixed noise; the kidnap comes back at most as
+    late as with fixed noise (2.28 s in the README)."""
+    (kidnap,) = json.loads((demo_dir / "summary.json").read_text())
+    adaptive = kidnap["adaptive"]
+    assert adaptive["ate_rmse_m"] > 0.0 and adaptive["divergences"] >= 1
+    assert adaptive["kidnap_recovery_time_s"] <= kidnap["kidnap"]["recovery_time_s"]
+    assert adaptive["nees_position_mean"] < kidnap["nees_position_mean"]
+    lines = adaptive_table([kidnap]).splitlines()
+    assert lines[0].split()[:3] == ["scenario", "NEES", "fixed"]
+    assert f"{kidnap['nees_position_mean']:.2f}" in lines[2]
+    assert f"{adaptive['nees_position_mean']:.2f}" in lines[2]
+    assert lines[-1].startswith("NEES inside its 95 % bounds: ")
+    assert (demo_dir / "kidnap" / "adaptive.bag").stat().st_size > 1000
+
+
+def _summary(name: str, nees: float, adaptive_nees: float, kidnap: bool) -> dict[str, object]:
+    return {
+        "name": name,
+        "nees_position_mean": nees,
+        "nees_position_bounds": [1.5, 2.5],
+        "ate_rmse_fused_m": 0.2,
+        "kidnap": {"recovery_time_s": 2.28} if kidnap else None,
+        "adaptive": {
+            "nees_position_mean": adaptive_nees,
+            "nees_position_bounds": [1.4, 2.6],
+            "nees_position_within": 1.4 <= adaptive_nees <= 2.6,
+            "ate_rmse_m": 0.19,
+            "kidnap_recovery_time_s": 0.68 if kidnap else None,
+            "divergences": 3,
+        },
+    }
+
+
+def test_adaptive_table_counts_the_scenarios_inside_their_bounds() -> None:
+    rows = [_summary("a", 2.0, 1.3, False), _summary("kidnap", 14.8, 2.0, True)]
+    lines = adaptive_table(rows).splitlines()
+    assert len(lines) == 5
+    assert lines[2].split()[:4] == ["a", "2.00", "1.30", "[1.40,"]
+    assert "-5.0 %" in lines[2] and "2.28 / 0.68" in lines[3] and "2.00 in" in lines[3]
+    assert lines[4] == (
+        "NEES inside its 95 % bounds: 1 of 2 scenarios with the adaptive setting, 1 of 2 with "
+        "fixed noise"
+    )
+    assert adaptive_table([{**rows[0], "adaptive": None}]) == ""
 
 
 def test_html_report_is_self_contained(demo_dir: Path) -> None:

@@ -24,6 +24,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="skip the smoothed rows (roboloc smooth --method rts and batch on each log)",
     )
+    parser.add_argument(
+        "--no-adaptive",
+        action="store_true",
+        help="skip the adaptive-noise columns (each log fused again with adaptive noise)",
+    )
     parser.add_argument("--quiet", "-q", action="store_true", help="print nothing")
 
 
@@ -32,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from roboloc.report.demo import run_demo
-    from roboloc.report.table import demo_table, smoothing_table
+    from roboloc.report.table import adaptive_table, demo_table, smoothing_table
     from roboloc.sim import SCENARIOS
 
     names = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
@@ -50,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
         plots=not args.no_plots,
         progress=progress,
         smoothing=not args.no_smoothing,
+        adaptive=not args.no_adaptive,
     )
     if not args.quiet:
         summaries = [r.to_dict() for r in reports]
@@ -58,6 +64,10 @@ def run(args: argparse.Namespace) -> int:
         if smoothed:
             print()
             print(smoothed)
+        adaptive = adaptive_table(summaries)
+        if adaptive:
+            print()
+            print(adaptive)
         out = Path(args.out)
         written = [out / "summary.json"] + ([] if args.no_plots else [out / "report.html"])
         print(

@@ -9,13 +9,15 @@ each fused measurement; docs/adaptive.md explains each estimator and its default
   with the scaled noise), ``s <- clip(s * (1 + (nis / m - 1) / N), lower, upper)``: a
   stochastic approximation (constant gain ``1 / N``) whose memory is an exponentially weighted
   window of about ``N`` measurements.  Its fixed point is ``E[nis / m] = 1`` whatever part of
-  the innovation covariance ``HPH'`` takes, and a measurement further than ``outlier`` per
-  degree of freedom is left out (a jump is the monitor's business, not the noise's).
+  the innovation covariance ``HPH'`` takes; a measurement further than ``outlier`` per degree
+  of freedom counts as ``outlier`` (a bounded influence: one wild reading moves the scale by at
+  most ``(outlier - 1) / N``).
 * :class:`DivergenceMonitor`: per source, the sum of the last ``window`` squared distances
   (each capped at its own chi-square quantile, so that one outlier alone cannot trip it)
   against the chi-square quantile of their summed degrees of freedom at ``probability``.  A
-  source whose noise is adapted is watched only once its scale has taken ``window`` of its
-  own measurements: before that its innovations are large because its noise is being learnt.
+  source whose noise is adapted is not watched: its scale answers its inconsistency (a slipping
+  wheel is a sensor gone wrong, not a state, and inflating the state would only make the filter
+  follow it).
   Only fused measurements count: one a gate rejected is kept out already, and a configured
   gate keeps its meaning (rejected for ever, as the peer does); a source that the *default*
   gate rejected until the gate recovery re-admitted it is treated as a divergence too.
@@ -70,8 +72,8 @@ class AdaptiveNoise:
         window: the estimator's memory in measurements (its gain is ``1 / window``), >= 2.
         lower: the smallest scale, > 0.
         upper: the largest scale, >= ``lower``.
-        outlier: a measurement whose squared distance per degree of freedom exceeds this is
-            left out of the estimate, > 1.
+        outlier: a measurement's squared distance per degree of freedom counts as at most
+            this, > 1.
     """
 
     window: int = 50
@@ -191,10 +193,11 @@ class NoiseScale:
 
     def update(self, nis: float, size: int) -> None:
         """Take one squared distance ``nis`` of a measurement of ``size`` variables (computed
-        with the scaled noise); NaN, infinite or beyond the outlier limit is left out."""
+        with the scaled noise), counted as at most the outlier limit; NaN is left out."""
         ratio = nis / size
-        if not (0.0 <= ratio <= self.settings.outlier):
+        if not ratio >= 0.0:
             return
+        ratio = min(ratio, self.settings.outlier)
         s = self.value * (1.0 + (ratio - 1.0) * self._gain)
         self.value = min(max(s, self.settings.lower), self.settings.upper)
         self.samples += 1
@@ -287,7 +290,8 @@ class Adaptation:
             sources without a measurement-noise scale, whose reported noise is trusted.
         divergence: the divergence monitor's settings (``None``: no monitor).
         pinned: the states measured as constants alongside every measurement (two_d_mode's
-            z, roll, pitch, ...), never inflated.
+            z, roll, pitch, ...): not counted in a measurement's degrees of freedom, never
+            inflated.
     """
 
     def __init__(
@@ -368,17 +372,17 @@ class Adaptation:
             return None
         if outcome.status not in ("fused", "rejected"):
             return None
-        size = measurement.size if isinstance(measurement, Measurement) else measurement.model.size
+        size = self._dof(measurement)
+        if size == 0:
+            return None
         nis = outcome.nis
         scale = self.scale_of(measurement.source)
         if scale is not None:
             scale.update(nis, size)
         elif self.process is not None:
             self.process.update(nis, size)
-        if self.monitor is None:
-            return None
-        if scale is not None and scale.samples < scale.settings.window:
-            return None  # its noise is still being learnt: large innovations are expected
+        if self.monitor is None or scale is not None:
+            return None  # a source with adaptive noise answers its inconsistency by its scale
         factor = 0.0
         if outcome.status == "fused":  # a gate keeps a rejected one out already
             factor = self.monitor.record(measurement.source, nis, size)
@@ -391,6 +395,15 @@ class Adaptation:
         inflate(self.filter.P, states, factor)
         self.monitor.forget(measurement.source)
         return Recovery(measurement.source, factor, states, readmitted)
+
+    def _dof(self, measurement: Measurement | ModelMeasurement) -> int:
+        """The measurement's degrees of freedom: its rows less those of pinned states (measured
+        as the constant the state is pinned at, they add nothing to its squared distance)."""
+        if isinstance(measurement, ModelMeasurement):
+            return measurement.model.size
+        if not self._pinned:
+            return measurement.size
+        return sum(1 for i in measurement.indices if int(i) not in self._pinned)
 
     def _states_of(self, measurement: Measurement | ModelMeasurement) -> tuple[int, ...]:
         """The motion states a measurement observes (a model's: nonzero Jacobian columns)."""

@@ -101,7 +101,8 @@ class FusionSettings:
     adaptive_process_noise: AdaptiveNoise | None = None
     #: the divergence monitor (None: off)
     divergence: DivergenceSettings | None = None
-    #: the states measured as constants with every measurement (two_d_mode), never inflated
+    #: the states measured as constants with every measurement (two_d_mode): not counted in
+    #: the adaptive estimators' degrees of freedom, never inflated
     pinned_states: tuple[int, ...] = ()
 
     @property

@@ -156,7 +156,7 @@ def settings_from(config: FilterConfig) -> FusionSettings:
         ),
         adaptive_process_noise=config.adaptive_process_noise,
         divergence=config.divergence,
-        pinned_states=tuple(config.pinned_state_indices) if config.divergence else (),
+        pinned_states=tuple(config.pinned_state_indices),
     )
 
 

@@ -23,6 +23,7 @@ Then ``OUT/summary.json`` (one object per scenario) and ``OUT/report.html``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -36,6 +37,7 @@ import numpy as np
 
 from roboloc.config import FilterConfig, load_chain_config, load_filter_config
 from roboloc.config.navsat import is_chain_file
+from roboloc.core.state import Gaussian
 from roboloc.errors import ConfigError, DataError
 from roboloc.eval import evaluate, read_trajectory, recovery_time
 from roboloc.eval.evaluate import Evaluation
@@ -46,6 +48,7 @@ from roboloc.io import write_estimates
 from roboloc.localize.chain import ChainResult, run_chain
 from roboloc.localize.runner import RunResult, run_log
 from roboloc.localize.smooth import SMOOTHING_METHODS, smooth_log
+from roboloc.report._adaptive import adaptive_figures, with_adaptive_noise
 from roboloc.report.html import write_html_report
 from roboloc.sensing.messages import NAVSAT_STATUS_NO_FIX
 from roboloc.sim import GpsFix, SimulatedRun, get_scenario, simulate, write_log
@@ -104,6 +107,8 @@ class ScenarioReport:
     plots: dict[str, Path] = field(default_factory=dict)
     #: the filter's and the smoothers' ATE, max error and NEES (``None``: not smoothed)
     smoothing: dict[str, dict[str, Any]] | None = None
+    #: the same log fused with the demo's adaptive-noise setting (``None``: not run)
+    adaptive: dict[str, Any] | None = None
 
     @property
     def checks(self) -> dict[str, bool]:
@@ -172,6 +177,7 @@ class ScenarioReport:
             "gps": self.gps,
             "checks": self.checks,
             "smoothing": self.smoothing,
+            "adaptive": self.adaptive,
             "wall_time_s": self.wall_s,
             "files": {k: str(v) for k, v in sorted(self.plots.items())},
         }
@@ -213,15 +219,23 @@ def _collector(config: FilterConfig) -> OutcomeCollector:
 
 
 def _fuse(
-    config_path: Path, log_path: Path
+    config_path: Path,
+    log_path: Path,
+    *,
+    adapt: Callable[[FilterConfig], FilterConfig] | None = None,
 ) -> tuple[FilterConfig, RunResult, OutcomeCollector, ChainResult | None]:
     """What ``roboloc run CONFIG --bag LOG`` runs: one filter, or a chain of filters and a
-    navsat transform; the filter whose estimates ``--output`` writes, its outcomes."""
+    navsat transform; the filter whose estimates ``--output`` writes, its outcomes.  ``adapt``
+    changes each filter's configuration first (the adaptive-noise setting)."""
     if not is_chain_file(config_path):
         config = load_filter_config(config_path)
+        if adapt is not None:
+            config = adapt(config)
         collector = _collector(config)
         return config, run_log(config, log_path, on_outcome=collector), collector, None
     chain = load_chain_config(config_path)
+    if adapt is not None:
+        chain = dataclasses.replace(chain, filters=tuple(adapt(f) for f in chain.filters))
     collectors: dict[str, OutcomeCollector] = {}
 
     def hook(node: str) -> OutcomeCollector:
@@ -293,6 +307,21 @@ def _figures(evaluation: Evaluation, wall_s: float | None) -> dict[str, Any]:
     }
 
 
+def _written_and_evaluated(
+    path: Path, estimates: Sequence[Gaussian], config: FilterConfig, truth: Trajectory
+) -> Evaluation:
+    """``estimates`` written to ``path`` (with covariance), read back and evaluated against the
+    truth as the filter's estimate is."""
+    write_estimates(
+        path,
+        estimates,
+        world_frame=config.world_frame,
+        base_link_frame=config.base_link_frame_output,
+    )
+    estimate = read_trajectory(path, topic="/odometry/filtered")
+    return evaluate(estimate, truth, align="none", max_dt=MAX_DT_S, planar=True)
+
+
 def _smoothing(
     config: FilterConfig, log_path: Path, directory: Path, truth: Trajectory, fused: Evaluation
 ) -> dict[str, dict[str, Any]]:
@@ -304,16 +333,24 @@ def _smoothing(
         result = smooth_log(config, log_path, method=method)
         wall = time.perf_counter() - started
         path = directory / f"smoothed_{method}.bag"
-        write_estimates(
-            path,
-            result.estimates,
-            world_frame=config.world_frame,
-            base_link_frame=config.base_link_frame_output,
-        )
-        estimate = read_trajectory(path, topic="/odometry/filtered")
-        evaluation = evaluate(estimate, truth, align="none", max_dt=MAX_DT_S, planar=True)
+        evaluation = _written_and_evaluated(path, result.estimates, config, truth)
         out[method] = _figures(evaluation, wall)
     return out
+
+
+def _adaptive(
+    config_path: Path,
+    log_path: Path,
+    directory: Path,
+    truth: Trajectory,
+    run: SimulatedRun,
+    fixes: Trajectory | None,
+) -> dict[str, Any]:
+    """The log fused with the adaptive-noise setting (``adaptive.bag``), evaluated as the
+    filter is."""
+    config, result, _, _ = _fuse(config_path, log_path, adapt=with_adaptive_noise)
+    evaluation = _written_and_evaluated(directory / "adaptive.bag", result.estimates, config, truth)
+    return adaptive_figures(evaluation, result, _kidnap_summary(run, evaluation, fixes))
 
 
 def evaluate_scenario(
@@ -324,12 +361,16 @@ def evaluate_scenario(
     config_dir: str | os.PathLike[str] | None = None,
     plots: bool = True,
     smoothing: bool = True,
+    adaptive: bool = False,
 ) -> ScenarioReport:
     """Simulate, fuse, evaluate and plot one scenario into ``out_dir/<name>/``.
 
     ``scenario`` is a shipped scenario's name or a :class:`~roboloc.sim.scenarios.Scenario`;
     its configuration is ``config_dir/<name>.yaml``.  With ``smoothing`` a scenario of one
-    filter is also smoothed (``roboloc smooth``, every method) and evaluated the same way.
+    filter is also smoothed (``roboloc smooth``, every method) and evaluated the same way; with
+    ``adaptive`` the log is fused again with the demo's adaptive-noise setting
+    (:func:`~roboloc.report._adaptive.with_adaptive_noise`) and evaluated the same way
+    (``adaptive.bag``).
 
     Raises:
         ConfigError: for an unknown scenario or a missing / invalid configuration.
@@ -394,6 +435,11 @@ def evaluate_scenario(
     if isinstance(scenario.fix, GpsFix) and chain_result is not None:
         gps = _gps_summary(run, scenario.fix, chain_result)
     wall["evaluate"] = time.perf_counter() - started
+    adaptive_summary = None
+    if adaptive:
+        started = time.perf_counter()
+        adaptive_summary = _adaptive(config_path, log_path, directory, truth, run, fixes)
+        wall["adaptive"] = time.perf_counter() - started
 
     report = ScenarioReport(
         scenario=scenario,
@@ -413,6 +459,7 @@ def evaluate_scenario(
         gps=gps,
         wall_s=wall,
         smoothing=smoothed,
+        adaptive=adaptive_summary,
         plots={"log": log_path, "estimate": fused_log, "estimate_tum": directory / "fused.tum"},
     )
     if plots:
@@ -486,6 +533,7 @@ def run_demo(
     plots: bool = True,
     progress: Callable[[str], None] | None = None,
     smoothing: bool = True,
+    adaptive: bool = True,
 ) -> list[ScenarioReport]:
     """Run :func:`evaluate_scenario` for each name, then write summary.json and report.html."""
     out = Path(out_dir)
@@ -501,7 +549,13 @@ def run_demo(
             progress(name)
         reports.append(
             evaluate_scenario(
-                name, out, seed=seed, config_dir=config_dir, plots=plots, smoothing=smoothing
+                name,
+                out,
+                seed=seed,
+                config_dir=config_dir,
+                plots=plots,
+                smoothing=smoothing,
+                adaptive=adaptive,
             )
         )
     write_summary(out / "summary.json", reports)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["demo_table", "evaluation_table", "format_table", "smoothing_table"]
+__all__ = ["adaptive_table", "demo_table", "evaluation_table", "format_table", "smoothing_table"]
 
 
 def format_table(rows: Sequence[Sequence[str]], *, right: Sequence[bool] | None = None) -> str:
@@ -94,6 +94,64 @@ def smoothing_table(summaries: Sequence[dict[str, Any]]) -> str:
     if len(rows) == 1:
         return ""
     return format_table(rows)
+
+
+def adaptive_table(summaries: Sequence[dict[str, Any]]) -> str:
+    """Each scenario fused with fixed noise (its shipped config) and with the demo's adaptive
+    setting (docs/adaptive.md), side by side: NEES against its bounds, ATE, kidnap recovery;
+    then how many scenarios each puts inside the bounds."""
+    rows = [
+        [
+            "scenario",
+            "NEES fixed",
+            "NEES adaptive",
+            "95% bounds (adaptive)",
+            "ATE fixed [m]",
+            "ATE adaptive [m]",
+            "ATE change",
+            "kidnap recovery fixed / adaptive [s]",
+            "divergences",
+        ]
+    ]
+    inside = {"fixed": 0, "adaptive": 0}
+    for s in summaries:
+        adaptive = s.get("adaptive")
+        if not adaptive:
+            continue
+        fixed_bounds = s["nees_position_bounds"]
+        bounds = adaptive["nees_position_bounds"]
+        fixed_nees = s["nees_position_mean"]
+        if fixed_bounds is not None and fixed_bounds[0] <= fixed_nees <= fixed_bounds[1]:
+            inside["fixed"] += 1
+        if adaptive["nees_position_within"]:
+            inside["adaptive"] += 1
+        kidnap = s["kidnap"]
+        change = adaptive["ate_rmse_m"] / s["ate_rmse_fused_m"] - 1.0
+        rows.append(
+            [
+                s["name"],
+                _number(fixed_nees, 2),
+                _number(adaptive["nees_position_mean"], 2)
+                + (" in" if adaptive["nees_position_within"] else ""),
+                "-" if bounds is None else f"[{bounds[0]:.2f}, {bounds[1]:.2f}]",
+                _number(s["ate_rmse_fused_m"]),
+                _number(adaptive["ate_rmse_m"]),
+                f"{100.0 * change:+.1f} %",
+                "-"
+                if kidnap is None
+                else f"{_number(kidnap['recovery_time_s'], 2)} / "
+                f"{_number(adaptive['kidnap_recovery_time_s'], 2)}",
+                str(adaptive["divergences"]),
+            ]
+        )
+    if len(rows) == 1:
+        return ""
+    n = len(rows) - 1
+    table = format_table(rows, right=[False, *([True] * 8)])
+    return (
+        f"{table}\nNEES inside its 95 % bounds: {inside['adaptive']} of {n} scenarios with the "
+        f"adaptive setting, {inside['fixed']} of {n} with fixed noise"
+    )
 
 
 def _nis_text(measurements: dict[str, Any]) -> str:
