@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= out
 
-.PHONY: demo test coverage lint setup clean bench fuzz soak
+.PHONY: demo test coverage lint setup setup-ros2 clean bench fuzz soak
 
 $(BIN)/roboloc: pyproject.toml
 	$(PY) -m venv --system-site-packages $(VENV)
@@ -12,7 +12,19 @@ $(BIN)/roboloc: pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(BIN)/roboloc
 
+# The live ROS 2 node's tests run their processes in a virtualenv of its own: Jazzy's rclpy
+# wheels (the ros2 extra) and Debian's ROS 1 packages, which the main one sees, both provide
+# nav_msgs, std_msgs, ... (docs/ros2.md).  make test builds it; the tests find it by its path.
+ROS2_VENV := .venv-ros2
+$(ROS2_VENV)/bin/roboloc: pyproject.toml
+	$(PY) -m venv $(ROS2_VENV)
+	$(ROS2_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(ROS2_VENV)/bin/python -m pip install --quiet -e '.[ros2]'
+	touch $(ROS2_VENV)/bin/roboloc
+
 setup: $(BIN)/roboloc
+
+setup-ros2: $(ROS2_VENV)/bin/roboloc
 
 demo: setup
 	$(BIN)/roboloc demo --scenario all --out $(OUT)/demo
@@ -22,7 +34,7 @@ lint: setup
 	$(BIN)/ruff format --check src tests benchmarks
 	$(BIN)/mypy
 
-test: setup lint
+test: setup setup-ros2 lint
 	$(BIN)/python -m pytest --durations=15
 
 # The same suite under coverage: line tracing makes it two to four times slower, which is why it
@@ -50,4 +62,4 @@ bench: setup
 	$(BIN)/python benchmarks/bench_core.py
 
 clean:
-	rm -rf $(VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(ROS2_VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache

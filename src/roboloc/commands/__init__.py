@@ -18,5 +18,6 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("eval", "eval", "evaluate an estimated trajectory against ground truth"),
     ("demo", "demo", "simulate, fuse, evaluate and report the shipped scenarios"),
     ("ros1", "ros1", "run the filter live as a ROS 1 node (drop-in for ekf_localization_node)"),
+    ("ros2", "ros2", "run the filter live as a ROS 2 node (drop-in for ekf_node / ukf_node)"),
     ("dataset", "dataset", "convert a public dataset (MRCLAM, Labyrinth, CMU Plaza) into a log"),
 )

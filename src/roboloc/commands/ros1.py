@@ -7,16 +7,22 @@ transform (navsat_transform_node).  A CONFIG file called ``navsat`` is given as 
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from roboloc.errors import ConfigError, FrameError
 from roboloc.frames import parse_static_transform_args
 
+if TYPE_CHECKING:
+    from roboloc.localize.runner import StaticTf
+
 __all__ = [
     "NAVSAT_MODE",
     "add_arguments",
+    "add_live_options",
     "run",
     "split_mode",
     "split_ros_args",
+    "static_transforms",
     "take_extra_arguments",
 ]
 
@@ -39,6 +45,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "or launch XML); then ROS remappings",
     )
     parser.add_argument("--node", help="which node of a multi-node parameter file to run")
+    add_live_options(parser)
+
+
+def add_live_options(parser: argparse.ArgumentParser) -> None:
+    """The options the ROS 1 and ROS 2 filter nodes share: ``--reorder-window``, ``--static-tf``."""
     parser.add_argument(
         "--reorder-window",
         type=float,
@@ -54,6 +65,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar='"x y z yaw pitch roll parent child"',
         help="a static transform, in static_transform_publisher's argument order (repeatable)",
     )
+
+
+def static_transforms(args: argparse.Namespace) -> list[StaticTf]:
+    """The ``--static-tf`` transforms of the command line.
+
+    Raises:
+        ConfigError: one of them is not "x y z yaw pitch roll parent child".
+    """
+    try:
+        return [parse_static_transform_args(text) for text in args.static_tf]
+    except FrameError as err:
+        raise ConfigError(f"--static-tf: {err}") from err
 
 
 def take_extra_arguments(args: argparse.Namespace, extra: list[str]) -> bool:
@@ -92,10 +115,7 @@ def run(args: argparse.Namespace) -> int:
     config_path, remaps = split_ros_args(rest)
     if args.node and config_path is None:
         raise ConfigError("--node picks a node of a CONFIG file; no CONFIG was given.")
-    try:
-        static = [parse_static_transform_args(text) for text in args.static_tf]
-    except FrameError as err:
-        raise ConfigError(f"--static-tf: {err}") from err
+    static = static_transforms(args)
     if navsat:
         if args.reorder_window is not None:
             raise ConfigError(

@@ -12,7 +12,6 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-import numpy as np
 import rospy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import (
@@ -29,7 +28,14 @@ from roboloc.config.sensor_kinds import SENSOR_TABLE
 from roboloc.core.state import Gaussian
 from roboloc.diagnostics import TopicStats
 from roboloc.errors import ConfigError
-from roboloc.frames import Transform, estimate_pose
+from roboloc.frames import Transform
+from roboloc.io.outgoing import (
+    DiagnosticsClasses,
+    fill_accel,
+    fill_diagnostics,
+    fill_odometry,
+    fill_transform,
+)
 
 __all__ = [
     "MESSAGE_CLASSES",
@@ -87,58 +93,33 @@ def ros_time(seconds: float) -> Any:
 
 
 def odometry_message(estimate: Gaussian, *, world_frame: str, child_frame: str) -> Any:
-    """nav_msgs/Odometry of an estimate: pose in ``world_frame``, twist in ``child_frame``.
-
-    The pose and twist covariances are the filter's 6x6 blocks, row-major, as the peer fills them.
-    """
-    pose = estimate_pose(estimate)
-    msg = Odometry()
-    msg.header.stamp = ros_time(estimate.stamp)
-    msg.header.frame_id = world_frame
-    msg.child_frame_id = child_frame
-    position = msg.pose.pose.position
-    position.x, position.y, position.z = (float(v) for v in pose.position)
-    orientation = msg.pose.pose.orientation
-    orientation.x, orientation.y, orientation.z, orientation.w = (float(v) for v in pose.q_xyzw)
-    msg.pose.covariance = [float(v) for v in pose.pose_covariance.ravel()]
-    linear, angular = msg.twist.twist.linear, msg.twist.twist.angular
-    linear.x, linear.y, linear.z = (float(v) for v in pose.linear_velocity)
-    angular.x, angular.y, angular.z = (float(v) for v in pose.angular_velocity)
-    msg.twist.covariance = [float(v) for v in pose.twist_covariance.ravel()]
-    return msg
+    """nav_msgs/Odometry of an estimate (see :func:`roboloc.io.outgoing.fill_odometry`)."""
+    return fill_odometry(
+        Odometry(),
+        estimate,
+        world_frame=world_frame,
+        child_frame=child_frame,
+        stamp=ros_time(estimate.stamp),
+    )
 
 
 def accel_message(estimate: Gaussian, *, frame: str) -> Any:
-    """geometry_msgs/AccelWithCovarianceStamped: the linear acceleration (body frame).
-
-    The angular acceleration is not estimated: its values are 0 and its covariance block is 0,
-    as the peer publishes it.
-    """
-    pose = estimate_pose(estimate)
-    msg = AccelWithCovarianceStamped()
-    msg.header.stamp = ros_time(estimate.stamp)
-    msg.header.frame_id = frame
-    linear = msg.accel.accel.linear
-    linear.x, linear.y, linear.z = (float(v) for v in pose.linear_acceleration)
-    covariance = np.zeros((6, 6))
-    covariance[:3, :3] = pose.acceleration_covariance
-    msg.accel.covariance = [float(v) for v in covariance.ravel()]
-    return msg
+    """geometry_msgs/AccelWithCovarianceStamped (see :func:`roboloc.io.outgoing.fill_accel`)."""
+    return fill_accel(
+        AccelWithCovarianceStamped(), estimate, frame=frame, stamp=ros_time(estimate.stamp)
+    )
 
 
 def transform_message(
     parent_from_child: Transform, *, parent: str, child: str, stamp: float
 ) -> Any:
     """geometry_msgs/TransformStamped of ``parent_from_child``."""
-    msg = TransformStamped()
-    msg.header.stamp = ros_time(stamp)
-    msg.header.frame_id = parent
-    msg.child_frame_id = child
-    t = msg.transform.translation
-    t.x, t.y, t.z = (float(v) for v in parent_from_child.translation)
-    r = msg.transform.rotation
-    r.x, r.y, r.z, r.w = (float(v) for v in parent_from_child.q_xyzw)
-    return msg
+    return fill_transform(
+        TransformStamped(), parent_from_child, parent=parent, child=child, stamp=ros_time(stamp)
+    )
+
+
+_DIAGNOSTICS = DiagnosticsClasses(status=DiagnosticStatus, key_value=KeyValue)
 
 
 def diagnostics_message(
@@ -149,36 +130,13 @@ def diagnostics_message(
     state: Mapping[str, object],
     warnings: list[str],
 ) -> Any:
-    """diagnostic_msgs/DiagnosticArray: one status for the filter, one per input topic.
-
-    A topic's level is WARN when ``warnings`` names it (something was rejected or dropped since
-    the last report), else OK.
-    """
-    array = DiagnosticArray()
-    array.header.stamp = ros_time(stamp)
-    filter_status = DiagnosticStatus()
-    filter_status.name = f"{node_name.lstrip('/')}: filter"
-    filter_status.hardware_id = "roboloc"
-    filter_status.level = DiagnosticStatus.WARN if warnings else DiagnosticStatus.OK
-    filter_status.message = "; ".join(warnings) if warnings else "OK"
-    filter_status.values = [KeyValue(key=k, value=str(v)) for k, v in state.items()]
-    array.status.append(filter_status)
-    for topic, stats in sorted(topics.items()):
-        status = DiagnosticStatus()
-        status.name = f"{node_name.lstrip('/')}: {topic}"
-        status.hardware_id = "roboloc"
-        warned = any(w.startswith(topic + ":") for w in warnings)
-        status.level = DiagnosticStatus.WARN if warned else DiagnosticStatus.OK
-        status.message = "rejected or dropped input" if warned else "OK"
-        values = {
-            "read": stats.read,
-            "measurements": stats.measurements,
-            "fused": stats.fused,
-            "rejected": stats.rejected,
-            "failed": stats.failed,
-            "dropped": stats.dropped_total,
-        }
-        values.update({f"dropped: {reason}": n for reason, n in stats.dropped.items()})
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        array.status.append(status)
-    return array
+    """diagnostic_msgs/DiagnosticArray (see :func:`roboloc.io.outgoing.fill_diagnostics`)."""
+    return fill_diagnostics(
+        DiagnosticArray(),
+        classes=_DIAGNOSTICS,
+        node_name=node_name,
+        stamp=ros_time(stamp),
+        topics=topics,
+        state=state,
+        warnings=warnings,
+    )

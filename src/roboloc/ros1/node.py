@@ -45,6 +45,7 @@ from roboloc.core.state import Gaussian
 from roboloc.errors import DataError, FrameError, RobolocError
 from roboloc.frames import estimate_pose, map_from_odom, world_from_base
 from roboloc.io import to_record
+from roboloc.io.outgoing import diagnostics_state, live_summary, topic_warnings
 from roboloc.localize.live import DEFAULT_REORDER_WINDOW, LiveLocalizer, warm_up
 from roboloc.localize.runner import StaticTf
 from roboloc.sensing.messages import PoseMsg, VelocityCommandMsg
@@ -327,28 +328,8 @@ class LocalizationNode:
     def _on_diagnostics(self, event: Any) -> None:
         with self._lock:
             topics = dict(self.localizer.topic_stats)
-            warnings = []
-            for topic, stats in topics.items():
-                now = (stats.rejected + stats.failed, stats.dropped_total)
-                before = self._reported.get(topic, (0, 0))
-                if now != before:
-                    warnings.append(
-                        f"{topic}: {now[0] - before[0]} rejected, {now[1] - before[1]} dropped "
-                        "since the last report"
-                    )
-                self._reported[topic] = now
-            fusion = self.localizer.fusion_stats
-            state = {
-                "enabled": self.localizer.enabled,
-                "processing": self.localizer.processing,
-                "initialized": self.localizer.initialized,
-                "last measurement time": f"{self.localizer.last_measurement_time:.3f}",
-                "measurements processed": fusion.processed,
-                "lagged dropped": fusion.lagged_dropped,
-                "replays": fusion.replays,
-                "late measurements fused without prediction": self.localizer.late_corrected,
-                "estimates published": self.published,
-            }
+            warnings = topic_warnings(topics, self._reported)
+            state = diagnostics_state(self.localizer, published=self.published)
             message = diagnostics_message(
                 node_name=self.name,
                 stamp=rospy.Time.now().to_sec(),
@@ -361,21 +342,7 @@ class LocalizationNode:
     def summary(self) -> str:
         """Per topic read / fused / rejected / dropped (with reasons), and the fusion counts."""
         with self._lock:
-            lines = [f"{self.name}: per-topic counts"]
-            for topic, st in sorted(self.localizer.topic_stats.items()):
-                why = ", ".join(f"{reason}: {n}" for reason, n in st.dropped.most_common())
-                lines.append(
-                    f"  {topic}: read {st.read}, fused {st.fused}, rejected {st.rejected}, "
-                    f"dropped {st.dropped_total}" + (f" ({why})" if why else "")
-                )
-            f = self.localizer.fusion_stats
-            lines.append(
-                f"  {f.processed} measurements processed, {f.lagged_dropped} lagged dropped, "
-                f"{f.replays} replays, {self.localizer.late_corrected} late measurements fused "
-                f"without prediction, {f.timeout_predictions} timeout predictions, "
-                f"{self.published} estimates published"
-            )
-        return "\n".join(lines)
+            return live_summary(self.name, self.localizer, published=self.published)
 
     def shutdown(self) -> None:
         for timer in self.timers:

@@ -1,0 +1,59 @@
+"""``roboloc ros2 [CONFIG] [--ros-args ...]``: the live ROS 2 filter node (docs/ros2.md).
+
+A drop-in for robot_localization's ekf_node and ukf_node on rclpy: parameters as the peer's
+nodes take them (``--ros-args --params-file FILE``, ``-p name:=value``, ``-r __node:=NAME``),
+or a CONFIG file, which is handed to rclpy as a parameter file of the node named after it.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from roboloc.commands.ros1 import add_live_options, static_transforms
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = (
+        "Run the filter live as a ROS 2 node (rclpy), a drop-in for robot_localization's "
+        "ekf_node / ukf_node. Parameters come from CONFIG or, as for the peer's nodes, from "
+        "--ros-args --params-file FILE; every ROS argument after --ros-args goes to rclpy."
+    )
+    parser.add_argument(
+        "config",
+        nargs="?",
+        metavar="CONFIG",
+        help="a ROS 2 parameter file (its filter node names the node)",
+    )
+    parser.add_argument("--node", help="which filter node of a multi-node parameter file to run")
+    add_live_options(parser)
+    parser.add_argument(
+        "--ros-args",
+        dest="ros_args",
+        nargs=argparse.REMAINDER,
+        default=[],
+        metavar="ARG",
+        help="ROS 2 arguments, to the end of the line (--params-file FILE, -r from:=to, "
+        "-p name:=value)",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    static = static_transforms(args)
+    if args.config is not None:
+        # check the file before ROS is touched, so that a bad one fails at once
+        from roboloc.config import load_filter_config
+
+        load_filter_config(args.config, node=args.node)
+    from roboloc.localize.live import DEFAULT_REORDER_WINDOW
+    from roboloc.ros2 import run_node
+
+    window = DEFAULT_REORDER_WINDOW if args.reorder_window is None else args.reorder_window
+    return run_node(
+        config_path=args.config,
+        node=args.node,
+        static_transforms=static,
+        ros_args=list(args.ros_args),
+        reorder_window=window,
+    )
