@@ -14,7 +14,8 @@ node (:mod:`roboloc.ros1.node`) does:
 * a timer at ``frequency`` Hz of the node's clock (``/clock`` under ``use_sim_time``):
   ``LiveLocalizer.tick(now)`` -> ``odometry/filtered``, optionally ``accel/filtered``;
 * the ``set_pose`` topic (geometry_msgs/PoseWithCovarianceStamped), the services ``enable`` and
-  ``reset`` (std_srvs/Empty), and ``/diagnostics`` once per ``diagnostic_period`` seconds.
+  ``reset`` (std_srvs/Empty), and ``/diagnostics`` once per ``diagnostic_period`` seconds of
+  the wall clock (so that it reports while a simulated clock stands still).
 
 rclpy's default executor runs one callback at a time, so the localizer needs no lock.
 """
@@ -37,6 +38,7 @@ from geometry_msgs.msg import (
     TwistWithCovarianceStamped,
 )
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, MagneticField
@@ -171,7 +173,14 @@ class FilterNode:
             "diagnostic_updater.period", config.live_only.get("diagnostic_period", 1.0)
         )
         period = float(period_value) if isinstance(period_value, int | float) else 1.0
-        self.timers = [node.create_timer(period if period > 0.0 else 1.0, self._on_diagnostics)]
+        # the diagnostics go out by the wall clock: they report while a simulated clock stands
+        self.timers = [
+            node.create_timer(
+                period if period > 0.0 else 1.0,
+                self._on_diagnostics,
+                clock=Clock(clock_type=ClockType.STEADY_TIME),
+            )
+        ]
         if start_timer:
             self.timers.append(node.create_timer(1.0 / config.frequency, self._on_timer))
         if config.disabled_at_startup:

@@ -1,0 +1,98 @@
+"""An rclpy bag player: ``_player.py BAG2_DIR RATE WORKDIR TOPIC...``.
+
+Plays a ROS 2 bag (rosbags reads it; each message goes out as its stored CDR bytes) at RATE
+times real time, with ``/clock`` (rosgraph_msgs/Clock) set to a message's log time before it is
+sent when that moves the clock on by 5 ms or more.  It starts once every TOPIC has a subscriber
+(at most 400 s: a node without numba's cache compiles its kernels first).  After the last
+message it waits until the node's ``/diagnostics`` count every message as read, then moves the
+clock on by 50 ms twice, so that the filter ticks past the bag's end without reaching a sensor
+timeout; then it writes ``WORKDIR/played`` and exits.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosbags.highlevel import AnyReader
+from rosgraph_msgs.msg import Clock
+
+from roboloc.ros2.node import SENSOR_CLASSES, ros_time
+
+TAIL_STEP_S = 0.05
+DRAIN_TIMEOUT_S = 120.0
+#: a node compiles its kernels before it subscribes (minutes without numba's cache)
+SUBSCRIBER_TIMEOUT_S = 400.0
+#: /clock goes out before a message when it moved on by at least this much (ns)
+CLOCK_STEP_NS = 5_000_000
+
+
+def _wait_until_read(node: Any, *, len_sent: int, timeout: float) -> None:
+    """Wait until the node's /diagnostics count every message sent as read (a slow node may
+    still be working through its queues when the last one is out)."""
+    read: dict[str, int] = {}
+
+    def on_diagnostics(msg: Any) -> None:
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if "read" in values:
+                read[status.name] = int(values["read"])
+
+    subscription = node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
+    deadline = time.monotonic() + timeout
+    while sum(read.values()) < len_sent and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    node.destroy_subscription(subscription)
+    if sum(read.values()) < len_sent:
+        raise SystemExit(f"the node read {sum(read.values())} of {len_sent} messages")
+
+
+def main(bag: Path, rate: float, workdir: Path, topics: list[str]) -> int:
+    rclpy.init()
+    node = rclpy.create_node("roboloc_test_player")
+    clock = node.create_publisher(Clock, "/clock", 10)
+    with AnyReader([bag]) as reader:
+        connections = [c for c in reader.connections if c.topic in topics]
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        pubs = {
+            c.topic: node.create_publisher(SENSOR_CLASSES[c.msgtype], c.topic, qos)
+            for c in connections
+        }
+        deadline = time.monotonic() + SUBSCRIBER_TIMEOUT_S
+        while any(p.get_subscription_count() == 0 for p in pubs.values()):
+            if time.monotonic() > deadline:
+                raise SystemExit(f"no subscriber on {topics} after {SUBSCRIBER_TIMEOUT_S} s")
+            time.sleep(0.05)
+        time.sleep(0.5)  # let the subscriptions' discovery settle both ways
+        start_wall, start_log, last, clock_ns, sent = time.monotonic(), None, 0, 0, 0
+        for connection, log_ns, raw in reader.messages(connections=connections):
+            if start_log is None:
+                start_log = log_ns
+            due = start_wall + (log_ns - start_log) * 1e-9 / rate
+            delay = due - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            if log_ns - clock_ns >= CLOCK_STEP_NS:
+                clock.publish(Clock(clock=ros_time(log_ns * 1e-9)))
+                clock_ns = log_ns
+            pubs[connection.topic].publish(bytes(raw))
+            sent += 1
+            last = log_ns
+        _wait_until_read(node, len_sent=sent, timeout=DRAIN_TIMEOUT_S)
+        for k in (1, 2):
+            time.sleep(0.5)
+            clock.publish(Clock(clock=ros_time(last * 1e-9 + k * TAIL_STEP_S)))
+        time.sleep(0.5)
+    (workdir / "played").write_text(str(last))
+    node.destroy_node()
+    rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(Path(sys.argv[1]), float(sys.argv[2]), Path(sys.argv[3]), sys.argv[4:]))
