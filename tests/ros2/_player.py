@@ -1,12 +1,12 @@
-"""An rclpy bag player: ``_player.py BAG2_DIR RATE WORKDIR TOPIC...``.
+"""An rclpy bag player: ``_player.py BAG2_DIR RATE WORKDIR NODES TOPIC...``.
 
 Plays a ROS 2 bag (rosbags reads it; each message goes out as its stored CDR bytes) at RATE
 times real time, with ``/clock`` (rosgraph_msgs/Clock) set to a message's log time before it is
-sent when that moves the clock on by 5 ms or more.  It starts once every TOPIC has a subscriber
-(at most 400 s: a node without numba's cache compiles its kernels first).  After the last
-message it waits until the node's ``/diagnostics`` count every message as read, then moves the
-clock on by 50 ms twice, so that the filter ticks past the bag's end without reaching a sensor
-timeout; then it writes ``WORKDIR/played`` and exits.
+sent when that moves the clock on by 5 ms or more.  It starts once every TOPIC has NODES
+subscribers (at most 400 s: a node without numba's cache compiles its kernels first).  After the
+last message it waits until the ``/diagnostics`` of NODES nodes count every message as read,
+then moves the clock on by 50 ms twice, so that the filters tick past the bag's end without
+reaching a sensor timeout; then it writes ``WORKDIR/played`` and exits.
 """
 
 from __future__ import annotations
@@ -32,27 +32,32 @@ SUBSCRIBER_TIMEOUT_S = 400.0
 CLOCK_STEP_NS = 5_000_000
 
 
-def _wait_until_read(node: Any, *, len_sent: int, timeout: float) -> None:
-    """Wait until the node's /diagnostics count every message sent as read (a slow node may
-    still be working through its queues when the last one is out)."""
-    read: dict[str, int] = {}
+def _wait_until_read(node: Any, *, nodes: int, sent: int, timeout: float) -> None:
+    """Wait until the /diagnostics of ``nodes`` nodes each count every message sent as read
+    (a slow node may still be working through its queues when the last one is out)."""
+    read: dict[str, dict[str, int]] = {}
 
     def on_diagnostics(msg: Any) -> None:
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
             if "read" in values:
-                read[status.name] = int(values["read"])
+                name, _, topic = status.name.partition(": ")
+                read.setdefault(name, {})[topic] = int(values["read"])
+
+    def done() -> bool:
+        totals = [sum(topics.values()) for topics in read.values()]
+        return len(totals) >= nodes and all(t >= sent for t in totals)
 
     subscription = node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
     deadline = time.monotonic() + timeout
-    while sum(read.values()) < len_sent and time.monotonic() < deadline:
+    while not done() and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.1)
     node.destroy_subscription(subscription)
-    if sum(read.values()) < len_sent:
-        raise SystemExit(f"the node read {sum(read.values())} of {len_sent} messages")
+    if not done():
+        raise SystemExit(f"the nodes did not read all {sent} messages: {read}")
 
 
-def main(bag: Path, rate: float, workdir: Path, topics: list[str]) -> int:
+def main(bag: Path, rate: float, workdir: Path, nodes: int, topics: list[str]) -> int:
     rclpy.init()
     node = rclpy.create_node("roboloc_test_player")
     clock = node.create_publisher(Clock, "/clock", 10)
@@ -64,7 +69,7 @@ def main(bag: Path, rate: float, workdir: Path, topics: list[str]) -> int:
             for c in connections
         }
         deadline = time.monotonic() + SUBSCRIBER_TIMEOUT_S
-        while any(p.get_subscription_count() == 0 for p in pubs.values()):
+        while any(p.get_subscription_count() < nodes for p in pubs.values()):
             if time.monotonic() > deadline:
                 raise SystemExit(f"no subscriber on {topics} after {SUBSCRIBER_TIMEOUT_S} s")
             time.sleep(0.05)
@@ -83,7 +88,7 @@ def main(bag: Path, rate: float, workdir: Path, topics: list[str]) -> int:
             pubs[connection.topic].publish(bytes(raw))
             sent += 1
             last = log_ns
-        _wait_until_read(node, len_sent=sent, timeout=DRAIN_TIMEOUT_S)
+        _wait_until_read(node, nodes=nodes, sent=sent, timeout=DRAIN_TIMEOUT_S)
         for k in (1, 2):
             time.sleep(0.5)
             clock.publish(Clock(clock=ros_time(last * 1e-9 + k * TAIL_STEP_S)))
@@ -95,4 +100,5 @@ def main(bag: Path, rate: float, workdir: Path, topics: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(Path(sys.argv[1]), float(sys.argv[2]), Path(sys.argv[3]), sys.argv[4:]))
+    argv = sys.argv
+    sys.exit(main(Path(argv[1]), float(argv[2]), Path(argv[3]), int(argv[4]), argv[5:]))

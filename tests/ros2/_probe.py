@@ -1,9 +1,9 @@
-"""Records what a roboloc ROS 2 node publishes: ``_probe.py WORKDIR``.
+"""Records what roboloc ROS 2 nodes publish: ``_probe.py WORKDIR [TOPIC...]``.
 
-Subscribes ``/odometry/filtered`` and ``/diagnostics``, writes ``WORKDIR/ready`` once
-subscribed, and when ``WORKDIR/stop`` appears writes ``WORKDIR/probe.json`` (count and last
-odometry, diagnostics seen, the diagnostics messages naming a topic) and exits (after 300 s at
-the latest).
+Subscribes each odometry TOPIC (default ``/odometry/filtered``) and ``/diagnostics``, writes
+``WORKDIR/ready`` once subscribed, and when ``WORKDIR/stop`` appears writes
+``WORKDIR/probe.json`` (per topic the count and the last odometry; the diagnostics seen and
+their warnings) and exits (after 300 s at the latest).
 """
 
 from __future__ import annotations
@@ -32,17 +32,16 @@ def _odometry(msg: Any) -> dict[str, Any]:
     }
 
 
-def main(workdir: Path) -> int:
+def main(workdir: Path, topics: list[str]) -> int:
     rclpy.init()
     node = rclpy.create_node("roboloc_test_probe")
-    seen: dict[str, Any] = {"odometry_count": 0, "last_odometry": None, "diagnostics": 0}
+    odometry: dict[str, dict[str, Any]] = {t: {"count": 0, "last": None} for t in topics}
+    seen: dict[str, Any] = {"odometry": odometry, "diagnostics": 0}
     warnings: list[str] = []
 
-    def on_odometry(msg: Any) -> None:
-        seen["odometry_count"] += 1
-        if seen["last_odometry"] is None:
-            seen["first_odometry"] = _odometry(msg)
-        seen["last_odometry"] = _odometry(msg)
+    def on_odometry(topic: str, msg: Any) -> None:
+        odometry[topic]["count"] += 1
+        odometry[topic]["last"] = _odometry(msg)
 
     def on_diagnostics(msg: Any) -> None:
         seen["diagnostics"] += 1
@@ -50,7 +49,8 @@ def main(workdir: Path) -> int:
             if status.level != b"\x00" and status.message != "OK":
                 warnings.append(f"{status.name}: {status.message}")
 
-    node.create_subscription(Odometry, "/odometry/filtered", on_odometry, 1000)
+    for topic in topics:
+        node.create_subscription(Odometry, topic, lambda msg, t=topic: on_odometry(t, msg), 1000)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
     (workdir / "ready").write_text("")
     deadline = time.monotonic() + 300.0
@@ -64,4 +64,4 @@ def main(workdir: Path) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(Path(sys.argv[1])))
+    sys.exit(main(Path(sys.argv[1]), sys.argv[2:] or ["/odometry/filtered"]))
