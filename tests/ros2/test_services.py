@@ -26,22 +26,32 @@ ekf:
 """
 
 
-def test_services_and_bad_input(ros2: str, tmp_path: Path) -> None:
-    params = tmp_path / "ekf.yaml"
-    params.write_text(PARAMS)
-    procs = Processes(ros2_env(0, tmp_path), tmp_path)
+def _run_with_client(ros2: str, workdir: Path, node_args: list[str], client: Path) -> str:
+    """Run ``roboloc ros2 NODE_ARGS`` and the client script to its end; the node's log.
+
+    The node must still be running when the client is done (nothing it did stopped it), and
+    end with exit code 0 when stopped.
+    """
+    procs = Processes(ros2_env(0, workdir), workdir)
     try:
-        node = procs.start("node", [ros2, "-m", "roboloc.cli", "ros2", str(params)])
-        client = procs.start("client", [ros2, str(CLIENT), str(tmp_path)])
+        node = procs.start("node", [ros2, "-m", "roboloc.cli", "ros2", *node_args])
+        driver = procs.start("client", [ros2, str(client), str(workdir)])
         try:
-            client.wait(timeout=300.0)
+            driver.wait(timeout=300.0)
         except subprocess.TimeoutExpired as err:
             raise AssertionError(f"{err}\n{procs.log('client')}\n{procs.log('node')}") from err
-        assert client.returncode == 0, f"{procs.log('client')}\n--- node ---\n{procs.log('node')}"
-        assert node.poll() is None, procs.log("node")  # bad input did not stop it
+        assert driver.returncode == 0, f"{procs.log('client')}\n--- node ---\n{procs.log('node')}"
+        assert node.poll() is None, procs.log("node")
         assert procs.stop("node") == 0, procs.log("node")
     finally:
         procs.stop_all()
+    return procs.log("node")
+
+
+def test_services_and_bad_input(ros2: str, tmp_path: Path) -> None:
+    params = tmp_path / "ekf.yaml"
+    params.write_text(PARAMS)
+    log = _run_with_client(ros2, tmp_path, [str(params)], CLIENT)
     result = json.loads((tmp_path / "client.json").read_text())
     assert result["estimates_while_disabled"] == 0
     assert result["estimates_after_enable"] > 5
@@ -51,7 +61,6 @@ def test_services_and_bad_input(ros2: str, tmp_path: Path) -> None:
     assert dropped.get("non-finite value", 0) >= 1, dropped
     assert dropped.get("unknown frame", 0) >= 1, dropped
     assert result["estimates_at_end"] > result["estimates_after_enable"]
-    log = procs.log("node")
     assert "enabled." in log and "reset." in log
 
 
@@ -85,3 +94,19 @@ def test_missing_params_file_is_a_config_error(ros2: str, tmp_path: Path) -> Non
     log = procs.log("node")
     assert code == 2, log
     assert str(missing) in log
+
+
+LIFECYCLE_CLIENT = Path(__file__).with_name("_lifecycle_client.py")
+
+
+def test_lifecycle_node_publishes_only_while_active(ros2: str, tmp_path: Path) -> None:
+    params = tmp_path / "ekf.yaml"
+    params.write_text(PARAMS.replace("disabled_at_startup: true", "disabled_at_startup: false"))
+    log = _run_with_client(ros2, tmp_path, ["--lifecycle", str(params)], LIFECYCLE_CLIENT)
+    result = json.loads((tmp_path / "lifecycle.json").read_text())
+    assert result["ok"] == [True, True, True]  # configure, activate, deactivate
+    unconfigured, configured, active, deactivated = result["counts"]
+    assert (unconfigured, configured) == (0, 0)
+    assert active > 10  # 30 Hz for 1.5 s, less start-up
+    assert deactivated <= 2  # at most what was on its way when deactivate answered
+    assert "managed: waiting for configure" in log

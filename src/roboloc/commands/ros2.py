@@ -29,6 +29,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--node", help="which filter node of a multi-node parameter file to run")
     add_live_options(parser)
     parser.add_argument(
+        "--lifecycle",
+        action="store_true",
+        help="run as a managed (lifecycle) node: configure, activate, deactivate, cleanup",
+    )
+    parser.add_argument(
         "--ros-args",
         dest="ros_args",
         nargs=argparse.REMAINDER,
@@ -56,4 +61,5 @@ def run(args: argparse.Namespace) -> int:
         static_transforms=static,
         ros_args=list(args.ros_args),
         reorder_window=window,
+        lifecycle=args.lifecycle,
     )

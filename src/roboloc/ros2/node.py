@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import sys
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import rclpy
@@ -181,10 +181,38 @@ class FilterNode:
                 clock=Clock(clock_type=ClockType.STEADY_TIME),
             )
         ]
+        self.filter_timer: Any = None
         if start_timer:
-            self.timers.append(node.create_timer(1.0 / config.frequency, self._on_timer))
+            self.start()
         if config.disabled_at_startup:
             node.get_logger().info(f"{self.name} is disabled (disabled_at_startup); call enable.")
+
+    def start(self) -> None:
+        """Start the filter timer (and measurement processing, if :meth:`stop` stopped it)."""
+        if self.filter_timer is None:
+            self.filter_timer = self.node.create_timer(1.0 / self.config.frequency, self._on_timer)
+        self.localizer.toggle(True)
+
+    def stop(self) -> None:
+        """Stop the filter timer; incoming messages are dropped ("processing toggled off")."""
+        if self.filter_timer is not None:
+            self.node.destroy_timer(self.filter_timer)
+            self.filter_timer = None
+        self.localizer.toggle(False)
+
+    def destroy(self) -> None:
+        """Remove every subscription, publisher, service and timer of this filter."""
+        self.stop()
+        for subscription in self.subscriptions:
+            self.node.destroy_subscription(subscription)
+        for service in self.services:
+            self.node.destroy_service(service)
+        for timer in self.timers:
+            self.node.destroy_timer(timer)
+        publishers = [self.odometry_pub, self.accel_pub, self.diagnostics_pub]
+        for publisher in publishers:
+            if publisher is not None:
+                self.node.destroy_publisher(publisher)
 
     def now(self) -> float:
         """The node's ROS time in seconds (0 before the first /clock under use_sim_time)."""
@@ -299,6 +327,42 @@ class FilterNode:
         return live_summary(self.name, self.localizer, published=self.published)
 
 
+def _managed_node(name: str, make: Callable[..., FilterNode]) -> Any:
+    """A lifecycle (managed) node: configure makes the filter, activate starts it, deactivate
+    stops it, cleanup removes it; the parameters were checked before (at start)."""
+    from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+
+    class ManagedFilterNode(LifecycleNode):  # type: ignore[misc]
+        def __init__(self) -> None:
+            super().__init__(name)
+            self.filter: FilterNode | None = None
+
+        def on_configure(self, state: Any) -> Any:
+            self.filter = make(self, start=False)
+            return TransitionCallbackReturn.SUCCESS
+
+        def on_activate(self, state: Any) -> Any:
+            if self.filter is not None:
+                self.filter.start()
+            return super().on_activate(state)
+
+        def on_deactivate(self, state: Any) -> Any:
+            if self.filter is not None:
+                self.filter.stop()
+            return super().on_deactivate(state)
+
+        def on_cleanup(self, state: Any) -> Any:
+            if self.filter is not None:
+                self.filter.destroy()
+            self.filter = None
+            return TransitionCallbackReturn.SUCCESS
+
+        def on_shutdown(self, state: Any) -> Any:
+            return self.on_cleanup(state)
+
+    return ManagedFilterNode()
+
+
 def _override_values(node: Any) -> dict[str, object]:
     """The parameters given to the node (file, ``-p``), as plain values by their dotted names.
 
@@ -321,8 +385,14 @@ def run_node(
     static_transforms: Sequence[StaticTf] = (),
     ros_args: Sequence[str] = (),
     reorder_window: float = DEFAULT_REORDER_WINDOW,
+    lifecycle: bool = False,
 ) -> int:
     """Run the node until it is shut down (SIGINT, SIGTERM); returns the exit code.
+
+    With ``lifecycle`` the node is a managed one: it checks its parameters at start and then
+    waits, unconfigured, for the lifecycle transitions (``configure`` makes the filter's topics
+    and services, ``activate`` starts the filter, ``deactivate`` stops it, ``cleanup`` removes
+    it).
 
     ``config_path`` is handed to rclpy as a parameter file (after those of ``ros_args``, which
     are the arguments that followed ``--ros-args``).  Without a ``__node`` remapping the node
@@ -343,7 +413,20 @@ def run_node(
     if config_path:
         args += ["--params-file", config_path]
     rclpy.init(args=args)
-    ros_node = rclpy.create_node(name)
+
+    def make(node: Any, *, start: bool = True) -> FilterNode:
+        made = FilterNode(
+            node,
+            config,
+            static_transforms=static_transforms,
+            reorder_window=reorder_window,
+            start_timer=start,
+        )
+        if not start:
+            made.stop()  # until activated: no ticks, incoming messages dropped
+        return made
+
+    ros_node = _managed_node(name, make) if lifecycle else rclpy.create_node(name)
     try:
         qualified = str(ros_node.get_fully_qualified_name())
         config = parse_filter_params(
@@ -351,16 +434,15 @@ def run_node(
             source=", ".join(files) if files else "the node's parameters",
             node_name=qualified,
         )
-        localization = FilterNode(
-            ros_node, config, static_transforms=static_transforms, reorder_window=reorder_window
-        )
+        localization = None if lifecycle else make(ros_node)
     except Exception:
         ros_node.destroy_node()
         rclpy.try_shutdown()
         raise
     ros_node.get_logger().info(
-        f"{localization.name}: {config.filter_type} filter, world frame {config.world_frame}, "
+        f"{qualified}: {config.filter_type} filter, world frame {config.world_frame}, "
         f"{len(config.sensors)} sensors, {config.frequency:g} Hz"
+        + (", managed: waiting for configure" if lifecycle else "")
     )
     try:
         # rclpy.experimental.EventsExecutor would cost less a callback, but on Jazzy 7.1 it
@@ -369,7 +451,10 @@ def run_node(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        print(localization.summary(), flush=True)
+        if lifecycle:
+            localization = ros_node.filter
+        if localization is not None:
+            print(localization.summary(), flush=True)
         ros_node.destroy_node()
         rclpy.try_shutdown()
     return 0
