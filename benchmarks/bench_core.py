@@ -94,7 +94,10 @@ def bench_imu_driven() -> float:
     accelerometer biases): predict, take an IMU sample, correct with a twist."""
     biases = [BiasState(f"imu0_{k}_bias_{a}", variance=1e-4) for k in ("gyro", "accel")
               for a in "xyz"]  # fmt: skip
-    ekf = ImuEkf(process_noise=np.eye(15) * 0.01, initial_covariance=np.eye(15), biases=biases)
+    # the sample's stamp stays 0: no timeout, so every step is driven by the IMU (not the
+    # motion-model fallback)
+    ekf = ImuEkf(process_noise=np.eye(15) * 0.01, initial_covariance=np.eye(15), biases=biases,
+                 imu_timeout=1e9)  # fmt: skip
     ekf.initialized = True
     rng = np.random.default_rng(21)
     sample = ImuSample(
@@ -170,19 +173,24 @@ def main() -> int:
             "n/a" if theirs is None else f"{theirs:.1f}",
             target,
         ))  # fmt: skip
+    twist = 0.0
     for label, layout, names in (
         ("15 variables, two_d_mode: twist + 7 pinned zeros", OMNI_3D, TWIST + PINNED),
         ("planar layout (8 variables): twist", PLANAR_ACCELERATION, TWIST),
         ("15 variables: twist", OMNI_3D, TWIST),
         ("18 variables (angular acceleration): twist", OMNI_3D_ANGULAR_ACCELERATION, TWIST),
     ):
-        rows.append(
-            (f"predict+correct, {label} (median us)", f"{bench_layout(layout, names):.2f}", "", "")
-        )
+        us = bench_layout(layout, names)
+        twist = us if names == TWIST and layout is OMNI_3D else twist
+        rows.append((f"predict+correct, {label} (median us)", f"{us:.2f}", "", ""))
+    imu = bench_imu_driven()
     rows.append((
         "IMU-driven predict+sample+correct, 21 variables (6 biases): twist (median us)",
-        f"{bench_imu_driven():.2f}", "", "<= 15 us",
+        f"{imu:.2f}", "", "<= 15 us",
     ))  # fmt: skip
+    # the machine's load moves every figure; the ratio to the 15-variable twist row of the same
+    # run moves less.  Before the packed kernels (README, Speed): 2.8-3.0x
+    rows.append(("  the same, over the 15-variable twist row", f"{imu / twist:.2f}x", "", ""))
     try:
         bag = bench_bag()
     except ImportError:

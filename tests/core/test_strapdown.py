@@ -32,6 +32,8 @@ LAYOUTS = {
     "omni_3d_biases": OMNI_3D.with_biases(BIASES),
     "angular_acceleration_biases": OMNI_3D_ANGULAR_ACCELERATION.with_biases(BIASES),
 }
+#: a first-order hold: 4 ms since the sample, a rate slope (rad/s^2), a specific-force slope
+HOLD = np.array([0.004, 0.3, -0.5, 0.2, 2.0, -1.0, 3.0])
 
 
 def _random_rotation(rng: np.random.Generator) -> np.ndarray:
@@ -109,11 +111,11 @@ def test_error_jacobian_matches_finite_differences(name: str) -> None:
     at = StrapdownIndex.of(layout, "imu0")
     o = at.orientation
     rng = np.random.default_rng(7)
-    for dt in (0.01, 0.3):
+    for dt, hold in ((0.01, None), (0.3, None), (0.05, HOLD)):
         R = _random_rotation(rng)
         x = _state(layout, R, rng)
-        F = error_jacobian(x, R, dt, at, 9.81)
-        x1, R1 = transition(x, R, dt, at, 9.81)
+        F = error_jacobian(x, R, dt, at, 9.81, hold=hold)
+        x1, R1 = transition(x, R, dt, at, 9.81, hold=hold)
         eps = 1e-6
         numeric = np.zeros_like(F)
         for k in range(layout.size):
@@ -121,22 +123,24 @@ def test_error_jacobian_matches_finite_differences(name: str) -> None:
             d[k] = eps
             xp, Rp = _boxplus(x, R, d, o)
             xm, Rm = _boxplus(x, R, -d, o)
-            yp, Sp = transition(xp, Rp, dt, at, 9.81)
-            ym, Sm = transition(xm, Rm, dt, at, 9.81)
+            yp, Sp = transition(xp, Rp, dt, at, 9.81, hold=hold)
+            ym, Sm = transition(xm, Rm, dt, at, 9.81, hold=hold)
             numeric[:, k] = (_boxminus(yp, Sp, x1, R1, o) - _boxminus(ym, Sm, x1, R1, o)) / (
                 2 * eps
             )
         np.testing.assert_allclose(F, numeric, atol=2e-6)
 
 
+@pytest.mark.parametrize("held", [False, True])
 @pytest.mark.parametrize("name", sorted(LAYOUTS))
-def test_predict_kernel_matches_reference(name: str) -> None:
+def test_predict_kernel_matches_reference(name: str, held: bool) -> None:
     layout = LAYOUTS[name]
     at, n, rng, R, x, P = _random_case(layout, 3)
     q = rng.uniform(0.0, 0.1, size=n)
     dt = 0.05
-    F = error_jacobian(x, R, dt, at, 9.81)
-    x_ref, R_ref = transition(x, R, dt, at, 9.81)
+    hold = HOLD if held else np.zeros(7)
+    F = error_jacobian(x, R, dt, at, 9.81, hold=hold)
+    x_ref, R_ref = transition(x, R, dt, at, 9.81, hold=hold)
     P_ref = F @ P @ F.T + dt * np.diag(q)
     rows = np.concatenate([at.block(s) for s in (at.position, at.orientation, at.velocity,
                                                  at.rate)])  # fmt: skip
@@ -145,9 +149,10 @@ def test_predict_kernel_matches_reference(name: str) -> None:
         blocks.append(at.angular_acceleration)
     cols = np.concatenate([at.block(s) for s in blocks])
     ws = np.zeros((3, max(n, 24), max(n, 24)))
+    plan = _sk.predict_plan(at.packed, rows, cols)
     for kernel in (_sk.predict, _sk.predict.py_func):
         x2, P2, R2 = x.copy(), P.copy(), R.copy()
-        kernel(x2, P2, R2, dt, 9.81, at.packed, q, rows, cols, ws)
+        kernel(x2, P2, R2, dt, 9.81, plan, q, hold, ws)
         np.testing.assert_allclose(x2, x_ref, atol=1e-12)
         np.testing.assert_allclose(R2, R_ref, atol=1e-12)
         np.testing.assert_allclose(P2, P_ref, rtol=1e-10, atol=1e-10)
@@ -182,12 +187,16 @@ def test_take_input_kernel_matches_reference(rate: bool) -> None:
         x_ref[W] = w
     for kernel in (_sk.take_input, _sk.take_input.py_func):
         x2, P2 = x.copy(), P.copy()
-        kernel(
-            x2, P2, R, sample.gyro, sample.accel, sample.gyro_variance, sample.accel_variance,
-            Rbi, at.packed, 9.81, rate, np.zeros((6, n)), np.zeros((6, n)),
-        )  # fmt: skip
+        hold = np.zeros(13)
+        hold[7:13] = np.concatenate((sample.gyro - 0.02, sample.accel + 0.5))  # 10 ms ago
+        kernel(x2, P2, R, sample.packed, at.packed, 9.81, rate, np.zeros((12, n)), hold, 0.01)
         np.testing.assert_allclose(x2, x_ref, atol=1e-12)
         np.testing.assert_allclose(P2, P_ref, rtol=1e-10, atol=1e-10)
+        # the slopes since the last sample, in the base axes; the sample is the last now
+        rate_slope = Rbi @ np.full(3, 2.0) if rate else np.zeros(3)
+        np.testing.assert_allclose(hold[1:4], rate_slope, atol=1e-12)
+        np.testing.assert_allclose(hold[4:7], Rbi @ np.full(3, -50.0), atol=1e-12)
+        np.testing.assert_array_equal(hold[7:13], np.concatenate((sample.gyro, sample.accel)))
         untouched = np.setdiff1d(np.arange(n), replaced)
         np.testing.assert_array_equal(P2[np.ix_(untouched, untouched)],
                                       P[np.ix_(untouched, untouched)])  # fmt: skip

@@ -24,17 +24,33 @@ from numba import njit
 
 from roboloc.core._kernels import (
     ACCEPTED,
+    NON_FINITE,
+    NOT_POSITIVE_DEFINITE,
     OUTSIDE_STATE,
     SUBNORMAL_FLUSH,
     correct_layout_inplace,
 )
+from roboloc.core._update_kernels import direct_innovation, linear_update
 
-__all__ = ["ANGLE_ROWS", "correct_rows", "inject", "predict", "rpy_into", "take_input"]
+__all__ = [
+    "ANGLE_ROWS",
+    "correct_rows",
+    "inject",
+    "predict",
+    "predict_plan",
+    "rpy_into",
+    "take_input",
+]
 
 #: :func:`correct_rows` did nothing: the measurement has orientation rows
 ANGLE_ROWS = 5
 
 _SMALL = 1e-8
+_NO_ANGLES = np.zeros(0, dtype=np.int64)
+#: the state size of the issue's layout (the peer's 15 variables and the driving IMU's 6
+#: biases): the update's body is compiled for it with the size a constant (its loops unroll,
+#: as the peer's 15-variable kernel's), any other size takes the general body
+_BIASED_SIZE = 21
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -144,6 +160,12 @@ def _put(F: np.ndarray, r: int, c: int, B: np.ndarray) -> None:
             F[r + i, c + j] = B[i, j]
 
 
+def predict_plan(at: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """The ``plan`` of :func:`predict`: ``at`` (8,), the count and indices of ``rows``, the
+    count and indices of ``cols`` (int64)."""
+    return np.concatenate((at, [rows.shape[0]], rows, [cols.shape[0]], cols)).astype(np.int64)
+
+
 @njit(cache=True, error_model="numpy")
 def predict(
     x: np.ndarray,
@@ -151,22 +173,39 @@ def predict(
     R: np.ndarray,
     dt: float,
     gravity: float,
-    at: np.ndarray,
+    plan: np.ndarray,
     q: np.ndarray,
-    rows: np.ndarray,
-    cols: np.ndarray,
+    hold: np.ndarray,
     ws: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
     """Advance ``x`` (n,), its rotation ``R`` (3, 3) and the error covariance ``P`` (n, n) by
     ``dt`` (:func:`roboloc.core.strapdown.transition` and ``P = F P F' + dt diag(q)``).
 
-    ``rows`` are the indices of the rows of ``F`` that differ from the identity (the position,
-    orientation, velocity and angular-velocity blocks), ``cols`` the columns those rows can
-    reach (the blocks of the position to the angular acceleration).  ``ws`` (3, k, k) with
+    ``plan`` (see :func:`predict_plan`): the blocks ``at`` (8,), then the indices of the rows
+    of ``F`` that differ from the identity (the position, orientation, velocity and
+    angular-velocity blocks) and of the columns those rows can reach (the blocks of the
+    position to the angular acceleration), each preceded by its count.  ``hold`` (7,): the
+    time since the sample the state holds, then the slopes of its rate and its specific force
+    (the input's first-order hold; zeros: held as it is).  ``ws`` (3, k, k) with
     ``k >= max(n, 24)`` is scratch: ``ws[0]`` holds ``F`` (only ``rows`` x ``cols`` is
     written), ``ws[1]`` the rows ``rows`` of ``F P``, ``ws[2]`` 3x3 blocks.
     """
-    n = x.shape[0]
+    if x.shape[0] == _BIASED_SIZE:
+        _predict(x, P, R, dt, gravity, plan, q, hold, ws, _BIASED_SIZE)
+    else:
+        _predict(x, P, R, dt, gravity, plan, q, hold, ws, x.shape[0])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _predict(x: np.ndarray, P: np.ndarray, R: np.ndarray, dt: float, gravity: float,
+             plan: np.ndarray, q: np.ndarray, hold: np.ndarray, ws: np.ndarray,
+             n: int) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """The body of :func:`predict` for a state of ``n`` variables (a constant where inlined
+    with one, so its loops unroll)."""
+    at = plan[0:8]
+    n_rows = plan[8]
+    rows = plan[9 : 9 + n_rows]
+    cols = plan[10 + n_rows : 10 + n_rows + plan[9 + n_rows]]
     p0, o0, v0, w0, a0, l0 = at[0], at[1], at[2], at[3], at[4], at[5]
     F = ws[0]
     FP = ws[1]
@@ -184,9 +223,11 @@ def predict(
     h = 0.5 * dt * dt
     k_v = 0.5 * dt
     k_p = dt * dt / 6.0
-    wx = x[w0]
-    wy = x[w0 + 1]
-    wz = x[w0 + 2]
+    # the input at the middle of the step, extrapolated from the held sample by its slopes
+    mid = hold[0] + 0.5 * dt
+    wx = x[w0] + hold[1] * mid
+    wy = x[w0 + 1] + hold[2] * mid
+    wz = x[w0 + 2] + hold[3] * mid
     if l0 >= 0:
         wx += 0.5 * dt * x[l0]
         wy += 0.5 * dt * x[l0 + 1]
@@ -198,7 +239,9 @@ def predict(
     gb1 = -gravity * R[2, 1]
     gb2 = -gravity * R[2, 2]
     _skew(gb0, gb1, gb2, Gb)
-    a_0, a_1, a_2 = x[a0], x[a0 + 1], x[a0 + 2]
+    a_0 = x[a0] + hold[4] * mid
+    a_1 = x[a0 + 1] + hold[5] * mid
+    a_2 = x[a0 + 2] + hold[6] * mid
     s0, s1, s2 = a_0 - gb0, a_1 - gb1, a_2 - gb2  # the specific force f
     _skew(s0, s1, s2, Fx)
     t0 = f1 * s2 - f2 * s1  # phi x f
@@ -324,26 +367,49 @@ def take_input(
     x: np.ndarray,
     P: np.ndarray,
     R: np.ndarray,
-    gyro: np.ndarray,
-    accel: np.ndarray,
-    gyro_variance: np.ndarray,
-    accel_variance: np.ndarray,
-    Rbi: np.ndarray,
+    sample: np.ndarray,
     at: np.ndarray,
     gravity: float,
     rate: bool,
-    H: np.ndarray,
-    HP: np.ndarray,
+    ws: np.ndarray,
+    hold: np.ndarray,
+    gap: float,
 ) -> None:  # pragma: no cover - compiled
-    """Write an IMU sample into ``x`` and ``P`` (see the module docstring).
+    """Write an IMU sample into ``x`` and ``P`` (see the module docstring), and the slopes of
+    the input since the last sample into ``hold``.
 
-    With ``rate`` the angular velocity becomes ``R_bi (gyro - b_g)``; always, the linear
-    acceleration becomes ``R_bi (accel - b_a) + R' g_world``.  Their rows and columns of ``P``
-    become ``H P H' + N`` (``H`` the rows of :func:`roboloc.core.strapdown.input_rows`, ``N``
-    the sample's noise turned into the body axes).  ``H`` (6, n) and ``HP`` (6, n) are scratch.
+    ``sample`` (7, 3) is :attr:`roboloc.core.strapdown.ImuSample.packed`: the gyro, the
+    accelerometer, their variances and the rows of ``R_base_imu``.  With ``rate`` the angular
+    velocity becomes ``R_bi (gyro - b_g)``; always, the linear acceleration becomes
+    ``R_bi (accel - b_a) + R' g_world``.  Their rows and columns of ``P`` become
+    ``H P H' + N`` (``H`` the rows of :func:`roboloc.core.strapdown.input_rows`, ``N`` the
+    sample's noise turned into the body axes).  ``ws`` (12, n) is scratch (``H``, ``H P``).
+
+    ``hold`` (13,): :func:`predict`'s ``hold`` (7,), then the last sample's raw gyro and
+    accelerometer.  With ``gap > 0`` (the seconds since that sample) the slopes become
+    ``R_bi (sample - last) / gap`` (the rate's zero unless ``rate``: a fused gyro is not an
+    input), else zero; then this sample becomes the last.
     """
     n = x.shape[0]
+    Rbi0 = sample[4:7]
+    for i in range(3):
+        sw = 0.0
+        sa = 0.0
+        if gap > 0.0:
+            for k in range(3):
+                sw += Rbi0[i, k] * (sample[0, k] - hold[7 + k])
+                sa += Rbi0[i, k] * (sample[1, k] - hold[10 + k])
+            sw /= gap
+            sa /= gap
+        hold[1 + i] = sw if rate else 0.0
+        hold[4 + i] = sa
+    for k in range(3):
+        hold[7 + k] = sample[0, k]
+        hold[10 + k] = sample[1, k]
     o0, w0, a0, bg0, ba0 = at[1], at[3], at[4], at[6], at[7]
+    Rbi = sample[4:7]
+    H = ws[0:6]
+    HP = ws[6:12]
     gb0 = -gravity * R[2, 0]
     gb1 = -gravity * R[2, 1]
     gb2 = -gravity * R[2, 2]
@@ -356,15 +422,15 @@ def take_input(
         for k in range(3):
             bg = x[bg0 + k] if bg0 >= 0 else 0.0
             ba = x[ba0 + k] if ba0 >= 0 else 0.0
-            sw += Rbi[i, k] * (gyro[k] - bg)
-            sa += Rbi[i, k] * (accel[k] - ba)
+            sw += Rbi[i, k] * (sample[0, k] - bg)
+            sa += Rbi[i, k] * (sample[1, k] - ba)
             if bg0 >= 0:
                 H[i, bg0 + k] = -Rbi[i, k]
             if ba0 >= 0:
                 H[3 + i, ba0 + k] = -Rbi[i, k]
         if rate:
             x[w0 + i] = sw
-        x[a0 + i] = sa + (gb0, gb1, gb2)[i]
+        x[a0 + i] = sa + (gb0 if i == 0 else (gb1 if i == 1 else gb2))
     # [g_body]x on the rotation error
     H[3, o0 + 1] = -gb2
     H[3, o0 + 2] = gb1
@@ -373,43 +439,36 @@ def take_input(
     H[5, o0] = -gb1
     H[5, o0 + 1] = gb0
     first = 0 if rate else 3
-    rows = np.empty(6, dtype=np.int64)
-    for i in range(3):
-        rows[i] = w0 + i
-        rows[3 + i] = a0 + i
     # H is non-zero only on the orientation and the bias columns: HP = H P over those
-    cols = np.empty(9, dtype=np.int64)
-    nc = 0
-    for start in (o0, bg0, ba0):
-        if start >= 0:
-            for k in range(3):
-                cols[nc] = start + k
-                nc += 1
     for r in range(first, 6):
         for j in range(n):
-            s = 0.0
-            for c in range(nc):
-                k = cols[c]
-                s += H[r, k] * P[k, j]
-            HP[r, j] = s
+            HP[r, j] = 0.0
+        for start in (o0, bg0, ba0):
+            if start >= 0:
+                for k in range(start, start + 3):
+                    h = H[r, k]
+                    if h != 0.0:
+                        for j in range(n):
+                            HP[r, j] += h * P[k, j]
     for r in range(first, 6):
-        i = rows[r]
+        i = w0 + r if r < 3 else a0 + r - 3
         for j in range(n):
             P[i, j] = HP[r, j]
             P[j, i] = HP[r, j]
     for r in range(first, 6):
-        i = rows[r]
+        i = w0 + r if r < 3 else a0 + r - 3
         for c2 in range(first, 6):
-            j = rows[c2]
-            s = 0.0
-            for c in range(nc):
-                k = cols[c]
-                s += HP[r, k] * H[c2, k]
-            P[i, j] = s
+            j = w0 + c2 if c2 < 3 else a0 + c2 - 3
+            acc = 0.0
+            for start in (o0, bg0, ba0):
+                if start >= 0:
+                    for k in range(start, start + 3):
+                        acc += HP[r, k] * H[c2, k]
+            P[i, j] = acc
     for r in range(first, 6):  # exactly symmetric
+        i = w0 + r if r < 3 else a0 + r - 3
         for c2 in range(r + 1, 6):
-            i = rows[r]
-            j = rows[c2]
+            j = w0 + c2 if c2 < 3 else a0 + c2 - 3
             mean = 0.5 * (P[i, j] + P[j, i])
             P[i, j] = mean
             P[j, i] = mean
@@ -418,8 +477,8 @@ def take_input(
             sg = 0.0
             sa = 0.0
             for k in range(3):
-                sg += Rbi[i, k] * gyro_variance[k] * Rbi[j, k]
-                sa += Rbi[i, k] * accel_variance[k] * Rbi[j, k]
+                sg += Rbi[i, k] * sample[2, k] * Rbi[j, k]
+                sa += Rbi[i, k] * sample[3, k] * Rbi[j, k]
             if rate:
                 P[w0 + i, w0 + j] += sg
             P[a0 + i, a0 + j] += sa
@@ -482,25 +541,24 @@ def correct_rows(
     threshold: float,
     o0: int,
     orientation_rows: bool,
-    no_angles: np.ndarray,
-    before: np.ndarray,
-    ws3: np.ndarray,
-    idx: np.ndarray,
     bias: np.ndarray,
-    Rm: np.ndarray,
-    L: np.ndarray,
-    rows: np.ndarray,
-    K: np.ndarray,
-    A: np.ndarray,
-    y: np.ndarray,
-    nis: np.ndarray,
+    mats: np.ndarray,
+    vecs: np.ndarray,
+    idx: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
     """A direct measurement of state rows (each plus its bias state, ``bias``): the one linear
     update (no angle wrapping: the orientation rows are the rotation error's), then
     :func:`inject`.  Returns the update's status, OUTSIDE_STATE for an index beyond the state,
     or ANGLE_ROWS (nothing done) for a measurement with orientation rows unless
-    ``orientation_rows`` (its orientation values already turned into the rotation error)."""
+    ``orientation_rows`` (its orientation values already turned into the rotation error).
+
+    Scratch: ``mats`` (5, n, n) (the update's ``R``, ``L``, ``H P``, ``K``, ``A``), ``vecs``
+    (6, n) (the innovation, the angles before the update, the reset's rows, and the NIS in
+    ``vecs[5, 0]``), ``idx`` (n,) int64."""
     n = x.shape[0]
+    before = vecs[1]
+    nis = vecs[5]
+    nis[0] = math.nan
     m = int(packed[0])
     if packed[m] >= n:
         return OUTSIDE_STATE
@@ -511,9 +569,19 @@ def correct_rows(
                 return ANGLE_ROWS
     for i in range(3):
         before[i] = x[o0 + i]
-    status = correct_layout_inplace(
-        x, P, packed, threshold, no_angles, idx, bias, Rm, L, rows, K, A, y, nis
-    )
+    if n == _BIASED_SIZE:
+        m = direct_innovation(packed, x, idx, bias, mats[0], vecs[0], _NO_ANGLES)
+        status = linear_update(
+            x, P, m, idx, bias, mats[1], False, vecs[0], mats[0], threshold, math.inf, mats[1],
+            mats[2], mats[3], mats[4], nis, _BIASED_SIZE, _NO_ANGLES,
+        )  # fmt: skip
+        if status == NON_FINITE:  # as the EKF reports it
+            status = NOT_POSITIVE_DEFINITE
+    else:
+        status = correct_layout_inplace(
+            x, P, packed, threshold, _NO_ANGLES, idx, bias, mats[0], mats[1], mats[2], mats[3],
+            mats[4], vecs[0], nis,
+        )  # fmt: skip
     if status == ACCEPTED:
-        inject(x, P, R, o0, before, ws3)
+        inject(x, P, R, o0, before, vecs[2:5])
     return status

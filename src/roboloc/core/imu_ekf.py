@@ -100,18 +100,24 @@ class StrapdownSnapshot(FilterSnapshot):
     rotation: FloatArray | None = None
     last_sample: float | None = None
     in_fallback: bool = False
+    #: the input's first-order hold: its slopes and the last sample's raw gyro and
+    #: accelerometer
+    hold: FloatArray | None = None
 
 
 class _Workspace(_EkfWorkspace):
-    """The EKF's update workspace plus the strapdown kernels' scratch."""
+    """The EKF's update workspace plus the strapdown kernels' scratch (few, large arrays: each
+    argument of a compiled call costs its dispatch time)."""
 
     def __init__(self, n: int) -> None:
         super().__init__(n, 0)
         self.predict = np.zeros((3, max(n, 24), max(n, 24)))
-        self.H6 = np.zeros((6, n))
-        self.HP6 = np.zeros((6, n))
-        self.inject = np.zeros((3, n))
-        self.before = np.zeros(3)
+        self.take = np.zeros((12, n))
+        self.mats = np.zeros((5, n, n))
+        self.vecs = np.zeros((6, n))
+        self.before = self.vecs[1, :3]
+        self.inject = self.vecs[2:5]
+        self.nis = self.vecs[5, :1]
 
 
 class ImuEkf(KalmanFilter):
@@ -151,6 +157,11 @@ class ImuEkf(KalmanFilter):
         self.last_sample: float | None = None
         #: the last sample before the latest counted fallback
         self._fallback_counted_for = math.nan
+        #: the input's first-order hold: the time since the held sample (set at each step),
+        #: the slopes of the rate and the specific force, the last sample's raw gyro and
+        #: accelerometer (set by each sample)
+        self._hold = np.zeros(13)
+        self._no_hold = np.zeros(7)
         super().__init__(
             process_noise=process_noise,
             initial_covariance=initial_covariance,
@@ -192,6 +203,7 @@ class ImuEkf(KalmanFilter):
         if self.rate_observed:
             blocks.append(at.angular_acceleration)
         self._cols = np.concatenate([at.block(s) for s in blocks])
+        self._plan = _strapdown_kernels.predict_plan(at.packed, self._rows, self._cols)
         self._ws = _Workspace(n)
         self._sync_rotation()
 
@@ -210,6 +222,7 @@ class ImuEkf(KalmanFilter):
         self._sync_rotation()
         self.last_sample = None
         self.stats.in_fallback = False
+        self._hold[:] = 0.0
 
     def set_state(self, x: npt.ArrayLike, P: npt.ArrayLike, stamp: float) -> None:
         super().set_state(x, P, stamp)
@@ -226,6 +239,7 @@ class ImuEkf(KalmanFilter):
             self.rotation.copy(),
             self.last_sample,
             self.stats.in_fallback,
+            self._hold.copy(),
         )
 
     def restore(self, snapshot: FilterSnapshot) -> None:
@@ -234,6 +248,8 @@ class ImuEkf(KalmanFilter):
             self.rotation = snapshot.rotation.copy()
             self.last_sample = snapshot.last_sample
             self.stats.in_fallback = snapshot.in_fallback
+            if snapshot.hold is not None:
+                self._hold[:] = snapshot.hold
         else:
             self._sync_rotation()
 
@@ -251,29 +267,45 @@ class ImuEkf(KalmanFilter):
         return driven
 
     def predict(self, dt: float) -> None:
-        driven = self._driven_by_imu(self.last_measurement_time + dt)
-        q = self._q_imu if driven else self._q_fallback
+        t = self.last_measurement_time
+        last = self.last_sample
+        if last is not None and t + dt - last <= self.imu_timeout:  # driven by the IMU
+            hold = self._hold
+            hold[0] = t - last
+            q = self._q_imu
+        else:
+            self._driven_by_imu(t + dt)  # counts the fallback
+            hold = self._no_hold
+            q = self._q_fallback
         _strapdown_kernels.predict(
-            self.x, self.P, self.rotation, dt, self.gravity, self.at.packed, q, self._rows,
-            self._cols, self._ws.predict,
-        )  # fmt: skip
+            self.x, self.P, self.rotation, dt, self.gravity, self._plan, q, hold, self._ws.predict
+        )
 
     # -- the input -------------------------------------------------------------------------------
     def fuse_imu(self, sample: ImuSample) -> Outcome:
         """Make ``sample`` the prediction's input from its stamp on (the filter has predicted
-        to it); with the angular-acceleration layout its gyro is fused as a measurement."""
-        ws = self._ws
-        at = self.at
+        to it); with the angular-acceleration layout its gyro is fused as a measurement.
+
+        Until the next sample the input is extrapolated from this one by the slopes between
+        the two latest samples (a first-order hold: a sample is a point value of a changing
+        rate and specific force, and holding it flat lags half a sample), unless the previous
+        sample is older than :attr:`imu_timeout` or the prediction was in its fallback."""
+        stats = self.stats
         if self.rate_observed:
             self._fuse_gyro(sample)
+        last = self.last_sample
+        gap = 0.0
+        if last is not None and not stats.in_fallback:
+            gap = sample.stamp - last
+            if gap > self.imu_timeout:
+                gap = 0.0
         _strapdown_kernels.take_input(
-            self.x, self.P, self.rotation, sample.gyro, sample.accel, sample.gyro_variance,
-            sample.accel_variance, sample.base_from_imu, at.packed, self.gravity,
-            not self.rate_observed, ws.H6, ws.HP6,
+            self.x, self.P, self.rotation, sample.packed, self.at.packed, self.gravity,
+            not self.rate_observed, self._ws.take, self._hold, gap,
         )  # fmt: skip
         self.last_sample = sample.stamp
-        self.stats.samples += 1
-        self.stats.in_fallback = False
+        stats.samples += 1
+        stats.in_fallback = False
         return Outcome("fused")
 
     def _fuse_gyro(self, sample: ImuSample) -> Outcome:
@@ -318,18 +350,20 @@ class ImuEkf(KalmanFilter):
     ) -> int:
         """:func:`~roboloc.core._strapdown_kernels.correct_rows`; its status code."""
         ws = self._ws
-        has_biases = bool(measurement.biases)
-        if has_biases:
+        if not measurement.biases:
+            status: int = _strapdown_kernels.correct_rows(
+                self.x, self.P, self.rotation, packed, measurement.threshold, self._o0,
+                orientation_rows, ws.bias, ws.mats, ws.vecs, ws.idx,
+            )  # fmt: skip
+        else:
             check_bias_terms(measurement, self.layout)
             measurement.bias_terms(ws.bias)
-        try:
-            status = int(_strapdown_kernels.correct_rows(
-                self.x, self.P, self.rotation, packed, measurement.threshold, self._o0,
-                orientation_rows, _NO_ANGLES, ws.before, ws.inject, ws.idx, ws.bias, ws.R, ws.L,
-                ws.rows, ws.K, ws.A, ws.y, ws.nis,
-            ))  # fmt: skip
-        finally:
-            if has_biases:
+            try:
+                status = _strapdown_kernels.correct_rows(
+                    self.x, self.P, self.rotation, packed, measurement.threshold, self._o0,
+                    orientation_rows, ws.bias, ws.mats, ws.vecs, ws.idx,
+                )  # fmt: skip
+            finally:
                 ws.bias[0] = 0.0
         if status == _kernels.OUTSIDE_STATE:
             check_indices(measurement, self.layout)  # raises, naming the index
@@ -338,7 +372,7 @@ class ImuEkf(KalmanFilter):
     def fuse_direct(self, measurement: Measurement) -> Outcome:
         status = self._rows_update(measurement, measurement.packed, orientation_rows=False)
         if status != _strapdown_kernels.ANGLE_ROWS:
-            return Outcome(_STATUS[status], self._ws.nis.item(0))
+            return Outcome(_STATUS[status], self._ws.vecs[5, 0])
         o = self._o0
         idx = measurement.indices
         angle_rows = np.flatnonzero((idx >= o) & (idx < o + 3))

@@ -258,13 +258,32 @@ def _read(x: FloatArray, at: StrapdownIndex) -> tuple[FloatArray, ...]:
     )
 
 
+def _held(
+    x: FloatArray, at: StrapdownIndex, dt: float, hold: FloatArray | None
+) -> tuple[FloatArray, ...]:
+    """``_read``, with the rate and the acceleration the input has at the middle of the step:
+    the held sample extrapolated by its slopes, ``hold = [since, rate slope (3), specific
+    force slope (3)]`` (the input's first-order hold; ``None``: held as it is)."""
+    p, v, w, a, alpha = _read(x, at)
+    if hold is not None:
+        mid = float(hold[0]) + 0.5 * dt
+        w = w + hold[1:4] * mid
+        a = a + hold[4:7] * mid
+    return p, v, w, a, alpha
+
+
 def _increments(
-    x: FloatArray, R: FloatArray, dt: float, at: StrapdownIndex, gravity: float
+    x: FloatArray,
+    R: FloatArray,
+    dt: float,
+    at: StrapdownIndex,
+    gravity: float,
+    hold: FloatArray | None,
 ) -> tuple[FloatArray, ...]:
     """The pieces of a step: the rotation vector ``phi``, the specific force ``f = a - R^T g``
     and the velocity and position corrections ``c_v = dt/2 phi x f``, ``c_p = dt^2/6 phi x f``
     (the specific force turns with the body during the step)."""
-    _, _, w, a, alpha = _read(x, at)
+    _, _, w, a, alpha = _held(x, at, dt, hold)
     phi = (w + 0.5 * dt * alpha) * dt
     g_body = R.T @ np.array([0.0, 0.0, -gravity])
     f = a - g_body
@@ -273,7 +292,13 @@ def _increments(
 
 
 def transition(
-    x: FloatArray, R: FloatArray, dt: float, at: StrapdownIndex, gravity: float
+    x: FloatArray,
+    R: FloatArray,
+    dt: float,
+    at: StrapdownIndex,
+    gravity: float,
+    *,
+    hold: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """The nominal state and rotation ``(x', R')`` after ``dt`` seconds (new arrays; the
     orientation entries of ``x'`` are the Euler angles of ``R'``).
@@ -281,9 +306,12 @@ def transition(
     ``p' = p + R (v dt + a dt^2/2 + c_p)``, ``R' = R Exp(phi)``, ``v' = Exp(phi)^T (v + a dt +
     c_v)`` with ``phi = (w + alpha dt/2) dt`` and the corrections of the specific force turning
     with the body during the step (first order in ``phi``; gravity stays in the world frame).
+    ``w`` and ``a`` are those of the middle of the step: the held sample's extrapolated by
+    the slopes in ``hold`` (see ``_held``); the state keeps the sample's.
     """
-    p, v, w, a, alpha = _read(x, at)
-    phi, _, _, c_v, c_p = _increments(x, R, dt, at, gravity)
+    p, v, w, a, alpha = _held(x, at, dt, hold)
+    w = x[at.rate : at.rate + 3]
+    phi, _, _, c_v, c_p = _increments(x, R, dt, at, gravity, hold)
     E = exp_so3(phi)
     out = np.array(x, dtype=np.float64)
     R2 = R @ E
@@ -295,14 +323,14 @@ def transition(
     return out, R2
 
 
-def error_jacobian(
-    x: FloatArray, R: FloatArray, dt: float, at: StrapdownIndex, gravity: float
-) -> FloatArray:
+def error_jacobian(x: FloatArray, R: FloatArray, dt: float, at: StrapdownIndex, gravity: float,
+                   *, hold: FloatArray | None = None) -> FloatArray:  # fmt: skip
     """The Jacobian (n, n) of the error state after a step of ``dt`` with respect to the error
-    state before it (the orientation rows and columns are ``dtheta``'s)."""
+    state before it (the orientation rows and columns are ``dtheta``'s); ``hold`` as in
+    :func:`transition` (the slopes are inputs: they move the point of linearisation only)."""
     n = x.shape[0]
-    _, v, _, a, _ = _read(x, at)
-    phi, f, g_body, c_v, c_p = _increments(x, R, dt, at, gravity)
+    _, v, _, a, _ = _held(x, at, dt, hold)
+    phi, f, g_body, c_v, c_p = _increments(x, R, dt, at, gravity, hold)
     E = exp_so3(phi)
     Jr = right_jacobian(phi)
     Phi, Fx, Gb = hat(phi), hat(f), hat(g_body)
@@ -383,6 +411,8 @@ class ImuSample:
         base_from_imu: the mount's rotation (3, 3), ``R_base_imu``.
         threshold: the gate of the gyro when it is fused as a measurement of the rates (with
             the angular-acceleration layout); ``inf`` by default.
+        packed: (7, 3), for the kernels: the gyro, the accelerometer, their variances and
+            the rows of ``base_from_imu`` (derived, not an argument).
     """
 
     source: str
@@ -394,6 +424,7 @@ class ImuSample:
     accel_variance: FloatArray
     base_from_imu: FloatArray = field(default_factory=lambda: np.eye(3))
     threshold: float = math.inf
+    packed: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("gyro", "accel", "gyro_variance", "accel_variance"):
@@ -407,6 +438,11 @@ class ImuSample:
         if Rbi.shape != (3, 3) or not float(np.abs(Rbi @ Rbi.T - _EYE3).max()) <= 1e-6:
             raise DataError(f"{self.source}: base_from_imu must be a rotation matrix.")
         object.__setattr__(self, "base_from_imu", Rbi)
+        packed = np.empty((7, 3))
+        packed[0], packed[1] = self.gyro, self.accel
+        packed[2], packed[3] = self.gyro_variance, self.accel_variance
+        packed[4:7] = Rbi
+        object.__setattr__(self, "packed", packed)
 
     def fuse(self, fuser: Fuser) -> Outcome:
         """An IMU sample is taken by an IMU-driven filter as its input (``fuse_imu``)."""
