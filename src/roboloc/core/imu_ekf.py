@@ -75,8 +75,10 @@ DEFAULT_IMU_TIMEOUT = 0.25
 #: measurement are left out.
 GIMBAL_COS = 0.05
 #: How far the accelerometer's norm may be from gravity for the first sample to level the
-#: attitude (a fraction of g).
+#: attitude (a fraction of g); the levelled roll and pitch may be off by about as much (rad), so
+#: an initial state whose roll or pitch variance is below its square is not levelled.
 _LEVELLING_TOLERANCE = 0.1
+_LEVELLING_VARIANCE = 0.01  # rad^2, _LEVELLING_TOLERANCE squared
 _DIFF_STEP = 1e-6
 _NO_ANGLES = np.zeros(0, dtype=np.int64)
 _STATUS = ("fused", "rejected", "failed", "failed")
@@ -460,7 +462,9 @@ class ImuEkf(KalmanFilter):
     # -- initialisation --------------------------------------------------------------------------
     def initialize(self, measurement: Observation) -> Outcome:
         """As :meth:`KalmanFilter.initialize`, and an IMU sample may start the filter too: at
-        the initial state, levelled by the accelerometer when it reads about ``g``."""
+        the initial state, levelled by the accelerometer when it reads about ``g`` and the
+        initial state does not know its roll and pitch better than that (see
+        :data:`_LEVELLING_TOLERANCE`)."""
         return measurement.fuse(_ImuInitializer(self))
 
     def _initialize_from_sample(self, sample: ImuSample) -> Outcome:
@@ -471,7 +475,15 @@ class ImuEkf(KalmanFilter):
         f = sample.base_from_imu @ f
         norm = float(np.linalg.norm(f))
         o = self._o0
-        if self.gravity > 0.0 and abs(norm - self.gravity) <= _LEVELLING_TOLERANCE * self.gravity:
+        # a reading within the tolerance of g may still tilt by about the tolerance (rad): the
+        # robot accelerating, the accelerometer's bias; a tighter prior (two_d_mode's 1e-9,
+        # a robot known to start level) is kept
+        prior = min(float(self.P[o, o]), float(self.P[o + 1, o + 1]))
+        if (
+            self.gravity > 0.0
+            and abs(norm - self.gravity) <= _LEVELLING_TOLERANCE * self.gravity
+            and prior >= _LEVELLING_VARIANCE
+        ):
             self.x[o] = math.atan2(f[1], f[2])
             self.x[o + 1] = math.atan2(-f[0], math.hypot(f[1], f[2]))
         self._sync_rotation()
