@@ -41,12 +41,13 @@ def test_scenario_checks(name: str, tmp_path: Path) -> None:
         test = report.fused.nees_position_test
         assert test is not None
         assert checks["nees_position_within_95_bounds"], test
-    if name in ("imu_bias", "parked"):
+    if name in ("imu_bias", "imu_bias_imu", "parked"):
         _check_gyro_bias(report)
     # issue 12: smoothing the same log lowers the ATE to at most 0.85x the filter's (a chain
     # of filters is not smoothed: roboloc smooth runs one filter)
     smoothing = report.smoothing
-    if report.chain is not None:
+    imu_driven = name == "imu_bias_imu"  # process_model: imu, which roboloc smooth refuses
+    if report.chain is not None or imu_driven:
         assert smoothing is None
     else:
         assert smoothing is not None
@@ -72,7 +73,8 @@ def test_scenario_checks(name: str, tmp_path: Path) -> None:
         entry = summary["measurements"][topic]
         expected = 100.0 * stats.rejected / stats.measurements if stats.measurements else 0.0
         assert entry["rejected_percent"] == pytest.approx(expected)
-        assert entry["nis"], topic  # every topic fused something with a NIS
+        # every topic fused something with a NIS (the driving IMU's samples are inputs)
+        assert entry["nis"] or (imu_driven and topic == "/imu/data"), topic
     if name == "consistency":
         # the filter's noise is the simulator's: the innovations are consistent too
         for topic in ("/wheel/odom", "/gps/pose"):

@@ -329,7 +329,8 @@ def evaluate_scenario(
 
     ``scenario`` is a shipped scenario's name or a :class:`~roboloc.sim.scenarios.Scenario`;
     its configuration is ``config_dir/<name>.yaml``.  With ``smoothing`` a scenario of one
-    filter is also smoothed (``roboloc smooth``, every method) and evaluated the same way.
+    filter on the omnidirectional process model (``roboloc smooth`` refuses the IMU-driven
+    one) is also smoothed (every method) and evaluated the same way.
 
     Raises:
         ConfigError: for an unknown scenario or a missing / invalid configuration.
@@ -388,7 +389,7 @@ def evaluate_scenario(
     odometry_se2 = evaluate(raw_odometry, truth, align="se2", max_dt=MAX_DT_S, planar=True)
     kidnap = _kidnap_summary(run, fused, fixes)
     smoothed = None
-    if smoothing and chain_result is None:
+    if smoothing and chain_result is None and config.process_model == "omni":
         smoothed = _smoothing(config, log_path, directory, truth, fused)
     gps = None
     if isinstance(scenario.fix, GpsFix) and chain_result is not None:

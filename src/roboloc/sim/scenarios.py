@@ -195,7 +195,8 @@ BIASED_IMU = Imu(
 
 def _biased_imu_scenarios() -> tuple[Scenario, ...]:
     """imu_bias and parked, each also as ``<name>_peer``: the same sensors and motion (so the
-    same messages for a seed), fused by the peer's 15 variables instead of the bias blocks."""
+    same messages for a seed), fused by the peer's 15 variables instead of the bias blocks;
+    and imu_bias as ``imu_bias_imu``, fused by the IMU-driven model with the bias states."""
     imu_bias = Scenario(
         name="imu_bias",
         description=(
@@ -246,7 +247,15 @@ def _biased_imu_scenarios() -> tuple[Scenario, ...]:
         text = base.description[: base.description.rindex(" Fused")]
         return dataclasses.replace(base, name=f"{base.name}_peer", description=f"{text} {peer}")
 
-    return (imu_bias, as_peer(imu_bias), parked, as_peer(parked))
+    imu_driven = dataclasses.replace(
+        imu_bias,
+        name="imu_bias_imu",
+        description=(
+            f"{imu_bias.description[: imu_bias.description.rindex(' Fused')]} Fused by the "
+            "IMU-driven model (process_model: imu) with the IMU's bias states."
+        ),
+    )
+    return (imu_bias, as_peer(imu_bias), imu_driven, parked, as_peer(parked))
 
 
 def _square(sides: int, side_s: float, speed: float) -> tuple[Segment, ...]:
