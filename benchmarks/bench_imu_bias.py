@@ -2,8 +2,9 @@
 simulator's imu_bias and parked scenarios.
 
 Each scenario runs with its shipped configuration (``examples/sim/imu_bias.yaml``: the bias
-blocks; ``examples/sim/parked.yaml``: the bias blocks and zero-velocity updates) and with its
-peer-equivalent one (``examples/sim/<name>_peer.yaml``), on the same messages, through the
+blocks; ``examples/sim/parked.yaml``: the bias blocks and zero-velocity updates), with its
+peer-equivalent one (``examples/sim/<name>_peer.yaml``) and, for imu_bias, with the IMU-driven
+model and the bias states (``examples/sim/imu_bias_imu.yaml``), on the same messages, through the
 demo's code path (:func:`roboloc.report.demo.evaluate_scenario`), for a few seeds.  The table
 prints the map-frame ATE (m), the heading RMSE (deg), the mean position NEES with its 95 %
 bounds, and for the bias rows the final gyro z bias estimate against the simulator's truth
@@ -64,7 +65,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for base in SCENARIOS:
             for seed in SEEDS:
-                for name in (base, f"{base}_peer"):
+                driven = ("imu_bias_imu",) if base == "imu_bias" else ()  # process_model: imu
+                for name in (base, f"{base}_peer", *driven):
                     print(_row(name, seed, Path(tmp)), flush=True)
 
 
