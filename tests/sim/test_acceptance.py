@@ -83,6 +83,18 @@ def test_scenario_checks(name: str, tmp_path: Path) -> None:
             assert group.test is not None and group.test.within, (topic, group.test)
 
 
+def test_the_imu_driven_model_beats_the_peer_on_imu_bias(tmp_path: Path) -> None:
+    """issue 11: on imu_bias's messages the IMU-driven model with bias states has at most 0.7x
+    the ATE and 0.5x the heading RMSE of the peer-equivalent 15-state EKF (seed 1: 0.580 m
+    against 1.737 m, 1.90 deg against 7.64 deg)."""
+    driven = evaluate_scenario("imu_bias_imu", tmp_path, seed=1, plots=False, smoothing=False)
+    peer = evaluate_scenario("imu_bias_peer", tmp_path, seed=1, plots=False, smoothing=False)
+    assert driven.fused.ate.rmse <= 0.7 * peer.fused.ate.rmse
+    assert driven.fused.heading_rmse_deg <= 0.5 * peer.fused.heading_rmse_deg
+    (wheel,) = driven.outcomes["/wheel/odom"].nis
+    assert wheel.test is not None and wheel.test.mean < 10.0  # the start-up transient is gone
+
+
 def _check_gyro_bias(report: ScenarioReport) -> None:
     """The bias blocks' final gyro z bias is within 3 sigma of what the simulator drew."""
     truth, final = report.run.imu_bias, report.result.final
