@@ -41,12 +41,13 @@ def test_scenario_checks(name: str, tmp_path: Path) -> None:
         test = report.fused.nees_position_test
         assert test is not None
         assert checks["nees_position_within_95_bounds"], test
-    if name in ("imu_bias", "parked"):
+    if name in ("imu_bias", "imu_bias_imu", "parked"):
         _check_gyro_bias(report)
     # issue 12: smoothing the same log lowers the ATE to at most 0.85x the filter's (a chain
     # of filters is not smoothed: roboloc smooth runs one filter)
     smoothing = report.smoothing
-    if report.chain is not None:
+    imu_driven = name == "imu_bias_imu"  # process_model: imu, which roboloc smooth refuses
+    if report.chain is not None or imu_driven:
         assert smoothing is None
     else:
         assert smoothing is not None
@@ -72,13 +73,26 @@ def test_scenario_checks(name: str, tmp_path: Path) -> None:
         entry = summary["measurements"][topic]
         expected = 100.0 * stats.rejected / stats.measurements if stats.measurements else 0.0
         assert entry["rejected_percent"] == pytest.approx(expected)
-        assert entry["nis"], topic  # every topic fused something with a NIS
+        # every topic fused something with a NIS (the driving IMU's samples are inputs)
+        assert entry["nis"] or (imu_driven and topic == "/imu/data"), topic
     if name == "consistency":
         # the filter's noise is the simulator's: the innovations are consistent too
         for topic in ("/wheel/odom", "/gps/pose"):
             (group,) = report.outcomes[topic].nis
             assert group.dof == {"/wheel/odom": 3, "/gps/pose": 2}[topic]
             assert group.test is not None and group.test.within, (topic, group.test)
+
+
+def test_the_imu_driven_model_beats_the_peer_on_imu_bias(tmp_path: Path) -> None:
+    """issue 11: on imu_bias's messages the IMU-driven model with bias states has at most 0.7x
+    the ATE and 0.5x the heading RMSE of the peer-equivalent 15-state EKF (seed 1: 0.580 m
+    against 1.737 m, 1.90 deg against 7.64 deg)."""
+    driven = evaluate_scenario("imu_bias_imu", tmp_path, seed=1, plots=False, smoothing=False)
+    peer = evaluate_scenario("imu_bias_peer", tmp_path, seed=1, plots=False, smoothing=False)
+    assert driven.fused.ate.rmse <= 0.7 * peer.fused.ate.rmse
+    assert driven.fused.heading_rmse_deg <= 0.5 * peer.fused.heading_rmse_deg
+    (wheel,) = driven.outcomes["/wheel/odom"].nis
+    assert wheel.test is not None and wheel.test.mean < 10.0  # the start-up transient is gone
 
 
 def _check_gyro_bias(report: ScenarioReport) -> None:

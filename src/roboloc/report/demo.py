@@ -367,8 +367,9 @@ def evaluate_scenario(
 
     ``scenario`` is a shipped scenario's name or a :class:`~roboloc.sim.scenarios.Scenario`;
     its configuration is ``config_dir/<name>.yaml``.  With ``smoothing`` a scenario of one
-    filter is also smoothed (``roboloc smooth``, every method) and evaluated the same way; with
-    ``adaptive`` the log is fused again with the demo's adaptive-noise setting
+    filter on the omnidirectional process model (``roboloc smooth`` refuses the IMU-driven
+    one) is also smoothed (every method) and evaluated the same way; with ``adaptive`` the log
+    is fused again with the demo's adaptive-noise setting
     (:func:`~roboloc.report._adaptive.with_adaptive_noise`) and evaluated the same way
     (``adaptive.bag``).
 
@@ -429,7 +430,7 @@ def evaluate_scenario(
     odometry_se2 = evaluate(raw_odometry, truth, align="se2", max_dt=MAX_DT_S, planar=True)
     kidnap = _kidnap_summary(run, fused, fixes)
     smoothed = None
-    if smoothing and chain_result is None:
+    if smoothing and chain_result is None and config.process_model == "omni":
         smoothed = _smoothing(config, log_path, directory, truth, fused)
     gps = None
     if isinstance(scenario.fix, GpsFix) and chain_result is not None:
