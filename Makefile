@@ -34,11 +34,13 @@ lint: setup
 	$(BIN)/ruff format --check src tests benchmarks
 	$(BIN)/mypy
 
-# One pytest worker per core (pytest-xdist); the live ROS 1 and ROS 2 tests run one after another in
-# one of them (tests/conftest.py), as each starts a master or several nodes.
+# One pytest worker per core (pytest-xdist) for everything but the live ROS 1 / ROS 2 tests, then
+# those alone, one after another: each starts a master or several nodes and plays a log in real
+# time, and beside another test on a two-core machine it falls behind the playback.
 WORKERS ?= auto
 test: setup setup-ros2 lint
-	$(BIN)/python -m pytest -n $(WORKERS) --dist loadgroup --durations=15
+	$(BIN)/python -m pytest -n $(WORKERS) -m "not live" --durations=15
+	$(BIN)/python -m pytest -m live --durations=5
 
 # The same suite under coverage: line tracing makes it two to four times slower, which is why it
 # is not what CI runs.

@@ -18,12 +18,13 @@ def peer_data() -> Path:
     return PEER
 
 
-# The live ROS tests share one pytest-xdist worker (make test's ``--dist loadgroup``): each starts
-# its own master or nodes, and two of them at once on a two-core machine only make both slow.
+# The live ROS tests are marked ``live``: make test runs them after the others, on their own, as
+# each starts a master or several nodes and plays a log in real time (with another test beside
+# them on a two-core machine they fall behind the playback).
 LIVE_TEST_DIRS = tuple(str(Path(__file__).resolve().parent / name) for name in ("ros1", "ros2"))
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
         if str(item.path).startswith(LIVE_TEST_DIRS):
-            item.add_marker(pytest.mark.xdist_group("live"))
+            item.add_marker(pytest.mark.live)
