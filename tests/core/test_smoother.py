@@ -97,12 +97,35 @@ def test_compiled_step_matches_its_reference() -> None:
     B = rng.normal(size=(n, n)) * 0.3
     xs_next, Ps_next = x1 + 0.05 * rng.normal(size=n), P1 - 0.1 * (B @ B.T) / n
     step = Step(1.0, 0.1, x0, P0, x1, P1)
-    expected_x, expected_P = _step_by_least_squares(step, F, xs_next, Ps_next, PLANAR.angles)
+    expected_x, expected_P = _step_by_least_squares(step, F, x1, xs_next, Ps_next, PLANAR.angles)
     for kernel in (_smoother_kernels.rts_step, _smoother_kernels.rts_step.py_func):
         x, P = np.empty(n), np.empty((n, n))
         assert kernel(x0, P0, x1, P1, F, xs_next, Ps_next, PLANAR.angles, x, P, np.zeros((4, n, n)))
         np.testing.assert_allclose(x, expected_x, rtol=0, atol=1e-12)
         np.testing.assert_allclose(P, expected_P, rtol=0, atol=1e-12)
+
+
+def test_the_backward_pass_predicts_with_its_own_linearisation() -> None:
+    # a UKF's recorded predicted mean carries the sigma points' second-order term (over a long
+    # gap of readings it shortens the dead reckoning); the backward pass linearises the motion at
+    # the filtered state, so its predicted mean is f(x0): a filtered end state that equals f(x0)
+    # brings nothing new, whatever the recorded mean
+    n = PLANAR.size
+    model = Omnidirectional(PLANAR)
+    x0 = np.array([1.0, 2.0, 0.4, 1.5, 0.2, 0.1])[:n]
+    P0 = np.eye(n) * 0.2
+    F = model.jacobian(x0, 0.5)
+    P1 = F @ P0 @ F.T + 0.01 * np.eye(n)
+    end = model.transition(x0, 0.5)
+    recorded = end - 0.05  # as a sigma-point mean differs from f(x0)
+    segment = Segment(
+        steps=StepStore([Step(0.0, 0.5, x0, P0, recorded, P1)]),
+        final_stamp=0.5,
+        final_mean=end,
+        final_covariance=P1,
+    )
+    out = rts_smooth(segment, model)
+    np.testing.assert_allclose(out[0].x, x0, rtol=0, atol=1e-12)
 
 
 def test_a_singular_predicted_covariance_takes_the_least_squares_path() -> None:

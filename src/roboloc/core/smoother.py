@@ -9,15 +9,17 @@ recorder forgets the steps after it.  A reset or ``set_pose`` starts a new segme
 :func:`rts_smooth` runs the backward pass over one segment:
 
 * ``G_k = P_k F_k' (P_{k+1}^-)^-1`` with ``F_k`` the transition Jacobian at the filtered state,
-* ``x^s_k = x_k + G_k (x^s_{k+1} - x^-_{k+1})`` (angle differences wrapped),
+* ``x^s_k = x_k + G_k (x^s_{k+1} - f(x_k))`` (angle differences wrapped; ``f(x_k)`` is the
+  predicted mean of the same linearisation: the EKF's recorded one, not a UKF's sigma-point
+  mean, whose second-order term would bias the smoothed track over long gaps of readings),
 * ``P^s_k = P_k + G_k (P^s_{k+1} - P^-_{k+1}) G_k'``.
 
 The Jacobian is recomputed in the backward pass from the filtered state and the step (the
 process model's analytic Jacobian), so a step stores two means and two covariances (their
 upper triangles, :class:`StepStore`): ``n (n + 1) + 2 n + 2`` floats, about 2.2 kB for the
 peer's 15 variables (0.78 GB for an hour of 100 Hz predictions).  Two approximations,
-documented in docs/smoothing.md: the UKF's forward pass is smoothed with the same Jacobian (not
-its sigma-point cross-covariance), and a prediction whose angle variance was capped at pi^2 is
+documented in docs/smoothing.md: the UKF's forward pass is smoothed with the same Jacobian and
+its transition (not its sigma-point cross-covariance and mean), and a prediction whose angle variance was capped at pi^2 is
 smoothed as if it had not been.
 """
 
@@ -30,8 +32,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
-from roboloc.core import _smoother_kernels
-from roboloc.core.process import ProcessModel
+from roboloc.core import _motion_kernels, _smoother_kernels
+from roboloc.core.process import Omnidirectional, ProcessModel
 from roboloc.core.state import wrap_angle
 from roboloc.errors import DataError, NumericalError
 
@@ -293,16 +295,43 @@ def _gain(P0: FloatArray, F: FloatArray, P1: FloatArray) -> FloatArray:
         return np.asarray(np.linalg.lstsq(S, C.T, rcond=1e-12)[0].T, dtype=np.float64)
 
 
+def _lineariser(model: ProcessModel) -> Callable[[FloatArray, float, FloatArray, FloatArray], None]:
+    """``linearise(x, dt, F, mean)``: the transition Jacobian at ``x`` into ``F`` and the
+    transition ``f(x, dt)`` itself into ``mean`` (the omnidirectional model's compiled kernel
+    gives both in one call)."""
+    if isinstance(model, Omnidirectional):
+        n = model.layout.size
+        m = model.at.shape[0]
+        at, pattern = model.at, model.pattern
+        ws = np.zeros((5, max(n, 18), max(n, 18)))
+
+        def omni(x: FloatArray, dt: float, F: FloatArray, mean: FloatArray) -> None:
+            _motion_kernels.layout_jacobian(x, dt, at, pattern, ws)
+            F[:, :] = ws[1, :n, :n]
+            mean[:] = x
+            mean[:m] += ws[4, 0, at]
+
+        return omni
+
+    def generic(x: FloatArray, dt: float, F: FloatArray, mean: FloatArray) -> None:
+        model.jacobian_into(x, dt, F)
+        mean[:] = model.transition(x, dt)
+
+    return generic
+
+
 def _step_by_least_squares(
     step: Step,
     F: FloatArray,
+    predicted: FloatArray,
     x_next: FloatArray,
     P_next: FloatArray,
     angles: npt.NDArray[np.int64],
 ) -> tuple[FloatArray, FloatArray]:
-    """The backward step in numpy, for a predicted covariance that cannot be factored."""
+    """The backward step in numpy, for a predicted covariance that cannot be factored
+    (``predicted``: the linearisation's predicted mean ``f(x0, dt)``)."""
     G = _gain(step.P0, F, step.P1)
-    x = step.x0 + G @ _difference(x_next, step.x1, angles)
+    x = step.x0 + G @ _difference(x_next, predicted, angles)
     for i in angles:
         x[i] = wrap_angle(float(x[i]))
     P = step.P0 + G @ (P_next - step.P1) @ G.T
@@ -336,13 +365,15 @@ def rts_smooth(
     n = x_next.shape[0]
     out = [SmoothedState(t_next, x_next, P_next)] if keep is None or keep(t_next) else []
     F = np.zeros((n, n))
+    mean = np.zeros(n)
     work = np.zeros((4, n, n))
+    linearise = _lineariser(model)
     for step in reversed(segment.steps):
-        model.jacobian_into(step.x0, step.dt, F)
+        linearise(step.x0, step.dt, F, mean)
         x, P = np.empty(n), np.empty((n, n))
-        args = (step.x0, step.P0, step.x1, step.P1, F, x_next, P_next, angles, x, P, work)
+        args = (step.x0, step.P0, mean, step.P1, F, x_next, P_next, angles, x, P, work)
         if not _smoother_kernels.rts_step(*args):
-            x, P = _step_by_least_squares(step, F, x_next, P_next, angles)
+            x, P = _step_by_least_squares(step, F, mean, x_next, P_next, angles)
         if keep is None or keep(step.t0):
             out.append(SmoothedState(step.t0, x, P))
         x_next, P_next = x, P
