@@ -10,7 +10,7 @@ from roboloc.core import _smoother_kernels
 from roboloc.core.ekf import Ekf
 from roboloc.core.layout import PLANAR, StateLayout
 from roboloc.core.measurement import Measurement
-from roboloc.core.process import Omnidirectional
+from roboloc.core.process import Omnidirectional, ProcessModel
 from roboloc.core.smoother import (
     Segment,
     Step,
@@ -241,3 +241,54 @@ def test_the_recorder_keeps_the_prior_the_fused_readings_and_the_state_before_a_
     ekf.observer = quiet
     ekf.process(Measurement.create("p", "/p", 6.0, [0, 1], [6.0, 0.0], R))
     assert quiet.steps == 1 and quiet.segments[0].fused == []
+
+
+class _Delegating(ProcessModel):
+    """The omnidirectional model behind the generic interface: rts_smooth's per-step path."""
+
+    def __init__(self, inner: Omnidirectional) -> None:
+        super().__init__(inner.layout)
+        self.inner = inner
+
+    def transition(self, x: np.ndarray, dt: float) -> np.ndarray:
+        return self.inner.transition(x, dt)
+
+    def jacobian(self, x: np.ndarray, dt: float) -> np.ndarray:
+        return self.inner.jacobian(x, dt)
+
+    def predict(
+        self, x: np.ndarray, P: np.ndarray, dt: float, Q: np.ndarray, *, dynamic: bool
+    ) -> int:
+        return self.inner.predict(x, P, dt, Q, dynamic=dynamic)
+
+
+def test_the_compiled_pass_over_packed_steps_equals_the_per_step_pass() -> None:
+    rng = np.random.default_rng(12)
+    n = PLANAR.size
+    model = Omnidirectional(PLANAR)
+    steps = []
+    x = np.array([0.0, 0.0, 3.0, 1.0, 0.1, 0.4])
+    P = np.eye(n) * 0.1
+    for k in range(StepStore.CHUNK + 30):  # two chunks
+        dt = float(rng.uniform(0.01, 0.1))
+        F = model.jacobian(x, dt)
+        x1 = model.transition(x, dt)
+        P1 = F @ P @ F.T + dt * np.diag([0.0, 0.0, 0.0, 0.1, 0.1, 0.2])
+        if k == 100:  # a step whose predicted covariance cannot be factored
+            P1 = np.zeros((n, n))
+        steps.append(Step(0.1 * k, dt, x, P, x1, P1))
+        A = rng.normal(size=(n, n)) * 0.01
+        x, P = x1 + rng.normal(size=n) * 0.01, 0.9 * P1 + A @ A.T + 1e-3 * np.eye(n)
+    segment = Segment(
+        steps=StepStore(steps), final_stamp=0.1 * len(steps), final_mean=x, final_covariance=P
+    )
+    compiled = rts_smooth(segment, model)
+    reference = rts_smooth(segment, _Delegating(model))
+    assert len(compiled) == len(reference) == len(steps) + 1
+    for a, b in zip(compiled, reference, strict=True):
+        assert a.stamp == b.stamp
+        np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a.P, b.P, rtol=0, atol=1e-9)
+    kept = rts_smooth(segment, model, keep=lambda t: t < 1.0)
+    assert [s.stamp for s in kept] == [s.stamp for s in compiled if s.stamp < 1.0]
+    assert all(s.x.base is None for s in kept)  # copies: the blocks are not held

@@ -1,7 +1,10 @@
-"""Compiled (numba, cached) backward step of the Rauch-Tung-Striebel smoother.
+"""Compiled (numba, cached) backward pass of the Rauch-Tung-Striebel smoother.
 
 :func:`rts_step` is :func:`roboloc.core.smoother.rts_smooth`'s step for one recorded prediction;
 a test checks it against the numpy reference (``.py_func`` and a textbook formula).
+:func:`rts_rows` runs it backward over a block of packed steps
+(:class:`roboloc.core.smoother.StepStore`'s rows) of the omnidirectional model, the Jacobian
+and the transition of each step from :func:`roboloc.core._motion_kernels.layout_jacobian`.
 """
 
 from __future__ import annotations
@@ -11,9 +14,10 @@ import math
 import numpy as np
 from numba import njit
 
+from roboloc.core._motion_kernels import layout_jacobian
 from roboloc.core._update_kernels import _wrap, cholesky
 
-__all__ = ["cho_solve_inplace", "forward_solve_inplace", "rts_step"]
+__all__ = ["cho_solve_inplace", "forward_solve_inplace", "rts_rows", "rts_step"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -117,3 +121,60 @@ def rts_step(
             if not math.isfinite(Ps[i, j]):
                 return False
     return True
+
+
+@njit(cache=True, error_model="numpy")
+def rts_rows(
+    rows: np.ndarray,
+    count: int,
+    full: np.ndarray,
+    at: np.ndarray,
+    pattern: np.ndarray,
+    angles: np.ndarray,
+    x_next: np.ndarray,
+    P_next: np.ndarray,
+    xs: np.ndarray,
+    Ps: np.ndarray,
+    ws: np.ndarray,
+    work: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """The backward pass over ``rows[count - 1]`` down to ``rows[0]``, from the smoothed state
+    ``x_next, P_next`` at the end of the last one (both updated in place as it goes): the
+    smoothed state at the start of row ``i`` into ``xs[i]``, ``Ps[i]``.
+
+    A row is ``t0, dt, x0, x1``, the upper triangle of ``P0``, that of ``P1`` (``full[i, j]``
+    the index of entry ``(i, j)`` in a triangle).  Each step is linearised at its filtered
+    state ``x0`` (``at``, ``pattern`` and the workspace ``ws`` as for
+    :func:`~roboloc.core._motion_kernels.layout_jacobian`, ``ws[1]`` zero outside the pattern);
+    its predicted mean is the transition of ``x0``.  ``work`` (4, n, n) is scratch.  Returns -1
+    when every row is done, else the row whose step :func:`rts_step` could not take (the rows
+    after it done, ``x_next, P_next`` the smoothed state at its end).
+    """
+    n = x_next.shape[0]
+    m = at.shape[0]
+    t = n * (n + 1) // 2
+    a = 2 + 2 * n
+    x0 = np.empty(n)
+    mean = np.empty(n)
+    P0 = np.empty((n, n))
+    P1 = np.empty((n, n))
+    F = np.empty((n, n))
+    for k in range(count - 1, -1, -1):
+        r = rows[k]
+        for i in range(n):
+            x0[i] = r[2 + i]
+            for j in range(n):
+                P0[i, j] = r[a + full[i, j]]
+                P1[i, j] = r[a + t + full[i, j]]
+        layout_jacobian(x0, r[1], at, pattern, ws)
+        for i in range(n):
+            for j in range(n):
+                F[i, j] = ws[1, i, j]
+            mean[i] = x0[i] + ws[4, 0, at[i]] if i < m else x0[i]
+        if not rts_step(x0, P0, mean, P1, F, x_next, P_next, angles, xs[k], Ps[k], work):
+            return k
+        for i in range(n):
+            x_next[i] = xs[k, i]
+            for j in range(n):
+                P_next[i, j] = Ps[k, i, j]
+    return -1

@@ -19,8 +19,9 @@ process model's analytic Jacobian), so a step stores two means and two covarianc
 upper triangles, :class:`StepStore`): ``n (n + 1) + 2 n + 2`` floats, about 2.2 kB for the
 peer's 15 variables (0.78 GB for an hour of 100 Hz predictions).  Two approximations,
 documented in docs/smoothing.md: the UKF's forward pass is smoothed with the same Jacobian and
-its transition (not its sigma-point cross-covariance and mean), and a prediction whose angle variance was capped at pi^2 is
-smoothed as if it had not been.
+its transition (not its sigma-point cross-covariance and mean), and a prediction whose angle
+variance was capped at pi^2 is smoothed as if it had not been.  For the omnidirectional model
+the pass over each chunk of steps is compiled (:func:`~roboloc.core._smoother_kernels.rts_rows`).
 """
 
 from __future__ import annotations
@@ -166,6 +167,21 @@ class StepStore:
     def __reversed__(self) -> Iterator[Step]:
         for i in range(self._count - 1, -1, -1):
             yield self[i]
+
+    def blocks(self) -> Iterator[tuple[int, FloatArray]]:
+        """The packed rows chunk by chunk, each as ``(index of its first step, rows)``; rows
+        as :meth:`append` writes them (``t0, dt, x0, x1``, the upper triangles of ``P0`` and
+        ``P1``, :attr:`triangle_index` giving the place of an entry).  Views, not copies."""
+        for c, chunk in enumerate(self._chunks):
+            lo = c * self.CHUNK
+            hi = min(lo + self.CHUNK, self._count)
+            if hi > lo:
+                yield lo, chunk[: hi - lo]
+
+    @property
+    def triangle_index(self) -> npt.NDArray[np.int64]:
+        """``(n, n)``: where entry ``(i, j)`` of a covariance is in its packed upper triangle."""
+        return self._full
 
     def column(self, k: int) -> FloatArray:
         """Column ``k`` of every step (0: ``t0``, 1: ``dt``)."""
@@ -368,14 +384,45 @@ def rts_smooth(
     mean = np.zeros(n)
     work = np.zeros((4, n, n))
     linearise = _lineariser(model)
-    for step in reversed(segment.steps):
-        linearise(step.x0, step.dt, F, mean)
-        x, P = np.empty(n), np.empty((n, n))
-        args = (step.x0, step.P0, mean, step.P1, F, x_next, P_next, angles, x, P, work)
-        if not _smoother_kernels.rts_step(*args):
-            x, P = _step_by_least_squares(step, F, mean, x_next, P_next, angles)
-        if keep is None or keep(step.t0):
-            out.append(SmoothedState(step.t0, x, P))
-        x_next, P_next = x, P
+    steps = segment.steps
+    if not isinstance(model, Omnidirectional):
+        for step in reversed(steps):
+            linearise(step.x0, step.dt, F, mean)
+            x, P = np.empty(n), np.empty((n, n))
+            args = (step.x0, step.P0, mean, step.P1, F, x_next, P_next, angles, x, P, work)
+            if not _smoother_kernels.rts_step(*args):
+                x, P = _step_by_least_squares(step, F, mean, x_next, P_next, angles)
+            if keep is None or keep(step.t0):
+                out.append(SmoothedState(step.t0, x, P))
+            x_next, P_next = x, P
+        out.reverse()
+        return out
+    # the omnidirectional model: a compiled pass over each chunk of packed steps
+    x_next, P_next = np.array(x_next, dtype=np.float64), np.array(P_next, dtype=np.float64)
+    size = max(n, 18)
+    ws = np.zeros((5, size, size))
+    full = steps.triangle_index
+    for first, rows in reversed(list(steps.blocks())):
+        count = rows.shape[0]
+        xs, Ps = np.empty((count, n)), np.empty((count, n, n))
+        end = count
+        while end > 0:
+            failed = _smoother_kernels.rts_rows(
+                rows, end, full, model.at, model.pattern, angles, x_next, P_next, xs, Ps, ws,
+                work,
+            )  # fmt: skip
+            if failed < 0:
+                break
+            step = steps[first + failed]
+            linearise(step.x0, step.dt, F, mean)
+            xs[failed], Ps[failed] = _step_by_least_squares(step, F, mean, x_next, P_next, angles)
+            x_next[:], P_next[:, :] = xs[failed], Ps[failed]
+            end = failed
+        for k in range(count - 1, -1, -1):
+            t0 = float(rows[k, 0])
+            if keep is None:  # every state kept: views of the block
+                out.append(SmoothedState(t0, xs[k], Ps[k]))
+            elif keep(t0):  # a few kept: copies, so that the block is not held
+                out.append(SmoothedState(t0, xs[k].copy(), Ps[k].copy()))
     out.reverse()
     return out
