@@ -5,8 +5,10 @@ Prints one table:
 * MRCLAM ds6 robot 1 (converted into a temporary folder): the wall time of ``run_log`` (the
   filter alone), of ``smooth_log`` with ``rts`` (forward pass with the recorder, then the
   backward pass) and with ``batch`` (the same, then the full-log optimisation), each after a
-  warm-up run on a short simulated log so that no kernel is compiled inside the timings.  The
-  issue's targets: RTS adds at most 1x the filter's own time; batch under 60 s.
+  warm-up run on a short simulated log so that no kernel is compiled inside the timings, and
+  the process's CPU time of each (``time.process_time``: what the run needs of one core, the
+  figure that means something when other jobs share the machine and stretch the wall time).
+  The issue's targets: RTS adds at most 1x the filter's own time; batch under 60 s.
 * An hour of 100 Hz predictions on the peer's 15 variables (odometry twist at 100 Hz and a
   position fix at 1 Hz, generated in memory and fused by the EKF with a recorder attached, no
   log file): the recorder's memory, and the peak memory (``tracemalloc``) of the forward pass
@@ -55,21 +57,25 @@ def _mrclam_rows(folder: Path) -> list[str]:
         return [f"| MRCLAM ds6 robot 1 | skipped: {source} not found | | |"]
     conv = convert_mrclam(source, 1, folder / "mrclam")
     config = load_filter_config(conv.config)
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     run_log(config, conv.log)
     filter_s = time.perf_counter() - started
-    rows = [f"| MRCLAM ds6 robot 1 | filter (run_log) | {filter_s:.1f} s | |"]
+    filter_cpu = time.process_time() - cpu
+    row = f"| MRCLAM ds6 robot 1 | filter (run_log) | {filter_s:.1f} s | CPU {filter_cpu:.1f} s |"
+    rows = [row]
     for method in ("rts", "batch"):
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), time.process_time()
         result = smooth_log(config, conv.log, method=method)
         wall = time.perf_counter() - started
+        used = time.process_time() - cpu
         info = result.extra["smoothing"]
         if not isinstance(info, dict):
             raise TypeError(f"smooth_log gave no smoothing record. Got {info!r}.")
         backward = float(info["backward_s"])
         forward = wall - backward
         note = (
-            f"forward pass with recorder {forward:.1f} s, backward {backward:.1f} s; "
+            f"CPU {used:.1f} s, adds {(used - filter_cpu) / filter_cpu:.2f}x the filter's; wall: "
+            f"forward pass with recorder {forward:.1f} s, backward {backward:.1f} s, "
             f"adds {wall - filter_s:.1f} s = {(wall - filter_s) / filter_s:.2f}x the filter"
         )
         if method == "batch":
