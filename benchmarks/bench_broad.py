@@ -18,19 +18,21 @@ The peers (test extras of pyproject.toml; rows are skipped when a package is mis
   ENU, and is used as it comes.
 
 **roboloc** is the loader's default configuration (``roboloc dataset convert broad``): the
-peer-style 3D EKF fusing the gyro rates and accelerations (``imu0``) and the magnetometer
-heading (``mag0``); "6D" is the same without ``mag0``.  Its estimates come at the filter's
-``frequency`` (100 Hz), so it is scored at the reference samples nearest to them (within 10
-ms), a third of the samples the peers are scored at.  Without an IMU-driven process model the
-EKF's roll and pitch come from integrating the (biased) gyro alone, so its inclination drifts:
-the row is reported as it is.
+IMU-driven error-state EKF (``process_model: imu``: the gyro and accelerometer drive the
+attitude, gyro bias states, the accelerometer fused as the direction of gravity) and the
+magnetometer heading (``mag0``, with its disturbance check); "6D" is the same without
+``mag0``.  It publishes one estimate per IMU sample, scored at the same samples as the peers
+(the nearest reference within 10 ms: the same stamp).
 
-Nothing is asserted.  Run: ``.venv/bin/python benchmarks/bench_broad.py`` (about 10 minutes:
-the ahrs filters are pure Python, the roboloc runs take a minute each).
+Nothing is asserted.  Run: ``.venv/bin/python benchmarks/bench_broad.py`` (``--trial 07`` for
+one trial, ``--no-ahrs`` without the slow pure-Python ahrs filters; the full run takes tens of
+minutes on a loaded machine: each roboloc run fuses 52,000 IMU samples, 52,000 gravity
+directions and 52,000 fields).
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
 import sys
@@ -162,16 +164,25 @@ def _print(rows: list[list[str]]) -> None:
         print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)), flush=True)
 
 
-def main() -> int:
-    missing = [t for t in TRIALS if not (DATA / f"{t}.hdf5").is_file()]
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
+    parser.add_argument("--trial", choices=[t[:2] for t in TRIALS], help="only this trial")
+    parser.add_argument(
+        "--no-ahrs", action="store_true", help="leave out Madgwick and Mahony (pure Python, slow)"
+    )
+    args = parser.parse_args(argv)
+    trials = [t for t in TRIALS if args.trial is None or t.startswith(args.trial)]
+    missing = [t for t in trials if not (DATA / f"{t}.hdf5").is_file()]
     if missing:
         print(f"BROAD trials missing under {DATA}: {', '.join(missing)}", file=sys.stderr)
         return 1
     rows: list[list[str]] = []
-    for trial_name in TRIALS:
+    for trial_name in trials:
         path = DATA / f"{trial_name}.hdf5"
         trial = read_broad(path)
         for name, package, estimator in PEERS:
+            if args.no_ahrs and package == "ahrs":
+                continue
             try:
                 __import__(package)
             except ImportError:
@@ -191,7 +202,8 @@ def main() -> int:
                 start = time.perf_counter()
                 errors = _roboloc(folder, nine_d, Path(tmp))
                 wall = time.perf_counter() - start
-                rows.append(_row(trial_name, "roboloc EKF", "9D" if nine_d else "6D", errors, wall))
+                mode = "9D" if nine_d else "6D"
+                rows.append(_row(trial_name, "roboloc IMU EKF", mode, errors, wall))
                 print("  ".join(rows[-1]), file=sys.stderr, flush=True)
     _print(rows)
     return 0

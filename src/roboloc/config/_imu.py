@@ -18,7 +18,7 @@ from roboloc.core.layout import BiasState
 from . import _values as v
 from ._limits import MAX_COVARIANCE_MAGNITUDE, MAX_DURATION, MAX_STATE_MAGNITUDE
 from ._values import Where
-from .schema import SensorConfig, ZeroVelocitySettings
+from .schema import GravitySettings, SensorConfig, ZeroVelocitySettings
 
 __all__ = [
     "ACCEL_BIAS_NOISE",
@@ -26,6 +26,7 @@ __all__ = [
     "GYRO_BIAS_NOISE",
     "GYRO_BIAS_VARIANCE",
     "IMU_BIAS_AXES",
+    "gravity_settings",
     "imu_bias_states",
     "zero_velocity_settings",
 ]
@@ -83,6 +84,39 @@ def imu_bias_states(
         BiasState(f"{flag_key}_{axis}", initial=initial[k], variance=variance[k], noise=noise[k])
         for k, axis in enumerate(IMU_BIAS_AXES)
     )
+
+
+def gravity_settings(
+    where: Where, params: Mapping[str, object], name: str
+) -> GravitySettings | None:
+    """The settings of ``<name>_gravity: true`` (the accelerometer fused as the direction of
+    gravity, docs/imu.md), else None.
+
+    Raises:
+        ConfigError: for a value that is not a number in its range, or a ``_gravity_variance``
+            or ``_gravity_norm_tolerance`` key given without ``<name>_gravity: true``.
+    """
+    flag_key = f"{name}_gravity"
+    if not v.flag(where, flag_key, params.get(flag_key, False)):
+        for suffix in ("_variance", "_norm_tolerance"):
+            if f"{flag_key}{suffix}" in params:
+                raise where.error(
+                    f"The '{flag_key}{suffix}' parameter only applies to an accelerometer fused "
+                    f"as gravity: set '{flag_key}' to true, or remove it."
+                )
+        return None
+    d = GravitySettings()
+    return GravitySettings(
+        variance=v.number(
+            where, f"{flag_key}_variance", params.get(f"{flag_key}_variance", d.variance),
+            minimum=0.0, maximum=MAX_COVARIANCE_MAGNITUDE,
+        ),
+        norm_tolerance=v.number(
+            where, f"{flag_key}_norm_tolerance",
+            params.get(f"{flag_key}_norm_tolerance", d.norm_tolerance),
+            positive=True, allow_inf=True,
+        ),
+    )  # fmt: skip
 
 
 def _three(

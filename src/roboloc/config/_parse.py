@@ -19,7 +19,7 @@ from roboloc.frames import normalize_frame_id
 from roboloc.peer import PEER_INDEX, PEER_SIZE
 
 from . import _values as v
-from ._imu import imu_bias_states, zero_velocity_settings
+from ._imu import gravity_settings, imu_bias_states, zero_velocity_settings
 from ._limits import (
     MAX_COVARIANCE_MAGNITUDE,
     MAX_DURATION,
@@ -706,6 +706,7 @@ def _sensor(
         accel_bias_states=(
             imu_bias_states(where, params, name, "accel_bias") if "accel_bias" in suffixes else ()
         ),
+        gravity=gravity_settings(where, params, name) if "gravity" in suffixes else None,
     )
 
 

@@ -54,6 +54,7 @@ __all__ = [
     "YAW_RATE_BIAS_SUFFIXES",
     "FilterConfig",
     "FilterType",
+    "GravitySettings",
     "MagnetometerSettings",
     "ProcessModelName",
     "SensorConfig",
@@ -278,6 +279,22 @@ class MagnetometerSettings:
 
 
 @dataclass(frozen=True, kw_only=True)
+class GravitySettings:
+    """How an IMU's accelerometer is fused as the direction of gravity (``imuN_gravity``).
+
+    The defaults are docs/imu.md's ("The accelerometer as gravity"): the motion's acceleration
+    is noise of 1 m/s^2 (std) on top of the accelerometer's own, plus the sample's distance of
+    its norm from gravity, squared; a sample whose norm is more than 1 m/s^2 off gravity is not
+    fused (the body accelerates: it holds no tilt worth having).
+    """
+
+    #: (m/s^2)^2 added to the accelerometer's own variance: the motion's acceleration as noise
+    variance: float = 1.0
+    #: largest | |f| - g | (m/s^2) of a fused sample
+    norm_tolerance: float = 1.0
+
+
+@dataclass(frozen=True, kw_only=True)
 class SensorConfig:
     """One input of the filter: ``odom0``, ``imu2``, ``pose1``, ``twist0``, ..."""
 
@@ -318,6 +335,8 @@ class SensorConfig:
     accel_bias_states: tuple[BiasState, ...] = ()
     # a magnetometer's heading and disturbance settings (magN sensors only)
     magnetometer: MagnetometerSettings | None = None
+    # an IMU's accelerometer fused as the direction of gravity (imuN_gravity), or None
+    gravity: GravitySettings | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in SENSOR_TABLE:

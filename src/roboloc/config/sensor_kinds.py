@@ -20,6 +20,7 @@ from roboloc.errors import ConfigError
 
 __all__ = [
     "IMU_BIAS_SUFFIXES",
+    "IMU_GRAVITY_SUFFIXES",
     "MAGNETOMETER_SUFFIXES",
     "MODEL_SENSOR_KINDS",
     "SENSOR_KINDS",
@@ -79,6 +80,9 @@ IMU_BIAS_SUFFIXES: tuple[str, ...] = tuple(
 )
 """roboloc's suffixes of an IMU for its gyro and accelerometer bias blocks (three states each)."""
 
+IMU_GRAVITY_SUFFIXES = ("gravity", "gravity_variance", "gravity_norm_tolerance")
+"""roboloc's suffixes of an IMU whose accelerometer is fused as the direction of gravity."""
+
 #: Suffixes every kind accepts (the subscriber's settings, live only).
 _SUBSCRIBER = frozenset({"queue_size", "nodelay"})
 #: Suffixes of the peer's pose-measuring kinds.
@@ -120,6 +124,7 @@ _SPECS = (
             "linear_acceleration_rejection_threshold",
             "remove_gravitational_acceleration",
             *IMU_BIAS_SUFFIXES,
+            *IMU_GRAVITY_SUFFIXES,
         },
         pose_threshold="pose_rejection_threshold",
         twist_threshold="twist_rejection_threshold",

@@ -20,12 +20,14 @@ What the loader writes (docs/datasets.md has the figures):
   NaN in ``opt_quat`` or ``opt_pos`` left out); ``truth_movement.tum`` -- the tracked samples that
   ``movement`` marks: evaluated against it, ``roboloc eval`` scores what BROAD's
   ``calculateRMSE`` scores (its RMSE skips the NaN samples too).
-* ``config.yaml`` -- the peer-style 3D EKF: ``imu0`` fuses the angular velocities and the
-  accelerations (gravity removed with the state's roll and pitch), ``mag0`` the heading; it
-  starts at the orientation of the first accelerometer and magnetometer sample (not the
-  truth), declination 0 (BROAD's ENU is the magnetometer's); the process noise of the rates and
-  accelerations is how fast the trial's own gyro and accelerometer readings change
-  (:func:`~roboloc.datasets._common.velocity_noise`).
+* ``config.yaml`` -- the IMU-driven error-state EKF (``process_model: imu``, docs/imu.md): the
+  gyro and accelerometer of ``imu0`` drive the attitude, with the gyro bias states
+  (``imu0_gyro_bias``, the data-sheet defaults of docs/config.md) and the accelerometer fused
+  as the direction of gravity (``imu0_gravity``, its defaults), which holds the tilt;
+  ``mag0`` the heading, with the disturbance check's defaults, declination 0 (BROAD's ENU is
+  the magnetometer's).  It starts at the orientation of the first accelerometer and
+  magnetometer sample (not the truth) and publishes one estimate per sample.  Nothing in it
+  is taken from the truth or tuned to a trial.
 """
 
 from __future__ import annotations
@@ -45,7 +47,6 @@ from roboloc.datasets._common import (
     FloatArray,
     Item,
     prepare_output,
-    velocity_noise,
     write_config_and_info,
 )
 from roboloc.errors import DataError
@@ -197,12 +198,13 @@ def _estimates(trial: BroadTrial, keep: np.ndarray) -> list[Gaussian]:
 
 
 def _params(trial: BroadTrial, good: np.ndarray) -> dict[str, object]:
+    """The default configuration: the IMU-driven EKF, gyro bias states, the accelerometer as
+    gravity, the magnetometer's heading (docs/datasets.md, "BROAD", says why)."""
     i0 = int(np.flatnonzero(good)[0])
     roll, pitch, yaw = initial_orientation(trial.acc[i0], trial.mag_ut[i0])
-    t = trial.stamps[good]
-    rate_noise = [velocity_noise(t, trial.gyr[good, k]) for k in range(3)]
-    acc_noise = [velocity_noise(t, trial.acc[good, k]) for k in range(3)]
-    process = [1e-4] * 3 + [1e-4] * 3 + [1e-2] * 3 + rate_noise + acc_noise
+    # driven by the IMU, only the position and velocity entries act (what the IMU does not
+    # model); the rest drive the fallback motion model if the IMU stops
+    process = [1e-4] * 3 + [1e-4] * 3 + [1e-2] * 3 + [1.0] * 3 + [10.0] * 3
     initial = [1e-4] * 3 + [0.01] * 3 + [1e-4] * 3 + [0.01] * 3 + [1.0] * 3
     state = [0.0] * PEER_SIZE
     state[PEER_INDEX["roll"]], state[PEER_INDEX["pitch"]], state[PEER_INDEX["yaw"]] = (
@@ -211,16 +213,20 @@ def _params(trial: BroadTrial, good: np.ndarray) -> dict[str, object]:
         yaw,
     )
     return {
-        "frequency": 100.0,
+        # one estimate per IMU sample: the benchmark scores every sample
+        "frequency": float(trial.rate_hz),
         "sensor_timeout": 0.1,
         "two_d_mode": False,
         "map_frame": "map",
         "odom_frame": "odom",
         "base_link_frame": "base_link",
         "world_frame": "map",
+        "process_model": "imu",
+        "process_model_imu": "imu0",
         "imu0": IMU_TOPIC,
-        "imu0_config": [False] * 9 + [True] * 6,
-        "imu0_remove_gravitational_acceleration": True,
+        "imu0_config": [False] * PEER_SIZE,
+        "imu0_gyro_bias": True,
+        "imu0_gravity": True,
         "mag0": MAG_TOPIC,
         "mag0_magnetic_declination_radians": 0.0,
         "initial_state": state,
@@ -285,8 +291,9 @@ def convert_broad(path: str | Path, output: str | Path) -> Conversion:
         params=params,
         config_header=(
             f"roboloc EKF for the BROAD trial {trial.name} (written by roboloc dataset convert\n"
-            "broad): gyro rates + accelerations (imu0) + magnetometer heading (mag0); starts\n"
-            "at the orientation of the first accelerometer and magnetometer sample."
+            "broad): the IMU-driven model (imu0's gyro and accelerometer drive it; gyro bias\n"
+            "states; the accelerometer as gravity) + magnetometer heading (mag0); starts at\n"
+            "the orientation of the first accelerometer and magnetometer sample."
         ),
         messages=len(items),
         dropped={k: v for k, v in dropped.items() if v},

@@ -39,6 +39,7 @@ from roboloc.core.fusion import (
 )
 from roboloc.core.imu_ekf import ImuEkf
 from roboloc.core.measurement import Outcome
+from roboloc.core.models import ModelMeasurement
 from roboloc.core.smoother import StepRecorder
 from roboloc.core.state import Gaussian
 from roboloc.core.ukf import Ukf
@@ -384,13 +385,15 @@ class Localizer:
         stats = self.diagnostics.stats(topic)
         stats.read += 1
         measurements: Sequence[AnyMeasurement]
+        #: model measurements of a direct record (an IMU's gravity direction): after its sample
+        models: list[ModelMeasurement] = []
         if isinstance(record, MODEL_RECORD_TYPES):
             measurements = self.pipeline.convert_model(topic, record)
         elif not isinstance(record, DIRECT_RECORD_TYPES):
             self.diagnostics.drop(topic, "unsupported type", f"{type(record).__name__} messages")
             return 0
         else:  # a record of a kind the pipeline measures directly (sensing.kinds)
-            measurements = self.pipeline.convert(topic, cast(SensorMsg, record))
+            measurements = self.pipeline.convert(topic, cast(SensorMsg, record), models)
         add = self.loop.add
         for m in measurements:
             add(m)
@@ -406,7 +409,10 @@ class Localizer:
                 add(sample)
                 count += 1
                 stats.measurements += 1
-        return count
+        for model in models:
+            add(model)
+        stats.measurements += len(models)
+        return count + len(models)
 
     def _warn_fallback(self) -> None:
         """Warn once per fall back of the IMU-driven prediction to the motion model."""

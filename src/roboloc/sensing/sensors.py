@@ -27,7 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from roboloc.config import FilterConfig, SensorConfig
-from roboloc.config.schema import TWO_D_PINNED_VARIABLES
+from roboloc.config.schema import TWO_D_PINNED_VARIABLES, GravitySettings
 from roboloc.config.sensor_kinds import MODEL_SENSOR_KINDS
 from roboloc.core import _prep_kernels as _prep
 from roboloc.core.measurement import BiasTerm, Measurement
@@ -52,6 +52,7 @@ from roboloc.peer import (
     PEER_TWIST,
 )
 from roboloc.sensing._checks import DropError, check_stamp
+from roboloc.sensing._gravity import GravityDirection, gravity_reading
 from roboloc.sensing._guard import DefaultGate, Plausibility
 from roboloc.sensing._model_sensors import ModelSensors
 from roboloc.sensing.kinds import RECORD_OF_KIND
@@ -225,6 +226,7 @@ class SensorPipeline:
             plausibility=self._plausibility,
         )
         self._vyaw = config.layout.find("vyaw")
+        self._gravity_model: GravityDirection | None = None
         self.zupt = (
             None
             if config.zero_velocity is None
@@ -282,10 +284,14 @@ class SensorPipeline:
         return out
 
     # -- entry point ----------------------------------------------------------------------------
-    def convert(self, topic: str, msg: SensorMsg) -> list[Measurement]:
+    def convert(
+        self, topic: str, msg: SensorMsg, models: list[ModelMeasurement] | None = None
+    ) -> list[Measurement]:
         """Measurements from one message (possibly several parts, possibly none).
 
-        A bad message, or a bad part of one, is dropped and counted with its reason.
+        A bad message, or a bad part of one, is dropped and counted with its reason.  With
+        ``models``, the model measurements a direct message also gives (an IMU's accelerometer
+        as the direction of gravity, ``imuN_gravity``) are appended to it.
         """
         out: list[Measurement] = []
         for sensor in self.by_topic.get(topic, ()):
@@ -296,6 +302,8 @@ class SensorPipeline:
                 continue
             if isinstance(msg, ImuMsg):
                 self._imu(sensor, topic, msg, out)
+                if models is not None and sensor.gravity is not None:
+                    self._gravity(sensor, topic, msg, sensor.gravity, models)
                 if self.zupt is not None:
                     self.zupt.imu(
                         sensor.name,
@@ -376,6 +384,38 @@ class SensorPipeline:
             return self.tree.lookup(target, source, stamp)
         except FrameError as err:
             raise DropError("unknown frame", str(err)) from err
+
+    def _gravity(
+        self,
+        sensor: SensorConfig,
+        topic: str,
+        msg: ImuMsg,
+        settings: GravitySettings,
+        models: list[ModelMeasurement],
+    ) -> None:
+        """The accelerometer as the direction of gravity (:mod:`roboloc.sensing._gravity`)."""
+        frame = normalize_frame_id(msg.frame_id) or self.base_link_frame
+        stamp = msg.stamp_ns * 1e-9
+        try:
+            base_from_imu = self._lookup(self.base_link_frame, frame, stamp).rotation
+            z, R = gravity_reading(
+                msg.linear_acceleration, msg.linear_acceleration_covariance, base_from_imu,
+                gravity=self.config.gravitational_acceleration, settings=settings,
+            )  # fmt: skip
+        except DropError as drop:
+            self.diagnostics.drop(topic, drop.reason, f"{sensor.name} gravity: {drop.message}")
+            return
+        model = self._gravity_model
+        if model is None:
+            model = self._gravity_model = GravityDirection(
+                self.config.gravitational_acceleration, layout=self.config.layout
+            )
+        models.append(
+            ModelMeasurement(
+                source=f"{sensor.name}_gravity", topic=topic, stamp=stamp, model=model, z=z, R=R,
+                threshold=sensor.linear_acceleration_rejection_threshold,
+            )
+        )  # fmt: skip
 
     def _imu(self, sensor: SensorConfig, topic: str, msg: ImuMsg, out: list[Measurement]) -> None:
         """The orientation, angular velocity and acceleration parts of an Imu, in one kernel."""
