@@ -192,3 +192,44 @@ def test_command_line_convert_and_eval(tmp_path: Path, capsys: pytest.CaptureFix
     assert result["pairs"] == 190
     for key in ("rotation_rmse_deg", "heading_rmse_deg", "inclination_rmse_deg"):
         assert result[key] == pytest.approx(0.0, abs=1e-6)
+
+
+#: the first seconds of trial 07 the next test runs (26.5 s at rest, then fast rotations)
+HEAD_S = 60.0
+#: bounds of the next test (degrees): the default configuration measured 6.10 total and 5.36
+#: inclination (VQF: 2.10 and 1.39 on the same samples), with a margin
+TOTAL_BOUND_DEG = 7.5
+INCLINATION_BOUND_DEG = 6.5
+
+
+@pytest.mark.integration
+def test_real_trial_with_the_default_config_holds_the_orientation(tmp_path: Path) -> None:
+    """The first minute of trial 07 (33.5 s of fast rotations after the rest), converted with
+    the default configuration, run and scored as BROAD scores: the bounds hold what this
+    configuration measured on it, with a margin (docs/datasets.md); VQF is not beaten (2.10
+    deg total, 9D, on the same samples)."""
+    path = BROAD / "07_undisturbed_fast_rotation_B.hdf5"
+    if not path.is_file():
+        pytest.skip(f"real data {path} is absent (../shared/data is not next to the repository)")
+    trial = read_broad(path)
+    n = round(HEAD_S * trial.rate_hz)
+    head = {
+        "imu_gyr": trial.gyr[:n], "imu_acc": trial.acc[:n], "imu_mag": trial.mag_ut[:n],
+        "opt_quat": trial.q_wxyz[:n], "opt_pos": trial.position[:n],
+        "movement": trial.movement[:n],
+    }  # fmt: skip
+    source = _write(tmp_path / "07_head.hdf5", head, rate=trial.rate_hz)
+    result = convert_broad(source, tmp_path / "out")
+    config = load_filter_config(result.config)
+    assert config.process_model == "imu"
+    run = run_log(config, result.log)
+    assert result.scored_truth is not None
+    estimate = tmp_path / "est.tum"
+    write_estimates(estimate, run.estimates, world_frame="map", base_link_frame="base_link")
+    evaluation = evaluate(read_trajectory(estimate), read_trajectory(result.scored_truth))
+    errors = evaluation.orientation
+    assert errors is not None
+    # every scored sample has an estimate at its stamp (one per IMU sample)
+    assert errors.pairs >= int((trial.tracked & trial.movement)[:n].sum())
+    assert errors.rotation_rmse_deg < TOTAL_BOUND_DEG
+    assert errors.inclination_rmse_deg < INCLINATION_BOUND_DEG
