@@ -20,7 +20,7 @@ from roboloc.peer import PEER_INDEX, PEER_SIZE
 
 from . import _values as v
 from ._adaptive import adaptive_noise_of_sensor, adaptive_process_noise, divergence_settings
-from ._imu import imu_bias_states, zero_velocity_settings
+from ._imu import gravity_settings, imu_bias_states, zero_velocity_settings
 from ._limits import (
     MAX_COVARIANCE_MAGNITUDE,
     MAX_DURATION,
@@ -712,6 +712,7 @@ def _sensor(
             imu_bias_states(where, params, name, "accel_bias") if "accel_bias" in suffixes else ()
         ),
         adaptive_noise=adaptive_noise_of_sensor(where, params, name),
+        gravity=gravity_settings(where, params, name) if "gravity" in suffixes else None,
     )
 
 

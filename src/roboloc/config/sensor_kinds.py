@@ -21,6 +21,7 @@ from roboloc.errors import ConfigError
 __all__ = [
     "ADAPTIVE_NOISE_SUFFIXES",
     "IMU_BIAS_SUFFIXES",
+    "IMU_GRAVITY_SUFFIXES",
     "MAGNETOMETER_SUFFIXES",
     "MODEL_SENSOR_KINDS",
     "SENSOR_KINDS",
@@ -80,6 +81,9 @@ IMU_BIAS_SUFFIXES: tuple[str, ...] = tuple(
 )
 """roboloc's suffixes of an IMU for its gyro and accelerometer bias blocks (three states each)."""
 
+IMU_GRAVITY_SUFFIXES = ("gravity", "gravity_variance", "gravity_norm_tolerance")
+"""roboloc's suffixes of an IMU whose accelerometer is fused as the direction of gravity."""
+
 #: roboloc's suffixes (not the peer's) of a sensor whose measurement noise is scaled from its
 #: innovations (docs/adaptive.md).
 ADAPTIVE_NOISE_SUFFIXES = frozenset(
@@ -126,6 +130,7 @@ _SPECS = (
             "linear_acceleration_rejection_threshold",
             "remove_gravitational_acceleration",
             *IMU_BIAS_SUFFIXES,
+            *IMU_GRAVITY_SUFFIXES,
         },
         pose_threshold="pose_rejection_threshold",
         twist_threshold="twist_rejection_threshold",
