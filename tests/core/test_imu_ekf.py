@@ -83,12 +83,11 @@ def test_a_still_tilted_imu_keeps_the_state_still() -> None:
     assert filt.stats.samples == 501 and filt.stats.fallbacks == 0
 
 
-def test_a_known_level_start_is_not_levelled_by_the_first_sample() -> None:
-    """two_d_mode's prior (roll and pitch known to 1e-9 rad^2) beats an accelerometer that
-    reads the robot's acceleration and its bias (here 0.1 rad of apparent pitch)."""
-    P0 = np.eye(15) * 1e-2
-    P0[3, 3] = P0[4, 4] = 1e-9
-    filt = _filter(initial_covariance=P0)
+def test_a_robot_held_level_is_not_levelled_by_the_first_sample() -> None:
+    """A robot held level (two_d_mode: ``level=False``) keeps its roll and pitch against an
+    accelerometer that reads the robot's acceleration and its bias (0.1 rad of apparent
+    pitch)."""
+    filt = _filter(level=False)
     f = np.array([-0.1 * G, 0.0, G])  # accelerating forward at 0.1 g
     assert filt.process(_sample(1.0, accel=f)).status == "initialized"
     np.testing.assert_array_equal(filt.x[3:5], [0.0, 0.0])

@@ -75,10 +75,8 @@ DEFAULT_IMU_TIMEOUT = 0.25
 #: measurement are left out.
 GIMBAL_COS = 0.05
 #: How far the accelerometer's norm may be from gravity for the first sample to level the
-#: attitude (a fraction of g); the levelled roll and pitch may be off by about as much (rad), so
-#: an initial state whose roll or pitch variance is below its square is not levelled.
+#: attitude (a fraction of g); the levelled roll and pitch may be off by about as much (rad).
 _LEVELLING_TOLERANCE = 0.1
-_LEVELLING_VARIANCE = 0.01  # rad^2, _LEVELLING_TOLERANCE squared
 _DIFF_STEP = 1e-6
 _NO_ANGLES = np.zeros(0, dtype=np.int64)
 _STATUS = ("fused", "rejected", "failed", "failed")
@@ -147,6 +145,7 @@ class ImuEkf(KalmanFilter):
         imu: str = "imu0",
         gravity: float = 9.80665,
         imu_timeout: float = DEFAULT_IMU_TIMEOUT,
+        level: bool = True,
     ) -> None:
         if not (math.isfinite(gravity) and gravity >= 0.0):
             raise ConfigError(f"The 'gravity' must be a finite number >= 0. Got {gravity!r}.")
@@ -155,6 +154,9 @@ class ImuEkf(KalmanFilter):
                 f"The 'imu_timeout' must be a positive number of seconds. Got {imu_timeout!r}."
             )
         self.rotation = np.eye(3)
+        #: whether the first sample levels roll and pitch (not for a robot held level, such as
+        #: two_d_mode's)
+        self.level = level
         self.stats = ImuStats()
         self.last_sample: float | None = None
         #: the last sample before the latest counted fallback
@@ -476,13 +478,12 @@ class ImuEkf(KalmanFilter):
         norm = float(np.linalg.norm(f))
         o = self._o0
         # a reading within the tolerance of g may still tilt by about the tolerance (rad): the
-        # robot accelerating, the accelerometer's bias; a tighter prior (two_d_mode's 1e-9,
-        # a robot known to start level) is kept
-        prior = min(float(self.P[o, o]), float(self.P[o + 1, o + 1]))
+        # robot accelerating, the accelerometer's bias; a robot held level (two_d_mode) keeps
+        # its initial roll and pitch
         if (
-            self.gravity > 0.0
+            self.level
+            and self.gravity > 0.0
             and abs(norm - self.gravity) <= _LEVELLING_TOLERANCE * self.gravity
-            and prior >= _LEVELLING_VARIANCE
         ):
             self.x[o] = math.atan2(f[1], f[2])
             self.x[o + 1] = math.atan2(-f[0], math.hypot(f[1], f[2]))

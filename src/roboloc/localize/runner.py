@@ -113,6 +113,7 @@ def build_filter(config: FilterConfig) -> KalmanFilter:
             imu=config.process_model_imu,
             gravity=config.gravitational_acceleration,
             imu_timeout=config.process_model_imu_timeout,
+            level=not config.two_d_mode,
         )
     if config.filter_type == "ukf":
         return Ukf(
