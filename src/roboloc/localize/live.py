@@ -43,6 +43,7 @@ from roboloc.core.state import Gaussian
 from roboloc.diagnostics import Diagnostics
 from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import Transform, TransformTree, rpy_from_matrix
+from roboloc.io import to_record
 from roboloc.localize.runner import Localizer, StaticTf, settings_from
 from roboloc.peer import PEER_ORIENTATION, PEER_POSE, PEER_POSITION, PEER_SIZE
 from roboloc.sensing.kinds import RECORD_OF_KIND
@@ -53,6 +54,7 @@ from roboloc.sensing.messages import (
     PoseWithCovariance,
     TwistMsg,
     TwistWithCovariance,
+    VelocityCommandMsg,
 )
 from roboloc.sensing.stamps import StampSanity
 
@@ -237,6 +239,21 @@ class LiveLocalizer(Localizer):
         return self.latest
 
     # -- driven by the node ----------------------------------------------------------------------
+    def handle_message(self, topic: str, msg: object, msgtype: str, *, received_ns: int) -> int:
+        """A live node's message object of ``msgtype`` (rospy or rclpy) received at
+        ``received_ns`` (ROS time, 0 before the first /clock): its record handled as
+        :meth:`handle` does, an unreadable message counted as dropped, an unstamped velocity
+        command stamped at its receipt."""
+        try:
+            record = to_record(msg, msgtype, topic=topic)
+        except DataError as err:
+            self.count_dropped(topic, "unreadable message", str(err))
+            return 0
+        if isinstance(record, VelocityCommandMsg) and not record.stamped:
+            record = dataclasses.replace(record, stamp_ns=received_ns)
+        # before the first /clock (use_sim_time) there is no receive time to check against
+        return self.handle(topic, record, received_ns=received_ns or None)
+
     def handle(self, topic: str, record: object, *, received_ns: int | None = None) -> int:
         """Queue a message's measurements, unless disabled, toggled off, older than set_pose,
         or, given the time it was received (``received_ns``, ROS time in nanoseconds), stamped

@@ -20,7 +20,6 @@ The callbacks run on rospy's threads; one lock serialises every access to the lo
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import sys
@@ -48,7 +47,7 @@ from roboloc.io import to_record
 from roboloc.io.outgoing import diagnostics_state, live_summary, topic_warnings
 from roboloc.localize.live import DEFAULT_REORDER_WINDOW, LiveLocalizer, warm_up
 from roboloc.localize.runner import StaticTf
-from roboloc.sensing.messages import PoseMsg, VelocityCommandMsg
+from roboloc.sensing.messages import PoseMsg
 
 from ._frames import Tf2Frames
 from ._messages import (
@@ -174,17 +173,8 @@ class LocalizationNode:
 
     def _handle(self, topic: str, msg: Any, msgtype: str) -> None:
         received_ns = int(rospy.Time.now().to_nsec())
-        try:
-            record = to_record(msg, msgtype, topic=topic)
-        except DataError as err:
-            with self._lock:
-                self.localizer.count_dropped(topic, "unreadable message", str(err))
-            return
-        if isinstance(record, VelocityCommandMsg) and not record.stamped:
-            record = dataclasses.replace(record, stamp_ns=received_ns)
         with self._lock:
-            # before the first /clock (use_sim_time) there is no receive time to check against
-            self.localizer.handle(topic, record, received_ns=received_ns or None)
+            self.localizer.handle_message(topic, msg, msgtype, received_ns=received_ns)
 
     def _on_timer(self, event: Any) -> None:
         try:

@@ -22,7 +22,6 @@ rclpy's default executor runs one callback at a time, so the localizer needs no 
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
@@ -61,7 +60,7 @@ from roboloc.io.outgoing import (
 )
 from roboloc.localize.live import DEFAULT_REORDER_WINDOW, LiveLocalizer, warm_up
 from roboloc.localize.runner import StaticTf
-from roboloc.sensing.messages import PoseMsg, VelocityCommandMsg
+from roboloc.sensing.messages import PoseMsg
 
 from ._args import read_ros_args
 
@@ -221,15 +220,7 @@ class FilterNode:
     # -- inputs ---------------------------------------------------------------------------------
     def _handle(self, topic: str, msg: Any, msgtype: str) -> None:
         received_ns = int(self.node.get_clock().now().nanoseconds)
-        try:
-            record = to_record(msg, msgtype, topic=topic)
-        except DataError as err:
-            self.localizer.count_dropped(topic, "unreadable message", str(err))
-            return
-        if isinstance(record, VelocityCommandMsg) and not record.stamped:
-            record = dataclasses.replace(record, stamp_ns=received_ns)
-        # before the first /clock (use_sim_time) there is no receive time to check against
-        self.localizer.handle(topic, record, received_ns=received_ns or None)
+        self.localizer.handle_message(topic, msg, msgtype, received_ns=received_ns)
 
     def _on_timer(self) -> None:
         self.step(self.now())
