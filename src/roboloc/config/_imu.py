@@ -173,11 +173,7 @@ def zero_velocity_settings(
             without a sensor of wheel speeds (an odom or twist sensor fusing a velocity): an
             IMU alone cannot tell standing still from driving steadily.
     """
-    values: dict[str, float] = {}
-    for suffix, maximum in _ZERO_VELOCITY_KEYS.items():
-        key = f"zero_velocity_{suffix}"
-        if key in params:
-            values[suffix] = v.number(where, key, params[key], positive=True, maximum=maximum)
+    values = v.positive_numbers(where, params, "zero_velocity", _ZERO_VELOCITY_KEYS)
     if not v.flag(where, "zero_velocity_update", params.get("zero_velocity_update", False)):
         return None
     if not any(s.measures_speed for s in sensors):

@@ -33,11 +33,7 @@ def nonholonomic_settings(
         ConfigError: for a value that is not a positive number, or the constraint without a
             sensor of the forward speed (nothing to fuse it with, nothing to tell its sign).
     """
-    values: dict[str, float] = {}
-    for field, maximum in _LIMITS.items():
-        key = f"nonholonomic_{field}"
-        if key in params:
-            values[field] = v.number(where, key, params[key], positive=True, maximum=maximum)
+    values = v.positive_numbers(where, params, "nonholonomic", _LIMITS)
     if not v.flag(where, "nonholonomic", params.get("nonholonomic", False)):
         return None
     if not any(reads_forward_speed(s) for s in sensors):

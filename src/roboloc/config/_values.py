@@ -14,7 +14,7 @@ Type rules, the same for every parameter:
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +32,7 @@ __all__ = [
     "integer",
     "number",
     "number_vector",
+    "positive_numbers",
     "text",
 ]
 
@@ -104,6 +105,19 @@ def number(
     if maximum is not None and result > maximum:
         raise where.error(f"The '{key}' parameter must be at most {maximum:g}. Got {result:g}.")
     return result
+
+
+def positive_numbers(
+    where: Where, params: Mapping[str, object], prefix: str, maxima: Mapping[str, float]
+) -> dict[str, float]:
+    """The given ones of the positive parameters ``<prefix>_<name>`` (at most ``maxima[name]``),
+    by name."""
+    values: dict[str, float] = {}
+    for name, maximum in maxima.items():
+        key = f"{prefix}_{name}"
+        if key in params:
+            values[name] = number(where, key, params[key], positive=True, maximum=maximum)
+    return values
 
 
 def _to_float(value: object) -> float:
