@@ -15,11 +15,14 @@ $(BIN)/roboloc: pyproject.toml
 # The live ROS 2 node's tests run their processes in a virtualenv of its own: Jazzy's rclpy
 # wheels (the ros2 extra) and Debian's ROS 1 packages, which the main one sees, both provide
 # nav_msgs, std_msgs, ... (docs/ros2.md).  make test builds it; the tests find it by its path.
+# tf2_msgs, geographic_msgs and robot_localization's services have no wheel: build_interfaces
+# generates and compiles them with the wheels' rosidl generators (needs cc and c++).
 ROS2_VENV := .venv-ros2
 $(ROS2_VENV)/bin/roboloc: pyproject.toml
 	$(PY) -m venv $(ROS2_VENV)
 	$(ROS2_VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(ROS2_VENV)/bin/python -m pip install --quiet -e '.[ros2]'
+	$(ROS2_VENV)/bin/python -m roboloc.ros2.build_interfaces --work $(ROS2_VENV)/build-interfaces
 	touch $(ROS2_VENV)/bin/roboloc
 
 setup: $(BIN)/roboloc
