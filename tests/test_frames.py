@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from roboloc.core.state import STATE_SIZE, Gaussian
+from roboloc.errors import FrameError
 from roboloc.frames import (
     Transform,
+    TransformTree,
     estimate_pose,
     map_from_odom,
     matrix_from_rpy,
@@ -61,3 +64,15 @@ def test_map_from_odom_closes_the_rep105_loop() -> None:
     composed = m @ odom_from_base
     np.testing.assert_allclose(composed.rotation, world_from_base(estimate).rotation, atol=1e-12)
     np.testing.assert_allclose(composed.translation, estimate.x[0:3], atol=1e-12)
+
+
+def test_forget_before_keeps_recent_samples_and_the_latest_one() -> None:
+    tree = TransformTree(max_extrapolation=0.5)
+    for t in range(10):
+        tree.add_dynamic("odom", "base_link", float(t), Transform(np.eye(3), np.array([t, 0, 0])))
+    tree.forget_before(7.5)
+    assert tree.lookup("odom", "base_link", 8.5).translation[0] == pytest.approx(8.5)
+    with pytest.raises(FrameError, match=r"first sample is at 8\.000"):
+        tree.lookup("odom", "base_link", 7.0)
+    tree.forget_before(100.0)  # the latest sample stays
+    assert tree.lookup("odom", "base_link", 9.2).translation[0] == pytest.approx(9.0)

@@ -402,6 +402,18 @@ class TransformTree:
             values.append(parent_from_child)
         self._link(parent, child)
 
+    def forget_before(self, stamp: float) -> None:
+        """Drop the dynamic samples older than ``stamp``, keeping each edge's latest one.
+
+        A live node calls it with its history length (tf2's cache time), so that a tree fed by
+        ``/tf`` for hours stays small.
+        """
+        for times, values in self._dynamic.values():
+            keep = min(bisect.bisect_left(times, stamp), len(times) - 1)
+            if keep > 0:
+                del times[:keep]
+                del values[:keep]
+
     def _path(self, target: str, source: str) -> list[tuple[str, str, bool]] | None:
         """Edges from ``target`` down to ``source``: (parent, child, forward)."""
         key = (target, source)

@@ -9,8 +9,14 @@ odometry (at rest, stamped by the wall clock) at 50 Hz throughout and, in turn:
 3. publishes ``set_pose`` (PoseWithCovarianceStamped at x=10, y=-5, z=1) and waits until an
    estimate is within 1 mm of it;
 4. calls ``reset`` and waits until an estimate is back at the origin;
-5. publishes an odometry message with a NaN velocity, then one in an unknown child frame, each
+5. publishes ``odom -> site`` (x = 100 m) on ``/tf_static``, calls the ``set_pose`` service
+   (robot_localization/srv/SetPose) with x=3, y=2 in ``site`` and waits for the estimate at
+   x=103 (so the node read the frame from ``/tf_static``) and for the node's ``/tf``
+   odom -> base_link there;
+6. publishes an odometry message with a NaN velocity, then one in an unknown child frame, each
    until ``/diagnostics`` names ``/odom`` with its reason;
+7. calls ``toggle`` (robot_localization/srv/ToggleFilterProcessing) off, off again and on,
+   keeping each answer's ``status``;
 
 then writes ``WORKDIR/client.json`` and exits (after 120 s at the latest).
 """
@@ -27,9 +33,12 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseWithCovarianceStamped
+from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
 from nav_msgs.msg import Odometry
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from robot_localization.srv import SetPose, ToggleFilterProcessing
 from std_srvs.srv import Empty
+from tf2_msgs.msg import TFMessage
 
 DEADLINE_S = 120.0
 
@@ -41,6 +50,8 @@ class Client:
         self.set_pose = node.create_publisher(PoseWithCovarianceStamped, "/set_pose", 10)
         self.estimates: list[tuple[float, float, float]] = []
         self.dropped: dict[str, int] = {}
+        self.tf: list[list[Any]] = []
+        node.create_subscription(TFMessage, "/tf", self._on_tf, 100)
         node.create_subscription(Odometry, "/odometry/filtered", self._on_estimate, 100)
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 100)
         node.create_timer(0.02, lambda: self.odom.publish(self.odometry()))
@@ -62,6 +73,11 @@ class Client:
         p = msg.pose.pose.position
         self.estimates.append((p.x, p.y, p.z))
 
+    def _on_tf(self, msg: Any) -> None:
+        for t in msg.transforms:
+            v = t.transform.translation
+            self.tf.append([t.header.frame_id, t.child_frame_id, v.x, v.y, v.z])
+
     def _on_diagnostics(self, msg: Any) -> None:
         for status in msg.status:
             if status.name.endswith(": /odom"):
@@ -80,12 +96,15 @@ class Client:
                 raise SystemExit(f"timed out waiting for {what}")
             rclpy.spin_once(self.node, timeout_sec=0.02)
 
-    def call(self, name: str) -> None:
-        client = self.node.create_client(Empty, name)
+    def call(self, name: str, service: Any = Empty, request: Any = None) -> Any:
+        client = self.node.create_client(service, name)
         self.wait(f"the service {name}", lambda: client.service_is_ready())
-        future = client.call_async(Empty.Request())
+        future = client.call_async(service.Request() if request is None else request)
         self.wait(f"the answer of {name}", future.done)
-        future.result()
+        return future.result()
+
+    def tf_near(self, target: tuple[float, float, float]) -> bool:
+        return bool(self.tf) and math.dist(self.tf[-1][2:], target) < 1e-3
 
     def near(self, target: tuple[float, float, float]) -> bool:
         return bool(self.estimates) and math.dist(self.estimates[-1], target) < 1e-3
@@ -119,6 +138,27 @@ def main(workdir: Path) -> int:
     c.call("/ekf/reset")
     c.wait("the origin after reset", lambda: c.near((0.0, 0.0, 0.0)))
     result["after_reset"] = c.estimates[-1]
+    latched = QoSProfile(
+        depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+    site = TransformStamped()
+    site.header.frame_id, site.child_frame_id = "odom", "site"
+    site.transform.translation.x = 100.0
+    site.transform.rotation.w = 1.0
+    node.create_publisher(TFMessage, "/tf_static", latched).publish(TFMessage(transforms=[site]))
+    request = SetPose.Request()
+    request.pose = pose
+    request.pose.header.frame_id = "site"
+    request.pose.header.stamp = node.get_clock().now().to_msg()
+    p = request.pose.pose.pose.position
+    p.x, p.y, p.z = 3.0, 2.0, 0.0
+    c.call("/set_pose", SetPose, request)
+    c.wait("the pose set in frame site", lambda: c.near((103.0, 2.0, 0.0)))
+    result["set_pose_service"] = c.estimates[-1]
+    c.wait("/tf at the set pose", lambda: c.tf_near((103.0, 2.0, 0.0)))
+    result["tf"] = c.tf[-1]
     # the subscription keeps one message (odom0_queue_size 1): send each until it is counted
     bad_messages: list[tuple[dict[str, Any], str]] = [
         ({"vx": math.nan}, "non-finite value"),
@@ -131,6 +171,10 @@ def main(workdir: Path) -> int:
             if time.monotonic() > c.deadline:
                 raise SystemExit(f"/diagnostics never named {reason!r}: {c.dropped}")
     result["dropped"] = c.dropped
+    result["toggle"] = [
+        c.call("/toggle", ToggleFilterProcessing, ToggleFilterProcessing.Request(on=on)).status
+        for on in (False, False, True)
+    ]
     c.spin_for(0.5)
     result["estimates_at_end"] = len(c.estimates)
     (workdir / "client.json").write_text(json.dumps(result))

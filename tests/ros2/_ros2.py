@@ -17,8 +17,11 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
-__all__ = ["REPO", "missing_ros2", "ros2_env", "ros2_python"]
+from ..ros1._ros import Processes, wait_for
+
+__all__ = ["REPO", "await_output", "missing_ros2", "ros2_env", "ros2_python"]
 
 REPO = Path(__file__).resolve().parents[2]
 MODULES = (
@@ -100,3 +103,18 @@ def ros2_env(domain: int, home: Path) -> dict[str, str]:
         PYTHONUNBUFFERED="1",
     )
     return env
+
+
+def await_output(procs: Processes, process: Any, output: Path, *, timeout: float) -> None:
+    """Wait until ``process`` wrote ``output`` and ended, then write ``stop`` beside it.
+
+    Raises:
+        AssertionError: with every process's log, when either does not happen in time.
+    """
+    try:
+        wait_for(output.name, output.exists, timeout=timeout)
+        process.wait(timeout=30.0)
+    except (TimeoutError, subprocess.TimeoutExpired) as err:
+        logs = "\n".join(procs.log(name) for name in procs.procs)
+        raise AssertionError(f"{err}\n{logs}") from err
+    (output.parent / "stop").write_text("")

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import json
-import subprocess
 from pathlib import Path
 
-from ..ros1._ros import Processes, wait_for
-from ._ros2 import ros2_env
+from ..ros1._ros import Processes
+from ._ros2 import await_output, ros2_env
 
 PUBSUB = Path(__file__).with_name("_pubsub.py")
 
@@ -17,12 +16,7 @@ def test_odometry_between_two_processes(ros2: str, tmp_path: Path) -> None:
     try:
         listener = procs.start("sub", [ros2, str(PUBSUB), "sub", str(tmp_path)])
         procs.start("pub", [ros2, str(PUBSUB), "pub", str(tmp_path)])
-        try:
-            wait_for("5 messages", (tmp_path / "received.json").exists, timeout=60.0)
-            listener.wait(timeout=30.0)
-        except (TimeoutError, subprocess.TimeoutExpired) as err:
-            raise AssertionError(f"{err}\n{procs.log('sub')}\n{procs.log('pub')}") from err
-        (tmp_path / "stop").write_text("")
+        await_output(procs, listener, tmp_path / "received.json", timeout=60.0)
     finally:
         procs.stop_all()
     received = json.loads((tmp_path / "received.json").read_text())

@@ -17,8 +17,8 @@ import pytest
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.msg import get_types_from_msg
 
-from ..ros1._ros import Processes, wait_for
-from ._ros2 import ros2_env
+from ..ros1._ros import Processes
+from ._ros2 import await_output, ros2_env
 
 SCRIPT = Path(__file__).with_name("_interfaces.py")
 
@@ -57,12 +57,7 @@ def test_generated_interfaces_interoperate(ros2: str, tmp_path: Path) -> None:
     try:
         procs.start("serve", [ros2, str(SCRIPT), "serve", str(tmp_path)])
         caller = procs.start("call", [ros2, str(SCRIPT), "call", str(tmp_path)])
-        try:
-            wait_for("the calls", (tmp_path / "called.json").exists, timeout=90.0)
-            caller.wait(timeout=30.0)
-        except (TimeoutError, subprocess.TimeoutExpired) as err:
-            raise AssertionError(f"{err}\n{procs.log('serve')}\n{procs.log('call')}") from err
-        (tmp_path / "stop").write_text("")
+        await_output(procs, caller, tmp_path / "called.json", timeout=90.0)
     finally:
         procs.stop_all()
     called = json.loads((tmp_path / "called.json").read_text())

@@ -57,6 +57,11 @@ def test_services_and_bad_input(ros2: str, tmp_path: Path) -> None:
     assert result["estimates_after_enable"] > 5
     assert result["set_pose"] == pytest.approx([10.0, -5.0, 1.0], abs=1e-3)
     assert result["after_reset"] == pytest.approx([0.0, 0.0, 0.0], abs=1e-3)
+    # the set_pose service, in a frame the node knows from /tf_static only
+    assert result["set_pose_service"] == pytest.approx([103.0, 2.0, 0.0], abs=1e-3)
+    assert result["tf"][:2] == ["odom", "base_link"]  # REP-105, world_frame odom
+    assert result["tf"][2:] == pytest.approx([103.0, 2.0, 0.0], abs=1e-3)
+    assert result["toggle"] == [True, False, True]  # off, off again (no change), on
     dropped = result["dropped"]
     assert dropped.get("non-finite value", 0) >= 1, dropped
     assert dropped.get("unknown frame", 0) >= 1, dropped

@@ -32,6 +32,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import (
     AccelWithCovarianceStamped,
     PoseWithCovarianceStamped,
+    TransformStamped,
     Twist,
     TwistStamped,
     TwistWithCovarianceStamped,
@@ -39,7 +40,7 @@ from geometry_msgs.msg import (
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, MagneticField
 from std_srvs.srv import Empty
 
@@ -47,7 +48,7 @@ from roboloc.config import FilterConfig, load_filter_config, parse_filter_params
 from roboloc.config.sensor_kinds import SENSOR_TABLE
 from roboloc.core.state import Gaussian
 from roboloc.errors import ConfigError, DataError, FrameError
-from roboloc.frames import estimate_pose
+from roboloc.frames import Transform, estimate_pose, map_from_odom, world_from_base
 from roboloc.io import to_record
 from roboloc.io.outgoing import (
     DiagnosticsClasses,
@@ -55,6 +56,7 @@ from roboloc.io.outgoing import (
     fill_accel,
     fill_diagnostics,
     fill_odometry,
+    fill_transform,
     live_summary,
     topic_warnings,
 )
@@ -63,6 +65,15 @@ from roboloc.localize.runner import StaticTf
 from roboloc.sensing.messages import PoseMsg
 
 from ._args import read_ros_args
+
+try:  # no wheels: built by roboloc.ros2.build_interfaces; a ROS 2 distribution has them
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pragma: no cover - depends on the installation
+    TFMessage = None
+try:
+    from robot_localization.srv import SetPose, ToggleFilterProcessing
+except ImportError:  # pragma: no cover - depends on the installation
+    SetPose = ToggleFilterProcessing = None
 
 __all__ = ["DEFAULT_NODE_NAME", "SENSOR_CLASSES", "FilterNode", "ros_time", "run_node"]
 
@@ -79,6 +90,19 @@ SENSOR_CLASSES: Mapping[str, Any] = {
 }
 
 _DIAGNOSTICS = DiagnosticsClasses(status=DiagnosticStatus, key_value=KeyValue)
+#: seconds of /tf history kept (tf2's default cache time)
+TF_CACHE_S = 10.0
+#: tf2's listener and broadcaster QoS: /tf reliable, depth 100; /tf_static latched
+_TF_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+_TF_STATIC_QOS = QoSProfile(
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+_MISSING_INTERFACES = (
+    "is not installed (python -m roboloc.ros2.build_interfaces builds it for the wheels; a "
+    "ROS 2 distribution has it)"
+)
 
 
 def ros_time(seconds: float) -> Any:
@@ -134,6 +158,13 @@ class FilterNode:
             else None
         )
         self.diagnostics_pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        logger = node.get_logger()
+        self._last_tf_stamp = float("-inf")
+        self.tf_pub = None
+        if TFMessage is None:
+            logger.warning(f"tf2_msgs {_MISSING_INTERFACES}: no /tf in or out.")
+        elif config.publish_tf:
+            self.tf_pub = node.create_publisher(TFMessage, "/tf", _TF_QOS)
         warm_up(config)
         self.subscriptions = []
         for topic, sensors in self.localizer.sensors_by_topic.items():
@@ -164,10 +195,24 @@ class FilterNode:
         self.subscriptions.append(
             node.create_subscription(PoseWithCovarianceStamped, "set_pose", self.set_pose, 1)
         )
+        if TFMessage is not None:
+            for tf_topic, qos in (("/tf", _TF_QOS), ("/tf_static", _TF_STATIC_QOS)):
+                self.subscriptions.append(
+                    node.create_subscription(
+                        TFMessage, tf_topic, lambda msg, t=tf_topic: self._on_tf(t, msg), qos
+                    )
+                )
         self.services = [
             node.create_service(Empty, "~/enable", self._on_enable),
             node.create_service(Empty, "~/reset", self._on_reset),
         ]
+        if SetPose is None:
+            logger.warning(f"robot_localization's services {_MISSING_INTERFACES}.")
+        else:
+            self.services += [
+                node.create_service(SetPose, "set_pose", self._on_set_pose_service),
+                node.create_service(ToggleFilterProcessing, "toggle", self._on_toggle),
+            ]
         period_value = config.live_only.get(
             "diagnostic_updater.period", config.live_only.get("diagnostic_period", 1.0)
         )
@@ -208,7 +253,7 @@ class FilterNode:
             self.node.destroy_service(service)
         for timer in self.timers:
             self.node.destroy_timer(timer)
-        publishers = [self.odometry_pub, self.accel_pub, self.diagnostics_pub]
+        publishers = [self.odometry_pub, self.accel_pub, self.diagnostics_pub, self.tf_pub]
         for publisher in publishers:
             if publisher is not None:
                 self.node.destroy_publisher(publisher)
@@ -221,6 +266,17 @@ class FilterNode:
     def _handle(self, topic: str, msg: Any, msgtype: str) -> None:
         received_ns = int(self.node.get_clock().now().nanoseconds)
         self.localizer.handle_message(topic, msg, msgtype, received_ns=received_ns)
+
+    def _on_tf(self, topic: str, msg: Any) -> None:
+        try:
+            records = to_record(
+                msg, "tf2_msgs/msg/TFMessage", topic=topic, static_tf=topic == "/tf_static"
+            )
+        except DataError as err:
+            self.localizer.diagnostics.drop(topic, "unreadable", str(err))
+            return
+        if isinstance(records, list):  # to_record's contract for a TFMessage
+            self.localizer.add_transforms(records)
 
     def _on_timer(self) -> None:
         self.step(self.now())
@@ -255,8 +311,41 @@ class FilterNode:
                     stamp=stamp,
                 )
             )
+        if self.tf_pub is not None and estimate.stamp > self._last_tf_stamp:
+            self._publish_tf(estimate)
         self.published += 1
         return estimate
+
+    def _publish_tf(self, estimate: Gaussian) -> None:
+        """REP-105: odom->base_link, or map->odom from the estimate and odom->base_link."""
+        c = self.config
+        tree = self.localizer.tree
+        tree.forget_before(estimate.stamp - TF_CACHE_S)
+        parent_from_child: Transform
+        if c.world_frame == c.odom_frame:
+            parent_from_child = world_from_base(estimate)
+            parent, child = c.odom_frame, c.base_link_frame_output
+        else:
+            try:
+                odom_from_base = tree.lookup(c.odom_frame, c.base_link_frame_output, estimate.stamp)
+            except FrameError as err:
+                self.node.get_logger().warning(
+                    f"Cannot publish {c.map_frame}->{c.odom_frame}: {err}",
+                    throttle_duration_sec=10.0,
+                )
+                return
+            parent_from_child = map_from_odom(estimate, odom_from_base)
+            parent, child = c.map_frame, c.odom_frame
+        transform = fill_transform(
+            TransformStamped(),
+            parent_from_child,
+            parent=parent,
+            child=child,
+            stamp=ros_time(estimate.stamp + c.transform_time_offset),
+        )
+        self._last_tf_stamp = estimate.stamp
+        if self.tf_pub is not None:
+            self.tf_pub.publish(TFMessage(transforms=[transform]))
 
     def _time_jump(self, last: float, now: float) -> None:
         logger = self.node.get_logger()
@@ -282,10 +371,28 @@ class FilterNode:
         except (DataError, FrameError) as err:
             logger.error(f"set_pose refused: {err}")
             return None
+        self._last_tf_stamp = float("-inf")
         pose = estimate_pose(estimate)
         x, y, z = (float(v) for v in pose.position)
         logger.info(f"Pose set to x={x:.3f} y={y:.3f} z={z:.3f} at t={estimate.stamp:.3f} s")
         return estimate
+
+    def _on_set_pose_service(self, request: Any, response: Any) -> Any:
+        self.set_pose(request.pose)
+        return response
+
+    def _on_toggle(self, request: Any, response: Any) -> Any:
+        on = bool(request.on)
+        changed = self.localizer.toggle(on)
+        state = "on" if on else "off"
+        if changed:
+            self.node.get_logger().info(f"Measurement processing toggled {state}.")
+        else:
+            self.node.get_logger().warning(
+                f"Measurement processing was asked to toggle {state} but already is."
+            )
+        response.status = changed
+        return response
 
     def _on_enable(self, request: Any, response: Any) -> Any:
         if self.localizer.enable():
