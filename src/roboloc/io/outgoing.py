@@ -17,12 +17,15 @@ import numpy as np
 from roboloc.core.state import Gaussian
 from roboloc.diagnostics import TopicStats
 from roboloc.frames import Transform, estimate_pose
+from roboloc.sensing.messages import NavSatFixMsg, OdometryMsg
 
 __all__ = [
     "DiagnosticsClasses",
     "diagnostics_state",
     "fill_accel",
     "fill_diagnostics",
+    "fill_gps_odometry",
+    "fill_navsat_fix",
     "fill_odometry",
     "fill_transform",
     "live_summary",
@@ -87,6 +90,35 @@ def fill_transform(
     t.x, t.y, t.z = (float(v) for v in parent_from_child.translation)
     r = m.transform.rotation
     r.x, r.y, r.z, r.w = (float(v) for v in parent_from_child.q_xyzw)
+    return msg
+
+
+def fill_gps_odometry(msg: M, record: OdometryMsg, *, stamp: Any) -> M:
+    """nav_msgs/Odometry of a measurement record (the navsat node's ``odometry/gps``)."""
+    m: Any = msg
+    m.header.stamp = stamp
+    m.header.frame_id = record.frame_id
+    m.child_frame_id = record.child_frame_id
+    p, q = m.pose.pose.position, m.pose.pose.orientation
+    p.x, p.y, p.z = (float(v) for v in record.pose.position)
+    q.x, q.y, q.z, q.w = (float(v) for v in record.pose.q_xyzw)
+    m.pose.covariance = [float(v) for v in np.asarray(record.pose.covariance).ravel()]
+    m.twist.covariance = [float(v) for v in np.asarray(record.twist.covariance).ravel()]
+    return msg
+
+
+def fill_navsat_fix(msg: M, record: NavSatFixMsg, *, stamp: Any) -> M:
+    """sensor_msgs/NavSatFix of a fix record (the navsat node's ``gps/filtered``)."""
+    m: Any = msg
+    m.header.stamp = stamp
+    m.header.frame_id = record.frame_id
+    m.status.status = record.status
+    m.status.service = record.service
+    m.latitude = float(record.latitude_deg)
+    m.longitude = float(record.longitude_deg)
+    m.altitude = float(record.altitude_m)
+    m.position_covariance = [float(v) for v in np.asarray(record.position_covariance).ravel()]
+    m.position_covariance_type = record.covariance_type
     return msg
 
 

@@ -25,13 +25,11 @@ them too.  The callbacks run on rospy's threads; one lock serialises access to t
 from __future__ import annotations
 
 import logging
-import math
 import sys
 import threading
 from collections.abc import Iterable, Sequence
 from typing import Any
 
-import numpy as np
 import rospy
 import tf2_ros
 from diagnostic_msgs.msg import DiagnosticArray
@@ -39,23 +37,13 @@ from geometry_msgs.msg import Point
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, NavSatFix
 
-from roboloc.config import Datum, NavSatConfig, load_navsat_file
-from roboloc.core.state import Gaussian
-from roboloc.errors import DataError, FrameError, RobolocError
-from roboloc.frames import Transform
-from roboloc.io import to_record
+from roboloc.config import NavSatConfig, load_navsat_file
+from roboloc.errors import DataError, RobolocError
+from roboloc.io.outgoing import fill_gps_odometry, fill_navsat_fix, topic_warnings
+from roboloc.localize.live_navsat import LiveNavSat
 from roboloc.localize.runner import StaticTf
-from roboloc.peer import (
-    PEER_ANGULAR_VELOCITY,
-    PEER_LINEAR_VELOCITY,
-    PEER_ORIENTATION,
-    PEER_POSE,
-    PEER_POSITION,
-    PEER_SIZE,
-    PEER_TWIST,
-)
-from roboloc.sensing.messages import ImuMsg, NavSatFixMsg, OdometryMsg
-from roboloc.sensing.navsat import NavSatTransform
+from roboloc.sensing.messages import NavSatFixMsg, OdometryMsg
+from roboloc.sensing.navsat import estimate_from_odometry
 
 from ._frames import Tf2Frames
 from ._messages import diagnostics_message, transform_message
@@ -82,65 +70,25 @@ _TF_CACHE_S = 10.0
 _ODOMETRY_TOPIC = "odometry/filtered"
 
 
-def estimate_from_odometry(record: OdometryMsg) -> Gaussian:
-    """The filter's estimate carried by an ``odometry/filtered`` message, as a Gaussian.
-
-    Pose and twist with their 6x6 covariance blocks; the acceleration is not in the message (its
-    entries are 0).  Raises :class:`~roboloc.errors.DataError` for non-finite values or an
-    invalid quaternion.
-    """
-    pose, twist = record.pose, record.twist
-    parts = (pose.position, pose.q_xyzw, pose.covariance, twist.linear, twist.angular)
-    if not all(np.all(np.isfinite(np.asarray(p))) for p in parts):
-        raise DataError("the odometry has a NaN or infinite pose or covariance")
-    try:
-        world_from_base = Transform.from_xyz_quaternion(pose.position, pose.q_xyzw)
-    except FrameError as err:
-        raise DataError(f"the odometry has an invalid orientation: {err}") from err
-    x = np.zeros(PEER_SIZE)
-    x[PEER_POSITION] = pose.position
-    x[PEER_ORIENTATION] = world_from_base.rpy
-    x[PEER_LINEAR_VELOCITY] = twist.linear
-    x[PEER_ANGULAR_VELOCITY] = twist.angular
-    P = np.zeros((PEER_SIZE, PEER_SIZE))
-    P[PEER_POSE, PEER_POSE] = pose.covariance
-    P[PEER_TWIST, PEER_TWIST] = np.nan_to_num(twist.covariance)
-    return Gaussian(record.stamp_ns * 1e-9, x, P)
-
-
 def odometry_record_message(record: OdometryMsg) -> Any:
     """nav_msgs/Odometry of an :class:`~roboloc.sensing.messages.OdometryMsg` (the GPS
     measurement)."""
-    msg = Odometry()
-    msg.header.stamp = rospy.Time(record.stamp_ns // 1_000_000_000, record.stamp_ns % 1_000_000_000)
-    msg.header.frame_id = record.frame_id
-    msg.child_frame_id = record.child_frame_id
-    p, q = msg.pose.pose.position, msg.pose.pose.orientation
-    p.x, p.y, p.z = (float(v) for v in record.pose.position)
-    q.x, q.y, q.z, q.w = (float(v) for v in record.pose.q_xyzw)
-    msg.pose.covariance = [float(v) for v in np.asarray(record.pose.covariance).ravel()]
-    msg.twist.covariance = [float(v) for v in np.asarray(record.twist.covariance).ravel()]
-    return msg
+    return fill_gps_odometry(Odometry(), record, stamp=_ros_time(record.stamp_ns))
 
 
 def navsat_fix_message(record: NavSatFixMsg) -> Any:
     """sensor_msgs/NavSatFix of a :class:`~roboloc.sensing.messages.NavSatFixMsg`
     (``gps/filtered``)."""
-    msg = NavSatFix()
-    msg.header.stamp = rospy.Time(record.stamp_ns // 1_000_000_000, record.stamp_ns % 1_000_000_000)
-    msg.header.frame_id = record.frame_id
-    msg.status.status = record.status
-    msg.status.service = record.service
-    msg.latitude = float(record.latitude_deg)
-    msg.longitude = float(record.longitude_deg)
-    msg.altitude = float(record.altitude_m)
-    msg.position_covariance = [float(v) for v in np.asarray(record.position_covariance).ravel()]
-    msg.position_covariance_type = record.covariance_type
-    return msg
+    return fill_navsat_fix(NavSatFix(), record, stamp=_ros_time(record.stamp_ns))
+
+
+def _ros_time(stamp_ns: int) -> Any:
+    return rospy.Time(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
 
 
 class NavSatNode:
-    """One navsat transform as a ROS 1 node (call after ``rospy.init_node``).
+    """One navsat transform as a ROS 1 node (call after ``rospy.init_node``), over
+    :class:`~roboloc.localize.live_navsat.LiveNavSat`.
 
     Args:
         config: the validated navsat parameters.
@@ -155,17 +103,8 @@ class NavSatNode:
         self.buffer = tf2_ros.Buffer(cache_time=rospy.Duration.from_sec(_TF_CACHE_S))
         self.listener = tf2_ros.TransformListener(self.buffer)
         self.frames = Tf2Frames(self.buffer, timeout=config.transform_timeout, warn=_warn_throttled)
-        for parent, child, transform in static_transforms:
-            self.frames.add_static(parent, child, transform)
-        # the world and base_link frames are the odometry's, as the peer takes them; until the
-        # first odometry message arrives these are the peer's defaults
-        self.navsat = NavSatTransform(
-            config, world_frame="odom", base_link_frame="base_link", tree=self.frames
-        )
-        self.cartesian_frame = "local_enu" if config.use_local_cartesian else "utm"
-        self._broadcast_for: object = None
-        self.published_odometry = 0
-        self.published_filtered = 0
+        self.live = LiveNavSat(config, static_transforms=static_transforms, tree=self.frames)
+        self.navsat = self.live.navsat
         self._reported: dict[str, tuple[int, int]] = {}
 
         self.odometry_pub = rospy.Publisher(config.gps_odometry_topic, Odometry, queue_size=10)
@@ -194,7 +133,7 @@ class NavSatNode:
             rospy.Timer(rospy.Duration.from_sec(1.0 / config.frequency), self._on_timer),
             rospy.Timer(rospy.Duration.from_sec(period if period > 0 else 1.0), self._on_diag),
         ]
-        if config.heading_source == "datum" and self.navsat.transform is None:
+        if self.live.waits_for_datum:
             rospy.loginfo(
                 "%s waits for a datum: call %s (robot_localization/SetDatum).",
                 self.name,
@@ -203,111 +142,64 @@ class NavSatNode:
         else:
             self._broadcast()
 
-    # -- inputs ---------------------------------------------------------------------------------
-    def _record(self, msg: Any, msgtype: str, topic: str) -> object | None:
-        try:
-            return to_record(msg, msgtype, topic=topic)
-        except DataError as err:
-            with self._lock:
-                self.navsat.count_read(topic)
-                self.navsat.count_dropped(topic, "unreadable message", str(err))
-            return None
+    @property
+    def published_odometry(self) -> int:
+        return self.live.published_odometry
 
+    @property
+    def published_filtered(self) -> int:
+        return self.live.published_filtered
+
+    # -- inputs ---------------------------------------------------------------------------------
     def on_odometry(self, msg: Any) -> None:
         """The GPS-fed filter's estimate."""
-        topic = _ODOMETRY_TOPIC
-        record = self._record(msg, "nav_msgs/Odometry", topic)
-        if not isinstance(record, OdometryMsg):
-            return
         with self._lock:
-            self.navsat.count_read(topic)
-            try:
-                estimate = estimate_from_odometry(record)
-            except DataError as err:
-                self.navsat.count_dropped(topic, "non-finite value", f"navsat: {err}")
-                return
-            if record.stamp_ns <= 0:
-                self.navsat.count_dropped(topic, "zero timestamp", "navsat: odometry stamp 0")
-                return
-            self.navsat.add_odometry(
-                estimate,
-                world_frame=record.frame_id,
-                base_link_frame=record.child_frame_id,
-                topic=topic,
-            )
+            record = self.live.read(msg, "nav_msgs/Odometry", _ODOMETRY_TOPIC)
+            self.live.handle_odometry(record, topic=_ODOMETRY_TOPIC)
 
     def on_imu(self, msg: Any) -> None:
-        record = self._record(msg, "sensor_msgs/Imu", self.config.imu_topic)
-        if isinstance(record, ImuMsg):
-            with self._lock:
-                self.navsat.count_read(self.navsat.imu_topic)
-                self.navsat.add_imu(record)
+        with self._lock:
+            self.live.handle_imu(self.live.read(msg, "sensor_msgs/Imu", self.config.imu_topic))
 
     def on_fix(self, msg: Any) -> None:
         """A fix: converted at once; its measurement goes out on ``odometry/gps``."""
-        record = self._record(msg, "sensor_msgs/NavSatFix", self.config.gps_topic)
-        if not isinstance(record, NavSatFixMsg):
-            return
         with self._lock:
-            self.navsat.count_read(self.navsat.gps_topic)
+            record = self.live.read(msg, "sensor_msgs/NavSatFix", self.config.gps_topic)
             had_transform = self.navsat.transform is not None
-            measurement = self.navsat.add_fix(record)
+            measurement = self.live.handle_fix(record)
             if not had_transform and self.navsat.transform is not None:
                 self._log_transform()
                 self._broadcast()
         if measurement is not None:
             self.odometry_pub.publish(odometry_record_message(measurement))
-            self.published_odometry += 1
 
     def _on_timer(self, event: Any) -> None:
         if self.filtered_pub is None:
             return
         try:
             with self._lock:
-                fix = self.navsat.filtered_gps()
+                fix = self.live.filtered_gps()
             if fix is not None:
                 self.filtered_pub.publish(navsat_fix_message(fix))
-                self.published_filtered += 1
         except Exception:  # a rospy.Timer thread ends at the first exception: log and go on
             _LOG.exception("%s: publishing the filtered fix failed", self.name)
 
     # -- the transform --------------------------------------------------------------------------
     def _log_transform(self) -> None:
-        t = self.navsat.transform
-        if t is None:
-            return
-        rospy.loginfo(
-            "%s: transform from %s at t=%.3f s, %s, datum (%.7f, %.7f), grid->%s yaw %.4f rad",
-            self.name,
-            t.source,
-            t.stamp,
-            t.grid,
-            t.datum_lat_deg,
-            t.datum_lon_deg,
-            self.navsat.world_frame,
-            t.yaw_rad,
-        )
+        text = self.live.transform_text()
+        if text is not None:
+            rospy.loginfo("%s: %s", self.name, text)
 
     def _broadcast(self) -> None:
         """world -> utm (or local_enu) on /tf_static, once per transform (call with the lock)."""
-        t = self.navsat.transform
-        if self.static_broadcaster is None or t is None or t is self._broadcast_for:
+        out = self.live.broadcast()
+        if self.static_broadcaster is None or out is None:
             return
-        self._broadcast_for = t
-        world_from_cartesian = t.world_from_cartesian
-        world = self.navsat.world_frame
-        if self.config.broadcast_cartesian_transform_as_parent_frame:
-            message = transform_message(
-                world_from_cartesian.inverse(),
-                parent=self.cartesian_frame,
-                child=world,
-                stamp=t.stamp,
+        self.static_broadcaster.sendTransform(
+            transform_message(
+                out.parent_from_child, parent=out.parent, child=out.child, stamp=out.stamp
             )
-        else:
-            message = transform_message(
-                world_from_cartesian, parent=world, child=self.cartesian_frame, stamp=t.stamp
-            )
-        self.static_broadcaster.sendTransform(message)
+        )
 
     # -- services -------------------------------------------------------------------------------
     def set_datum(self, lat_deg: float, lon_deg: float, altitude_m: float, q_xyzw: Any) -> None:
@@ -316,13 +208,8 @@ class NavSatNode:
         Raises:
             DataError: the position is not finite or out of range, or the quaternion is invalid.
         """
-        try:
-            yaw = Transform.from_xyz_quaternion(np.zeros(3), q_xyzw).rpy[2]
-        except FrameError as err:
-            raise DataError(f"the datum's orientation is invalid: {err}") from err
-        altitude = 0.0 if not math.isfinite(altitude_m) else altitude_m  # GeoPoint: NaN = unknown
         with self._lock:
-            self.navsat.set_datum(Datum(lat_deg, lon_deg, float(yaw)), altitude_m=altitude)
+            self.live.set_datum(lat_deg, lon_deg, altitude_m, q_xyzw)
             self._log_transform()
             self._broadcast()
 
@@ -338,7 +225,7 @@ class NavSatNode:
         p = request.map_point
         try:
             with self._lock:
-                lat, lon, alt = self.navsat.to_ll((p.x, p.y, p.z))
+                lat, lon, alt = self.live.to_ll((p.x, p.y, p.z))
         except DataError as err:
             raise rospy.ServiceException(str(err)) from err
         point = geo_point_class()(latitude=lat, longitude=lon, altitude=alt)
@@ -346,13 +233,9 @@ class NavSatNode:
 
     def _on_from_ll(self, request: Any) -> Any:
         ll = request.ll_point
-        altitude = ll.altitude if math.isfinite(ll.altitude) else 0.0
         try:
-            values = (ll.latitude, ll.longitude)
-            if not all(math.isfinite(v) for v in values):
-                raise DataError(f"fromLL: latitude/longitude {values} is not finite.")
             with self._lock:
-                xyz = self.navsat.from_ll(ll.latitude, ll.longitude, altitude)
+                xyz = self.live.from_ll(ll.latitude, ll.longitude, ll.altitude)
         except (DataError, RobolocError) as err:
             raise rospy.ServiceException(str(err)) from err
         point = Point(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2]))
@@ -362,54 +245,19 @@ class NavSatNode:
     def _on_diag(self, event: Any) -> None:
         with self._lock:
             topics = dict(self.navsat.diagnostics.topics)
-            warnings = []
-            for topic, st in topics.items():
-                now = (st.rejected + st.failed, st.dropped_total)
-                before = self._reported.get(topic, (0, 0))
-                if now != before:
-                    warnings.append(
-                        f"{topic}: {now[0] - before[0]} rejected, {now[1] - before[1]} dropped "
-                        "since the last report"
-                    )
-                self._reported[topic] = now
-            t = self.navsat.transform
-            s = self.navsat.stats
-            state: dict[str, object] = {
-                "transform": "not known yet" if t is None else f"from {t.source}, {t.grid}",
-                "fixes": s.fixes,
-                "converted": s.converted,
-                "rejected as jumps": s.jumps_rejected,
-                "odometry/gps published": self.published_odometry,
-                "gps/filtered published": self.published_filtered,
-            }
             message = diagnostics_message(
                 node_name=self.name,
                 stamp=rospy.Time.now().to_sec(),
                 topics=topics,
-                state=state,
-                warnings=warnings,
+                state=self.live.diagnostics_state(),
+                warnings=topic_warnings(topics, self._reported),
             )
         self.diagnostics_pub.publish(message)
 
     def summary(self) -> str:
         """What became of the inputs, per topic, and of the fixes."""
         with self._lock:
-            lines = [f"{self.name}: per-topic counts"]
-            for topic, st in sorted(self.navsat.diagnostics.topics.items()):
-                why = ", ".join(f"{reason}: {n}" for reason, n in st.dropped.most_common())
-                lines.append(
-                    f"  {topic}: read {st.read}, rejected {st.rejected}, dropped "
-                    f"{st.dropped_total}" + (f" ({why})" if why else "")
-                )
-            s = self.navsat.stats
-            t = self.navsat.transform
-            lines.append(
-                f"  {s.fixes} fixes, {s.converted} converted, {s.jumps_rejected} rejected as "
-                f"jumps; {self.published_odometry} odometry/gps and {self.published_filtered} "
-                "gps/filtered published; transform "
-                + ("not known" if t is None else f"from {t.source} ({t.grid})")
-            )
-        return "\n".join(lines)
+            return self.live.summary(self.name)
 
     def shutdown(self) -> None:
         for timer in self.timers:

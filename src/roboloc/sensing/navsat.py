@@ -64,6 +64,15 @@ from roboloc.frames import (
     rpy_from_matrix,
 )
 from roboloc.geo import CartesianGrid
+from roboloc.peer import (
+    PEER_ANGULAR_VELOCITY,
+    PEER_LINEAR_VELOCITY,
+    PEER_ORIENTATION,
+    PEER_POSE,
+    PEER_POSITION,
+    PEER_SIZE,
+    PEER_TWIST,
+)
 from roboloc.sensing._checks import NANOSEC_REASON, NANOSEC_TEXT
 from roboloc.sensing.messages import (
     NANOSEC_OUT_OF_RANGE,
@@ -82,6 +91,7 @@ __all__ = [
     "GeoTransform",
     "NavSatTransform",
     "course_yaw_offsets",
+    "estimate_from_odometry",
     "rotation_z",
 ]
 
@@ -649,3 +659,29 @@ def course_yaw_offsets(
         out_c.append(course)
         out_o.append(wrap_angle(course - float(yaw[k])))
     return CourseOffsets(np.array(out_t), np.array(out_c), np.array(out_o))
+
+
+def estimate_from_odometry(record: OdometryMsg) -> Gaussian:
+    """The filter's estimate carried by an ``odometry/filtered`` message, as a Gaussian.
+
+    Pose and twist with their 6x6 covariance blocks; the acceleration is not in the message (its
+    entries are 0).  Raises :class:`~roboloc.errors.DataError` for non-finite values or an
+    invalid quaternion.
+    """
+    pose, twist = record.pose, record.twist
+    parts = (pose.position, pose.q_xyzw, pose.covariance, twist.linear, twist.angular)
+    if not all(np.all(np.isfinite(np.asarray(p))) for p in parts):
+        raise DataError("the odometry has a NaN or infinite pose or covariance")
+    try:
+        world_from_base = Transform.from_xyz_quaternion(pose.position, pose.q_xyzw)
+    except FrameError as err:
+        raise DataError(f"the odometry has an invalid orientation: {err}") from err
+    x = np.zeros(PEER_SIZE)
+    x[PEER_POSITION] = pose.position
+    x[PEER_ORIENTATION] = world_from_base.rpy
+    x[PEER_LINEAR_VELOCITY] = twist.linear
+    x[PEER_ANGULAR_VELOCITY] = twist.angular
+    P = np.zeros((PEER_SIZE, PEER_SIZE))
+    P[PEER_POSE, PEER_POSE] = pose.covariance
+    P[PEER_TWIST, PEER_TWIST] = np.nan_to_num(twist.covariance)
+    return Gaussian(record.stamp_ns * 1e-9, x, P)
