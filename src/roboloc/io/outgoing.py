@@ -16,7 +16,7 @@ import numpy as np
 
 from roboloc.core.state import Gaussian
 from roboloc.diagnostics import TopicStats
-from roboloc.frames import Transform, estimate_pose
+from roboloc.frames import EstimatedPose, Transform, estimate_pose
 from roboloc.sensing.messages import NavSatFixMsg, OdometryMsg
 
 __all__ = [
@@ -36,14 +36,21 @@ M = TypeVar("M")
 
 
 def fill_odometry(
-    msg: M, estimate: Gaussian, *, world_frame: str, child_frame: str, stamp: Any
+    msg: M,
+    estimate: Gaussian,
+    *,
+    world_frame: str,
+    child_frame: str,
+    stamp: Any,
+    pose: EstimatedPose | None = None,
 ) -> M:
     """nav_msgs/Odometry of an estimate: pose in ``world_frame``, twist in ``child_frame``.
 
     The pose and twist covariances are the filter's 6x6 blocks, row-major, as the peer fills
-    them.  Returns ``msg``, filled.
+    them.  ``pose`` is ``estimate_pose(estimate)`` when the caller has it already (a node
+    filling several messages of one estimate reads it once).  Returns ``msg``, filled.
     """
-    pose = estimate_pose(estimate)
+    pose = estimate_pose(estimate) if pose is None else pose
     m: Any = msg
     m.header.stamp = stamp
     m.header.frame_id = world_frame
@@ -60,13 +67,15 @@ def fill_odometry(
     return msg
 
 
-def fill_accel(msg: M, estimate: Gaussian, *, frame: str, stamp: Any) -> M:
+def fill_accel(
+    msg: M, estimate: Gaussian, *, frame: str, stamp: Any, pose: EstimatedPose | None = None
+) -> M:
     """geometry_msgs/AccelWithCovarianceStamped: the linear acceleration (body frame).
 
     The angular acceleration is not estimated: its values are 0 and its covariance block is 0,
-    as the peer publishes it.
+    as the peer publishes it.  ``pose``: as for :func:`fill_odometry`.
     """
-    pose = estimate_pose(estimate)
+    pose = estimate_pose(estimate) if pose is None else pose
     m: Any = msg
     m.header.stamp = stamp
     m.header.frame_id = frame

@@ -48,7 +48,7 @@ from roboloc.config import FilterConfig, load_filter_config, parse_filter_params
 from roboloc.config.sensor_kinds import SENSOR_TABLE
 from roboloc.core.state import Gaussian
 from roboloc.errors import ConfigError, DataError, FrameError
-from roboloc.frames import Transform, estimate_pose, map_from_odom, world_from_base
+from roboloc.frames import EstimatedPose, Transform, estimate_pose, map_from_odom
 from roboloc.io import to_record
 from roboloc.io.outgoing import (
     DiagnosticsClasses,
@@ -293,6 +293,7 @@ class FilterNode:
             return None
         c = self.config
         stamp = ros_time(estimate.stamp)
+        pose = estimate_pose(estimate)  # once for every message of this estimate
         self.odometry_pub.publish(
             fill_odometry(
                 Odometry(),
@@ -300,6 +301,7 @@ class FilterNode:
                 world_frame=c.world_frame,
                 child_frame=c.base_link_frame_output,
                 stamp=stamp,
+                pose=pose,
             )
         )
         if self.accel_pub is not None:
@@ -309,21 +311,22 @@ class FilterNode:
                     estimate,
                     frame=c.base_link_frame_output,
                     stamp=stamp,
+                    pose=pose,
                 )
             )
         if self.tf_pub is not None and estimate.stamp > self._last_tf_stamp:
-            self._publish_tf(estimate)
+            self._publish_tf(estimate, pose)
         self.published += 1
         return estimate
 
-    def _publish_tf(self, estimate: Gaussian) -> None:
+    def _publish_tf(self, estimate: Gaussian, pose: EstimatedPose) -> None:
         """REP-105: odom->base_link, or map->odom from the estimate and odom->base_link."""
         c = self.config
         tree = self.localizer.tree
         tree.forget_before(estimate.stamp - TF_CACHE_S)
         parent_from_child: Transform
         if c.world_frame == c.odom_frame:
-            parent_from_child = world_from_base(estimate)
+            parent_from_child = pose.world_from_base
             parent, child = c.odom_frame, c.base_link_frame_output
         else:
             try:
