@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from roboloc.config import parse_live_navsat_params
-from roboloc.errors import DataError
+from roboloc.errors import ConfigError, DataError
 from roboloc.geo import LocalTangentPlane
 from roboloc.localize.live_navsat import LiveNavSat
 
@@ -77,3 +77,15 @@ def test_waiting_for_a_datum_and_the_reports() -> None:
     assert text is not None and text.startswith("transform from datum")
     assert "transform from datum" in live.summary("/navsat")
     assert live.summary("/navsat").startswith("/navsat: per-topic counts")
+
+
+def test_set_utm_zone_forces_the_zone_of_the_next_grid() -> None:
+    live = LiveNavSat(
+        parse_live_navsat_params({"wait_for_datum": True}, source="test", node_name="/navsat")
+    )
+    assert live.set_utm_zone("18T") is True  # no transform yet: applies at once
+    live.set_datum(*DATUM, 0.0, (0.0, 0.0, 0.0, 1.0))  # the datum lies in zone 19
+    assert live.navsat.grid is not None and live.navsat.grid.zone == 18
+    assert live.set_utm_zone("19T") is False  # from the next transform on
+    with pytest.raises(ConfigError, match="'utm_zone' parameter must be a zone number"):
+        live.set_utm_zone("99Z")

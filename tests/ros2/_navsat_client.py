@@ -4,7 +4,7 @@ The node has a configured datum (42.3758 N, 71.1474 W, yaw 0, a local ENU plane)
 ``fromLL`` of the datum and of a point 10 m north of it; ``toLL`` of that point's answer; one
 ``odometry/filtered`` at the world origin, then a fix 3 m east and 4 m north of the datum, until
 ``odometry/gps`` brings its measurement; ``/tf_static`` (the world -> local_enu transform);
-then ``datum`` moved 100 m east and ``fromLL`` of the old datum.  Writes
+then ``datum`` moved 100 m east and ``fromLL`` of the old datum; ``setUTMZone`` 19T.  Writes
 ``WORKDIR/navsat.json`` and exits (after 120 s at the latest).
 """
 
@@ -21,7 +21,7 @@ from geographic_msgs.msg import GeoPoint
 from geometry_msgs.msg import Point
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from robot_localization.srv import FromLL, SetDatum, ToLL
+from robot_localization.srv import FromLL, SetDatum, SetUTMZone, ToLL
 from sensor_msgs.msg import NavSatFix
 from tf2_msgs.msg import TFMessage
 
@@ -103,6 +103,7 @@ def main(workdir: Path) -> int:
     request.geo_pose.orientation.w = 1.0
     call(SetDatum, "/datum", request)
     out["old_datum_after_move"] = from_ll(*DATUM)
+    call(SetUTMZone, "/setUTMZone", SetUTMZone.Request(utm_zone="19T"))
     end = time.monotonic() + 1.0
     while time.monotonic() < end:
         rclpy.spin_once(node, timeout_sec=0.02)

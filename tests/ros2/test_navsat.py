@@ -43,6 +43,7 @@ def test_navsat_services_and_topics(ros2: str, tmp_path: Path) -> None:
     assert ("map", "local_enu") in frames, result["tf_static"]
     assert "navsat transform, heading from datum" in log
     assert "0 converted" not in log  # the closing summary counts the fix
+    assert "UTM zone set to 19T from the next transform" in log  # a transform was known
 
 
 def test_misspelled_navsat_parameter_stops_the_node(ros2: str, tmp_path: Path) -> None:

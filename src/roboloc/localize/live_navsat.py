@@ -11,6 +11,7 @@ move messages in and out.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -19,7 +20,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from roboloc.config import Datum, NavSatConfig
+from roboloc.config import Datum, NavSatConfig, parse_navsat_params
 from roboloc.errors import DataError, FrameError
 from roboloc.frames import Transform, TransformTree
 from roboloc.io import to_record
@@ -169,6 +170,23 @@ class LiveNavSat:
             raise DataError(f"the datum's orientation is invalid: {err}") from err
         altitude = 0.0 if not math.isfinite(altitude_m) else altitude_m  # GeoPoint: NaN = unknown
         self.navsat.set_datum(Datum(lat_deg, lon_deg, float(yaw)), altitude_m=altitude)
+
+    def set_utm_zone(self, text: str, *, node_name: str = "") -> bool:
+        """The setUTMZone service: project in UTM zone ``text`` (e.g. ``31U``) from now on.
+
+        Like the ``utm_zone`` parameter, the zone is taken when the grid is made: at once when
+        no transform is known yet, else from the next one (a datum).  Returns whether it
+        applies at once.
+
+        Raises:
+            ConfigError: ``text`` is not a zone number 1-60 with its latitude band letter.
+        """
+        zone = parse_navsat_params(
+            {"utm_zone": text}, source="the setUTMZone service", node_name=node_name
+        ).utm_zone
+        self.config = dataclasses.replace(self.config, utm_zone=zone)
+        self.navsat.config = self.config
+        return self.navsat.transform is None
 
     def to_ll(self, xyz: npt.ArrayLike) -> tuple[float, float, float]:
         """``toLL``: a world-frame point as latitude, longitude, altitude.

@@ -13,8 +13,8 @@ module only moves data:
 * ``/tf`` and ``/tf_static`` go into the transform tree (sensor mounts); with
   ``broadcast_cartesian_transform`` the world -> ``utm`` (or ``local_enu``) transform goes on
   ``/tf_static`` once known;
-* services ``datum`` (robot_localization/srv/SetDatum), ``toLL`` (ToLL) and ``fromLL`` (FromLL,
-  which Nav2's GPS waypoint follower calls);
+* services ``datum`` (robot_localization/srv/SetDatum), ``toLL`` (ToLL), ``fromLL`` (FromLL,
+  which Nav2's GPS waypoint follower calls) and ``setUTMZone`` (SetUTMZone);
 * ``/diagnostics`` once per ``diagnostic_period`` seconds of the wall clock.
 
 rclpy's default executor runs one callback at a time, so no lock is needed.
@@ -57,10 +57,10 @@ DEFAULT_NAVSAT_NODE_NAME = "navsat_transform_node"
 _ODOMETRY_TOPIC = "odometry/filtered"
 
 try:  # no wheels: built by roboloc.ros2.build_interfaces; a ROS 2 distribution has them
-    from robot_localization.srv import FromLL, SetDatum, ToLL
+    from robot_localization.srv import FromLL, SetDatum, SetUTMZone, ToLL
     from tf2_msgs.msg import TFMessage
 except ImportError:  # pragma: no cover - depends on the installation
-    FromLL = SetDatum = ToLL = TFMessage = None
+    FromLL = SetDatum = SetUTMZone = ToLL = TFMessage = None
 
 
 def _stamp_ns(stamp_ns: int) -> Any:
@@ -112,6 +112,7 @@ class NavSatNode:
             node.create_service(SetDatum, "datum", self._on_datum)
             node.create_service(ToLL, "toLL", self._on_to_ll)
             node.create_service(FromLL, "fromLL", self._on_from_ll)
+            node.create_service(SetUTMZone, "setUTMZone", self._on_set_utm_zone)
         period_value = config.live_only.get("diagnostic_period", 1.0)
         period = float(period_value) if isinstance(period_value, int | float) else 1.0
         node.create_timer(1.0 / config.frequency, self._on_timer)
@@ -211,6 +212,17 @@ class NavSatNode:
             xyz = np.full(3, math.nan)
         m = response.map_point
         m.x, m.y, m.z = (float(v) for v in xyz)
+        return response
+
+    def _on_set_utm_zone(self, request: Any, response: Any) -> Any:
+        logger = self.node.get_logger()
+        try:
+            now = self.live.set_utm_zone(str(request.utm_zone), node_name=self.name)
+        except RobolocError as err:
+            logger.error(f"setUTMZone refused: {err}")
+            return response
+        when = "" if now else " from the next transform (a datum) on; the current one stays"
+        logger.info(f"UTM zone set to {request.utm_zone}{when}.")
         return response
 
     # -- diagnostics ----------------------------------------------------------------------------
