@@ -71,6 +71,8 @@ RANGE_SCALE_VARIANCE = 0.01  # (a std of 10 %)
 RANGE_SCALE_NOISE = 1e-8  # 1/s
 YAW_RATE_BIAS_VARIANCE = 1e-4  # (rad/s)^2
 YAW_RATE_BIAS_NOISE = 1e-8  # (rad/s)^2/s
+SPEED_SCALE_VARIANCE = 0.01  # (a std of 10 %)
+SPEED_SCALE_NOISE = 1e-8  # 1/s
 #: ``<kind><N>`` and ``<kind><N>_<suffix>`` for every kind of the table (longest name first)
 _SENSOR_KEY = re.compile(
     "^(" + "|".join(re.escape(k) for k in sorted(SENSOR_KINDS, key=len, reverse=True)) + ")"
@@ -659,23 +661,31 @@ def _sensor(
         if f"{name}_config" in params
         else (False,) * PEER_SIZE
     )
-    yaw_rate_bias = (
-        _bias_state(
-            where,
-            params,
-            name=name,
-            what="yaw_rate_bias",
-            flag_suffix="estimate_yaw_rate_bias",
-            defaults=(YAW_RATE_BIAS_VARIANCE, YAW_RATE_BIAS_NOISE),
-            fixed=False,
-        )
-        if "estimate_yaw_rate_bias" in suffixes
-        else (0.0, None)
+    yaw_rate_bias = _bias_state(
+        where,
+        params,
+        name=name,
+        what="yaw_rate_bias",
+        flag_suffix="estimate_yaw_rate_bias",
+        defaults=(YAW_RATE_BIAS_VARIANCE, YAW_RATE_BIAS_NOISE),
+        fixed=False,
+        suffixes=suffixes,
     )
     if yaw_rate_bias[1] is not None and not update_vector[PEER_INDEX["vyaw"]]:
         raise where.error(
             f"The sensor '{name}' estimates a yaw-rate bias ('{name}_estimate_yaw_rate_bias') "
             f"but does not fuse vyaw: set entry 12 (vyaw) of '{name}_config' to true."
+        )
+    speed_scale = _scale_state(
+        where, params, name, suffixes, (SPEED_SCALE_VARIANCE, SPEED_SCALE_NOISE)
+    )
+    if speed_scale[1] is not None and not any(
+        update_vector[PEER_INDEX[v]] for v in ("vx", "vy", "vz", "vyaw")
+    ):
+        raise where.error(
+            f"The sensor '{name}' estimates a speed scale ('{name}_estimate_scale') but fuses "
+            f"no speed: set an entry of vx, vy, vz or vyaw (7, 8, 9, 12) of '{name}_config' "
+            "to true."
         )
     differential = option("differential")
     relative = option("relative")
@@ -705,6 +715,7 @@ def _sensor(
         queue_size=v.integer(where, f"{name}_queue_size", get("queue_size", 1)),
         nodelay=flag("nodelay"),
         yaw_rate_bias_state=yaw_rate_bias[1],
+        scale_state=speed_scale[1],
         gyro_bias_states=(
             imu_bias_states(where, params, name, "gyro_bias") if "gyro_bias" in suffixes else ()
         ),
@@ -750,12 +761,16 @@ def _bias_state(
     flag_suffix: str,
     defaults: tuple[float, float],
     fixed: bool = True,
+    suffixes: frozenset[str],
 ) -> tuple[float, BiasState | None]:
-    """``<name>_<what>`` (the value) and, with ``<name>_<flag_suffix>: true``, its bias state.
+    """``<name>_<what>`` (the value) and, with ``<name>_<flag_suffix>: true``, its bias state;
+    ``(0.0, None)`` for a sensor kind whose ``suffixes`` lack the flag.
 
     ``<name>_<what>_variance`` and ``<name>_<what>_noise`` are only accepted with the flag on,
     and so is ``<name>_<what>`` itself unless the bias can be ``fixed`` (configured).
     """
+    if flag_suffix not in suffixes:
+        return 0.0, None
 
     def key(suffix: str) -> str:
         return f"{name}_{suffix}"
@@ -788,6 +803,26 @@ def _bias_state(
         maximum=MAX_COVARIANCE_MAGNITUDE,
     )
     return value, BiasState(key(what), initial=value, variance=variance, noise=noise)
+
+
+def _scale_state(
+    where: Where,
+    params: Mapping[str, object],
+    name: str,
+    suffixes: frozenset[str],
+    defaults: tuple[float, float],
+) -> tuple[float, BiasState | None]:
+    """``<name>_estimate_scale``: a scale error state (a range's or an odometry's speeds)."""
+    return _bias_state(
+        where,
+        params,
+        name=name,
+        what="scale",
+        flag_suffix="estimate_scale",
+        defaults=defaults,
+        fixed=False,
+        suffixes=suffixes,
+    )
 
 
 def _map_path(where: Where, key: str, value: object) -> Path:
@@ -842,31 +877,18 @@ def _model_sensor(
         )
     pose_gate = threshold(spec.pose_threshold) if spec.pose_threshold else math.inf
     twist_gate = threshold(spec.twist_threshold) if spec.twist_threshold else math.inf
-    range_bias = (
-        _bias_state(
-            where,
-            params,
-            name=name,
-            what="bias",
-            flag_suffix="estimate_bias",
-            defaults=(RANGE_BIAS_VARIANCE, RANGE_BIAS_NOISE),
-        )
-        if "estimate_bias" in suffixes
-        else (0.0, None)
+    range_bias = _bias_state(
+        where,
+        params,
+        name=name,
+        what="bias",
+        flag_suffix="estimate_bias",
+        defaults=(RANGE_BIAS_VARIANCE, RANGE_BIAS_NOISE),
+        suffixes=suffixes,
     )
     range_bias, beacon_biases = _per_beacon(where, params, name, spec, range_bias, landmark_map)
-    range_scale = (
-        _bias_state(
-            where,
-            params,
-            name=name,
-            what="scale",
-            flag_suffix="estimate_scale",
-            defaults=(RANGE_SCALE_VARIANCE, RANGE_SCALE_NOISE),
-            fixed=False,
-        )
-        if "estimate_scale" in suffixes
-        else (0.0, None)
+    range_scale = _scale_state(
+        where, params, name, suffixes, (RANGE_SCALE_VARIANCE, RANGE_SCALE_NOISE)
     )
     return SensorConfig(
         name=name,

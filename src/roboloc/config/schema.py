@@ -344,9 +344,9 @@ class SensorConfig:
     bias: float = 0.0
     planar: bool = False
     track: float = 0.0
-    # bias states the filter estimates for this sensor (roboloc's extension): a range sensor's
-    # range offset (its initial value is ``bias``) and scale error, an odom or twist sensor's
-    # yaw-rate bias
+    # bias states the filter estimates for this sensor (roboloc's extension): a range or
+    # landmark sensor's range offset (its initial value is ``bias``), a range sensor's scale
+    # error, an odom or twist sensor's yaw-rate bias and speed scale error
     bias_state: BiasState | None = None
     beacon_bias_states: tuple[BiasState, ...] = ()  # one offset per beacon (bias_per_beacon)
     scale_state: BiasState | None = None

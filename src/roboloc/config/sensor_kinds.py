@@ -27,6 +27,7 @@ __all__ = [
     "SENSOR_KINDS",
     "SENSOR_SUFFIXES",
     "SENSOR_TABLE",
+    "SPEED_SCALE_SUFFIXES",
     "YAW_RATE_BIAS_SUFFIXES",
     "SensorKindSpec",
 ]
@@ -74,6 +75,10 @@ YAW_RATE_BIAS_SUFFIXES = (
 )
 """roboloc's suffixes (not the peer's) of odom and twist sensors for a yaw-rate bias state."""
 
+SPEED_SCALE_SUFFIXES = ("estimate_scale", "scale", "scale_variance", "scale_noise")
+"""roboloc's suffixes of odom and twist sensors for a scale error state of their speeds (a wrong
+wheel radius)."""
+
 IMU_BIAS_SUFFIXES: tuple[str, ...] = tuple(
     f"{block}{suffix}"
     for block in ("gyro_bias", "accel_bias")
@@ -96,6 +101,10 @@ _POSE_MODES = frozenset({"config", "differential", "relative"})
 #: Suffixes of the model sensors that see a mapped landmark or beacon.
 _MAPPED = frozenset({"map", "rejection_threshold", "robust_threshold", "lever_arm"})
 
+#: Suffixes of a sensor measuring a range with an offset, constant or estimated (range and
+#: landmark sensors).
+_RANGE_OFFSET = frozenset({"bias", "estimate_bias", "bias_variance", "bias_noise"})
+
 #: Suffixes of a magnetometer (docs/config.md, "Magnetometers").
 MAGNETOMETER_SUFFIXES = frozenset(
     {
@@ -115,7 +124,8 @@ _SPECS = (
         suffixes=_SUBSCRIBER
         | _POSE_MODES
         | {"pose_rejection_threshold", "twist_rejection_threshold", "pose_use_child_frame"}
-        | set(YAW_RATE_BIAS_SUFFIXES),
+        | set(YAW_RATE_BIAS_SUFFIXES)
+        | set(SPEED_SCALE_SUFFIXES),
         pose_threshold="pose_rejection_threshold",
         twist_threshold="twist_rejection_threshold",
     ),
@@ -145,7 +155,10 @@ _SPECS = (
     SensorKindSpec(
         kind="twist",
         message_type="geometry_msgs/msg/TwistWithCovarianceStamped",
-        suffixes=_SUBSCRIBER | {"config", "rejection_threshold"} | set(YAW_RATE_BIAS_SUFFIXES),
+        suffixes=_SUBSCRIBER
+        | {"config", "rejection_threshold"}
+        | set(YAW_RATE_BIAS_SUFFIXES)
+        | set(SPEED_SCALE_SUFFIXES),
         twist_threshold="rejection_threshold",
     ),
     SensorKindSpec(
@@ -153,12 +166,9 @@ _SPECS = (
         message_type="roboloc_msgs/msg/RangeObservation",
         suffixes=_SUBSCRIBER
         | _MAPPED
+        | _RANGE_OFFSET
         | {
-            "bias",
-            "estimate_bias",
             "bias_per_beacon",
-            "bias_variance",
-            "bias_noise",
             "estimate_scale",
             "scale",
             "scale_variance",
@@ -172,7 +182,7 @@ _SPECS = (
     SensorKindSpec(
         kind="landmark",
         message_type="roboloc_msgs/msg/LandmarkObservation",
-        suffixes=_SUBSCRIBER | _MAPPED,
+        suffixes=_SUBSCRIBER | _MAPPED | _RANGE_OFFSET,
         model=True,
         required=frozenset({"map"}),
         pose_threshold="rejection_threshold",

@@ -222,20 +222,42 @@ class RangeToBeacon(MeasurementModel):
 class RangeBearingToLandmark(MeasurementModel):
     """Planar range and bearing (relative to the sensor's heading) to a landmark.
 
-    The sensor sits at ``lever`` (body frame) and looks along the body x axis.
+    The sensor sits at ``lever`` (body frame) and looks along the body x axis.  The range is
+    ``d + bias + b``, as :class:`RangeToBeacon`'s without a scale: ``bias`` a constant,
+    ``bias_index`` (a bias state of the filter, when given) an estimated offset ``b``.
     """
 
     landmark: FloatArray
     lever: FloatArray = field(default_factory=lambda: np.zeros(3))
+    bias: float = 0.0
+    bias_index: int | None = None
     size: int = 2
     angular: tuple[bool, ...] = (False, True)
     layout: StateLayout = field(default=OMNI_3D, kw_only=True)
+
+    def __post_init__(self) -> None:
+        first = self.layout.motion_size
+        if self.bias_index is not None and self.bias_index < first:
+            raise DataError(
+                "The bias_index of a RangeBearingToLandmark must be a bias state "
+                f"(>= {first}). Got {self.bias_index}."
+            )
+
+    def _offset(self, x: FloatArray) -> float:
+        if self.bias_index is None:
+            return self.bias
+        if self.bias_index >= np.shape(x)[0]:
+            raise DataError(
+                f"A RangeBearingToLandmark using state {self.bias_index} needs a state of more "
+                f"than {self.bias_index} variables. Got {np.shape(x)[0]}."
+            )
+        return self.bias + float(x[self.bias_index])
 
     def h(self, x: FloatArray) -> FloatArray:
         p, _ = _lever_world(x, self.lever, self.layout)
         dx, dy = float(self.landmark[0] - p[0]), float(self.landmark[1] - p[1])
         bearing = wrap_angle(math.atan2(dy, dx) - _read(x, _pose(self.layout).yaw))
-        return np.array([math.hypot(dx, dy), bearing])
+        return np.array([math.hypot(dx, dy) + self._offset(x), bearing])
 
     def jacobian(self, x: FloatArray) -> FloatArray:
         p, dp_dyaw = _lever_world(x, self.lever, self.layout)
@@ -251,6 +273,9 @@ class RangeBearingToLandmark(MeasurementModel):
         if at.yaw >= 0:
             J[0, at.yaw] = (-dx * dp_dyaw[0] - dy * dp_dyaw[1]) / r
             J[1, at.yaw] = (dy * dp_dyaw[0] - dx * dp_dyaw[1]) / q - 1.0
+        if self.bias_index is not None:
+            self._offset(x)  # checks the state's size
+            J[0, self.bias_index] = 1.0
         return J
 
 

@@ -17,7 +17,9 @@ model's Jacobian with respect to the landmark at the current state estimate.
 A range sensor with ``rangeN_estimate_bias`` (``rangeN_estimate_scale``) gets
 :class:`RangeToBeacon` models whose ``bias_index`` (``scale_index``) is the filter's state of
 that bias (``bias_indices``, by bias name); a configured ``rangeN_bias`` is then the bias
-state's initial value, not a constant of the model.
+state's initial value, not a constant of the model.  A landmark sensor's range offset
+(``landmarkN_bias``, ``landmarkN_estimate_bias``) works the same way through
+:class:`RangeBearingToLandmark`.
 
 A mag sensor's field becomes a :class:`~roboloc.core.models.Heading` reading, levelled with the
 current roll and pitch and checked against its running reference
@@ -248,7 +250,13 @@ class ModelSensors:
                     layout=self._layout,
                 )
             else:
-                model = RangeBearingToLandmark(position, lever=lever, layout=self._layout)
+                model = RangeBearingToLandmark(
+                    position,
+                    lever=lever,
+                    bias=0.0 if offset is not None else sensor.bias,
+                    bias_index=None if offset is None else self._bias_indices[offset.name],
+                    layout=self._layout,
+                )
             self._models[key] = model
         return model
 

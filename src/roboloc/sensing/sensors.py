@@ -70,6 +70,7 @@ __all__ = ["MIN_VARIANCE", "TWO_D_VARIABLES", "SensorPipeline", "imu_bias_terms"
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.int64]
 
 #: Variances below this are raised to it, as the peer does, so the gain cannot blow up.
 MIN_VARIANCE = 1e-9
@@ -201,6 +202,12 @@ class SensorPipeline:
             for s in config.sensors
             if s.yaw_rate_bias_state is not None
         }
+        # odom/twist sensors with a speed scale state: its state index, by sensor name
+        self._speed_scale = {
+            s.name: bias_indices[s.scale_state.name]
+            for s in config.sensors
+            if s.scale_state is not None and s.kind in ("odom", "twist")
+        }
         # IMUs with bias blocks: the state indices of their gyro and accelerometer biases
         self._imu_bias_blocks = {
             s.name: (
@@ -226,6 +233,10 @@ class SensorPipeline:
             plausibility=self._plausibility,
         )
         self._vyaw = config.layout.find("vyaw")
+        # the rows a speed scale acts on: the linear velocities and the yaw rate
+        self._scaled = np.array(
+            [config.layout.find(n) for n in ("vx", "vy", "vz", "vyaw")], dtype=np.int64
+        )
         self._gravity_model: GravityDirection | None = None
         self.zupt = (
             None
@@ -655,9 +666,26 @@ class SensorPipeline:
             rows = np.flatnonzero(packed[1 : 1 + int(packed[0])] == self._vyaw)
             if rows.size:
                 biases = ((int(rows[0]), self._yaw_rate_bias[sensor.name], 1.0),)
+        if self._speed_scale and part == "twist" and sensor.name in self._speed_scale:
+            biases = biases + _scale_terms(packed, self._scaled, self._speed_scale[sensor.name])
         return Measurement(
             f"{sensor.name}_{part}", topic, stamp_ns * 1e-9, packed, threshold, biases, default
         )
+
+
+def _scale_terms(packed: FloatArray, scaled: IntArray, state: int) -> tuple[BiasTerm, ...]:
+    """The terms of a speed scale state ``s``: each row of a ``scaled`` variable reads
+    ``v + s z`` with ``z`` its own reading, so that the true speed is ``(1 - s) z`` (exactly
+    linear in the state; ``s`` is about the fraction the reading is too fast).  A row that
+    reads 0 has no term."""
+    m = int(packed[0])
+    indices = packed[1 : 1 + m]
+    terms: list[BiasTerm] = []
+    for row in range(m):
+        z = float(packed[1 + m + row])
+        if z != 0.0 and int(indices[row]) in scaled:
+            terms.append((row, state, z))
+    return tuple(terms)
 
 
 _ZERO3 = np.zeros(3)
