@@ -112,7 +112,9 @@ def test_real_labyrinth(tmp_path: Path) -> None:
     if not (LABYRINTH / "Indoor_UWB_Input.txt").exists():
         pytest.skip(f"Labyrinth data not found at {LABYRINTH}")
     result = convert_labyrinth(LABYRINTH, tmp_path / "out")
-    config = load_filter_config(result.config)
+    default = load_filter_config(result.config)
+    assert default.filter_type == "ukf"  # the start heading is not known (the loader's docs)
+    config = replace(default, filter_type="ekf")
     run = run_log(config, result.log)
     fused = ate_against(run.estimates, result.truth, max_dt=0.03)
     # the same configuration without the UWB ranges: dead reckoning in the filter

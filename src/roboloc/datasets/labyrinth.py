@@ -15,7 +15,11 @@ Quirks, and what the loader does (docs/datasets.md has the figures):
   either way, so the check can be repeated.
 * **No heading in the truth.**  The filter starts at the first truth position with the heading
   of the first 0.1 m the truth moves (``notes.initial_heading_rad``), and a wide heading
-  uncertainty.
+  uncertainty.  A real recording of this kind (wheels and ranges, no heading sensor) starts
+  from a heading known only roughly, and ranges observe the heading only through the motion:
+  the configuration is the UKF's, whose sigma points carry a wide heading spread through the
+  motion, where the EKF, linearised at a heading 90 degrees off, drove the first seconds the
+  wrong way (docs/datasets.md, "Perturbed variants").
 * **Anchors come with every range.**  The map (``beacons.yaml``) is collected from the range
   lines; an anchor whose position changes between lines is an error.
 * **Motion noise from the wheels.**  The robot turns in place at up to 6.6 rad/s and
@@ -59,6 +63,8 @@ TRUTH_NAME = "Indoor_UWB_GT.txt"
 _FIELDS = {"range2": 8, "odom2diff": 9, "point2": 8}
 
 PARAMS: dict[str, object] = {
+    # the unscented filter: the start heading is not known (see the module docstring)
+    "filter_type": "ukf",
     "frequency": 20.0,
     "sensor_timeout": 0.2,
     "two_d_mode": True,
@@ -222,7 +228,7 @@ def convert_labyrinth(folder: str | Path, output: str | Path) -> Conversion:
         map_header="Labyrinth UWB anchors (id -> x, y), collected from the range2 lines",
         params=params,
         config_header=(
-            "roboloc EKF for the Labyrinth UWB dataset (written by roboloc dataset convert\n"
+            "roboloc UKF for the Labyrinth UWB dataset (written by roboloc dataset convert\n"
             "labyrinth): wheel speeds + UWB ranges; starts at the first truth position."
         ),
         dropped=dropped,
