@@ -11,7 +11,7 @@ full-log optimisation (``--method batch``).
 With ``--variants`` it prints instead the table of issue 18, item 5: each recording and its
 perturbed variants (:mod:`roboloc.datasets.perturb`: start heading +-30 and +-90 degrees off
 with a matching variance, range bias +0.5 m, odometry scale +-5 %, every other landmark or
-beacon removed), each run with the loader's unchanged default configuration (EKF); columns:
+beacon removed), each run with the loader's unchanged default configuration (its filter); columns:
 ATE RMSE, ATE over the unperturbed one, the largest position error after the first 60 s, the
 settled heading error (median absolute error over the last 60 s, or the second half of a
 shorter run; against the truth's heading,

@@ -19,6 +19,7 @@ from roboloc.core.state import StateIndex
 from roboloc.errors import ConfigError, DataError
 from roboloc.io import write_records
 from roboloc.localize.runner import Localizer, run_log
+from roboloc.localize.smooth import smooth_log
 from roboloc.sensing.messages import LandmarkObservationMsg, RangeObservationMsg
 from tests._records import NS_PER_S, T0_NS, odom_msg
 
@@ -223,3 +224,17 @@ def test_the_landmark_range_offset_converges(
     estimate, sd = result.final.x[i], math.sqrt(result.final.P[i, i])
     assert abs(estimate - 0.5) < 3.0 * sd
     assert sd < 0.1
+
+
+@pytest.mark.parametrize("method", ["rts", "batch"])
+def test_the_smoothers_carry_the_speed_scale(tmp_path: Path, mark_map: Path, method: str) -> None:
+    log = tmp_path / "log.mcap"
+    _circle_log(log, kind="range", speed_scale=1.05)
+    config = parse_filter_params(_params(mark_map, "range0", odom0_estimate_scale=True))
+    i = config.bias_index("odom0_scale")
+    smoothed = smooth_log(config, log, method=method)
+    first = smoothed.estimates[0]
+    # smoothed backwards, the first estimate knows the scale the whole log tells
+    assert first.x.shape == (config.layout.size,)
+    assert abs(first.x[i] - (1.0 - 1.0 / 1.05)) < 3.0 * math.sqrt(first.P[i, i])
+    assert math.sqrt(first.P[i, i]) < 0.1 / 5

@@ -19,7 +19,8 @@ What the loader does with the data's quirks (docs/datasets.md has the figures):
 * **Range noise differs between robots.**  The messages carry one nominal noise for every robot;
   the configuration fuses them with a robust (Huber) update so that a robot whose ranges are
   worse, and the occasional wrong detection, are down-weighted instead of needing a per-robot
-  variance or a tight gate.
+  variance or a tight gate.  A range offset is not estimated (``landmark0_estimate_bias``
+  stays off): on robot 1 it makes the ATE 20 % worse (docs/datasets.md).
 * **Motion noise from the commands.**  The process noise of ``vx`` and ``vyaw`` is how fast
   the robot's own commands change (:func:`~roboloc.datasets._common.velocity_noise`, written
   to ``notes``); the unmeasured accelerations get almost none.

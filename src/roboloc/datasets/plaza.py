@@ -24,6 +24,8 @@ What the loader does (docs/datasets.md has the figures):
   a range offset and a range scale error as bias states of the EKF, from generic priors (offset
   0 m, std 2 m; scale 0, std 10 %), and a yaw-rate bias of the odometry (0, std 0.01 rad/s),
   which the issue says the heading may carry.  No value measured on a file is written.
+  The odometry's speed scale is not estimated (``twist0_estimate_scale`` stays off): on Plaza 1
+  it trades off against the range offset and scale and the ATE triples (docs/datasets.md).
 """
 
 from __future__ import annotations
