@@ -173,7 +173,7 @@ def test_map_is_found_relative_to_the_config_file(tmp_path: Path) -> None:
     ("extra", "match"),
     [
         ({"range0_mapfile": "x"}, "Did you mean 'range0_map'"),
-        ({"landmark0_bias": 0.1}, "landmark sensors take"),
+        ({"landmark0_estimate_scale": True}, "landmark sensors take"),  # an offset, no scale
         ({"wheels0_track": 0.0}, "greater than 0"),
         ({"wheels0_track": "wide"}, "must be a number"),
         ({"range0_lever_arm": [0.1, 0.2]}, "list of 3 numbers"),
