@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 from scipy.stats import chi2, norm
 
@@ -27,6 +28,7 @@ from roboloc.core.ukf import Ukf
 from roboloc.errors import ConfigError
 
 VX, VY, VYAW = 6, 7, 11
+FloatArray = npt.NDArray[np.float64]
 
 
 @pytest.mark.parametrize("p", [0.4, 0.05, 1e-3, 1e-4, 1e-9])
@@ -183,6 +185,52 @@ def test_the_process_scale_grows_when_the_motion_noise_is_too_small() -> None:
     assert loop.adaptation is not None
     assert loop.adaptation.process_scale > 20.0
     assert ekf.Q[0, 0] == pytest.approx(1e-4 * loop.adaptation.process_scale)
+
+
+def _whiteness_scale(true_q: float, configured_q: float) -> FloatArray:
+    """A position random walk of variance ``true_q`` per second, fixes at 10 Hz (0.1 m, as
+    reported), a filter whose position process noise is ``configured_q``: the whiteness
+    estimator's process scale after each fix."""
+    rng = np.random.default_rng(7)
+    q = np.eye(STATE_SIZE) * 1e-9
+    q[0, 0] = q[1, 1] = configured_q
+    ekf = Ekf(process_noise=q, initial_covariance=np.eye(STATE_SIZE) * 0.01)
+    estimator = AdaptiveNoise(window=20, lower=0.01, upper=100.0, estimator="whiteness")
+    loop = FusionLoop(ekf, FusionSettings(adaptive_process_noise=estimator))
+    position = np.zeros(2)
+    values = []
+    for k in range(3000):  # 300 s
+        t = 0.1 * k
+        position += rng.normal(0.0, math.sqrt(true_q * 0.1), 2)
+        z = position + rng.normal(0.0, 0.1, 2)
+        loop.add(Measurement.create("pose0_pose", "/gps", t, [0, 1], z, np.eye(2) * 0.01))
+        loop.update(t)
+        assert loop.adaptation is not None and loop.adaptation.process is not None
+        values.append(loop.adaptation.process.value)
+    return np.array(values)
+
+
+@pytest.mark.parametrize("ratio", [0.1, 1.0, 10.0])
+def test_the_whiteness_estimator_finds_the_true_process_noise(ratio: float) -> None:
+    """The configured process noise 10x too large, right, 10x too small: the scale's geometric
+    mean over the second half is the true ratio within 40 % (its innovations are white there)."""
+    values = _whiteness_scale(1e-3, 1e-3 / ratio)
+    mean = math.exp(float(np.mean(np.log(values[1500:]))))
+    assert mean == pytest.approx(ratio, rel=0.4)
+    assert values[-1] == pytest.approx(ratio, rel=0.4)
+
+
+def test_a_whiteness_step_is_clipped_and_bounded_and_the_estimator_checked() -> None:
+    with pytest.raises(ConfigError, match="'estimator' parameter must be one of nis, whiteness"):
+        AdaptiveNoise(estimator="mean")
+    scale = NoiseScale(AdaptiveNoise(window=4, lower=0.5, upper=2.0, estimator="whiteness"))
+    scale.update_correlation(5.0)  # clipped to 1: exp(1 / 4)
+    assert scale.value == pytest.approx(math.exp(0.25))
+    for _ in range(20):
+        scale.update_correlation(-1.0)
+    assert scale.value == 0.5
+    scale.update_correlation(math.nan)
+    assert scale.samples == 21
 
 
 def _kidnap(loop: FusionLoop) -> list[float]:

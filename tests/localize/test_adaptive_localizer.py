@@ -47,6 +47,10 @@ def test_the_keys_are_parsed() -> None:
     )
     assert c.sensors[0].adaptive_noise == AdaptiveNoise(window=20, lower=0.5, upper=30.0)
     assert c.adaptive_process_noise == AdaptiveNoise(window=200, lower=0.2, upper=5.0)
+    white = config({**ODOM, "adaptive_process_noise": True,
+                    "adaptive_process_noise_estimator": "whiteness"})  # fmt: skip
+    assert white.adaptive_process_noise is not None
+    assert white.adaptive_process_noise.estimator == "whiteness"
     assert c.divergence is not None
     assert (c.divergence.window, c.divergence.probability) == (4, 1e-3)
 
@@ -63,6 +67,8 @@ def test_the_keys_are_parsed() -> None:
          "must be two numbers 0 < lower <= upper. Got \\[2, 1\\]"),
         ({"adaptive_process_noise_bounds": [0.0, 1.0]}, "'adaptive_process_noise_bounds' "
          "parameter must be two numbers 0 < lower"),
+        ({"adaptive_process_noise_estimator": "mean"}, "'adaptive_process_noise_estimator' "
+         "parameter must be one of nis, whiteness. Got 'mean'"),
         ({"divergence_recovery": "yes"}, "'divergence_recovery' parameter must be a boolean"),
         ({"divergence_window": 0}, "'divergence_window' parameter must be at least 1"),
         ({"divergence_probability": 0.5}, "'divergence_probability' parameter must be at most "

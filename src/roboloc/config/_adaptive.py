@@ -3,7 +3,8 @@
 Per sensor: ``<name>_adaptive_noise`` (false), ``<name>_adaptive_noise_window`` (50
 measurements) and ``<name>_adaptive_noise_bounds`` ([0.1, 100]).  Per filter:
 ``adaptive_process_noise`` (false), ``adaptive_process_noise_window`` (200),
-``adaptive_process_noise_bounds`` ([0.1, 10]); ``divergence_recovery`` (false),
+``adaptive_process_noise_bounds`` ([0.1, 10]), ``adaptive_process_noise_estimator`` ("nis" or
+"whiteness"); ``divergence_recovery`` (false),
 ``divergence_window`` (10 measurements), ``divergence_probability`` (1e-4).
 """
 
@@ -11,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from roboloc.core.adaptive import AdaptiveNoise, DivergenceSettings
+from roboloc.core.adaptive import ESTIMATORS, AdaptiveNoise, DivergenceSettings
 
 from . import _values as v
 from ._values import Where
@@ -39,6 +40,7 @@ ADAPTIVE_FILTER_KEYS: tuple[str, ...] = (
     "adaptive_process_noise",
     "adaptive_process_noise_window",
     "adaptive_process_noise_bounds",
+    "adaptive_process_noise_estimator",
     "divergence_recovery",
     "divergence_window",
     "divergence_probability",
@@ -46,10 +48,15 @@ ADAPTIVE_FILTER_KEYS: tuple[str, ...] = (
 
 
 def _estimator(
-    where: Where, params: Mapping[str, object], prefix: str, default: AdaptiveNoise
+    where: Where,
+    params: Mapping[str, object],
+    prefix: str,
+    default: AdaptiveNoise,
+    estimators: tuple[str, ...] = ("nis",),
 ) -> AdaptiveNoise | None:
-    """``<prefix>``, ``<prefix>_window`` and ``<prefix>_bounds``: the estimator, or None when
-    ``<prefix>`` is false (its other keys are still checked)."""
+    """``<prefix>``, ``<prefix>_window``, ``<prefix>_bounds`` and (where ``estimators`` offers
+    more than one) ``<prefix>_estimator``: the estimator, or None when ``<prefix>`` is false
+    (its other keys are still checked)."""
     on = v.flag(where, prefix, params.get(prefix, False))
     key = f"{prefix}_window"
     window = v.integer(where, key, params.get(key, default.window), minimum=2)
@@ -65,9 +72,20 @@ def _estimator(
                 f"The '{key}' parameter must be two numbers 0 < lower <= upper. "
                 f"Got [{lower:g}, {upper:g}]."
             )
+    estimator = default.estimator
+    key = f"{prefix}_estimator"
+    if key in params:
+        value = params[key]
+        if not isinstance(value, str) or value not in estimators:
+            raise where.error(
+                f"The '{key}' parameter must be one of {', '.join(estimators)}. Got {value!r}."
+            )
+        estimator = value
     if not on:
         return None
-    return AdaptiveNoise(window=window, lower=lower, upper=upper, outlier=default.outlier)
+    return AdaptiveNoise(
+        window=window, lower=lower, upper=upper, outlier=default.outlier, estimator=estimator
+    )
 
 
 def adaptive_noise_of_sensor(
@@ -79,7 +97,9 @@ def adaptive_noise_of_sensor(
 
 def adaptive_process_noise(where: Where, params: Mapping[str, object]) -> AdaptiveNoise | None:
     """The process-noise estimator (``adaptive_process_noise``), or None."""
-    return _estimator(where, params, "adaptive_process_noise", DEFAULT_ADAPTIVE_PROCESS_NOISE)
+    return _estimator(
+        where, params, "adaptive_process_noise", DEFAULT_ADAPTIVE_PROCESS_NOISE, ESTIMATORS
+    )
 
 
 def divergence_settings(where: Where, params: Mapping[str, object]) -> DivergenceSettings | None:

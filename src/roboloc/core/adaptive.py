@@ -47,6 +47,7 @@ from roboloc.core.strapdown import ImuSample
 from roboloc.errors import ConfigError
 
 __all__ = [
+    "ESTIMATORS",
     "Adaptation",
     "AdaptiveNoise",
     "DivergenceMonitor",
@@ -60,6 +61,8 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
+#: The estimators of a noise scale (:class:`AdaptiveNoise`).
+ESTIMATORS = ("nis", "whiteness")
 #: what the fusion loop hands over: measurements, and the samples of a driving IMU
 AnyObservation = Measurement | ModelMeasurement | ImuSample
 
@@ -74,14 +77,23 @@ class AdaptiveNoise:
         upper: the largest scale, >= ``lower``.
         outlier: a measurement's squared distance per degree of freedom counts as at most
             this, > 1.
+        estimator: "nis" (the scale at which the mean NIS per degree of freedom is 1) or, for
+            the process noise only, "whiteness" (the scale at which the position fixes'
+            successive normalised innovations are uncorrelated; docs/adaptive.md).
     """
 
     window: int = 50
     lower: float = 0.1
     upper: float = 100.0
     outlier: float = 25.0
+    estimator: str = "nis"
 
     def __post_init__(self) -> None:
+        if self.estimator not in ESTIMATORS:
+            raise ConfigError(
+                f"The 'estimator' parameter must be one of {', '.join(ESTIMATORS)}. "
+                f"Got {self.estimator!r}."
+            )
         if self.window < 2:
             raise ConfigError(f"The 'window' parameter must be at least 2. Got {self.window}.")
         if not (0.0 < self.lower <= self.upper < math.inf):
@@ -202,6 +214,17 @@ class NoiseScale:
         self.value = min(max(s, self.settings.lower), self.settings.upper)
         self.samples += 1
 
+    def update_correlation(self, correlation: float) -> None:
+        """Take one lag-one correlation of successive whitened innovations (per degree of
+        freedom, clipped to [-1, 1]): ``s <- clip(s * exp(c / N), lower, upper)``.  Its fixed
+        point is ``E[c] = 0``, white innovations; NaN is left out."""
+        if not math.isfinite(correlation):
+            return
+        c = min(max(correlation, -1.0), 1.0)
+        s = self.value * math.exp(c * self._gain)
+        self.value = min(max(s, self.settings.lower), self.settings.upper)
+        self.samples += 1
+
 
 class DivergenceMonitor:
     """The windowed chi-square test of each source's squared distances."""
@@ -309,6 +332,13 @@ class Adaptation:
         self._Q0 = filt.Q.copy()
         self._applied_q = 1.0
         self.process = None if process is None else NoiseScale(process)
+        self._whiteness = process is not None and process.estimator == "whiteness"
+        found = (filt.layout.find(name) for name in ("x", "y", "z"))
+        self._position = frozenset(i for i in found if i >= 0) - self._pinned
+        #: the whitened position innovation of the measurement being fused, by source
+        self._pending: tuple[str, FloatArray] | None = None
+        #: the last one fused or gated, by source
+        self._last_innovation: dict[str, FloatArray] = {}
         self.monitor = None if divergence is None else DivergenceMonitor(divergence)
         #: the measurement-noise scale of each source seen so far
         self.scales: dict[str, NoiseScale] = {}
@@ -324,6 +354,8 @@ class Adaptation:
             self._apply_q(force=True)
         if self.monitor is not None:
             self.monitor.reset()
+        self._pending = None
+        self._last_innovation.clear()
 
     def scale_of(self, source: str) -> NoiseScale | None:
         """The measurement-noise scale of ``source`` (None: its noise is not adapted)."""
@@ -348,6 +380,8 @@ class Adaptation:
         if self.process is not None:
             self._apply_q()
         if isinstance(measurement, Measurement):
+            if self._whiteness:
+                self._pending = self._whitened_position(measurement)
             scale = self.scale_of(measurement.source)
             if scale is None or scale.value == 1.0:
                 return measurement
@@ -379,6 +413,8 @@ class Adaptation:
         scale = self.scale_of(measurement.source)
         if scale is not None:
             scale.update(nis, size)
+        elif self._whiteness:
+            self._learn_whiteness(measurement, outcome.status == "fused")
         elif self.process is not None:
             self.process.update(nis, size)
         if self.monitor is None or scale is not None:
@@ -395,6 +431,45 @@ class Adaptation:
         inflate(self.filter.P, states, factor)
         self.monitor.forget(measurement.source)
         return Recovery(measurement.source, factor, states, readmitted)
+
+    def _whitened_position(self, measurement: Measurement) -> tuple[str, FloatArray] | None:
+        """``L^-1 v``: the innovation of the position rows of a trusted source's measurement
+        (``v = z - x``), whitened by the Cholesky factor ``L`` of ``S = P + R`` on those rows;
+        taken before the filter predicts to the measurement's stamp (the fusion loop fuses
+        every measurement in turn, so that is at most one measurement interval earlier)."""
+        if not self._position or self.scale_of(measurement.source) is not None:
+            return None
+        indices = measurement.indices
+        rows = [k for k, i in enumerate(indices) if int(i) in self._position]
+        if not rows:
+            return None
+        idx = indices[rows]
+        P = self.filter.P
+        S = P[np.ix_(idx, idx)] + measurement.R[np.ix_(rows, rows)]
+        v = measurement.z[rows] - self.filter.x[idx]
+        try:
+            L = np.linalg.cholesky(S)
+        except np.linalg.LinAlgError:
+            return None
+        u = np.linalg.solve(L, v)
+        if not np.all(np.isfinite(u)):
+            return None
+        return measurement.source, u
+
+    def _learn_whiteness(self, measurement: Measurement | ModelMeasurement, fused: bool) -> None:
+        """The process scale moved by the correlation of the source's whitened position
+        innovation with its previous fused one.  A gated one is left out: an outlier run (a
+        multipath jump) is correlated with itself and would read as a drift."""
+        pending, self._pending = self._pending, None
+        process = self.process
+        if pending is None or process is None or pending[0] != measurement.source or not fused:
+            return
+        source, u = pending
+        previous = self._last_innovation.get(source)
+        self._last_innovation[source] = u
+        if previous is None or previous.shape != u.shape:
+            return
+        process.update_correlation(float(u @ previous) / u.size)
 
     def _dof(self, measurement: Measurement | ModelMeasurement) -> int:
         """The measurement's degrees of freedom: its rows less those of pinned states (measured
