@@ -11,11 +11,8 @@ import dataclasses
 from typing import Any
 
 from roboloc.config import FilterConfig
-from roboloc.config._adaptive import (
-    DEFAULT_ADAPTIVE_NOISE,
-    DEFAULT_ADAPTIVE_PROCESS_NOISE,
-    DEFAULT_DIVERGENCE,
-)
+from roboloc.config._adaptive import DEFAULT_ADAPTIVE_NOISE, DEFAULT_DIVERGENCE
+from roboloc.core.adaptive import AdaptiveNoise
 from roboloc.eval.evaluate import Evaluation
 from roboloc.localize.runner import RunResult
 
@@ -28,18 +25,21 @@ __all__ = [
 
 #: The sensor kinds whose measurement noise the demo's setting adapts: none.  Measured on the
 #: eight scenarios (docs/adaptive.md, "In the demo"), adapting the wheel odometry's noise takes
-#: it out of the divergence monitor and gave back the figures of the fixed noise, and adding
-#: the process-noise scale (learnt from the fixes and the IMU) let it fall towards its lower
-#: bound, after which the filter followed neither the kidnap nor the slip.
+#: it out of the divergence monitor and gave back the figures of the fixed noise.
 ADAPTIVE_SENSOR_KINDS: frozenset[str] = frozenset()
-#: Whether the demo's setting adapts the process noise: no (see above).
-ADAPTIVE_PROCESS_NOISE = False
+#: The demo's process-noise scale: the whiteness estimator over 20 fixes, bounds [0.01, 10].
+#: The NIS estimator (learnt from the fixes, the IMU and the odometry) fell to its lower bound,
+#: after which the filter followed neither the kidnap nor the slip; the fixes' whiteness does
+#: not see the IMU's and the odometry's unmodelled errors.
+ADAPTIVE_PROCESS_NOISE: AdaptiveNoise | None = AdaptiveNoise(
+    window=20, lower=0.01, upper=10.0, estimator="whiteness"
+)
 
 
 def with_adaptive_noise(config: FilterConfig) -> FilterConfig:
     """``config`` with the demo's adaptive setting: the documented defaults of
-    ``<sensor>_adaptive_noise`` on each sensor of :data:`ADAPTIVE_SENSOR_KINDS`,
-    ``adaptive_process_noise`` if :data:`ADAPTIVE_PROCESS_NOISE`, and ``divergence_recovery``."""
+    ``<sensor>_adaptive_noise`` on each sensor of :data:`ADAPTIVE_SENSOR_KINDS`, the process
+    noise scale :data:`ADAPTIVE_PROCESS_NOISE`, and ``divergence_recovery``."""
     sensors = tuple(
         dataclasses.replace(s, adaptive_noise=DEFAULT_ADAPTIVE_NOISE)
         if s.kind in ADAPTIVE_SENSOR_KINDS
@@ -49,7 +49,7 @@ def with_adaptive_noise(config: FilterConfig) -> FilterConfig:
     return dataclasses.replace(
         config,
         sensors=sensors,
-        adaptive_process_noise=DEFAULT_ADAPTIVE_PROCESS_NOISE if ADAPTIVE_PROCESS_NOISE else None,
+        adaptive_process_noise=ADAPTIVE_PROCESS_NOISE,
         divergence=DEFAULT_DIVERGENCE,
     )
 
