@@ -187,10 +187,13 @@ def test_the_process_scale_grows_when_the_motion_noise_is_too_small() -> None:
     assert ekf.Q[0, 0] == pytest.approx(1e-4 * loop.adaptation.process_scale)
 
 
-def _whiteness_scale(true_q: float, configured_q: float) -> FloatArray:
+def _whiteness_scale(
+    true_q: float, configured_q: float, *, jumps: bool = False, steps: int = 3000
+) -> FloatArray:
     """A position random walk of variance ``true_q`` per second, fixes at 10 Hz (0.1 m, as
     reported), a filter whose position process noise is ``configured_q``: the whiteness
-    estimator's process scale after each fix."""
+    estimator's process scale after each fix.  With ``jumps`` every 10 s five fixes in a row
+    are 5 m off (a multipath run, which the 4-sigma gate rejects)."""
     rng = np.random.default_rng(7)
     q = np.eye(STATE_SIZE) * 1e-9
     q[0, 0] = q[1, 1] = configured_q
@@ -199,11 +202,13 @@ def _whiteness_scale(true_q: float, configured_q: float) -> FloatArray:
     loop = FusionLoop(ekf, FusionSettings(adaptive_process_noise=estimator))
     position = np.zeros(2)
     values = []
-    for k in range(3000):  # 300 s
+    for k in range(steps):  # 300 s
         t = 0.1 * k
         position += rng.normal(0.0, math.sqrt(true_q * 0.1), 2)
         z = position + rng.normal(0.0, 0.1, 2)
-        loop.add(Measurement.create("pose0_pose", "/gps", t, [0, 1], z, np.eye(2) * 0.01))
+        if jumps and k % 100 >= 95:
+            z = z + np.array([5.0, 0.0])
+        loop.add(Measurement.create("pose0_pose", "/gps", t, [0, 1], z, np.eye(2) * 0.01, 4.0))
         loop.update(t)
         assert loop.adaptation is not None and loop.adaptation.process is not None
         values.append(loop.adaptation.process.value)
@@ -218,6 +223,15 @@ def test_the_whiteness_estimator_finds_the_true_process_noise(ratio: float) -> N
     mean = math.exp(float(np.mean(np.log(values[1500:]))))
     assert mean == pytest.approx(ratio, rel=0.4)
     assert values[-1] == pytest.approx(ratio, rel=0.4)
+
+
+def test_the_whiteness_estimator_leaves_out_gated_fixes() -> None:
+    """Multipath runs the gate rejects are correlated with each other; left out, they do not
+    raise the scale (counted, each would add up to 1 / N to its logarithm)."""
+    clean = _whiteness_scale(1e-3, 1e-2, steps=1500)
+    jumpy = _whiteness_scale(1e-3, 1e-2, jumps=True, steps=1500)
+    assert jumpy[-1] == pytest.approx(clean[-1], rel=0.3)
+    assert jumpy[-1] < 0.5
 
 
 def test_a_whiteness_step_is_clipped_and_bounded_and_the_estimator_checked() -> None:
