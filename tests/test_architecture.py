@@ -45,16 +45,20 @@ ALLOWED: dict[str, tuple[str, ...]] = {
     "roboloc.sim": (*_BASE, "roboloc.io", _RECORDS),
     "roboloc.datasets": (*_BASE, "roboloc.config", "roboloc.io", _RECORDS),
     "roboloc.navsat_plot": (*_BASE, "roboloc.localize", _RECORDS),
+    "roboloc.view": (*_BASE, "roboloc.io", _RECORDS),
     "roboloc.report": (
         "roboloc", *_BASE, "roboloc.config", "roboloc.sensing", "roboloc.io",
         "roboloc.localize", "roboloc.eval", "roboloc.sim",
     ),
-    "roboloc.ros1": (*_BASE, "roboloc.config", "roboloc.sensing", "roboloc.io", "roboloc.localize"),
+    "roboloc.ros1": (
+        *_BASE, "roboloc.config", "roboloc.sensing", "roboloc.io", "roboloc.localize",
+        "roboloc.view",
+    ),
     "roboloc.ros2": (*_BASE, "roboloc.config", "roboloc.sensing", "roboloc.io", "roboloc.localize"),
     "roboloc.commands": (
         "roboloc", *_BASE, "roboloc.config", "roboloc.sensing", "roboloc.io", "roboloc.localize",
         "roboloc.eval", "roboloc.sim", "roboloc.datasets", "roboloc.report", "roboloc.ros1",
-        "roboloc.ros2", "roboloc.navsat_plot",
+        "roboloc.ros2", "roboloc.navsat_plot", "roboloc.view",
     ),
     "roboloc.cli": ("roboloc", *_FOUNDATION, "roboloc.commands"),
 }  # fmt: skip

@@ -8,15 +8,21 @@ import sys
 from collections.abc import Sequence
 from contextlib import nullcontext
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from roboloc.config import FilterConfig, load_filter_config
 from roboloc.config.navsat import is_chain_file
 from roboloc.core.layout import OMNI_3D
+from roboloc.core.state import Gaussian
 from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import estimate_pose, parse_static_transform_args
 from roboloc.io import EstimateWriter, SalvageReport, write_estimates
 from roboloc.localize.runner import RunResult, StaticTf, run_log
+
+from ._view import add_view_arguments, linger_notice, open_session, view_options
+
+if TYPE_CHECKING:
+    from roboloc.view import ViewOptions
 
 __all__ = ["add_arguments", "format_summary", "report", "run", "write_and_report"]
 
@@ -37,6 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="a static transform, in static_transform_publisher's argument order (repeatable)",
     )
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
+    add_view_arguments(parser)
 
 
 class _Progress:
@@ -206,9 +213,17 @@ def _output(args: argparse.Namespace, config: FilterConfig) -> EstimateWriter:
 
 def run(args: argparse.Namespace) -> int:
     if args.node is None and is_chain_file(args.config):
+        if view_options(args) is not None:
+            raise ConfigError(
+                f"The Foxglove view shows one filter; {args.config} holds several filters and a "
+                "navsat transform. Pick one with --node NAME."
+            )
         return _run_chain(args, _check_arguments(args))
     config = load_filter_config(args.config, node=args.node)
     static = _check_arguments(args)
+    options = view_options(args)
+    if options is not None:
+        return _run_with_view(args, config, static, options)
     progress = None if args.quiet else _Progress(sys.stderr)
     # the estimates stream into --output as they are made (none is kept in memory); the file
     # appears only when the run succeeds
@@ -220,12 +235,54 @@ def run(args: argparse.Namespace) -> int:
             progress=progress,
             sink=None if out is None else out.add,
         )
-        if result.final is None:
-            raise DataError(
-                f"No measurement of {args.bag} could be fused, so there is no estimate "
-                "(see the warnings above)."
-            )
+        _check_final(args, result)
     return report(args, result)
+
+
+def _check_final(args: argparse.Namespace, result: RunResult) -> None:
+    if result.final is None:
+        raise DataError(
+            f"No measurement of {args.bag} could be fused, so there is no estimate "
+            "(see the warnings above)."
+        )
+
+
+def _run_with_view(
+    args: argparse.Namespace, config: FilterConfig, static: list[StaticTf], options: ViewOptions
+) -> int:
+    """The run with a Foxglove view: each estimate goes to --output (unless the view writes
+    it, --foxglove-schemas) and to the view, each measurement's outcome to the view."""
+    progress = None if args.quiet or options.rate is not None else _Progress(sys.stderr)
+    ros_output = args.output and not args.foxglove_schemas
+    topics = [s.topic for s in config.sensors]
+    with (
+        (
+            open_session(options, config, log=args.bag, topics=topics, static_transforms=static)
+        ) as view,
+        _output(args, config) if ros_output else nullcontext() as out,
+    ):
+        sink = view.estimate
+        if out is not None:
+            add, show = out.add, view.estimate
+
+            def sink(estimate: Gaussian) -> None:
+                add(estimate)
+                show(estimate)
+
+        result = run_log(
+            config,
+            args.bag,
+            static_transforms=static,
+            progress=progress,
+            on_outcome=view.outcome,
+            sink=sink,
+        )
+        _check_final(args, result)
+        view.finish()
+        code = report(args, result)
+        linger_notice(view)
+        view.linger()
+    return code
 
 
 def write_and_report(

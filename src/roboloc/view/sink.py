@@ -1,0 +1,525 @@
+"""The view sink: a run's estimates, measurements, fixes and warnings as Foxglove messages.
+
+:class:`FoxgloveView` is what the offline runner (``run_log``'s ``sink`` and ``on_outcome``),
+the smoother and the live nodes feed as a run goes.  It writes the Foxglove schemas
+(protobuf, from foxglove-sdk) and plottable JSON onto the channels of one foxglove ``Context``;
+whatever is attached to that context receives them: the WebSocket server of
+:mod:`roboloc.view.server`, an MCAP writer, or both.  A channel nobody listens to costs a
+method call: nothing is built or encoded for it.
+
+The channels (:data:`TOPICS` and the per-sensor ones; docs/view.md):
+
+========================================  ===============================  =====================
+topic                                     schema                           one message per
+========================================  ===============================  =====================
+``/roboloc/pose``                         foxglove.PoseInFrame             estimate
+``/roboloc/path``                         foxglove.PosesInFrame            second of data
+``/roboloc/covariance``                   foxglove.SceneUpdate (ellipse)   estimate
+``/tf``                                   foxglove.FrameTransforms         estimate (and statics)
+``/roboloc/measurements/<topic>``         JSON (status, values, NIS)       measurement
+``/roboloc/nis/<topic>``                  JSON (NIS, degrees of freedom)   measurement with a NIS
+``/roboloc/counts``                       JSON (fused / rejected per topic) second of data
+``/roboloc/fix/<topic>``                  foxglove.LocationFix             GPS fix
+``/roboloc/log``                          foxglove.Log                     warning
+========================================  ===============================  =====================
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from roboloc.core.fusion import AnyMeasurement
+from roboloc.core.measurement import Measurement, Outcome
+from roboloc.core.state import Gaussian
+from roboloc.frames import Transform, estimate_pose
+from roboloc.sensing.messages import NavSatFixMsg, TransformMsg
+from roboloc.view._sdk import require_foxglove
+
+if TYPE_CHECKING:
+    import foxglove
+
+__all__ = [
+    "ELLIPSE_SIGMA",
+    "TOPICS",
+    "FoxgloveView",
+    "ViewFrames",
+    "channel_key",
+]
+
+#: The covariance ellipse is drawn at this many standard deviations: the 95 % region of a 2D
+#: Gaussian (the square root of the chi-square 0.95 quantile with 2 degrees of freedom).
+ELLIPSE_SIGMA = math.sqrt(-2.0 * math.log(0.05))
+#: The fixed channels, by role.
+TOPICS = {
+    "pose": "/roboloc/pose",
+    "path": "/roboloc/path",
+    "covariance": "/roboloc/covariance",
+    "tf": "/tf",
+    "counts": "/roboloc/counts",
+    "log": "/roboloc/log",
+}
+_MEASUREMENTS = "/roboloc/measurements/"
+_NIS = "/roboloc/nis/"
+_FIX = "/roboloc/fix/"
+_ELLIPSE_POINTS = 36
+#: The path keeps a pose every this many seconds of data and is published once per second.
+_PATH_SPACING_S = 0.1
+_PATH_PERIOD_S = 1.0
+#: A longer path is thinned (every second pose dropped), so its message stays small.
+_PATH_MAX_POSES = 10_000
+
+_MEASUREMENT_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "title": "roboloc.Measurement",
+    "properties": {
+        "timestamp": {"type": "object", "properties": {"sec": {}, "nsec": {}}},
+        "topic": {"type": "string"},
+        "source": {"type": "string"},
+        "status": {
+            "type": "string",
+            "enum": ["fused", "initialized", "rejected", "failed", "rolled back", "lagged"],
+        },
+        "fused": {"type": "boolean"},
+        "rejected": {"type": "boolean"},
+        "nis": {"type": ["number", "null"]},
+        "threshold": {"type": ["number", "null"]},
+        "values": {"type": "object", "additionalProperties": {"type": "number"}},
+    },
+}
+_NIS_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "title": "roboloc.Nis",
+    "properties": {
+        "timestamp": {"type": "object", "properties": {"sec": {}, "nsec": {}}},
+        "source": {"type": "string"},
+        "status": {"type": "string"},
+        "nis": {"type": "number"},
+        "dof": {"type": "integer"},
+    },
+}
+_COUNTS_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "title": "roboloc.Counts",
+    "properties": {
+        "timestamp": {"type": "object", "properties": {"sec": {}, "nsec": {}}},
+        "fused": {"type": "object", "additionalProperties": {"type": "integer"}},
+        "rejected": {"type": "object", "additionalProperties": {"type": "integer"}},
+        "rejected_percent": {"type": "object", "additionalProperties": {"type": "number"}},
+    },
+}
+
+
+def channel_key(topic: str) -> str:
+    """A log topic as the tail of a view channel's name (``/odom`` -> ``odom``)."""
+    return topic.strip("/") or "root"
+
+
+@dataclass(frozen=True)
+class ViewFrames:
+    """The frames a view draws in: the estimate's ``world_frame`` and ``base_link_frame``,
+    and the names of the state's variables (a measurement's indices point into them)."""
+
+    world_frame: str
+    base_link_frame: str
+    state_names: tuple[str, ...]
+
+
+def _ns(stamp: float) -> int:
+    return max(round(stamp * 1e9), 0)
+
+
+class FoxgloveView:
+    """Foxglove messages on the channels of ``context`` from a run's outputs.
+
+    Args:
+        frames: the frames and state variables of the run.
+        context: the foxglove ``Context`` whose sinks (server, MCAP writer) receive the
+            messages; default: a new one.
+        topics: the input topics to advertise measurement and NIS channels for at once (a
+            client can subscribe before the run starts); others are advertised when their
+            first measurement comes.
+        fix_topics: the GPS topics whose fixes :meth:`fix` is given.
+
+    Feed it with :meth:`estimate` (``run_log``'s ``sink``), :meth:`outcome` (its
+    ``on_outcome``), :meth:`fix`, :meth:`transforms` and :meth:`log`; :meth:`finish` publishes
+    the last path and counts.  Nothing is kept but the (thinned) path and the counts.
+    """
+
+    def __init__(
+        self,
+        frames: ViewFrames,
+        *,
+        context: foxglove.Context | None = None,
+        topics: Iterable[str] = (),
+        fix_topics: Iterable[str] = (),
+    ) -> None:
+        fg = require_foxglove()
+        from foxglove import channels
+
+        self.frames = frames
+        self.context: foxglove.Context = context if context is not None else fg.Context()
+        ctx = self.context
+        self._pose = channels.PoseInFrameChannel(TOPICS["pose"], context=ctx)
+        self._path = channels.PosesInFrameChannel(TOPICS["path"], context=ctx)
+        self._covariance = channels.SceneUpdateChannel(TOPICS["covariance"], context=ctx)
+        self._tf = channels.FrameTransformsChannel(TOPICS["tf"], context=ctx)
+        self._log = channels.LogChannel(TOPICS["log"], context=ctx)
+        self._counts_channel = fg.Channel(TOPICS["counts"], schema=_COUNTS_SCHEMA, context=ctx)
+        self._measurements: dict[str, foxglove.Channel] = {}
+        self._nis: dict[str, foxglove.Channel] = {}
+        self._fixes: dict[str, Any] = {}
+        for topic in topics:
+            self._topic_channels(topic)
+        for topic in fix_topics:
+            self._fix_channel(topic)
+        self.fused: Counter[str] = Counter()
+        self.rejected: Counter[str] = Counter()
+        self.other: Counter[str] = Counter()
+        self.last_stamp = 0.0
+        self.estimates = 0
+        self._path_poses: list[Any] = []
+        self._path_next = -math.inf
+        self._path_due = -math.inf
+        self._path_spacing = _PATH_SPACING_S
+        self._counts_due = -math.inf
+
+    # -- channels ---------------------------------------------------------------------------
+    @property
+    def topics(self) -> list[str]:
+        """Every channel advertised so far."""
+        names = [*TOPICS.values()]
+        names += [_MEASUREMENTS + channel_key(t) for t in self._measurements]
+        names += [_NIS + channel_key(t) for t in self._nis]
+        names += [_FIX + channel_key(t) for t in self._fixes]
+        return names
+
+    def _topic_channels(self, topic: str) -> tuple[foxglove.Channel, foxglove.Channel]:
+        measurements = self._measurements.get(topic)
+        if measurements is None:
+            fg = require_foxglove()
+            key = channel_key(topic)
+            measurements = self._measurements[topic] = fg.Channel(
+                _MEASUREMENTS + key, schema=_MEASUREMENT_SCHEMA, context=self.context
+            )
+            self._nis[topic] = fg.Channel(_NIS + key, schema=_NIS_SCHEMA, context=self.context)
+        return measurements, self._nis[topic]
+
+    def _fix_channel(self, topic: str) -> Any:
+        channel = self._fixes.get(topic)
+        if channel is None:
+            from foxglove.channels import LocationFixChannel
+
+            channel = self._fixes[topic] = LocationFixChannel(
+                _FIX + channel_key(topic), context=self.context
+            )
+        return channel
+
+    # -- inputs -----------------------------------------------------------------------------
+    def estimate(self, estimate: Gaussian) -> None:
+        """One estimate: pose, covariance ellipse, world->base transform, the path when due."""
+        from foxglove.messages import (
+            Color,
+            FrameTransform,
+            FrameTransforms,
+            LinePrimitive,
+            LinePrimitiveLineType,
+            Point3,
+            Pose,
+            PoseInFrame,
+            Quaternion,
+            SceneEntity,
+            SceneUpdate,
+            Timestamp,
+            Vector3,
+        )
+
+        stamp = estimate.stamp
+        self.last_stamp = stamp
+        self.estimates += 1
+        log_time = _ns(stamp)
+        pose_channel, tf_channel, ellipse_channel = self._pose, self._tf, self._covariance
+        wants_path = stamp >= self._path_next
+        if not (
+            wants_path
+            or pose_channel.has_sinks()
+            or tf_channel.has_sinks()
+            or ellipse_channel.has_sinks()
+        ):
+            self._counts_when_due(stamp)
+            return
+        pose = estimate_pose(estimate)
+        (px, py, pz) = (float(v) for v in pose.position)
+        qx, qy, qz, qw = (float(v) for v in pose.q_xyzw)
+        timestamp = Timestamp(log_time // 1_000_000_000, log_time % 1_000_000_000)
+        world, base = self.frames.world_frame, self.frames.base_link_frame
+        position = Vector3(x=px, y=py, z=pz)
+        orientation = Quaternion(x=qx, y=qy, z=qz, w=qw)
+        body = Pose(position=position, orientation=orientation)
+        if pose_channel.has_sinks():
+            pose_channel.log(
+                PoseInFrame(timestamp=timestamp, frame_id=world, pose=body), log_time=log_time
+            )
+        if tf_channel.has_sinks():
+            world_from_base = FrameTransform(
+                timestamp=timestamp,
+                parent_frame_id=world,
+                child_frame_id=base,
+                translation=position,
+                rotation=orientation,
+            )
+            tf_channel.log(FrameTransforms(transforms=[world_from_base]), log_time=log_time)
+        if ellipse_channel.has_sinks():
+            ring = _ellipse(pose.pose_covariance[:2, :2], ELLIPSE_SIGMA)
+            points = [Point3(x=px + float(dx), y=py + float(dy), z=pz) for dx, dy in ring]
+            line = LinePrimitive(
+                type=LinePrimitiveLineType.LineLoop,
+                thickness=2.0,
+                scale_invariant=True,
+                points=points,
+                color=Color(r=1.0, g=0.6, b=0.0, a=1.0),
+            )
+            entity = SceneEntity(
+                timestamp=timestamp, frame_id=world, id="position_covariance", lines=[line]
+            )
+            ellipse_channel.log(SceneUpdate(entities=[entity]), log_time=log_time)
+        if wants_path:
+            self._path_next = stamp + self._path_spacing
+            self._path_poses.append(body)
+            if len(self._path_poses) > _PATH_MAX_POSES:
+                self._path_poses = self._path_poses[::2]
+                self._path_spacing *= 2.0
+        self._path_when_due(stamp)
+        self._counts_when_due(stamp)
+
+    def outcome(self, measurement: AnyMeasurement, outcome: Outcome) -> None:
+        """What the filter did with one measurement: a message on the measurement channel of
+        its topic (fused and rejected ones distinguished by ``status``), and its NIS."""
+        topic = measurement.topic
+        status = outcome.status
+        fused = status in ("fused", "initialized")
+        rejected = status == "rejected"
+        if fused:
+            self.fused[topic] += 1
+        elif rejected:
+            self.rejected[topic] += 1
+        else:
+            self.other[topic] += 1
+        measurements, nis_channel = self._topic_channels(topic)
+        stamp = measurement.stamp
+        nis = outcome.nis
+        finite = math.isfinite(nis)
+        if measurements.has_sinks():
+            values: dict[str, float] = {}
+            threshold: float | None = None
+            if isinstance(measurement, Measurement):
+                names = self.frames.state_names
+                for index, value in zip(measurement.indices, measurement.z, strict=True):
+                    i = int(index)
+                    values[names[i] if i < len(names) else f"x{i}"] = float(value)
+                threshold = measurement.threshold if math.isfinite(measurement.threshold) else None
+            measurements.log(
+                {
+                    "timestamp": _timestamp(stamp),
+                    "topic": topic,
+                    "source": measurement.source,
+                    "status": status,
+                    "fused": fused,
+                    "rejected": rejected,
+                    "nis": nis if finite else None,
+                    "threshold": threshold,
+                    "values": values,
+                },
+                log_time=_ns(stamp),
+            )
+        if finite and nis_channel.has_sinks():
+            dof = measurement.size if isinstance(measurement, Measurement) else 0
+            nis_channel.log(
+                {
+                    "timestamp": _timestamp(stamp),
+                    "source": measurement.source,
+                    "status": status,
+                    "nis": nis,
+                    "dof": dof,
+                },
+                log_time=_ns(stamp),
+            )
+
+    def fix(self, topic: str, fix: NavSatFixMsg) -> None:
+        """A GPS fix of ``topic`` on its map channel (a fix without a position is skipped)."""
+        channel = self._fix_channel(topic)
+        if fix.status < 0 or not channel.has_sinks():
+            return
+        if not (math.isfinite(fix.latitude_deg) and math.isfinite(fix.longitude_deg)):
+            return
+        from foxglove.messages import LocationFix, LocationFixPositionCovarianceType, Timestamp
+
+        log_time = fix.stamp_ns if fix.stamp_ns > 0 else _ns(self.last_stamp)
+        covariance = [float(v) for v in np.asarray(fix.position_covariance).reshape(-1)]
+        kinds = (
+            LocationFixPositionCovarianceType.Unknown,
+            LocationFixPositionCovarianceType.Approximated,
+            LocationFixPositionCovarianceType.DiagonalKnown,
+            LocationFixPositionCovarianceType.Known,
+        )
+        kind = kinds[fix.covariance_type] if 0 <= fix.covariance_type < len(kinds) else kinds[0]
+        channel.log(
+            LocationFix(
+                timestamp=Timestamp(log_time // 1_000_000_000, log_time % 1_000_000_000),
+                frame_id=fix.frame_id,
+                latitude=fix.latitude_deg,
+                longitude=fix.longitude_deg,
+                altitude=fix.altitude_m if math.isfinite(fix.altitude_m) else 0.0,
+                position_covariance=covariance if len(covariance) == 9 else None,
+                position_covariance_type=kind,
+            ),
+            log_time=log_time,
+        )
+
+    def transforms(self, transforms: Sequence[TransformMsg]) -> None:
+        """TF records of a log onto ``/tf`` (static ones too: Foxglove keeps them)."""
+        if not transforms or not self._tf.has_sinks():
+            return
+        message, log_time = _frame_transforms(transforms)
+        self._tf.log(message, log_time=log_time)
+
+    def static_transforms(self, transforms: Iterable[tuple[str, str, Transform]]) -> None:
+        """Fixed ``(parent, child, parent_from_child)`` transforms (the configuration's) onto
+        ``/tf``, stamped at the current time of the view."""
+        records = [
+            TransformMsg(
+                stamp_ns=_ns(self.last_stamp),
+                parent_frame=parent,
+                child_frame=child,
+                translation=np.asarray(t.translation, dtype=np.float64),
+                q_xyzw=t.q_xyzw,
+                static=True,
+            )
+            for parent, child, t in transforms
+        ]
+        self.transforms(records)
+
+    def log(self, level: str, text: str, *, name: str = "roboloc") -> None:
+        """A warning (or any log line) on ``/roboloc/log``, at the view's current data time."""
+        if not self._log.has_sinks():
+            return
+        from foxglove.messages import Log, LogLevel, Timestamp
+
+        levels = {
+            "DEBUG": LogLevel.Debug,
+            "INFO": LogLevel.Info,
+            "WARNING": LogLevel.Warning,
+            "ERROR": LogLevel.Error,
+            "CRITICAL": LogLevel.Fatal,
+        }
+        log_time = _ns(self.last_stamp)
+        self._log.log(
+            Log(
+                timestamp=Timestamp(log_time // 1_000_000_000, log_time % 1_000_000_000),
+                level=levels.get(level, LogLevel.Unknown),
+                message=text,
+                name=name,
+            ),
+            log_time=log_time,
+        )
+
+    def finish(self) -> None:
+        """Publish the whole path and the counts once more (the end of a run)."""
+        self._path_due = -math.inf
+        self._path_when_due(self.last_stamp)
+        self._publish_counts(self.last_stamp)
+
+    # -- periodic ---------------------------------------------------------------------------
+    def _path_when_due(self, stamp: float) -> None:
+        if stamp < self._path_due or not self._path_poses:
+            return
+        self._path_due = stamp + _PATH_PERIOD_S
+        if not self._path.has_sinks():
+            return
+        from foxglove.messages import PosesInFrame, Timestamp
+
+        log_time = _ns(stamp)
+        self._path.log(
+            PosesInFrame(
+                timestamp=Timestamp(log_time // 1_000_000_000, log_time % 1_000_000_000),
+                frame_id=self.frames.world_frame,
+                poses=list(self._path_poses),
+            ),
+            log_time=log_time,
+        )
+
+    def _counts_when_due(self, stamp: float) -> None:
+        if stamp >= self._counts_due:
+            self._counts_due = stamp + _PATH_PERIOD_S
+            self._publish_counts(stamp)
+
+    def _publish_counts(self, stamp: float) -> None:
+        if not self._counts_channel.has_sinks():
+            return
+        topics = sorted(set(self.fused) | set(self.rejected) | set(self.other))
+        keys = {t: channel_key(t) for t in topics}
+        percent = {}
+        for t in topics:
+            total = self.fused[t] + self.rejected[t] + self.other[t]
+            percent[keys[t]] = 100.0 * self.rejected[t] / total if total else 0.0
+        self._counts_channel.log(
+            {
+                "timestamp": _timestamp(stamp),
+                "fused": {keys[t]: self.fused[t] for t in topics},
+                "rejected": {keys[t]: self.rejected[t] for t in topics},
+                "rejected_percent": percent,
+            },
+            log_time=_ns(stamp),
+        )
+
+
+def _timestamp(stamp: float) -> dict[str, int]:
+    ns = _ns(stamp)
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def _ellipse(covariance: np.ndarray, sigma: float) -> list[tuple[float, float]]:
+    """Points of the ``sigma`` ellipse of a 2x2 covariance (an empty one: a point)."""
+    a, b, c = float(covariance[0, 0]), float(covariance[0, 1]), float(covariance[1, 1])
+    if not all(math.isfinite(v) for v in (a, b, c)):
+        return [(0.0, 0.0)]
+    half_trace, det = (a + c) / 2.0, a * c - b * b
+    spread = math.sqrt(max(half_trace * half_trace - det, 0.0))
+    major, minor = max(half_trace + spread, 0.0), max(half_trace - spread, 0.0)
+    angle = 0.5 * math.atan2(2.0 * b, a - c)
+    ra, rb = sigma * math.sqrt(major), sigma * math.sqrt(minor)
+    ca, sa = math.cos(angle), math.sin(angle)
+    out = []
+    for k in range(_ELLIPSE_POINTS):
+        t = 2.0 * math.pi * k / _ELLIPSE_POINTS
+        u, v = ra * math.cos(t), rb * math.sin(t)
+        out.append((ca * u - sa * v, sa * u + ca * v))
+    return out
+
+
+def _frame_transforms(transforms: Sequence[TransformMsg]) -> tuple[Any, int]:
+    """TF records as one foxglove FrameTransforms message and its log time (the newest)."""
+    from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Timestamp, Vector3
+
+    items = []
+    newest = 0
+    for tf in transforms:
+        ns = max(tf.stamp_ns, 0)
+        newest = max(newest, ns)
+        tx, ty, tz = (float(v) for v in tf.translation)
+        qx, qy, qz, qw = (float(v) for v in tf.q_xyzw)
+        items.append(
+            FrameTransform(
+                timestamp=Timestamp(ns // 1_000_000_000, ns % 1_000_000_000),
+                parent_frame_id=tf.parent_frame.lstrip("/"),
+                child_frame_id=tf.child_frame.lstrip("/"),
+                translation=Vector3(x=tx, y=ty, z=tz),
+                rotation=Quaternion(x=qx, y=qy, z=qz, w=qw),
+            )
+        )
+    return FrameTransforms(transforms=items), newest
