@@ -26,7 +26,9 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
 from websockets.typing import Subprotocol
 
-__all__ = ["SUBPROTOCOLS", "Channel", "FoxgloveClient", "Received", "free_port"]
+__all__ = [
+    "SUBPROTOCOLS", "Channel", "FoxgloveClient", "Received", "free_port", "message_class",
+]  # fmt: skip
 
 #: the v1 protocol's subprotocol names, the specification's and foxglove-sdk 0.30's
 SUBPROTOCOLS = ("foxglove.websocket.v1", "foxglove.sdk.v1")
@@ -149,8 +151,13 @@ class FoxgloveClient:
 
 def _protobuf_class(channel: Channel) -> Any:
     """The message class of a protobuf channel, built from its advertised FileDescriptorSet."""
-    files = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(channel.schema))
+    return message_class(channel.schema_name, base64.b64decode(channel.schema))
+
+
+def message_class(schema_name: str, descriptor_set: bytes) -> Any:
+    """The protobuf message class ``schema_name`` of a serialised FileDescriptorSet."""
+    files = descriptor_pb2.FileDescriptorSet.FromString(descriptor_set)
     pool = descriptor_pool.DescriptorPool()
     for proto in files.file:
         pool.Add(proto)
-    return message_factory.GetMessageClass(pool.FindMessageTypeByName(channel.schema_name))
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema_name))

@@ -17,6 +17,7 @@ from roboloc.io import open_log
 from roboloc.localize.runner import run_log
 from roboloc.sensing.messages import NavSatFixMsg
 
+from ._client import message_class
 from .conftest import NODE
 
 FOXGLOVE_SCHEMAS = {
@@ -121,3 +122,22 @@ def test_bad_view_options_are_configuration_errors(
     assert main([*args, "--foxglove-linger", "0", *extra]) == EXIT_CONFIG
     err = capsys.readouterr().err
     assert re.search(message, err), err
+
+
+def test_smooth_streams_the_smoothed_estimates(
+    tmp_path: Path, gps_log: Path, gated_config: Path
+) -> None:
+    view, tum = tmp_path / "view.mcap", tmp_path / "smoothed.tum"
+    args = ["smooth", str(gated_config), "--node", NODE, "--bag", str(gps_log), "--quiet"]
+    assert main([*args, "--view-mcap", str(view), "-o", str(tum)]) == 0
+    rows = [line.split() for line in tum.read_text().splitlines() if not line.startswith("#")]
+    poses = []
+    with view.open("rb") as stream:
+        for schema, _, message in make_reader(stream).iter_messages(topics=["/roboloc/pose"]):
+            assert schema is not None and schema.name == "foxglove.PoseInFrame"
+            poses.append(message_class(schema.name, schema.data).FromString(message.data))
+    assert len(poses) == len(rows)
+    last, final = poses[-1].pose, [float(v) for v in rows[-1]]
+    assert [last.position.x, last.position.y] == pytest.approx(final[1:3], abs=1e-6)
+    statuses = _read(view)[2]
+    assert statuses["/imu/data"]["rejected"] > 0  # the forward pass's measurements are there

@@ -8,9 +8,12 @@ import sys
 
 from roboloc.config import load_filter_config
 from roboloc.config.navsat import is_chain_file
+from roboloc.core.fusion import AnyMeasurement
+from roboloc.core.measurement import Outcome
 from roboloc.errors import ConfigError
 from roboloc.localize.smooth import SMOOTHING_METHODS, smooth_log
 
+from ._view import linger_notice, open_session, view_options
 from .run import _check_arguments, _Progress, write_and_report
 from .run import add_arguments as add_run_arguments
 
@@ -44,8 +47,20 @@ def run(args: argparse.Namespace) -> int:
     config = load_filter_config(args.config, node=args.node)
     static = _check_arguments(args)
     progress = None if args.quiet else _Progress(sys.stderr)
+    options = view_options(args)
+    if options is not None and args.foxglove_schemas:
+        raise ConfigError(
+            "The '--foxglove-schemas' parameter is for roboloc run; roboloc smooth writes the "
+            "view with --view-mcap FILE. Got --foxglove-schemas."
+        )
+    outcomes: list[tuple[AnyMeasurement, Outcome]] = []
     result = smooth_log(
-        config, args.bag, method=args.method, static_transforms=static, progress=progress
+        config,
+        args.bag,
+        method=args.method,
+        static_transforms=static,
+        progress=progress,
+        on_outcome=None if options is None else lambda m, o: outcomes.append((m, o)),
     )
     info = result.extra.get("smoothing")
     note = ""
@@ -59,4 +74,17 @@ def run(args: argparse.Namespace) -> int:
                 f", {info['iterations']} iterations, cost {info['initial_cost']:.6g} -> "
                 f"{info['final_cost']:.6g}"
             )
-    return write_and_report(args, config, result, note=note)
+    if options is None:
+        return write_and_report(args, config, result, note=note)
+    # the smoothed estimates exist only now: the view plays them (paced with --rate) with the
+    # forward pass's measurements, then the summary is printed and the server lingers
+    topics = [s.topic for s in config.sensors]
+    with open_session(
+        options, config, log=args.bag, topics=topics, static_transforms=static
+    ) as view:
+        view.replay(result.estimates, outcomes)
+        view.finish()
+        code = write_and_report(args, config, result, note=note)
+        linger_notice(view)
+        view.linger()
+    return code

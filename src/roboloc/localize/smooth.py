@@ -17,6 +17,7 @@ from typing import Literal
 
 from roboloc.config import FilterConfig
 from roboloc.core.batch import batch_smooth
+from roboloc.core.fusion import OutcomeCallback
 from roboloc.core.process import Omnidirectional
 from roboloc.core.smoother import SmoothedState, StepRecorder, rts_smooth
 from roboloc.core.state import Gaussian
@@ -36,6 +37,7 @@ def smooth_log(
     method: str = "rts",
     static_transforms: Iterable[StaticTf] = (),
     progress: Callable[[int, int], None] | None = None,
+    on_outcome: OutcomeCallback | None = None,
 ) -> RunResult:
     """Fuse a log forward and smooth it backward; the run's estimates, smoothed.
 
@@ -45,6 +47,7 @@ def smooth_log(
     RTS and optimisation), how many estimates had no recorded state to smooth (they keep their
     filtered values; 0 unless a replay rewound past them), and for ``batch`` the solver's
     iterations and its cost (negative log posterior) before and after, summed over segments.
+    ``on_outcome`` sees the forward pass's measurements, as with :func:`run_log`.
 
     Raises:
         ConfigError: for a method other than those of :data:`SMOOTHING_METHODS`, or a
@@ -64,7 +67,12 @@ def smooth_log(
         )
     recorder = StepRecorder(measurements=method == "batch")
     result = run_log(
-        config, log_path, static_transforms=static_transforms, progress=progress, observer=recorder
+        config,
+        log_path,
+        static_transforms=static_transforms,
+        progress=progress,
+        on_outcome=on_outcome,
+        observer=recorder,
     )
     final = result.final
     if final is None:

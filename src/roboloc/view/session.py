@@ -9,6 +9,7 @@ server, keeps it up for ``linger_s`` (until Ctrl-C when None).
 
 from __future__ import annotations
 
+import heapq
 import logging
 import math
 import os
@@ -255,6 +256,22 @@ class ViewSession:
 
     def outcome(self, measurement: AnyMeasurement, outcome: Outcome) -> None:
         self.view.outcome(measurement, outcome)
+
+    def replay(
+        self,
+        estimates: Iterable[Gaussian],
+        outcomes: Iterable[tuple[AnyMeasurement, Outcome]],
+    ) -> None:
+        """A finished run's estimates and measurement outcomes, merged in time order (what a
+        smoother shows: its estimates exist only after the backward pass)."""
+        stamped: Iterator[tuple[float, int, Gaussian | None, tuple[Any, Outcome] | None]]
+        stamped = ((e.stamp, 1, e, None) for e in estimates)
+        measured = ((m.stamp, 0, None, (m, o)) for m, o in outcomes)
+        for _, _, estimate, outcome in heapq.merge(stamped, measured, key=lambda t: t[:2]):
+            if estimate is not None:
+                self.estimate(estimate)
+            elif outcome is not None:
+                self.outcome(*outcome)
 
     # -- the end ------------------------------------------------------------------------------
     def finish(self) -> None:

@@ -40,6 +40,7 @@ from roboloc.core.state import Gaussian
 from roboloc.frames import Transform, estimate_pose
 from roboloc.sensing.messages import NavSatFixMsg, TransformMsg
 from roboloc.view._sdk import require_foxglove
+from roboloc.view.tracks import PATH_PERIOD_S, Track, ns_of, pose_parts, timestamp_of
 
 if TYPE_CHECKING:
     import foxglove
@@ -68,11 +69,6 @@ _MEASUREMENTS = "/roboloc/measurements/"
 _NIS = "/roboloc/nis/"
 _FIX = "/roboloc/fix/"
 _ELLIPSE_POINTS = 36
-#: The path keeps a pose every this many seconds of data and is published once per second.
-_PATH_SPACING_S = 0.1
-_PATH_PERIOD_S = 1.0
-#: A longer path is thinned (every second pose dropped), so its message stays small.
-_PATH_MAX_POSES = 10_000
 
 _MEASUREMENT_SCHEMA: dict[str, Any] = {
     "type": "object",
@@ -130,10 +126,6 @@ class ViewFrames:
     state_names: tuple[str, ...]
 
 
-def _ns(stamp: float) -> int:
-    return max(round(stamp * 1e9), 0)
-
-
 class FoxgloveView:
     """Foxglove messages on the channels of ``context`` from a run's outputs.
 
@@ -165,8 +157,8 @@ class FoxgloveView:
         self.frames = frames
         self.context: foxglove.Context = context if context is not None else fg.Context()
         ctx = self.context
-        self._pose = channels.PoseInFrameChannel(TOPICS["pose"], context=ctx)
-        self._path = channels.PosesInFrameChannel(TOPICS["path"], context=ctx)
+        #: the estimate's pose and path
+        self.track = Track(TOPICS["pose"], TOPICS["path"], frames.world_frame, context=ctx)
         self._covariance = channels.SceneUpdateChannel(TOPICS["covariance"], context=ctx)
         self._tf = channels.FrameTransformsChannel(TOPICS["tf"], context=ctx)
         self._log = channels.LogChannel(TOPICS["log"], context=ctx)
@@ -183,10 +175,6 @@ class FoxgloveView:
         self.other: Counter[str] = Counter()
         self.last_stamp = 0.0
         self.estimates = 0
-        self._path_poses: list[Any] = []
-        self._path_next = -math.inf
-        self._path_due = -math.inf
-        self._path_spacing = _PATH_SPACING_S
         self._counts_due = -math.inf
 
     # -- channels ---------------------------------------------------------------------------
@@ -223,79 +211,59 @@ class FoxgloveView:
     # -- inputs -----------------------------------------------------------------------------
     def estimate(self, estimate: Gaussian) -> None:
         """One estimate: pose, covariance ellipse, world->base transform, the path when due."""
-        from foxglove.messages import (
-            Color,
-            FrameTransform,
-            FrameTransforms,
-            LinePrimitive,
-            LinePrimitiveLineType,
-            Point3,
-            Pose,
-            PoseInFrame,
-            Quaternion,
-            SceneEntity,
-            SceneUpdate,
-            Timestamp,
-            Vector3,
-        )
-
         stamp = estimate.stamp
         self.last_stamp = stamp
         self.estimates += 1
-        log_time = _ns(stamp)
-        pose_channel, tf_channel, ellipse_channel = self._pose, self._tf, self._covariance
-        wants_path = stamp >= self._path_next
-        if not (
-            wants_path
-            or pose_channel.has_sinks()
-            or tf_channel.has_sinks()
-            or ellipse_channel.has_sinks()
-        ):
-            self._counts_when_due(stamp)
-            return
-        pose = estimate_pose(estimate)
-        (px, py, pz) = (float(v) for v in pose.position)
-        qx, qy, qz, qw = (float(v) for v in pose.q_xyzw)
-        timestamp = Timestamp(log_time // 1_000_000_000, log_time % 1_000_000_000)
-        world, base = self.frames.world_frame, self.frames.base_link_frame
-        position = Vector3(x=px, y=py, z=pz)
-        orientation = Quaternion(x=qx, y=qy, z=qz, w=qw)
-        body = Pose(position=position, orientation=orientation)
-        if pose_channel.has_sinks():
-            pose_channel.log(
-                PoseInFrame(timestamp=timestamp, frame_id=world, pose=body), log_time=log_time
-            )
-        if tf_channel.has_sinks():
-            world_from_base = FrameTransform(
-                timestamp=timestamp,
-                parent_frame_id=world,
-                child_frame_id=base,
-                translation=position,
-                rotation=orientation,
-            )
-            tf_channel.log(FrameTransforms(transforms=[world_from_base]), log_time=log_time)
-        if ellipse_channel.has_sinks():
-            ring = _ellipse(pose.pose_covariance[:2, :2], ELLIPSE_SIGMA)
-            points = [Point3(x=px + float(dx), y=py + float(dy), z=pz) for dx, dy in ring]
-            line = LinePrimitive(
-                type=LinePrimitiveLineType.LineLoop,
-                thickness=2.0,
-                scale_invariant=True,
-                points=points,
-                color=Color(r=1.0, g=0.6, b=0.0, a=1.0),
-            )
-            entity = SceneEntity(
-                timestamp=timestamp, frame_id=world, id="position_covariance", lines=[line]
-            )
-            ellipse_channel.log(SceneUpdate(entities=[entity]), log_time=log_time)
-        if wants_path:
-            self._path_next = stamp + self._path_spacing
-            self._path_poses.append(body)
-            if len(self._path_poses) > _PATH_MAX_POSES:
-                self._path_poses = self._path_poses[::2]
-                self._path_spacing *= 2.0
-        self._path_when_due(stamp)
+        track, tf_channel, ellipse_channel = self.track, self._tf, self._covariance
+        wants_tf, wants_ellipse = tf_channel.has_sinks(), ellipse_channel.has_sinks()
+        if track.wanted or wants_tf or wants_ellipse:
+            from foxglove.messages import FrameTransform, FrameTransforms, Pose
+
+            pose = estimate_pose(estimate)
+            translation, rotation = pose_parts(pose.position, pose.q_xyzw)
+            track.add(stamp, Pose(position=translation, orientation=rotation))
+            log_time = ns_of(stamp)
+            if wants_tf:
+                world_from_base = FrameTransform(
+                    timestamp=timestamp_of(log_time),
+                    parent_frame_id=self.frames.world_frame,
+                    child_frame_id=self.frames.base_link_frame,
+                    translation=translation,
+                    rotation=rotation,
+                )
+                tf_channel.log(FrameTransforms(transforms=[world_from_base]), log_time=log_time)
+            if wants_ellipse:
+                self._ellipse(pose.position, pose.pose_covariance[:2, :2], log_time)
+        else:
+            self.track.poses += 1
         self._counts_when_due(stamp)
+
+    def _ellipse(self, position: np.ndarray, covariance: np.ndarray, log_time: int) -> None:
+        from foxglove.messages import (
+            Color,
+            LinePrimitive,
+            LinePrimitiveLineType,
+            Point3,
+            SceneEntity,
+            SceneUpdate,
+        )
+
+        px, py, pz = (float(v) for v in position)
+        ring = _ellipse(covariance, ELLIPSE_SIGMA)
+        line = LinePrimitive(
+            type=LinePrimitiveLineType.LineLoop,
+            thickness=2.0,
+            scale_invariant=True,
+            points=[Point3(x=px + dx, y=py + dy, z=pz) for dx, dy in ring],
+            color=Color(r=1.0, g=0.6, b=0.0, a=1.0),
+        )
+        entity = SceneEntity(
+            timestamp=timestamp_of(log_time),
+            frame_id=self.frames.world_frame,
+            id="position_covariance",
+            lines=[line],
+        )
+        self._covariance.log(SceneUpdate(entities=[entity]), log_time=log_time)
 
     def outcome(self, measurement: AnyMeasurement, outcome: Outcome) -> None:
         """What the filter did with one measurement: a message on the measurement channel of
@@ -335,7 +303,7 @@ class FoxgloveView:
                     "threshold": threshold,
                     "values": values,
                 },
-                log_time=_ns(stamp),
+                log_time=ns_of(stamp),
             )
         if finite and nis_channel.has_sinks():
             dof = measurement.size if isinstance(measurement, Measurement) else 0
@@ -347,7 +315,7 @@ class FoxgloveView:
                     "nis": nis,
                     "dof": dof,
                 },
-                log_time=_ns(stamp),
+                log_time=ns_of(stamp),
             )
 
     def fix(self, topic: str, fix: NavSatFixMsg) -> None:
@@ -357,9 +325,9 @@ class FoxgloveView:
             return
         if not (math.isfinite(fix.latitude_deg) and math.isfinite(fix.longitude_deg)):
             return
-        from foxglove.messages import LocationFix, LocationFixPositionCovarianceType, Timestamp
+        from foxglove.messages import LocationFix, LocationFixPositionCovarianceType
 
-        log_time = fix.stamp_ns if fix.stamp_ns > 0 else _ns(self.last_stamp)
+        log_time = fix.stamp_ns if fix.stamp_ns > 0 else ns_of(self.last_stamp)
         covariance = [float(v) for v in np.asarray(fix.position_covariance).reshape(-1)]
         kinds = (
             LocationFixPositionCovarianceType.Unknown,
@@ -370,7 +338,7 @@ class FoxgloveView:
         kind = kinds[fix.covariance_type] if 0 <= fix.covariance_type < len(kinds) else kinds[0]
         channel.log(
             LocationFix(
-                timestamp=Timestamp(log_time // 1_000_000_000, log_time % 1_000_000_000),
+                timestamp=timestamp_of(log_time),
                 frame_id=fix.frame_id,
                 latitude=fix.latitude_deg,
                 longitude=fix.longitude_deg,
@@ -393,7 +361,7 @@ class FoxgloveView:
         ``/tf``, stamped at the current time of the view."""
         records = [
             TransformMsg(
-                stamp_ns=_ns(self.last_stamp),
+                stamp_ns=ns_of(self.last_stamp),
                 parent_frame=parent,
                 child_frame=child,
                 translation=np.asarray(t.translation, dtype=np.float64),
@@ -408,7 +376,7 @@ class FoxgloveView:
         """A warning (or any log line) on ``/roboloc/log``, at the view's current data time."""
         if not self._log.has_sinks():
             return
-        from foxglove.messages import Log, LogLevel, Timestamp
+        from foxglove.messages import Log, LogLevel
 
         levels = {
             "DEBUG": LogLevel.Debug,
@@ -417,10 +385,10 @@ class FoxgloveView:
             "ERROR": LogLevel.Error,
             "CRITICAL": LogLevel.Fatal,
         }
-        log_time = _ns(self.last_stamp)
+        log_time = ns_of(self.last_stamp)
         self._log.log(
             Log(
-                timestamp=Timestamp(log_time // 1_000_000_000, log_time % 1_000_000_000),
+                timestamp=timestamp_of(log_time),
                 level=levels.get(level, LogLevel.Unknown),
                 message=text,
                 name=name,
@@ -430,32 +398,13 @@ class FoxgloveView:
 
     def finish(self) -> None:
         """Publish the whole path and the counts once more (the end of a run)."""
-        self._path_due = -math.inf
-        self._path_when_due(self.last_stamp)
+        self.track.publish_path()
         self._publish_counts(self.last_stamp)
 
     # -- periodic ---------------------------------------------------------------------------
-    def _path_when_due(self, stamp: float) -> None:
-        if stamp < self._path_due or not self._path_poses:
-            return
-        self._path_due = stamp + _PATH_PERIOD_S
-        if not self._path.has_sinks():
-            return
-        from foxglove.messages import PosesInFrame, Timestamp
-
-        log_time = _ns(stamp)
-        self._path.log(
-            PosesInFrame(
-                timestamp=Timestamp(log_time // 1_000_000_000, log_time % 1_000_000_000),
-                frame_id=self.frames.world_frame,
-                poses=list(self._path_poses),
-            ),
-            log_time=log_time,
-        )
-
     def _counts_when_due(self, stamp: float) -> None:
         if stamp >= self._counts_due:
-            self._counts_due = stamp + _PATH_PERIOD_S
+            self._counts_due = stamp + PATH_PERIOD_S
             self._publish_counts(stamp)
 
     def _publish_counts(self, stamp: float) -> None:
@@ -474,12 +423,12 @@ class FoxgloveView:
                 "rejected": {keys[t]: self.rejected[t] for t in topics},
                 "rejected_percent": percent,
             },
-            log_time=_ns(stamp),
+            log_time=ns_of(stamp),
         )
 
 
 def _timestamp(stamp: float) -> dict[str, int]:
-    ns = _ns(stamp)
+    ns = ns_of(stamp)
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
 
@@ -504,7 +453,7 @@ def _ellipse(covariance: np.ndarray, sigma: float) -> list[tuple[float, float]]:
 
 def _frame_transforms(transforms: Sequence[TransformMsg]) -> tuple[Any, int]:
     """TF records as one foxglove FrameTransforms message and its log time (the newest)."""
-    from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Timestamp, Vector3
+    from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Vector3
 
     items = []
     newest = 0
@@ -515,7 +464,7 @@ def _frame_transforms(transforms: Sequence[TransformMsg]) -> tuple[Any, int]:
         qx, qy, qz, qw = (float(v) for v in tf.q_xyzw)
         items.append(
             FrameTransform(
-                timestamp=Timestamp(ns // 1_000_000_000, ns % 1_000_000_000),
+                timestamp=timestamp_of(ns),
                 parent_frame_id=tf.parent_frame.lstrip("/"),
                 child_frame_id=tf.child_frame.lstrip("/"),
                 translation=Vector3(x=tx, y=ty, z=tz),

@@ -1,0 +1,121 @@
+"""A track: a pose channel and a path channel of one trajectory (the estimate, a reference, a
+log's odometry), published as the poses come."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import foxglove
+
+__all__ = ["PATH_PERIOD_S", "Track", "ns_of", "pose_of", "pose_parts", "timestamp_of"]
+
+#: The path is published once per this many seconds of data (and at the end).
+PATH_PERIOD_S = 1.0
+#: The path keeps a pose every this many seconds of data, at first.
+_PATH_SPACING_S = 0.1
+#: A longer path is thinned (every second pose dropped, the spacing doubled), so its message
+#: stays small however long the run.
+_PATH_MAX_POSES = 10_000
+
+
+def ns_of(stamp: float) -> int:
+    """Seconds as whole nanoseconds (a negative time as 0)."""
+    return max(round(stamp * 1e9), 0)
+
+
+def timestamp_of(log_time: int) -> Any:
+    """Nanoseconds as a foxglove ``Timestamp``."""
+    from foxglove.messages import Timestamp
+
+    return Timestamp(log_time // 1_000_000_000, log_time % 1_000_000_000)
+
+
+class Track:
+    """``<prefix>/pose`` (foxglove.PoseInFrame, every pose) and ``<prefix>/path``
+    (foxglove.PosesInFrame, once per :data:`PATH_PERIOD_S` of data) in ``frame_id``."""
+
+    def __init__(
+        self,
+        pose_topic: str,
+        path_topic: str,
+        frame_id: str,
+        *,
+        context: foxglove.Context,
+    ) -> None:
+        from foxglove.channels import PoseInFrameChannel, PosesInFrameChannel
+
+        self.frame_id = frame_id
+        self.pose_channel = PoseInFrameChannel(pose_topic, context=context)
+        self.path_channel = PosesInFrameChannel(path_topic, context=context)
+        self.poses = 0
+        self._path: list[Any] = []
+        self._next_kept = -math.inf
+        self._next_published = -math.inf
+        self._spacing = _PATH_SPACING_S
+        self._last_stamp = 0.0
+
+    @property
+    def wanted(self) -> bool:
+        """Whether a pose given now would be used (by a listener, or kept for the path)."""
+        return (
+            self.pose_channel.has_sinks()
+            or self.path_channel.has_sinks()
+            or self._last_stamp >= self._next_kept
+        )
+
+    def add(self, stamp: float, pose: Any) -> None:
+        """One pose (a foxglove ``Pose``) at ``stamp`` seconds."""
+        self.poses += 1
+        self._last_stamp = stamp
+        log_time = ns_of(stamp)
+        if self.pose_channel.has_sinks():
+            from foxglove.messages import PoseInFrame
+
+            self.pose_channel.log(
+                PoseInFrame(timestamp=timestamp_of(log_time), frame_id=self.frame_id, pose=pose),
+                log_time=log_time,
+            )
+        if stamp >= self._next_kept:
+            self._next_kept = stamp + self._spacing
+            self._path.append(pose)
+            if len(self._path) > _PATH_MAX_POSES:
+                self._path = self._path[::2]
+                self._spacing *= 2.0
+        if stamp >= self._next_published:
+            self.publish_path(stamp)
+
+    def publish_path(self, stamp: float | None = None) -> None:
+        """The path so far, now (at ``stamp``, default: the last pose's)."""
+        stamp = self._last_stamp if stamp is None else stamp
+        self._next_published = stamp + PATH_PERIOD_S
+        if not self._path or not self.path_channel.has_sinks():
+            return
+        from foxglove.messages import PosesInFrame
+
+        log_time = ns_of(stamp)
+        self.path_channel.log(
+            PosesInFrame(
+                timestamp=timestamp_of(log_time), frame_id=self.frame_id, poses=list(self._path)
+            ),
+            log_time=log_time,
+        )
+
+
+def pose_parts(position: Any, q_xyzw: Any) -> tuple[Any, Any]:
+    """A foxglove ``Vector3`` and ``Quaternion`` from a position (3,) and a quaternion (x, y,
+    z, w) (foxglove's messages have no getters: the parts are kept to be used again)."""
+    from foxglove.messages import Quaternion, Vector3
+
+    px, py, pz = (float(v) for v in position)
+    qx, qy, qz, qw = (float(v) for v in q_xyzw)
+    return Vector3(x=px, y=py, z=pz), Quaternion(x=qx, y=qy, z=qz, w=qw)
+
+
+def pose_of(position: Any, q_xyzw: Any) -> Any:
+    """A foxglove ``Pose`` from a position (3,) and a quaternion (x, y, z, w)."""
+    from foxglove.messages import Pose
+
+    translation, rotation = pose_parts(position, q_xyzw)
+    return Pose(position=translation, orientation=rotation)
