@@ -16,6 +16,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("smooth", "smooth", "fuse a recorded log, then smooth it over the whole log (RTS)"),
     ("simulate", "simulate", "simulate a robot's sensors into a ROS log"),
     ("eval", "eval", "evaluate an estimated trajectory against ground truth"),
+    ("view", "view", "serve a log (and estimates) to Foxglove; see also run --foxglove"),
     ("demo", "demo", "simulate, fuse, evaluate and report the shipped scenarios"),
     ("ros1", "ros1", "run the filter live as a ROS 1 node (drop-in for ekf_localization_node)"),
     ("ros2", "ros2", "run the filter live as a ROS 2 node (drop-in for ekf_node / ukf_node)"),

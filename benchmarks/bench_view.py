@@ -1,0 +1,145 @@
+"""What the Foxglove view costs a run: ``run_log`` on the peer's test1.bag without a view, with
+the server and no client, with a client subscribed to every channel (in a process of its own,
+as Foxglove would be), and writing the view's MCAP file.
+
+Usage: python benchmarks/bench_view.py [--bag PATH] [--config PATH]
+
+One run per row after a warm-up run (the machine is shared: no loops); the overhead is against
+the run without a view.  The issue's target: at most 20 % with a client connected.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "robot_localization"
+if not DATA.is_dir():
+    DATA = Path("/work/shared/data/robot_localization")
+CONFIG = DATA / "config" / "noetic_test_ekf_localization_node_bag1.test"
+
+
+def _client(url: str) -> int:
+    """Subscribe to every channel of ``url`` and read until the server goes away."""
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
+    from websockets.typing import Subprotocol
+
+    protocols = [Subprotocol("foxglove.websocket.v1"), Subprotocol("foxglove.sdk.v1")]
+    deadline = time.monotonic() + 60.0
+    while True:
+        try:
+            opening = connect(url, subprotocols=protocols, max_size=None)
+            ws = opening.__enter__()
+            break
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
+    frames = 0
+    next_id = 1
+    try:
+        while True:
+            frame = ws.recv()
+            if isinstance(frame, str):
+                op = json.loads(frame)
+                if op.get("op") == "advertise":
+                    subs = []
+                    for channel in op["channels"]:
+                        subs.append({"id": next_id, "channelId": channel["id"]})
+                        next_id += 1
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            else:
+                frames += 1
+    except ConnectionClosed:
+        pass
+    print(frames)
+    return 0
+
+
+def _timed(run: Callable[[], object]) -> float:
+    started = time.perf_counter()
+    run()
+    return time.perf_counter() - started
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--bag", default=str(DATA / "test1.bag"))
+    parser.add_argument("--config", default=str(CONFIG))
+    parser.add_argument("--client", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.client:
+        return _client(args.client)
+
+    from roboloc.config import load_filter_config
+    from roboloc.localize.runner import run_log
+    from roboloc.view import ServerAddress, ViewFrames, ViewOptions, ViewSession
+
+    config = load_filter_config(args.config)
+    frames = ViewFrames(
+        world_frame=config.world_frame,
+        base_link_frame=config.base_link_frame_output,
+        state_names=tuple(config.layout.names),
+    )
+    topics = [s.topic for s in config.sensors]
+    counted = []
+
+    def plain() -> None:
+        result = run_log(config, args.bag, sink=lambda e: None)
+        counted.append(result.estimate_count)
+
+    def with_view(options: ViewOptions, *, client: bool = False) -> float:
+        with ViewSession(frames, options, topics=topics, fixes=args.bag) as session:
+            reader = None
+            if client and session.url is not None:
+                reader = subprocess.Popen(
+                    [sys.executable, __file__, "--client", session.url],
+                    stdout=subprocess.PIPE,
+                    text=True,
+                    env=dict(os.environ),
+                )
+                session.wait_for_client()
+            started = time.perf_counter()
+            run_log(config, args.bag, sink=session.estimate, on_outcome=session.outcome)
+            session.finish()
+            wall = time.perf_counter() - started
+            session.close()
+            if reader is not None:
+                out, _ = reader.communicate(timeout=120)
+                frames_read = int(out.strip() or 0)
+                print(f"  (the client read {frames_read} message frames)", file=sys.stderr)
+        return wall
+
+    plain()  # warm-up: the kernels compile
+    rows: list[tuple[str, float]] = [("roboloc run, no view", _timed(plain))]
+    server = ServerAddress("127.0.0.1", 0)
+    rows.append(("--foxglove, no client", with_view(ViewOptions(address=server, linger_s=0))))
+    rows.append(
+        (
+            "--foxglove, a client subscribed to all",
+            with_view(ViewOptions(address=server, linger_s=0, wait_s=60.0), client=True),
+        )
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        mcap = Path(tmp) / "view.mcap"
+        rows.append(("--view-mcap", with_view(ViewOptions(mcap_path=mcap))))
+        size = mcap.stat().st_size
+
+    base = rows[0][1]
+    print(f"{Path(args.bag).name}: {counted[-1]} estimates; view MCAP {size / 1e6:.1f} MB")
+    print(f"{'mode':42s} {'wall s':>8s} {'overhead':>9s}")
+    for name, wall in rows:
+        print(f"{name:42s} {wall:8.2f} {100.0 * (wall - base) / base:+8.1f}%")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
