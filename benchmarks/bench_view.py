@@ -26,8 +26,9 @@ if not DATA.is_dir():
 CONFIG = DATA / "config" / "noetic_test_ekf_localization_node_bag1.test"
 
 
-def _client(url: str) -> int:
-    """Subscribe to every channel of ``url`` and read until the server goes away."""
+def _client(url: str, only: str = "") -> int:
+    """Subscribe to every channel of ``url`` (whose topic starts with ``only``) and read until
+    the server goes away."""
     from websockets.exceptions import ConnectionClosed
     from websockets.sync.client import connect
     from websockets.typing import Subprotocol
@@ -53,6 +54,8 @@ def _client(url: str) -> int:
                 if op.get("op") == "advertise":
                     subs = []
                     for channel in op["channels"]:
+                        if not channel["topic"].startswith(only):
+                            continue
                         subs.append({"id": next_id, "channelId": channel["id"]})
                         next_id += 1
                     ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))

@@ -60,10 +60,13 @@ def play_log(
     paced at ``rate`` times real time (None: as fast as possible)."""
     view = session.view
     context = session.context
+    outbox = view.outbox
     pacer = Pacer(rate) if rate is not None else None
     log_tracks: dict[str, Track] = {}
     named = {
-        name: Track(f"/{name}/pose", f"/{name}/path", arrays.frame_id, context=context)
+        name: Track(
+            f"/{name}/pose", f"/{name}/path", arrays.frame_id, context=context, outbox=outbox
+        )
         for name, arrays in (tracks or {}).items()
     }
     shown: Counter[str] = Counter()
@@ -75,6 +78,7 @@ def play_log(
             if pacer is not None:
                 pacer(stamp)
             view.last_stamp = stamp
+            outbox.tick()
             if isinstance(item, tuple):  # a pose of a named trajectory
                 named[topic].add(stamp, pose_of(*item))
                 continue
@@ -88,7 +92,11 @@ def play_log(
                     key = channel_key(topic)
                     frame = item.frame_id.lstrip("/") or "odom"
                     track = log_tracks[topic] = Track(
-                        f"/log/{key}/pose", f"/log/{key}/path", frame, context=context
+                        f"/log/{key}/pose",
+                        f"/log/{key}/path",
+                        frame,
+                        context=context,
+                        outbox=outbox,
                     )
                 stamped = item.stamp_ns * 1e-9 if item.stamp_ns > 0 else stamp
                 track.add(stamped, pose_of(item.pose.position, item.pose.q_xyzw))
@@ -98,6 +106,7 @@ def play_log(
             shown[topic] += 1
     for track in (*log_tracks.values(), *named.values()):
         track.publish_path()
+    view.flush()
     return PlaybackCounts(
         shown=dict(shown),
         skipped=dict(skipped),

@@ -26,9 +26,11 @@ topic                                     schema                           one m
 
 from __future__ import annotations
 
+import functools
+import json
 import math
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -40,7 +42,7 @@ from roboloc.core.state import Gaussian
 from roboloc.frames import Transform, estimate_pose
 from roboloc.sensing.messages import NavSatFixMsg, TransformMsg
 from roboloc.view._sdk import require_foxglove
-from roboloc.view.tracks import PATH_PERIOD_S, Track, ns_of, pose_parts, timestamp_of
+from roboloc.view.tracks import PATH_PERIOD_S, Outbox, Track, ns_of, pose_parts, timestamp_of
 
 if TYPE_CHECKING:
     import foxglove
@@ -69,6 +71,7 @@ _MEASUREMENTS = "/roboloc/measurements/"
 _NIS = "/roboloc/nis/"
 _FIX = "/roboloc/fix/"
 _ELLIPSE_POINTS = 36
+_FUSED = ("fused", "initialized")
 
 _MEASUREMENT_SCHEMA: dict[str, Any] = {
     "type": "object",
@@ -157,22 +160,26 @@ class FoxgloveView:
         self.frames = frames
         self.context: foxglove.Context = context if context is not None else fg.Context()
         ctx = self.context
+        #: messages are sent in bursts (see :class:`~roboloc.view.tracks.Outbox`)
+        self.outbox = Outbox()
         #: the estimate's pose and path
-        self.track = Track(TOPICS["pose"], TOPICS["path"], frames.world_frame, context=ctx)
+        self.track = Track(
+            TOPICS["pose"], TOPICS["path"], frames.world_frame, context=ctx, outbox=self.outbox
+        )
         self._covariance = channels.SceneUpdateChannel(TOPICS["covariance"], context=ctx)
         self._tf = channels.FrameTransformsChannel(TOPICS["tf"], context=ctx)
         self._log = channels.LogChannel(TOPICS["log"], context=ctx)
         self._counts_channel = fg.Channel(TOPICS["counts"], schema=_COUNTS_SCHEMA, context=ctx)
         self._measurements: dict[str, foxglove.Channel] = {}
+        self._pairs: dict[str, tuple[foxglove.Channel, foxglove.Channel]] = {}
         self._nis: dict[str, foxglove.Channel] = {}
         self._fixes: dict[str, Any] = {}
         for topic in topics:
             self._topic_channels(topic)
         for topic in fix_topics:
             self._fix_channel(topic)
-        self.fused: Counter[str] = Counter()
-        self.rejected: Counter[str] = Counter()
-        self.other: Counter[str] = Counter()
+        self._tally: dict[tuple[str, str], int] = {}
+        self._names = tuple(json.dumps(n)[1:-1] for n in frames.state_names)
         self.last_stamp = 0.0
         self.estimates = 0
         self._counts_due = -math.inf
@@ -188,15 +195,18 @@ class FoxgloveView:
         return names
 
     def _topic_channels(self, topic: str) -> tuple[foxglove.Channel, foxglove.Channel]:
-        measurements = self._measurements.get(topic)
-        if measurements is None:
+        pair = self._pairs.get(topic)
+        if pair is None:
             fg = require_foxglove()
             key = channel_key(topic)
             measurements = self._measurements[topic] = fg.Channel(
                 _MEASUREMENTS + key, schema=_MEASUREMENT_SCHEMA, context=self.context
             )
-            self._nis[topic] = fg.Channel(_NIS + key, schema=_NIS_SCHEMA, context=self.context)
-        return measurements, self._nis[topic]
+            nis = self._nis[topic] = fg.Channel(
+                _NIS + key, schema=_NIS_SCHEMA, context=self.context
+            )
+            pair = self._pairs[topic] = (measurements, nis)
+        return pair
 
     def _fix_channel(self, topic: str) -> Any:
         channel = self._fixes.get(topic)
@@ -231,12 +241,15 @@ class FoxgloveView:
                     translation=translation,
                     rotation=rotation,
                 )
-                tf_channel.log(FrameTransforms(transforms=[world_from_base]), log_time=log_time)
+                self.outbox.send(
+                    tf_channel, FrameTransforms(transforms=[world_from_base]), log_time
+                )
             if wants_ellipse:
                 self._ellipse(pose.position, pose.pose_covariance[:2, :2], log_time)
         else:
             self.track.poses += 1
         self._counts_when_due(stamp)
+        self.outbox.tick()
 
     def _ellipse(self, position: np.ndarray, covariance: np.ndarray, log_time: int) -> None:
         from foxglove.messages import (
@@ -263,60 +276,83 @@ class FoxgloveView:
             id="position_covariance",
             lines=[line],
         )
-        self._covariance.log(SceneUpdate(entities=[entity]), log_time=log_time)
+        self.outbox.send(self._covariance, SceneUpdate(entities=[entity]), log_time)
 
     def outcome(self, measurement: AnyMeasurement, outcome: Outcome) -> None:
         """What the filter did with one measurement: a message on the measurement channel of
-        its topic (fused and rejected ones distinguished by ``status``), and its NIS."""
+        its topic (fused and rejected ones distinguished by ``status``), and its NIS.
+
+        Called once per measurement, so the JSON is written by hand (the values are finite:
+        the sensor pipeline drops the others; a NaN NIS or an infinite gate is null)."""
         topic = measurement.topic
         status = outcome.status
-        fused = status in ("fused", "initialized")
-        rejected = status == "rejected"
-        if fused:
-            self.fused[topic] += 1
-        elif rejected:
-            self.rejected[topic] += 1
-        else:
-            self.other[topic] += 1
-        measurements, nis_channel = self._topic_channels(topic)
-        stamp = measurement.stamp
+        key = (topic, status)
+        tally = self._tally
+        tally[key] = tally.get(key, 0) + 1
+        channels = self._pairs.get(topic)
+        if channels is None:
+            channels = self._topic_channels(topic)
+        measurements, nis_channel = channels
+        wants_measurement = measurements.has_sinks()
         nis = outcome.nis
-        finite = math.isfinite(nis)
-        if measurements.has_sinks():
-            values: dict[str, float] = {}
-            threshold: float | None = None
+        finite = nis == nis  # not NaN (a NIS is never infinite)
+        wants_nis = finite and nis_channel.has_sinks()
+        if not (wants_measurement or wants_nis):
+            return
+        log_time = ns_of(measurement.stamp)
+        head = (
+            f'{{"timestamp":{{"sec":{log_time // 1_000_000_000},'
+            f'"nsec":{log_time % 1_000_000_000}}},"source":{_json(measurement.source)},'
+            f'"status":"{status}",'
+        )
+        nis_text = repr(float(nis)) if finite else "null"
+        if wants_measurement:
+            fused = "true" if status in _FUSED else "false"
+            rejected = "true" if status == "rejected" else "false"
+            values = ""
+            threshold = "null"
             if isinstance(measurement, Measurement):
-                names = self.frames.state_names
-                for index, value in zip(measurement.indices, measurement.z, strict=True):
-                    i = int(index)
-                    values[names[i] if i < len(names) else f"x{i}"] = float(value)
-                threshold = measurement.threshold if math.isfinite(measurement.threshold) else None
-            measurements.log(
-                {
-                    "timestamp": _timestamp(stamp),
-                    "topic": topic,
-                    "source": measurement.source,
-                    "status": status,
-                    "fused": fused,
-                    "rejected": rejected,
-                    "nis": nis if finite else None,
-                    "threshold": threshold,
-                    "values": values,
-                },
-                log_time=ns_of(stamp),
+                names = self._names
+                size = len(names)
+                values = ",".join(
+                    f'"{names[i] if i < size else "x" + str(i)}":{v!r}'
+                    for i, v in zip(
+                        measurement.indices.tolist(), measurement.z.tolist(), strict=True
+                    )
+                )
+                if math.isfinite(measurement.threshold):
+                    threshold = repr(float(measurement.threshold))
+            self.outbox.send(
+                measurements,
+                f'{head}"topic":{_json(topic)},"fused":{fused},"rejected":{rejected},'
+                f'"nis":{nis_text},"threshold":{threshold},"values":{{{values}}}}}',
+                log_time,
             )
-        if finite and nis_channel.has_sinks():
+        if wants_nis:
             dof = measurement.size if isinstance(measurement, Measurement) else 0
-            nis_channel.log(
-                {
-                    "timestamp": _timestamp(stamp),
-                    "source": measurement.source,
-                    "status": status,
-                    "nis": nis,
-                    "dof": dof,
-                },
-                log_time=ns_of(stamp),
-            )
+            self.outbox.send(nis_channel, f'{head}"nis":{nis_text},"dof":{dof}}}', log_time)
+
+    @property
+    def fused(self) -> Counter[str]:
+        """Fused (and initialising) measurements per topic so far."""
+        return self._count(lambda status: status in _FUSED)
+
+    @property
+    def rejected(self) -> Counter[str]:
+        """Measurements rejected by the gate per topic so far."""
+        return self._count(lambda status: status == "rejected")
+
+    @property
+    def other(self) -> Counter[str]:
+        """Failed, rolled back and lagged measurements per topic so far."""
+        return self._count(lambda status: status not in _FUSED and status != "rejected")
+
+    def _count(self, wanted: Callable[[str], bool]) -> Counter[str]:
+        out: Counter[str] = Counter()
+        for (topic, status), n in self._tally.items():
+            if wanted(status):
+                out[topic] += n
+        return out
 
     def fix(self, topic: str, fix: NavSatFixMsg) -> None:
         """A GPS fix of ``topic`` on its map channel (a fix without a position is skipped)."""
@@ -336,7 +372,8 @@ class FoxgloveView:
             LocationFixPositionCovarianceType.Known,
         )
         kind = kinds[fix.covariance_type] if 0 <= fix.covariance_type < len(kinds) else kinds[0]
-        channel.log(
+        self.outbox.send(
+            channel,
             LocationFix(
                 timestamp=timestamp_of(log_time),
                 frame_id=fix.frame_id,
@@ -346,7 +383,7 @@ class FoxgloveView:
                 position_covariance=covariance if len(covariance) == 9 else None,
                 position_covariance_type=kind,
             ),
-            log_time=log_time,
+            log_time,
         )
 
     def transforms(self, transforms: Sequence[TransformMsg]) -> None:
@@ -354,7 +391,7 @@ class FoxgloveView:
         if not transforms or not self._tf.has_sinks():
             return
         message, log_time = _frame_transforms(transforms)
-        self._tf.log(message, log_time=log_time)
+        self.outbox.send(self._tf, message, log_time)
 
     def static_transforms(self, transforms: Iterable[tuple[str, str, Transform]]) -> None:
         """Fixed ``(parent, child, parent_from_child)`` transforms (the configuration's) onto
@@ -386,20 +423,26 @@ class FoxgloveView:
             "CRITICAL": LogLevel.Fatal,
         }
         log_time = ns_of(self.last_stamp)
-        self._log.log(
+        self.outbox.send(
+            self._log,
             Log(
                 timestamp=timestamp_of(log_time),
                 level=levels.get(level, LogLevel.Unknown),
                 message=text,
                 name=name,
             ),
-            log_time=log_time,
+            log_time,
         )
 
+    def flush(self) -> None:
+        """Send every message held back (:class:`~roboloc.view.tracks.Outbox`)."""
+        self.outbox.flush()
+
     def finish(self) -> None:
-        """Publish the whole path and the counts once more (the end of a run)."""
+        """Publish the whole path and the counts once more (the end of a run), and send all."""
         self.track.publish_path()
         self._publish_counts(self.last_stamp)
+        self.outbox.flush()
 
     # -- periodic ---------------------------------------------------------------------------
     def _counts_when_due(self, stamp: float) -> None:
@@ -410,21 +453,29 @@ class FoxgloveView:
     def _publish_counts(self, stamp: float) -> None:
         if not self._counts_channel.has_sinks():
             return
-        topics = sorted(set(self.fused) | set(self.rejected) | set(self.other))
+        fused, rejected, other = self.fused, self.rejected, self.other
+        topics = sorted(set(fused) | set(rejected) | set(other))
         keys = {t: channel_key(t) for t in topics}
         percent = {}
         for t in topics:
-            total = self.fused[t] + self.rejected[t] + self.other[t]
-            percent[keys[t]] = 100.0 * self.rejected[t] / total if total else 0.0
-        self._counts_channel.log(
+            total = fused[t] + rejected[t] + other[t]
+            percent[keys[t]] = 100.0 * rejected[t] / total if total else 0.0
+        self.outbox.send(
+            self._counts_channel,
             {
                 "timestamp": _timestamp(stamp),
-                "fused": {keys[t]: self.fused[t] for t in topics},
-                "rejected": {keys[t]: self.rejected[t] for t in topics},
+                "fused": {keys[t]: fused[t] for t in topics},
+                "rejected": {keys[t]: rejected[t] for t in topics},
                 "rejected_percent": percent,
             },
-            log_time=ns_of(stamp),
+            ns_of(stamp),
         )
+
+
+@functools.lru_cache(maxsize=4096)
+def _json(text: str) -> str:
+    """A string as JSON (the few topic and source names, cached)."""
+    return json.dumps(text)
 
 
 def _timestamp(stamp: float) -> dict[str, int]:

@@ -4,12 +4,13 @@ log's odometry), published as the poses come."""
 from __future__ import annotations
 
 import math
+import time
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     import foxglove
 
-__all__ = ["PATH_PERIOD_S", "Track", "ns_of", "pose_of", "pose_parts", "timestamp_of"]
+__all__ = ["PATH_PERIOD_S", "Outbox", "Track", "ns_of", "pose_of", "pose_parts", "timestamp_of"]
 
 #: The path is published once per this many seconds of data (and at the end).
 PATH_PERIOD_S = 1.0
@@ -32,6 +33,39 @@ def timestamp_of(log_time: int) -> Any:
     return Timestamp(log_time // 1_000_000_000, log_time % 1_000_000_000)
 
 
+class Outbox:
+    """Messages held back and handed to their channels in bursts.
+
+    foxglove-sdk's server wakes its threads for every message logged; a run that logs one
+    message every few hundred microseconds keeps them waking (measured on test1.bag: most of
+    the view's cost).  Held until ``size`` messages or ``period_s`` of wall time have gathered
+    (:meth:`tick`), they go out together; :meth:`flush` sends the rest (the end of a run).
+    """
+
+    def __init__(self, *, size: int = 512, period_s: float = 0.05) -> None:
+        self.size = size
+        self.period_s = period_s
+        self._held: list[tuple[Any, Any, int]] = []
+        self._last = time.monotonic()
+
+    def send(self, channel: Any, message: Any, log_time: int) -> None:
+        held = self._held
+        held.append((channel, message, log_time))
+        if len(held) >= self.size:
+            self.flush()
+
+    def tick(self) -> None:
+        """Send what is held if ``period_s`` has passed since the last burst."""
+        if self._held and time.monotonic() - self._last >= self.period_s:
+            self.flush()
+
+    def flush(self) -> None:
+        held, self._held = self._held, []
+        self._last = time.monotonic()
+        for channel, message, log_time in held:
+            channel.log(message, log_time=log_time)
+
+
 class Track:
     """``<prefix>/pose`` (foxglove.PoseInFrame, every pose) and ``<prefix>/path``
     (foxglove.PosesInFrame, once per :data:`PATH_PERIOD_S` of data) in ``frame_id``."""
@@ -43,10 +77,12 @@ class Track:
         frame_id: str,
         *,
         context: foxglove.Context,
+        outbox: Outbox,
     ) -> None:
         from foxglove.channels import PoseInFrameChannel, PosesInFrameChannel
 
         self.frame_id = frame_id
+        self.outbox = outbox
         self.pose_channel = PoseInFrameChannel(pose_topic, context=context)
         self.path_channel = PosesInFrameChannel(path_topic, context=context)
         self.poses = 0
@@ -73,9 +109,10 @@ class Track:
         if self.pose_channel.has_sinks():
             from foxglove.messages import PoseInFrame
 
-            self.pose_channel.log(
+            self.outbox.send(
+                self.pose_channel,
                 PoseInFrame(timestamp=timestamp_of(log_time), frame_id=self.frame_id, pose=pose),
-                log_time=log_time,
+                log_time,
             )
         if stamp >= self._next_kept:
             self._next_kept = stamp + self._spacing
@@ -95,11 +132,12 @@ class Track:
         from foxglove.messages import PosesInFrame
 
         log_time = ns_of(stamp)
-        self.path_channel.log(
+        self.outbox.send(
+            self.path_channel,
             PosesInFrame(
                 timestamp=timestamp_of(log_time), frame_id=self.frame_id, poses=list(self._path)
             ),
-            log_time=log_time,
+            log_time,
         )
 
 
