@@ -5,7 +5,9 @@ as Foxglove would be), and writing the view's MCAP file.
 Usage: python benchmarks/bench_view.py [--bag PATH] [--config PATH]
 
 One run per row after a warm-up run (the machine is shared: no loops); the overhead is against
-the run without a view.  The issue's target: at most 20 % with a client connected.
+the run without a view, in wall time and in CPU time of this process (all its threads, the
+server's included; the client's process is not counted).  The issue's target: at most 20 %
+with a client connected.
 """
 
 from __future__ import annotations
@@ -26,9 +28,9 @@ if not DATA.is_dir():
 CONFIG = DATA / "config" / "noetic_test_ekf_localization_node_bag1.test"
 
 
-def _client(url: str, only: str = "") -> int:
-    """Subscribe to every channel of ``url`` (whose topic starts with ``only``) and read until
-    the server goes away."""
+def _client(url: str, skip: str = "") -> int:
+    """Subscribe to every channel of ``url`` (but those whose topic starts with ``skip``, when
+    given) and read until the server goes away."""
     from websockets.exceptions import ConnectionClosed
     from websockets.sync.client import connect
     from websockets.typing import Subprotocol
@@ -54,7 +56,7 @@ def _client(url: str, only: str = "") -> int:
                 if op.get("op") == "advertise":
                     subs = []
                     for channel in op["channels"]:
-                        if not channel["topic"].startswith(only):
+                        if skip and channel["topic"].startswith(skip):
                             continue
                         subs.append({"id": next_id, "channelId": channel["id"]})
                         next_id += 1
@@ -67,10 +69,11 @@ def _client(url: str, only: str = "") -> int:
     return 0
 
 
-def _timed(run: Callable[[], object]) -> float:
-    started = time.perf_counter()
+def _timed(run: Callable[[], object]) -> tuple[float, float]:
+    """Wall and CPU seconds (CPU: every thread of this process, the server's too)."""
+    started, cpu = time.perf_counter(), time.process_time()
     run()
-    return time.perf_counter() - started
+    return time.perf_counter() - started, time.process_time() - cpu
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,9 +81,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--bag", default=str(DATA / "test1.bag"))
     parser.add_argument("--config", default=str(CONFIG))
     parser.add_argument("--client", help=argparse.SUPPRESS)
+    parser.add_argument("--skip", default="", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.client:
-        return _client(args.client)
+        return _client(args.client, args.skip)
 
     from roboloc.config import load_filter_config
     from roboloc.localize.runner import run_log
@@ -99,36 +103,38 @@ def main(argv: list[str] | None = None) -> int:
         result = run_log(config, args.bag, sink=lambda e: None)
         counted.append(result.estimate_count)
 
-    def with_view(options: ViewOptions, *, client: bool = False) -> float:
+    def with_view(options: ViewOptions, *, client: str | None = None) -> tuple[float, float]:
         with ViewSession(frames, options, topics=topics, fixes=args.bag) as session:
             reader = None
-            if client and session.url is not None:
+            if client is not None and session.url is not None:
                 reader = subprocess.Popen(
-                    [sys.executable, __file__, "--client", session.url],
+                    [sys.executable, __file__, "--client", session.url, "--skip", client],
                     stdout=subprocess.PIPE,
                     text=True,
                     env=dict(os.environ),
                 )
                 session.wait_for_client()
-            started = time.perf_counter()
+            started, cpu = time.perf_counter(), time.process_time()
             run_log(config, args.bag, sink=session.estimate, on_outcome=session.outcome)
             session.finish()
-            wall = time.perf_counter() - started
+            wall, cpu = time.perf_counter() - started, time.process_time() - cpu
             session.close()
             if reader is not None:
                 out, _ = reader.communicate(timeout=120)
                 frames_read = int(out.strip() or 0)
                 print(f"  (the client read {frames_read} message frames)", file=sys.stderr)
-        return wall
+        return wall, cpu
 
     plain()  # warm-up: the kernels compile
-    rows: list[tuple[str, float]] = [("roboloc run, no view", _timed(plain))]
+    rows: list[tuple[str, tuple[float, float]]] = [("roboloc run, no view", _timed(plain))]
     server = ServerAddress("127.0.0.1", 0)
+    waiting = ViewOptions(address=server, linger_s=0, wait_s=60.0)
     rows.append(("--foxglove, no client", with_view(ViewOptions(address=server, linger_s=0))))
+    rows.append(("--foxglove, a client on every channel", with_view(waiting, client="")))
     rows.append(
         (
-            "--foxglove, a client subscribed to all",
-            with_view(ViewOptions(address=server, linger_s=0, wait_s=60.0), client=True),
+            "--foxglove, a client on all but measurements",
+            with_view(waiting, client="/roboloc/measurements/"),
         )
     )
     with tempfile.TemporaryDirectory() as tmp:
@@ -136,11 +142,14 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(("--view-mcap", with_view(ViewOptions(mcap_path=mcap))))
         size = mcap.stat().st_size
 
-    base = rows[0][1]
+    wall0, cpu0 = rows[0][1]
     print(f"{Path(args.bag).name}: {counted[-1]} estimates; view MCAP {size / 1e6:.1f} MB")
-    print(f"{'mode':42s} {'wall s':>8s} {'overhead':>9s}")
-    for name, wall in rows:
-        print(f"{name:42s} {wall:8.2f} {100.0 * (wall - base) / base:+8.1f}%")
+    print(f"{'mode':46s} {'wall s':>7s} {'overhead':>9s} {'CPU s':>7s} {'overhead':>9s}")
+    for name, (wall, cpu) in rows:
+        print(
+            f"{name:46s} {wall:7.2f} {100.0 * (wall - wall0) / wall0:+8.1f}% "
+            f"{cpu:7.2f} {100.0 * (cpu - cpu0) / cpu0:+8.1f}%"
+        )
     return 0
 
 
