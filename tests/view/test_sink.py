@@ -68,6 +68,6 @@ def test_missing_sdk_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
             raise ImportError("No module named 'foxglove'")
         return real(name, package)
 
-    monkeypatch.setattr(sdk.importlib, "import_module", without_foxglove)
+    monkeypatch.setattr(importlib, "import_module", without_foxglove)
     with pytest.raises(ConfigError, match=r"pip install 'roboloc\[view\]'"):
         sdk.require_foxglove()
