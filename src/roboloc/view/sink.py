@@ -156,7 +156,10 @@ class FoxgloveView:
     ) -> None:
         fg = require_foxglove()
         from foxglove import channels
+        from foxglove import messages as fm
 
+        self._fm = fm
+        self._orange = fm.Color(r=1.0, g=0.6, b=0.0, a=1.0)
         self.frames = frames
         self.context: foxglove.Context = context if context is not None else fg.Context()
         ctx = self.context
@@ -224,17 +227,16 @@ class FoxgloveView:
         stamp = estimate.stamp
         self.last_stamp = stamp
         self.estimates += 1
-        track, tf_channel, ellipse_channel = self.track, self._tf, self._covariance
-        wants_tf, wants_ellipse = tf_channel.has_sinks(), ellipse_channel.has_sinks()
+        track, tf_channel = self.track, self._tf
+        wants_tf, wants_ellipse = tf_channel.has_sinks(), self._covariance.has_sinks()
         if track.wanted or wants_tf or wants_ellipse:
-            from foxglove.messages import FrameTransform, FrameTransforms, Pose
-
+            fm = self._fm
             pose = estimate_pose(estimate)
             translation, rotation = pose_parts(pose.position, pose.q_xyzw)
-            track.add(stamp, Pose(position=translation, orientation=rotation))
+            track.add(stamp, fm.Pose(position=translation, orientation=rotation))
             log_time = ns_of(stamp)
             if wants_tf:
-                world_from_base = FrameTransform(
+                world_from_base = fm.FrameTransform(
                     timestamp=timestamp_of(log_time),
                     parent_frame_id=self.frames.world_frame,
                     child_frame_id=self.frames.base_link_frame,
@@ -242,7 +244,7 @@ class FoxgloveView:
                     rotation=rotation,
                 )
                 self.outbox.send(
-                    tf_channel, FrameTransforms(transforms=[world_from_base]), log_time
+                    tf_channel, fm.FrameTransforms(transforms=[world_from_base]), log_time
                 )
             if wants_ellipse:
                 self._ellipse(pose.position, pose.pose_covariance[:2, :2], log_time)
@@ -252,31 +254,24 @@ class FoxgloveView:
         self.outbox.tick()
 
     def _ellipse(self, position: np.ndarray, covariance: np.ndarray, log_time: int) -> None:
-        from foxglove.messages import (
-            Color,
-            LinePrimitive,
-            LinePrimitiveLineType,
-            Point3,
-            SceneEntity,
-            SceneUpdate,
-        )
-
+        fm = self._fm
         px, py, pz = (float(v) for v in position)
-        ring = _ellipse(covariance, ELLIPSE_SIGMA)
-        line = LinePrimitive(
-            type=LinePrimitiveLineType.LineLoop,
+        xs, ys = _ellipse_xy(covariance, ELLIPSE_SIGMA)
+        point = fm.Point3
+        line = fm.LinePrimitive(
+            type=fm.LinePrimitiveLineType.LineLoop,
             thickness=2.0,
             scale_invariant=True,
-            points=[Point3(x=px + dx, y=py + dy, z=pz) for dx, dy in ring],
-            color=Color(r=1.0, g=0.6, b=0.0, a=1.0),
+            points=[point(x=px + x, y=py + y, z=pz) for x, y in zip(xs, ys, strict=True)],
+            color=self._orange,
         )
-        entity = SceneEntity(
+        entity = fm.SceneEntity(
             timestamp=timestamp_of(log_time),
             frame_id=self.frames.world_frame,
             id="position_covariance",
             lines=[line],
         )
-        self.outbox.send(self._covariance, SceneUpdate(entities=[entity]), log_time)
+        self.outbox.send(self._covariance, fm.SceneUpdate(entities=[entity]), log_time)
 
     def outcome(self, measurement: AnyMeasurement, outcome: Outcome) -> None:
         """What the filter did with one measurement: a message on the measurement channel of
@@ -483,23 +478,32 @@ def _timestamp(stamp: float) -> dict[str, int]:
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
 
-def _ellipse(covariance: np.ndarray, sigma: float) -> list[tuple[float, float]]:
-    """Points of the ``sigma`` ellipse of a 2x2 covariance (an empty one: a point)."""
+_ANGLES = np.linspace(0.0, 2.0 * math.pi, _ELLIPSE_POINTS, endpoint=False)
+_COS, _SIN = np.cos(_ANGLES), np.sin(_ANGLES)
+
+
+def _ellipse_xy(covariance: np.ndarray, sigma: float) -> tuple[list[float], list[float]]:
+    """The x and y offsets of :data:`_ELLIPSE_POINTS` points on the ``sigma`` ellipse of a 2x2
+    covariance (an empty or non-finite one: all at the centre)."""
     a, b, c = float(covariance[0, 0]), float(covariance[0, 1]), float(covariance[1, 1])
     if not all(math.isfinite(v) for v in (a, b, c)):
-        return [(0.0, 0.0)]
+        zeros = [0.0] * _ELLIPSE_POINTS
+        return zeros, list(zeros)
     half_trace, det = (a + c) / 2.0, a * c - b * b
     spread = math.sqrt(max(half_trace * half_trace - det, 0.0))
     major, minor = max(half_trace + spread, 0.0), max(half_trace - spread, 0.0)
     angle = 0.5 * math.atan2(2.0 * b, a - c)
-    ra, rb = sigma * math.sqrt(major), sigma * math.sqrt(minor)
+    u, v = sigma * math.sqrt(major) * _COS, sigma * math.sqrt(minor) * _SIN
     ca, sa = math.cos(angle), math.sin(angle)
-    out = []
-    for k in range(_ELLIPSE_POINTS):
-        t = 2.0 * math.pi * k / _ELLIPSE_POINTS
-        u, v = ra * math.cos(t), rb * math.sin(t)
-        out.append((ca * u - sa * v, sa * u + ca * v))
-    return out
+    xs: list[float] = (ca * u - sa * v).tolist()
+    ys: list[float] = (sa * u + ca * v).tolist()
+    return xs, ys
+
+
+def _ellipse(covariance: np.ndarray, sigma: float) -> list[tuple[float, float]]:
+    """The points of :func:`_ellipse_xy` as pairs."""
+    xs, ys = _ellipse_xy(covariance, sigma)
+    return list(zip(xs, ys, strict=True))
 
 
 def _frame_transforms(transforms: Sequence[TransformMsg]) -> tuple[Any, int]:

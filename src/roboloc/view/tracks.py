@@ -3,6 +3,7 @@ log's odometry), published as the poses come."""
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from typing import TYPE_CHECKING, Any
@@ -28,9 +29,15 @@ def ns_of(stamp: float) -> int:
 
 def timestamp_of(log_time: int) -> Any:
     """Nanoseconds as a foxglove ``Timestamp``."""
-    from foxglove.messages import Timestamp
+    return _messages().Timestamp(log_time // 1_000_000_000, log_time % 1_000_000_000)
 
-    return Timestamp(log_time // 1_000_000_000, log_time % 1_000_000_000)
+
+@functools.cache
+def _messages() -> Any:
+    """foxglove.messages, imported on first use (once: this is called for every message)."""
+    from foxglove import messages
+
+    return messages
 
 
 class Outbox:
@@ -107,11 +114,11 @@ class Track:
         self._last_stamp = stamp
         log_time = ns_of(stamp)
         if self.pose_channel.has_sinks():
-            from foxglove.messages import PoseInFrame
-
             self.outbox.send(
                 self.pose_channel,
-                PoseInFrame(timestamp=timestamp_of(log_time), frame_id=self.frame_id, pose=pose),
+                _messages().PoseInFrame(
+                    timestamp=timestamp_of(log_time), frame_id=self.frame_id, pose=pose
+                ),
                 log_time,
             )
         if stamp >= self._next_kept:
@@ -144,11 +151,10 @@ class Track:
 def pose_parts(position: Any, q_xyzw: Any) -> tuple[Any, Any]:
     """A foxglove ``Vector3`` and ``Quaternion`` from a position (3,) and a quaternion (x, y,
     z, w) (foxglove's messages have no getters: the parts are kept to be used again)."""
-    from foxglove.messages import Quaternion, Vector3
-
+    fm = _messages()
     px, py, pz = (float(v) for v in position)
     qx, qy, qz, qw = (float(v) for v in q_xyzw)
-    return Vector3(x=px, y=py, z=pz), Quaternion(x=qx, y=qy, z=qz, w=qw)
+    return fm.Vector3(x=px, y=py, z=pz), fm.Quaternion(x=qx, y=qy, z=qz, w=qw)
 
 
 def pose_of(position: Any, q_xyzw: Any) -> Any:
