@@ -9,7 +9,7 @@ OUT ?= out
 $(BIN)/roboloc: pyproject.toml
 	$(PY) -m venv --system-site-packages $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -e '.[test,fleet]'
 	touch $(BIN)/roboloc
 
 # The live ROS 2 node's tests run their processes in a virtualenv of its own: Jazzy's rclpy

@@ -49,12 +49,16 @@ ALLOWED: dict[str, tuple[str, ...]] = {
         "roboloc", *_BASE, "roboloc.config", "roboloc.sensing", "roboloc.io",
         "roboloc.localize", "roboloc.eval", "roboloc.sim",
     ),
+    "roboloc.fleet": (
+        "roboloc", *_BASE, "roboloc.config", "roboloc.io", "roboloc.localize", "roboloc.eval",
+        "roboloc.report",
+    ),
     "roboloc.ros1": (*_BASE, "roboloc.config", "roboloc.sensing", "roboloc.io", "roboloc.localize"),
     "roboloc.ros2": (*_BASE, "roboloc.config", "roboloc.sensing", "roboloc.io", "roboloc.localize"),
     "roboloc.commands": (
         "roboloc", *_BASE, "roboloc.config", "roboloc.sensing", "roboloc.io", "roboloc.localize",
         "roboloc.eval", "roboloc.sim", "roboloc.datasets", "roboloc.report", "roboloc.ros1",
-        "roboloc.ros2", "roboloc.navsat_plot",
+        "roboloc.ros2", "roboloc.navsat_plot", "roboloc.fleet",
     ),
     "roboloc.cli": ("roboloc", *_FOUNDATION, "roboloc.commands"),
 }  # fmt: skip

@@ -19,5 +19,6 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("demo", "demo", "simulate, fuse, evaluate and report the shipped scenarios"),
     ("ros1", "ros1", "run the filter live as a ROS 1 node (drop-in for ekf_localization_node)"),
     ("ros2", "ros2", "run the filter live as a ROS 2 node (drop-in for ekf_node / ukf_node)"),
+    ("batch", "batch", "run one configuration over many logs on Dask, with a summary"),
     ("dataset", "dataset", "convert a public dataset (MRCLAM, Labyrinth, CMU Plaza) into a log"),
 )
