@@ -20,5 +20,6 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("ros1", "ros1", "run the filter live as a ROS 1 node (drop-in for ekf_localization_node)"),
     ("ros2", "ros2", "run the filter live as a ROS 2 node (drop-in for ekf_node / ukf_node)"),
     ("batch", "batch", "run one configuration over many logs on Dask, with a summary"),
+    ("tune", "tune", "search noise parameters over logs with optuna on Dask"),
     ("dataset", "dataset", "convert a public dataset (MRCLAM, Labyrinth, CMU Plaza) into a log"),
 )

@@ -8,5 +8,6 @@ The engine, optuna and the progress bar are the optional extra ``fleet``
 from __future__ import annotations
 
 from roboloc.fleet.batch import BatchResult, LogRow, batch
+from roboloc.fleet.tune import TuneResult, tune
 
-__all__ = ["BatchResult", "LogRow", "batch"]
+__all__ = ["BatchResult", "LogRow", "TuneResult", "batch", "tune"]
