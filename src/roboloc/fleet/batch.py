@@ -13,6 +13,7 @@ import math
 import os
 import time
 import traceback
+import uuid
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -446,9 +447,13 @@ def batch(
     jobs = _jobs(names, out, refs, reference_topic=reference_topic, smooth=smooth, plots=plots)
     rows: dict[str, LogRow] = {}
     with fleet_client(workers=workers, scheduler=scheduler) as client:
-        shared = client.scatter(loaded, broadcast=True)
+        # the configuration goes with each task (no scattered copy: a copy held by a worker
+        # that dies cannot be recomputed, and its tasks would be cancelled with it)
+        token = uuid.uuid4().hex[:8]
         futures = [
-            client.submit(process_log, shared, job, key=f"roboloc-batch-{job.name}-{k}", pure=False)
+            client.submit(
+                process_log, loaded, job, key=f"roboloc-batch-{job.name}-{k}-{token}", pure=False
+            )
             for k, job in enumerate(jobs)
         ]
         by_key = {f.key: job for f, job in zip(futures, jobs, strict=True)}
