@@ -125,6 +125,7 @@ def test_tune_refuses_a_launch_file_and_a_bad_holdout(tmp_path: Path) -> None:
         from roboloc.fleet import tune
 
         tune(launch, ["a.bag"], params="x", trials=1, output=tmp_path / "o.yaml")
+    out = str(tmp_path / "o.yaml")
     code = main(["tune", str(CONFIG), "--bag", "a.bag", "--params", f"{PNC}.vx",
-                 "--trials", "1", "--holdout", "1", "--output", str(tmp_path / "o.yaml")])  # fmt: skip
+                 "--trials", "1", "--holdout", "1", "--output", out])  # fmt: skip
     assert code == 2
