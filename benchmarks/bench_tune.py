@@ -1,0 +1,123 @@
+"""roboloc tune on a simulated fleet, and roboloc batch's speed-up from 1 to 2 workers.
+
+The fleet: 12 logs, three seeds of each of four shipped scenarios that share one robot's
+sensors (wheel odometry, IMU, 5 Hz position fixes with multipath): ``gradual_turns``,
+``straight_sharp_turns``, ``wheel_slip`` and ``gps_outage``, each cut to its first
+``--seconds`` of motion (default 45 s) to keep the benchmark's wall time modest.  The start
+configuration is ``examples/sim/gradual_turns.yaml``, whose process noise is the peer's
+default.  :func:`roboloc.fleet.tune` searches the process noise of x, y, yaw, vx and vyaw and
+the fixes' gate on 8 logs (``--trials``, TPE, seed 0) with the mean ATE RMSE against the
+logs' ground truth as the objective; the 4 others (one per scenario) are held out.  The
+issue's target: the held-out mean ATE at least 20 % below the start configuration's.
+
+Then :func:`roboloc.fleet.batch` over 8 of the logs with 1 and 2 local workers; the wall
+times (each including the cluster's start) and the speed-up (target >= 1.7x on 2 cores).
+
+Nothing is asserted.  Run: ``.venv/bin/python benchmarks/bench_tune.py [--trials N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from roboloc.fleet import batch, tune
+from roboloc.sim import get_scenario, simulate, write_log
+from roboloc.sim.trajectory import Motion
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "examples" / "sim" / "gradual_turns.yaml"
+SCENARIOS = ("gradual_turns", "straight_sharp_turns", "wheel_slip", "gps_outage")
+PNC = "process_noise_covariance"
+SPEC = (
+    f"{PNC}.x=1e-5:1,{PNC}.y=1e-5:1,{PNC}.yaw=1e-6:1,{PNC}.vx=1e-5:1,{PNC}.vyaw=1e-5:1,"
+    "pose0_rejection_threshold=2:30"
+)
+
+
+def _cut(motion: tuple[Motion, ...], seconds: float) -> tuple[Motion, ...]:
+    out: list[Motion] = []
+    left = seconds
+    for segment in motion:
+        if left <= 0.0:
+            break
+        out.append(dataclasses.replace(segment, duration_s=min(segment.duration_s, left)))
+        left -= segment.duration_s
+    return tuple(out)
+
+
+def fleet(folder: Path, seconds: float) -> tuple[list[str], list[str]]:
+    """(tune logs, held-out logs): seeds 1, 2 of each scenario to tune on, seed 3 held out."""
+    tune_logs: list[str] = []
+    held: list[str] = []
+    for name in SCENARIOS:
+        base = get_scenario(name)
+        motion = base.motion
+        if not isinstance(motion, tuple):
+            raise SystemExit(f"scenario {name} is not scripted")
+        scenario = dataclasses.replace(base, motion=_cut(motion, seconds))
+        for seed in (1, 2, 3):
+            path = folder / f"{name}_{seed}.bag"
+            write_log(path, simulate(scenario, np.random.default_rng(100 * seed + len(name))))
+            (held if seed == 3 else tune_logs).append(str(path))
+    return tune_logs, held
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=24)
+    parser.add_argument("--seconds", type=float, default=45.0)
+    parser.add_argument("--skip-batch", action="store_true")
+    args = parser.parse_args()
+    load = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory(prefix="bench_tune_") as tmp:
+        folder = Path(tmp)
+        tune_logs, held = fleet(folder, args.seconds)
+        logs = tune_logs + held
+        started = time.perf_counter()
+        result = tune(
+            CONFIG, logs, references=logs, params=SPEC, trials=args.trials, holdout=len(held),
+            output=folder / "tuned.yaml", seed=0, workers=2, progress=False,
+        )  # fmt: skip
+        wall = time.perf_counter() - started
+        assert result.holdout_original is not None and result.holdout_tuned is not None
+        gain = 1.0 - result.holdout_tuned / result.holdout_original
+        print(f"machine load (1 min) at start: {load:.1f} on {os.cpu_count()} cores")
+        size = f"{len(tune_logs)} tune + {len(held)} held-out logs, {args.seconds:g} s each"
+        print(f"| fleet | {size} |")
+        print("| --- | --- |")
+        print(f"| trials | {len(result.objectives)} (TPE, seed 0, 2 workers) |")
+        print(f"| tune objective: start / best (mean ATE, m) | {result.start_objective:.4f} / "
+              f"{result.best_objective:.4f} |")  # fmt: skip
+        print(f"| held-out mean ATE: start / tuned (m) | {result.holdout_original:.4f} / "
+              f"{result.holdout_tuned:.4f} ({100 * gain:.1f} % lower; target 20 %) |")  # fmt: skip
+        print(f"| tune wall time | {wall:.0f} s |")
+        for name, value in result.best_values.items():
+            print(f"| tuned {name} | {value:.4g} |")
+        for name, value in result.importances.items():
+            print(f"| importance {name} | {value:.2f} |")
+        if args.skip_batch:
+            return
+        eight = logs[:8]
+        times = {}
+        for workers in (1, 2):
+            started = time.perf_counter()
+            run = batch(CONFIG, eight, out_dir=folder / f"batch{workers}", workers=workers,
+                        progress=False, plots=False)  # fmt: skip
+            times[workers] = time.perf_counter() - started
+            if run.failed:
+                raise SystemExit(f"batch failed: {[r.error for r in run.failed]}")
+        print(f"| batch, 8 logs, 1 worker | {times[1]:.1f} s |")
+        print(f"| batch, 8 logs, 2 workers | {times[2]:.1f} s |")
+        print(f"| speed-up | {times[1] / times[2]:.2f}x (target >= 1.7x) |")
+        print(f"machine load (1 min) at end: {os.getloadavg()[0]:.1f}")
+
+
+if __name__ == "__main__":
+    main()
