@@ -169,3 +169,17 @@ def test_without_the_extra_the_error_names_it(monkeypatch: pytest.MonkeyPatch) -
     with pytest.raises(ConfigError, match=r"pip install 'roboloc\[fleet\]'"):  # noqa: SIM117
         with fleet_client(workers=1):
             pass
+
+
+def test_smooth_rts_runs_roboloc_smooth_on_each_log(
+    fleet_logs: list[Path], local_run: BatchResult, tmp_path: Path
+) -> None:
+    refs = str(fleet_logs[0].parent / "*.bag")
+    result = batch(CONFIG, [str(fleet_logs[0])], out_dir=tmp_path, smooth="rts", workers=1,
+                   references=refs, progress=False, plots=False)  # fmt: skip
+    (row,) = result.rows
+    assert row.ok and row.ate_rmse_m is not None and row.plot is None
+    # the smoother sees the whole log: a different (here smaller) error than the filter's
+    assert row.ate_rmse_m < local_run.rows[0].ate_rmse_m  # type: ignore[operator]
+    with pytest.raises(ConfigError, match="'smooth' parameter must be one of"):
+        batch(CONFIG, [str(fleet_logs[0])], out_dir=tmp_path, smooth="ukf", progress=False)

@@ -16,6 +16,7 @@ logs; without, the mean over logs and sensors of ``|ln(mean NIS per degree of fr
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import tempfile
@@ -110,6 +111,11 @@ def score_log(
 ) -> LogScore:
     """Score one log under the configuration ``text`` (the Dask task of a trial): its ATE RMSE
     with a ``reference``, else its NIS consistency; a failed run scores inf with its error."""
+    # a trial's gate warnings, repeated over every trial, would drown the output: the worker
+    # keeps only errors while it runs the trial
+    logger = logging.getLogger("roboloc")
+    level = logger.level
+    logger.setLevel(logging.ERROR)
     try:
         with tempfile.TemporaryDirectory(prefix="roboloc-tune-") as folder:
             path = Path(folder) / f"trial{suffix}"
@@ -123,6 +129,8 @@ def score_log(
         return LogScore(log=log, score=value, consistency=value)
     except (RobolocError, OSError) as err:
         return LogScore(log=log, score=math.inf, error=f"{type(err).__name__}: {err}")
+    finally:
+        logger.setLevel(level)
 
 
 def _mean(scores: Sequence[LogScore]) -> float:
