@@ -29,7 +29,7 @@ import numpy as np
 
 from roboloc.fleet import batch, tune
 from roboloc.sim import get_scenario, simulate, write_log
-from roboloc.sim.trajectory import Motion
+from roboloc.sim.trajectory import Kidnap, Motion
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "examples" / "sim" / "gradual_turns.yaml"
@@ -41,12 +41,15 @@ SPEC = (
 )
 
 
-def _cut(motion: tuple[Motion, ...], seconds: float) -> tuple[Motion, ...]:
-    out: list[Motion] = []
+def _cut(motion: tuple[Motion | Kidnap, ...], seconds: float) -> tuple[Motion | Kidnap, ...]:
+    out: list[Motion | Kidnap] = []
     left = seconds
     for segment in motion:
         if left <= 0.0:
             break
+        if isinstance(segment, Kidnap):
+            out.append(segment)
+            continue
         out.append(dataclasses.replace(segment, duration_s=min(segment.duration_s, left)))
         left -= segment.duration_s
     return tuple(out)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import warnings
 from collections.abc import Iterator
 from typing import Any
 
@@ -68,13 +69,16 @@ def fleet_client(*, workers: int | None = None, scheduler: str | None = None) ->
         finally:
             client.close()
         return
-    cluster = distributed.LocalCluster(
-        n_workers=2 if workers is None else workers,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=None,
-        silence_logs=logging.ERROR,
-    )
+    with warnings.catch_warnings():
+        # the scheduler's HTTP server (health checks) moves off a busy port 8787 and says so
+        warnings.filterwarnings("ignore", message="Port .* is already in use")
+        cluster = distributed.LocalCluster(
+            n_workers=2 if workers is None else workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
     client = distributed.Client(cluster)
     try:
         yield client
