@@ -8,6 +8,9 @@ the modules -- it may import; its own modules are always allowed.
 from __future__ import annotations
 
 import ast
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -151,3 +154,35 @@ def test_a_forbidden_import_is_reported(monkeypatch: pytest.MonkeyPatch) -> None
     found = _violations("roboloc.io")
     assert "roboloc.io.writers imports roboloc.sensing.messages" in found
     assert _matches("roboloc.sensing.sensors", (_RECORDS,)) is False
+
+
+#: What a command line that only parses its arguments must not import (roboloc --help, a
+#: misspelt option): the numerical stack and the log readers, which take most of a second
+_HEAVY = ("numpy", "numba", "scipy", "rosbags", "matplotlib", "yaml")
+
+
+def _imported_after(code: str) -> set[str]:
+    """The heavy top-level packages in ``sys.modules`` after a fresh interpreter runs ``code``."""
+    check = f"{code}\nimport sys\nprint(' '.join(sorted({{m.split('.')[0] for m in sys.modules}})))"
+    env = {**os.environ, "PYTHONPATH": str(SRC.parent)}
+    done = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True,
+                          env=env, check=True, timeout=120)  # fmt: skip
+    return set(done.stdout.split()) & set(_HEAVY)
+
+
+def test_the_command_line_parser_imports_no_numerical_package() -> None:
+    """``import roboloc.cli`` and building its whole argument tree import none of
+    :data:`_HEAVY`; each command imports them when it runs."""
+    assert _imported_after("import roboloc.cli") == set()
+    assert _imported_after("import roboloc.cli\nroboloc.cli._parser()") == set()
+    # the check sees a real import
+    assert _imported_after("import roboloc.commands.run\nimport roboloc.localize.runner") >= {
+        "numpy", "numba"
+    }  # fmt: skip
+
+
+def test_the_smooth_command_offers_the_smoothers_there_are() -> None:
+    from roboloc.commands.smooth import METHODS
+    from roboloc.localize.smooth import SMOOTHING_METHODS
+
+    assert METHODS == SMOOTHING_METHODS

@@ -187,7 +187,7 @@ def test_run_log_streams_every_estimate_to_a_sink_and_keeps_none(tmp_path: Path)
 def test_roboloc_run_streams_its_output_and_keeps_no_estimate(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import roboloc.commands.run as command
+    import roboloc.localize.runner as runner
     from roboloc.cli import main
 
     log = _log(tmp_path)
@@ -199,7 +199,7 @@ def test_roboloc_run_streams_its_output_and_keeps_no_estimate(
         results.append(run_log(*args, **kwargs))
         return results[-1]
 
-    monkeypatch.setattr(command, "run_log", recording_run_log)
+    monkeypatch.setattr(runner, "run_log", recording_run_log)
     for suffix in (".tum", ".csv"):
         out = tmp_path / f"out{suffix}"
         assert main(["run", str(cfg), "--bag", str(log), "--output", str(out)]) == 0

@@ -10,7 +10,6 @@ import argparse
 from typing import TYPE_CHECKING
 
 from roboloc.errors import ConfigError, FrameError
-from roboloc.frames import parse_static_transform_args
 
 if TYPE_CHECKING:
     from roboloc.localize.runner import StaticTf
@@ -73,6 +72,8 @@ def static_transforms(args: argparse.Namespace) -> list[StaticTf]:
     Raises:
         ConfigError: one of them is not "x y z yaw pitch roll parent child".
     """
+    from roboloc.frames import parse_static_transform_args
+
     try:
         return [parse_static_transform_args(text) for text in args.static_tf]
     except FrameError as err:

@@ -8,15 +8,17 @@ import sys
 from collections.abc import Sequence
 from contextlib import nullcontext
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
-from roboloc.config import FilterConfig, load_filter_config
-from roboloc.config.navsat import is_chain_file
-from roboloc.core.layout import OMNI_3D
 from roboloc.errors import ConfigError, DataError, FrameError
-from roboloc.frames import estimate_pose, parse_static_transform_args
-from roboloc.io import EstimateWriter, SalvageReport, write_estimates
-from roboloc.localize.runner import RunResult, StaticTf, run_log
+
+if TYPE_CHECKING:
+    from roboloc.config import FilterConfig
+    from roboloc.io import EstimateWriter
+    from roboloc.localize.runner import RunResult, StaticTf
+
+# numpy, numba and the log readers are imported by the functions that run a command, not here:
+# ``roboloc --help`` and a bad argument import none of them
 
 __all__ = ["add_arguments", "format_summary", "report", "run", "write_and_report"]
 
@@ -63,6 +65,10 @@ def format_summary(result: RunResult) -> str:
     The final state follows, named by its layout: the pose, the angular accelerations when the
     state holds them, and the bias states by name with their standard deviations.
     """
+    from roboloc.core.layout import OMNI_3D
+    from roboloc.frames import estimate_pose
+    from roboloc.io import SalvageReport
+
     rows = [("topic", "read", "fused", "rejected", "dropped", "why dropped")]
     for topic, st in sorted(result.topics.items()):
         why = ", ".join(f"{reason}: {n}" for reason, n in st.dropped.most_common())
@@ -153,6 +159,7 @@ def _adaptive_line(extra: dict[str, object]) -> str:
 def _run_chain(args: argparse.Namespace, static: list[StaticTf]) -> int:
     """A file with filters and a navsat transform (the peer's dual-EKF GPS setup)."""
     from roboloc.config import load_chain_config
+    from roboloc.io import write_estimates
     from roboloc.localize.chain import format_navsat_summary, run_chain
 
     chain = load_chain_config(args.config)
@@ -186,6 +193,8 @@ def _run_chain(args: argparse.Namespace, static: list[StaticTf]) -> int:
 
 def _check_arguments(args: argparse.Namespace) -> list[StaticTf]:
     """The --static-tf transforms; and the output folder must exist before hours of work."""
+    from roboloc.frames import parse_static_transform_args
+
     try:
         static = [parse_static_transform_args(text) for text in args.static_tf]
     except FrameError as err:
@@ -199,12 +208,18 @@ def _check_arguments(args: argparse.Namespace) -> list[StaticTf]:
 
 def _output(args: argparse.Namespace, config: FilterConfig) -> EstimateWriter:
     """The ``--output`` file, written as the estimates come."""
+    from roboloc.io import EstimateWriter
+
     return EstimateWriter(
         args.output, world_frame=config.world_frame, base_link_frame=config.base_link_frame_output
     )
 
 
 def run(args: argparse.Namespace) -> int:
+    from roboloc.config import load_filter_config
+    from roboloc.config.navsat import is_chain_file
+    from roboloc.localize import runner
+
     if args.node is None and is_chain_file(args.config):
         return _run_chain(args, _check_arguments(args))
     config = load_filter_config(args.config, node=args.node)
@@ -213,7 +228,7 @@ def run(args: argparse.Namespace) -> int:
     # the estimates stream into --output as they are made (none is kept in memory); the file
     # appears only when the run succeeds
     with _output(args, config) if args.output else nullcontext() as out:
-        result = run_log(
+        result = runner.run_log(
             config,
             args.bag,
             static_transforms=static,

@@ -6,15 +6,16 @@ from __future__ import annotations
 import argparse
 import sys
 
-from roboloc.config import load_filter_config
-from roboloc.config.navsat import is_chain_file
 from roboloc.errors import ConfigError
-from roboloc.localize.smooth import SMOOTHING_METHODS, smooth_log
 
 from .run import _check_arguments, _Progress, write_and_report
 from .run import add_arguments as add_run_arguments
 
-__all__ = ["add_arguments", "run"]
+__all__ = ["METHODS", "add_arguments", "run"]
+
+#: the choices of ``--method``: :data:`roboloc.localize.smooth.SMOOTHING_METHODS`, written out so
+#: that the argument parser does not import the smoother (a test keeps the two equal)
+METHODS = ("rts", "batch")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--method",
-        choices=SMOOTHING_METHODS,
+        choices=METHODS,
         default="rts",
         help=(
             "the smoother (rts: the filter's own forward pass and an RTS backward pass; batch: "
@@ -36,6 +37,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from roboloc.config import load_filter_config
+    from roboloc.config.navsat import is_chain_file
+    from roboloc.localize.smooth import smooth_log
+
     if args.node is None and is_chain_file(args.config):
         raise ConfigError(
             f"{args.config} holds several filters and a navsat transform; roboloc smooth runs one "
