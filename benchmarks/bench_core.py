@@ -1,14 +1,21 @@
-"""Per-step cost of the EKF core against filterpy, and end-to-end speed on the peer's bag.
+"""Per-step cost of the EKF core against filterpy, and end-to-end speed: the peer's bags, a
+simulated hour of a 200 Hz IMU and 50 Hz wheel odometry (real-time factor and peak memory of 10
+and 60 minute logs), and the start of the command line (``roboloc --help``, ``roboloc run``).
 
-Prints a table; nothing here is asserted (targets are in the README).  Run: ``make bench``.
+Prints a table with the peer's figures beside where known; nothing here is asserted (targets
+are in the README).  Run: ``make bench``.  The simulated logs are written to a temporary folder
+(about 100 MB per hour) and removed after.
 """
 
 from __future__ import annotations
 
+import math
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +33,13 @@ from roboloc.core.measurement import Measurement
 from roboloc.core.motion import transition, transition_jacobian
 from roboloc.core.state import STATE_SIZE
 from roboloc.core.strapdown import ImuSample
+from roboloc.sensing.messages import (
+    ImuMsg,
+    OdometryMsg,
+    PoseWithCovariance,
+    TransformMsg,
+    TwistWithCovariance,
+)
 
 REPEATS = 7
 STEPS = 5000
@@ -162,6 +176,117 @@ def bench_bag() -> tuple[float, float] | None:
     return wall, result.data_duration_s / wall
 
 
+#: the simulated long log: a 200 Hz IMU and 50 Hz wheel odometry of a robot driving circles
+IMU_HZ = 200
+ODOM_HZ = 50
+LONG_CONFIG = """
+frequency: 30
+two_d_mode: true
+odom0: /odom
+odom0_config: [false, false, false, false, false, false,
+               true, true, false, false, false, true,
+               false, false, false]
+imu0: /imu
+imu0_config: [false, false, false, false, false, true,
+              false, false, false, false, false, true,
+              true, false, false]
+imu0_remove_gravitational_acceleration: true
+"""
+
+
+def long_log_messages(minutes: float, seed: int = 17) -> Iterator[tuple[str, int, object]]:
+    """A robot on a 10 m circle at 1 m/s for ``minutes``: its IMU (``imu_link``, 20 cm ahead
+    of ``base_link``) and its wheel odometry with white noise, generated as they are written
+    (constant memory whatever the length)."""
+    rng = np.random.default_rng(seed)
+    start = 1_700_000_000 * 10**9
+    speed, rate = 1.0, 0.1
+    mount = TransformMsg(stamp_ns=start, parent_frame="base_link", child_frame="imu_link",
+                         translation=np.array([0.2, 0.0, 0.0]),
+                         q_xyzw=np.array([0.0, 0.0, 0.0, 1.0]), static=True)  # fmt: skip
+    yield "/tf_static", start, [mount]
+    per_odom = IMU_HZ // ODOM_HZ
+    cov3 = np.eye(3)
+    for k in range(int(minutes * 60 * IMU_HZ)):
+        stamp = start + k * (10**9 // IMU_HZ)
+        t = k / IMU_HZ
+        yaw = rate * t
+        noise = rng.normal(0.0, 1.0, 6)
+        yield "/imu", stamp + 200_000, ImuMsg(
+            stamp_ns=stamp, frame_id="imu_link",
+            q_xyzw=np.array([0.0, 0.0, math.sin(yaw / 2) , math.cos(yaw / 2)]),
+            orientation_covariance=cov3 * 1e-4,
+            angular_velocity=np.array([0.0, 0.0, rate]) + 0.01 * noise[:3],
+            angular_velocity_covariance=cov3 * 1e-4,
+            linear_acceleration=np.array([0.0, speed * rate, 9.80665]) + 0.05 * noise[3:],
+            linear_acceleration_covariance=cov3 * 2.5e-3,
+        )  # fmt: skip
+        if k % per_odom == 0:
+            twist = np.array([speed, 0.0, 0.0]) + 0.02 * rng.normal(0.0, 1.0, 3)
+            yield "/odom", stamp + 500_000, OdometryMsg(
+                stamp_ns=stamp, frame_id="odom", child_frame_id="base_link",
+                pose=PoseWithCovariance(position=np.zeros(3), q_xyzw=np.array([0.0, 0, 0, 1]),
+                                        covariance=np.eye(6)),
+                twist=TwistWithCovariance(linear=np.array([twist[0], twist[1], 0.0]),
+                                          angular=np.array([0.0, 0.0, rate + twist[2]]),
+                                          covariance=np.eye(6) * 4e-4),
+            )  # fmt: skip
+
+
+#: run in a fresh interpreter: replay a log with the estimates streamed away (as ``roboloc
+#: run -o`` does), print the wall time, the data's duration and the peak resident memory
+_REPLAY = """
+import resource, sys
+from roboloc.config import load_filter_config
+from roboloc.localize.runner import run_log
+count = [0]
+def sink(estimate):
+    count[0] += 1
+result = run_log(load_filter_config(sys.argv[1]), sys.argv[2], sink=sink)
+peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(result.wall_s, result.data_duration_s, peak_mb, count[0])
+"""
+
+
+def bench_long_logs(folder: Path) -> list[tuple[float, float, float, float]]:
+    """(minutes, wall s, real-time factor, peak RSS MB) of the 10 and 60 minute logs."""
+    from roboloc.io import write_records
+
+    config = folder / "long.yaml"
+    config.write_text(LONG_CONFIG)
+    out = []
+    for minutes in (10.0, 60.0):
+        log = folder / f"long{minutes:.0f}.bag"
+        write_records(log, long_log_messages(minutes))
+        done = subprocess.run([sys.executable, "-c", _REPLAY, str(config), str(log)],
+                              capture_output=True, text=True, check=True)  # fmt: skip
+        wall, duration, peak, _count = (float(v) for v in done.stdout.split())
+        out.append((minutes, wall, duration / wall, peak))
+        log.unlink()
+    return out
+
+
+def _wall(command: list[str], repeats: int) -> float:
+    """Median wall seconds of running ``command`` (a fresh interpreter each time)."""
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        subprocess.run(command, capture_output=True, check=False)
+        walls.append(time.perf_counter() - t0)
+    return statistics.median(walls)
+
+
+def bench_command_line() -> tuple[float, float | None]:
+    """``roboloc --help`` and ``roboloc run`` of the peer's test2.bag (None: bag absent)."""
+    cli = [sys.executable, "-m", "roboloc.cli"]
+    help_s = _wall([*cli, "--help"], 5)
+    bag = DATA / "test2.bag"
+    if not bag.exists():
+        return help_s, None
+    config = DATA / "config" / "noetic_test_ekf_localization_node_bag2.test"
+    return help_s, _wall([*cli, "run", str(config), "--bag", str(bag), "--quiet"], 3)
+
+
 def main() -> int:
     rows = [("case", "roboloc", "filterpy", "target")]
     for m, target in ((6, "<= 8 us"), (15, "<= 15 us")):
@@ -199,8 +324,24 @@ def main() -> int:
         rows.append(("test1.bag end to end", "skipped: ../shared/data absent", "", ""))
     else:
         wall, rtf = bag
-        rows.append(("test1.bag end to end: wall s", f"{wall:.2f}", "", ""))
-        rows.append(("test1.bag end to end: real-time factor", f"{rtf:.0f}x", "", ">= 300x"))
+        # the peer's node replays it in real time: 401 s wall, 6.7 s CPU (README, Speed)
+        rows.append(("test1.bag end to end in-process: wall s", f"{wall:.2f}", "401 (CPU 6.7)",
+                     "<= 0.26 s"))  # fmt: skip
+        rows.append(("test1.bag end to end: real-time factor", f"{rtf:.0f}x", "1x",
+                     ">= 1500x"))  # fmt: skip
+    with tempfile.TemporaryDirectory() as folder:
+        for minutes, wall, rtf, peak in bench_long_logs(Path(folder)):
+            label = f"simulated {minutes:.0f} min, 200 Hz IMU + 50 Hz odometry"
+            rows.append((f"{label}: wall s", f"{wall:.2f}", "", ""))
+            rows.append((f"{label}: real-time factor", f"{rtf:.0f}x", "",
+                         ">= 300x" if minutes == 60 else ""))  # fmt: skip
+            rows.append((f"{label}: peak RSS MB", f"{peak:.0f}", "", "< 500, flat"))
+    help_s, run_s = bench_command_line()
+    rows.append(("roboloc --help: wall s", f"{help_s:.2f}", "", "< 0.25 s"))
+    rows.append((
+        "roboloc run test2.bag (CLI included): wall s",
+        "skipped: ../shared/data absent" if run_s is None else f"{run_s:.2f}", "", "< 0.8 s",
+    ))  # fmt: skip
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     for k, r in enumerate(rows):
         print("  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in

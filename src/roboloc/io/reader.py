@@ -44,6 +44,7 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_typestore
 
 from roboloc.errors import DataError
+from roboloc.io._cdrfast import CDR_DECODERS
 from roboloc.io._convert import converter_for
 from roboloc.io._ros1fast import ROS1_DECODERS
 from roboloc.io._salvage import SalvagedLog, SalvageReport, salvage_log
@@ -314,16 +315,21 @@ class LogReader:
             return
         typestore = reader.typestore
         deserialize = typestore.deserialize_cdr if reader.is2 else typestore.deserialize_ros1
-        # ROS 1 Imu and Odometry of the standard definition skip rosbags' message objects
-        direct = (
-            {}
-            if reader.is2
-            else {
-                c.id: decoder
-                for c in connections
-                if (decoder := ROS1_DECODERS.get((c.msgtype, c.digest))) is not None
-            }
-        )
+        # Imu, Odometry, and (ROS 2) the stamped pose and twist with covariance skip rosbags'
+        # message objects; a ROS 2 message the direct decoder does not parse (None) takes
+        # rosbags' path, which reports it if it is damaged
+        direct: dict[int, Callable[[bytes], object | None]] = {
+            c.id: decoder
+            for c in connections
+            if (
+                decoder := (
+                    CDR_DECODERS.get(c.msgtype)
+                    if reader.is2
+                    else ROS1_DECODERS.get((c.msgtype, c.digest))
+                )
+            )
+            is not None
+        }
         counts: dict[str, int] = dict.fromkeys({c.topic for c in connections}, 0)
         try:
             for connection, log_ns, raw in reader.messages(connections):
@@ -338,8 +344,9 @@ class LogReader:
                     except _DIRECT_ERRORS as err:
                         self._undecodable(on_undecodable, (index, topic, msgtype, err))
                         continue
-                    yield topic, log_ns, record
-                    continue
+                    if record is not None:
+                        yield topic, log_ns, record
+                        continue
                 try:
                     msg = deserialize(raw, msgtype)
                 except _DESERIALIZE_ERRORS as err:

@@ -10,6 +10,7 @@ message".
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Mapping
 from types import MappingProxyType
 
@@ -51,11 +52,15 @@ _ARRAYS: Mapping[type, Mapping[str, tuple[int, ...]]] = MappingProxyType(
 """The arrays of each record with arrays, by dotted field path, and their shapes."""
 
 
-def _field(record: object, path: str) -> object:
-    value = record
-    for name in path.split("."):
-        value = getattr(value, name)
-    return value
+#: per record type, (dotted path, a getter of it, shape) for each array: built once
+_GETTERS: Mapping[type, tuple[tuple[str, operator.attrgetter[object], tuple[int, ...]], ...]] = (
+    MappingProxyType(
+        {
+            kind: tuple((path, operator.attrgetter(path), shape) for path, shape in arrays.items())
+            for kind, arrays in _ARRAYS.items()
+        }
+    )
+)
 
 
 def record_problem(record: object) -> str | None:
@@ -64,8 +69,10 @@ def record_problem(record: object) -> str | None:
     Each array must have its documented shape and hold real numbers (any float or integer
     type; their values are checked later, by the pipeline).
     """
-    for path, shape in _ARRAYS.get(type(record), {}).items():
-        value = _field(record, path)
+    for path, get, shape in _GETTERS.get(type(record), ()):
+        value = get(record)
+        if type(value) is np.ndarray and value.shape == shape and value.dtype.kind in "fiu":
+            continue  # what the readers build: nothing to convert
         try:
             array = value if isinstance(value, np.ndarray) else np.asarray(value)
         except (TypeError, ValueError):  # ragged nested sequences
