@@ -158,7 +158,8 @@ def bench_filterpy(m: int) -> float | None:
     return median_us(step)
 
 
-def bench_bag() -> tuple[float, float] | None:
+def bench_bag() -> tuple[float, float, float] | None:
+    """test1.bag in-process: median wall s, real-time factor, median CPU s of 3 runs."""
     config_path = DATA / "config" / "noetic_test_ekf_localization_node_bag1.test"
     bag = DATA / "test1.bag"
     if not bag.exists():
@@ -168,12 +169,14 @@ def bench_bag() -> tuple[float, float] | None:
 
     config = load_filter_config(config_path)
     run_log(config, bag)  # warm-up
-    walls = []
+    walls, cpus = [], []
     for _ in range(3):
+        cpu0 = time.process_time()
         result = run_log(config, bag)
+        cpus.append(time.process_time() - cpu0)
         walls.append(result.wall_s)
     wall = statistics.median(walls)
-    return wall, result.data_duration_s / wall
+    return wall, result.data_duration_s / wall, statistics.median(cpus)
 
 
 #: the simulated long log: a 200 Hz IMU and 50 Hz wheel odometry of a robot driving circles
@@ -242,14 +245,20 @@ from roboloc.localize.runner import run_log
 count = [0]
 def sink(estimate):
     count[0] += 1
-result = run_log(load_filter_config(sys.argv[1]), sys.argv[2], sink=sink)
-peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-print(result.wall_s, result.data_duration_s, peak_mb, count[0])
+config = load_filter_config(sys.argv[1])
+start = resource.getrusage(resource.RUSAGE_SELF)
+result = run_log(config, sys.argv[2], sink=sink)
+end = resource.getrusage(resource.RUSAGE_SELF)
+cpu = end.ru_utime + end.ru_stime - start.ru_utime - start.ru_stime
+print(result.wall_s, result.data_duration_s, end.ru_maxrss / 1024, cpu, count[0])
 """
 
 
-def bench_long_logs(folder: Path) -> list[tuple[float, float, float, float]]:
-    """(minutes, wall s, real-time factor, peak RSS MB) of the 10 and 60 minute logs."""
+def bench_long_logs(folder: Path) -> list[tuple[float, float, float, float, float]]:
+    """(minutes, wall s, real-time factor, peak RSS MB, CPU s) of the 10 and 60 minute logs.
+
+    Each replay runs in a fresh interpreter, numba's compilation cache warm (as after a first
+    run), so the peak memory is the replay's own."""
     from roboloc.io import write_records
 
     config = folder / "long.yaml"
@@ -260,8 +269,8 @@ def bench_long_logs(folder: Path) -> list[tuple[float, float, float, float]]:
         write_records(log, long_log_messages(minutes))
         done = subprocess.run([sys.executable, "-c", _REPLAY, str(config), str(log)],
                               capture_output=True, text=True, check=True)  # fmt: skip
-        wall, duration, peak, _count = (float(v) for v in done.stdout.split())
-        out.append((minutes, wall, duration / wall, peak))
+        wall, duration, peak, cpu, _count = (float(v) for v in done.stdout.split())
+        out.append((minutes, wall, duration / wall, peak, cpu))
         log.unlink()
     return out
 
@@ -323,16 +332,19 @@ def main() -> int:
     if bag is None:
         rows.append(("test1.bag end to end", "skipped: ../shared/data absent", "", ""))
     else:
-        wall, rtf = bag
+        wall, rtf, cpu = bag
         # the peer's node replays it in real time: 401 s wall, 6.7 s CPU (README, Speed)
         rows.append(("test1.bag end to end in-process: wall s", f"{wall:.2f}", "401 (CPU 6.7)",
                      "<= 0.26 s"))  # fmt: skip
         rows.append(("test1.bag end to end: real-time factor", f"{rtf:.0f}x", "1x",
                      ">= 1500x"))  # fmt: skip
+        # CPU time moves less than wall time with the load of a shared machine
+        rows.append(("test1.bag end to end in-process: CPU s", f"{cpu:.2f}", "6.7", ""))
     with tempfile.TemporaryDirectory() as folder:
-        for minutes, wall, rtf, peak in bench_long_logs(Path(folder)):
+        for minutes, wall, rtf, peak, cpu in bench_long_logs(Path(folder)):
             label = f"simulated {minutes:.0f} min, 200 Hz IMU + 50 Hz odometry"
             rows.append((f"{label}: wall s", f"{wall:.2f}", "", ""))
+            rows.append((f"{label}: CPU s", f"{cpu:.2f}", "", ""))
             rows.append((f"{label}: real-time factor", f"{rtf:.0f}x", "",
                          ">= 300x" if minutes == 60 else ""))  # fmt: skip
             rows.append((f"{label}: peak RSS MB", f"{peak:.0f}", "", "< 500, flat"))
