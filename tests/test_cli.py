@@ -78,3 +78,17 @@ def test_missing_output_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str
     out = tmp_path / "nope" / "out.tum"
     assert main(["run", str(cfg), "--bag", "x.bag", "--output", str(out)]) == EXIT_DATA
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_warmup_runs_every_filter(capsys: pytest.CaptureFixture[str]) -> None:
+    from roboloc.commands.warmup import FILTERS
+
+    assert main(["warmup"]) == 0
+    captured = capsys.readouterr()
+    lines = captured.out.splitlines()
+    assert [line.split(":")[0] for line in lines[:-1]] == list(FILTERS)
+    assert all(int(line.split()[-2]) > 500 for line in lines[:-1])  # measurements fused
+    assert lines[-1].startswith("kernels compiled and cached in ")
+    assert "dropped" not in captured.err  # every sensor of the warm-up is used
+    assert main(["warmup", "--quiet"]) == 0
+    assert capsys.readouterr().out == ""

@@ -20,4 +20,5 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("ros1", "ros1", "run the filter live as a ROS 1 node (drop-in for ekf_localization_node)"),
     ("ros2", "ros2", "run the filter live as a ROS 2 node (drop-in for ekf_node / ukf_node)"),
     ("dataset", "dataset", "convert a public dataset (MRCLAM, Labyrinth, CMU Plaza) into a log"),
+    ("warmup", "warmup", "compile the filters' kernels into numba's cache (once, after install)"),
 )
