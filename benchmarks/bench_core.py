@@ -4,7 +4,8 @@ and 60 minute logs), and the start of the command line (``roboloc --help``, ``ro
 
 Prints a table with the peer's figures beside where known; nothing here is asserted (targets
 are in the README).  Run: ``make bench``.  The simulated logs are written to a temporary folder
-(about 100 MB per hour) and removed after.
+(MCAP: read in constant memory, unlike a ROS 1 bag, whose index rosbags holds; about 400 MB
+per hour) and removed after.
 """
 
 from __future__ import annotations
@@ -265,7 +266,7 @@ def bench_long_logs(folder: Path) -> list[tuple[float, float, float, float, floa
     config.write_text(LONG_CONFIG)
     out = []
     for minutes in (10.0, 60.0):
-        log = folder / f"long{minutes:.0f}.bag"
+        log = folder / f"long{minutes:.0f}.mcap"
         write_records(log, long_log_messages(minutes))
         done = subprocess.run([sys.executable, "-c", _REPLAY, str(config), str(log)],
                               capture_output=True, text=True, check=True)  # fmt: skip
