@@ -23,4 +23,5 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("batch", "batch", "run one configuration over many logs on Dask, with a summary"),
     ("tune", "tune", "search noise parameters over logs with optuna on Dask"),
     ("dataset", "dataset", "convert a public dataset (MRCLAM, Labyrinth, CMU Plaza) into a log"),
+    ("warmup", "warmup", "compile the filters' kernels into numba's cache (once, after install)"),
 )

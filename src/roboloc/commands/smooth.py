@@ -5,19 +5,23 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
 
-from roboloc.config import load_filter_config
-from roboloc.config.navsat import is_chain_file
-from roboloc.core.fusion import AnyMeasurement
-from roboloc.core.measurement import Outcome
 from roboloc.errors import ConfigError
-from roboloc.localize.smooth import SMOOTHING_METHODS, smooth_log
+
+if TYPE_CHECKING:
+    from roboloc.core.fusion import AnyMeasurement
+    from roboloc.core.measurement import Outcome
 
 from ._view import linger_notice, open_session, view_options
 from .run import _check_arguments, _Progress, write_and_report
 from .run import add_arguments as add_run_arguments
 
-__all__ = ["add_arguments", "run"]
+__all__ = ["METHODS", "add_arguments", "run"]
+
+#: the choices of ``--method``: :data:`roboloc.localize.smooth.SMOOTHING_METHODS`, written out so
+#: that the argument parser does not import the smoother (a test keeps the two equal)
+METHODS = ("rts", "batch")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--method",
-        choices=SMOOTHING_METHODS,
+        choices=METHODS,
         default="rts",
         help=(
             "the smoother (rts: the filter's own forward pass and an RTS backward pass; batch: "
@@ -39,6 +43,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from roboloc.config import load_filter_config
+    from roboloc.config.navsat import is_chain_file
+    from roboloc.localize.smooth import smooth_log
+
     if args.node is None and is_chain_file(args.config):
         raise ConfigError(
             f"{args.config} holds several filters and a navsat transform; roboloc smooth runs one "
