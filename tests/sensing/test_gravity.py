@@ -7,14 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from roboloc.config import GravitySettings
+from roboloc.config import GRAVITY_TIME_CONSTANT_S, GravitySettings
 from roboloc.core.layout import OMNI_3D
 from roboloc.core.models import numerical_jacobian
+from roboloc.core.strapdown import exp_so3
 from roboloc.errors import ConfigError
 from roboloc.frames import matrix_from_rpy
 from roboloc.localize.runner import Localizer
 from roboloc.sensing._checks import DropError
-from roboloc.sensing._gravity import GravityDirection, gravity_reading
+from roboloc.sensing._gravity import GravityDirection, GravityLowPass, gravity_reading
 
 from .._records import NS_PER_S, T0_NS, config, drive, imu_msg, update_vector
 
@@ -80,6 +81,43 @@ def test_bad_or_accelerating_samples_are_dropped(
     assert info.value.reason == reason
 
 
+def test_the_low_pass_turns_with_the_gyro_and_averages_the_motion_out() -> None:
+    """A body tumbling about a tilted axis, shaken horizontally (5 m/s^2 at 1.3 and 0.9 Hz):
+    single samples point up to 36 degrees off gravity; the low-passed vector, turned with the
+    gyro, stays within 2.5 degrees of it once it has settled (measured: 2.2; a first-order
+    low-pass over 3 s passes 1/17 of 0.9 Hz)."""
+    dt, tau = 0.005, 3.0
+    rate = np.array([0.4, -0.3, 1.1])  # rad/s, in body axes
+    low_pass = GravityLowPass(tau)
+    R = matrix_from_rpy(0.2, -0.4, 0.5)  # world_from_body
+    worst_sample = worst_filtered = 0.0
+    for k in range(round(30.0 / dt)):
+        t = k * dt
+        shake = 5.0 * np.array(
+            [math.sin(2.0 * math.pi * 1.3 * t), math.cos(2.0 * math.pi * 0.9 * t), 0.0]
+        )
+        f = R.T @ (np.array([0.0, 0.0, G]) + shake)
+        up = R.T @ np.array([0.0, 0.0, 1.0])
+        v = low_pass.update(f, rate, t)
+        if t > 4.0 * tau:
+            worst_sample = max(worst_sample, math.acos(min(1.0, f @ up / np.linalg.norm(f))))
+            worst_filtered = max(worst_filtered, math.acos(min(1.0, v @ up / np.linalg.norm(v))))
+        R = R @ exp_so3(rate * dt)
+    assert math.degrees(worst_sample) > 30.0
+    assert math.degrees(worst_filtered) < 2.5
+    # turned with a wrong rate, the vector follows that rate instead (it trusts the gyro)
+    still = GravityLowPass(tau)
+    f0 = np.array([0.0, 0.0, G])
+    for k in range(200):
+        v = still.update(f0, np.array([0.05, 0.0, 0.0]), k * dt)
+    assert abs(float(v[1])) > 0.02
+    # a restart: a gap longer than the time constant, or a stamp that does not advance
+    np.testing.assert_allclose(still.update(np.array([1.0, 2.0, 9.0]), rate, 10.0), [1, 2, 9])
+    np.testing.assert_allclose(still.update(np.array([3.0, 2.0, 9.0]), rate, 10.0), [3, 2, 9])
+    still.reset()
+    assert still.vector is None
+
+
 def _params(**extra: object) -> dict[str, object]:
     params: dict[str, object] = {
         "frequency": 50,
@@ -95,12 +133,26 @@ def _params(**extra: object) -> dict[str, object]:
 def test_the_keys_are_parsed_and_checked() -> None:
     (sensor,) = config(_params()).sensors
     assert sensor.gravity is None
+    # the IMU-driven model with gyro-bias states: the low-pass is on by default
     (sensor,) = config(_params(imu0_gravity=True)).sensors
+    assert sensor.gravity == GravitySettings(time_constant=GRAVITY_TIME_CONSTANT_S)
+    assert GRAVITY_TIME_CONSTANT_S == 3.0
+    (sensor,) = config(
+        _params(imu0_gravity=True, imu0_gravity_variance=0.5, imu0_gravity_norm_tolerance=1.5,
+                imu0_gravity_time_constant=0.0)
+    ).sensors  # fmt: skip
+    assert sensor.gravity == GravitySettings(variance=0.5, norm_tolerance=1.5)
+    # without the bias states, or under the peer's model, each sample is fused as it comes
+    (sensor,) = config(_params(imu0_gravity=True, imu0_gyro_bias=False)).sensors
     assert sensor.gravity == GravitySettings()
     (sensor,) = config(
-        _params(imu0_gravity=True, imu0_gravity_variance=0.5, imu0_gravity_norm_tolerance=1.5)
+        _params(imu0_gravity=True, process_model="omni", imu0_config=update_vector("vyaw"))
     ).sensors
-    assert sensor.gravity == GravitySettings(variance=0.5, norm_tolerance=1.5)
+    assert sensor.gravity == GravitySettings()
+    (sensor,) = config(
+        _params(imu0_gravity=True, imu0_gyro_bias=False, imu0_gravity_time_constant=2.5)
+    ).sensors
+    assert sensor.gravity == GravitySettings(time_constant=2.5)
 
 
 @pytest.mark.parametrize(
@@ -110,6 +162,8 @@ def test_the_keys_are_parsed_and_checked() -> None:
         ({"imu0_gravity_norm_tolerance": 1.0}, r"'imu0_gravity_norm_tolerance' parameter only"),
         ({"imu0_gravity": True, "imu0_gravity_variance": -1.0}, r"must be at least 0"),
         ({"imu0_gravity": True, "imu0_gravity_norm_tolerance": 0}, r"must be greater than 0"),
+        ({"imu0_gravity_time_constant": 3.0}, r"'imu0_gravity_time_constant' parameter only"),
+        ({"imu0_gravity": True, "imu0_gravity_time_constant": -1.0}, r"must be at least 0"),
         ({"imu0_gravity": "yes"}, r"'imu0_gravity'"),
     ],
 )

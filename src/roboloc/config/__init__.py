@@ -21,6 +21,7 @@ from .navsat import (
     parse_navsat_params,
 )
 from .schema import (
+    GRAVITY_TIME_CONSTANT_S,
     LIVE_ONLY_KEYS,
     FilterConfig,
     FilterType,
@@ -32,6 +33,7 @@ from .schema import (
 )
 
 __all__ = [
+    "GRAVITY_TIME_CONSTANT_S",
     "LIVE_ONLY_KEYS",
     "ChainConfig",
     "Datum",

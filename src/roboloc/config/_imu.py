@@ -18,7 +18,7 @@ from roboloc.core.layout import BiasState
 from . import _values as v
 from ._limits import MAX_COVARIANCE_MAGNITUDE, MAX_DURATION, MAX_STATE_MAGNITUDE
 from ._values import Where
-from .schema import GravitySettings, SensorConfig, ZeroVelocitySettings
+from .schema import GRAVITY_TIME_CONSTANT_S, GravitySettings, SensorConfig, ZeroVelocitySettings
 
 __all__ = [
     "ACCEL_BIAS_NOISE",
@@ -93,12 +93,13 @@ def gravity_settings(
     gravity, docs/imu.md), else None.
 
     Raises:
-        ConfigError: for a value that is not a number in its range, or a ``_gravity_variance``
-            or ``_gravity_norm_tolerance`` key given without ``<name>_gravity: true``.
+        ConfigError: for a value that is not a number in its range, or a ``_gravity_variance``,
+            ``_gravity_norm_tolerance`` or ``_gravity_time_constant`` key given without
+            ``<name>_gravity: true``.
     """
     flag_key = f"{name}_gravity"
     if not v.flag(where, flag_key, params.get(flag_key, False)):
-        for suffix in ("_variance", "_norm_tolerance"):
+        for suffix in ("_variance", "_norm_tolerance", "_time_constant"):
             if f"{flag_key}{suffix}" in params:
                 raise where.error(
                     f"The '{flag_key}{suffix}' parameter only applies to an accelerometer fused "
@@ -106,6 +107,13 @@ def gravity_settings(
                 )
         return None
     d = GravitySettings()
+    # the low-pass turns with the bias-corrected gyro: without the bias states, or when the
+    # filter's rates are states of their own (the peer's model splits a gyro reading between
+    # its rate and the bias), it would carry the bias into the tilt (bias x time constant), so
+    # it is on by default only for an IMU with gyro-bias states under the IMU-driven model
+    driven = params.get("process_model") == "imu"
+    with_bias = driven and params.get(f"{name}_gyro_bias", False) is True
+    time_constant = GRAVITY_TIME_CONSTANT_S if with_bias else d.time_constant
     return GravitySettings(
         variance=v.number(
             where, f"{flag_key}_variance", params.get(f"{flag_key}_variance", d.variance),
@@ -115,6 +123,11 @@ def gravity_settings(
             where, f"{flag_key}_norm_tolerance",
             params.get(f"{flag_key}_norm_tolerance", d.norm_tolerance),
             positive=True, allow_inf=True,
+        ),
+        time_constant=v.number(
+            where, f"{flag_key}_time_constant",
+            params.get(f"{flag_key}_time_constant", time_constant),
+            minimum=0.0, maximum=MAX_COVARIANCE_MAGNITUDE,
         ),
     )  # fmt: skip
 

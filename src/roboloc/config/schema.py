@@ -47,6 +47,7 @@ __all__ = [
     "DEFAULT_PROCESS_NOISE_COVARIANCE",
     "DEFAULT_STAMP_REANCHOR_MESSAGES",
     "FILTER_KEYS",
+    "GRAVITY_TIME_CONSTANT_S",
     "LIVE_ONLY_KEYS",
     "MODEL_SENSOR_KINDS",
     "PEER_VARIABLES",
@@ -303,20 +304,33 @@ class MagnetometerSettings:
     disturbance_timeout_s: float = 60.0
 
 
+#: seconds: ``imuN_gravity_time_constant``'s default for an IMU with gyro-bias states
+GRAVITY_TIME_CONSTANT_S = 3.0
+
+
 @dataclass(frozen=True, kw_only=True)
 class GravitySettings:
     """How an IMU's accelerometer is fused as the direction of gravity (``imuN_gravity``).
 
-    The defaults are docs/imu.md's ("The accelerometer as gravity"): the motion's acceleration
-    is noise of 1 m/s^2 (std) on top of the accelerometer's own, plus the sample's distance of
-    its norm from gravity, squared; a sample whose norm is more than 1 m/s^2 off gravity is not
-    fused (the body accelerates: it holds no tilt worth having).
+    The defaults are docs/imu.md's ("The accelerometer as gravity"): with gyro-bias states
+    under the IMU-driven model the accelerometer is low-passed over 3 s in a frame the
+    bias-corrected gyro keeps inertial (the motion's acceleration averages out there: it
+    integrates to a bounded velocity); the motion's
+    acceleration is noise of 1 m/s^2 (std) on top of the accelerometer's own, plus the
+    reading's distance of its norm from gravity, squared; a reading whose norm is more than
+    1 m/s^2 off gravity is not fused (the body accelerates: it holds no tilt worth having).
     """
 
     #: (m/s^2)^2 added to the accelerometer's own variance: the motion's acceleration as noise
     variance: float = 1.0
-    #: largest | |f| - g | (m/s^2) of a fused sample
+    #: largest | |f| - g | (m/s^2) of a fused sample (of the low-passed vector when
+    #: ``time_constant`` > 0)
     norm_tolerance: float = 1.0
+    #: seconds: the accelerometer is low-passed with this time constant in a frame that the
+    #: gyro keeps inertial (VQF's tauAcc) before its direction is fused; 0 fuses each sample.
+    #: The key's default is :data:`GRAVITY_TIME_CONSTANT_S` for an IMU with gyro-bias states
+    #: under ``process_model: imu`` (the low-pass turns with the bias-corrected gyro), else 0
+    time_constant: float = 0.0
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -81,7 +81,12 @@ IMU_BIAS_SUFFIXES: tuple[str, ...] = tuple(
 )
 """roboloc's suffixes of an IMU for its gyro and accelerometer bias blocks (three states each)."""
 
-IMU_GRAVITY_SUFFIXES = ("gravity", "gravity_variance", "gravity_norm_tolerance")
+IMU_GRAVITY_SUFFIXES = (
+    "gravity",
+    "gravity_variance",
+    "gravity_norm_tolerance",
+    "gravity_time_constant",
+)
 """roboloc's suffixes of an IMU whose accelerometer is fused as the direction of gravity."""
 
 #: roboloc's suffixes (not the peer's) of a sensor whose measurement noise is scaled from its

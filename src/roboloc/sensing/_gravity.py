@@ -19,6 +19,15 @@ What a sample becomes (docs/imu.md, "The accelerometer as gravity"):
   acceleration as noise), plus ``(|f_b| - g)^2``: the norm's distance from gravity is a lower
   bound of the acceleration this sample carries, so the measurement weakens as the body
   accelerates (the adaptive gain of the orientation filters, as a variance).
+* **Low-passed in an inertial frame** (``imuN_gravity_time_constant``, 3 s; VQF's ``tauAcc``):
+  what is read is not the sample but a running first-order low-pass of the specific force in
+  base_link, turned back at every sample by the bias-corrected gyro's rotation since the last
+  one (:class:`GravityLowPass`): the average of ``f`` in a frame that does not turn with the
+  body.  There the motion's acceleration averages out (it integrates to a velocity, which stays
+  bounded) while gravity stays, so the reading holds the tilt during long, violent motion,
+  where single samples are off by many degrees in the same direction for seconds and a norm
+  check keeps a biased few of them (BROAD trial 15: 5 % of the samples within 1 m/s^2 of g).
+  The time constant 0 fuses each sample as it comes.
 * **Accelerating samples** whose norm is more than ``imuN_gravity_norm_tolerance`` from ``g``
   are not fused: dropped and counted on the topic as "accelerating".
 
@@ -37,9 +46,10 @@ import numpy.typing as npt
 from roboloc.config.schema import GravitySettings
 from roboloc.core.layout import OMNI_3D, StateLayout
 from roboloc.core.models import MeasurementModel
+from roboloc.core.strapdown import exp_so3
 from roboloc.sensing._checks import DropError
 
-__all__ = ["GravityDirection", "gravity_reading"]
+__all__ = ["GravityDirection", "GravityLowPass", "gravity_reading"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -76,6 +86,38 @@ class GravityDirection(MeasurementModel):
         J[:, i_roll] = (0.0, g * cr * cp, -g * sr * cp)
         J[:, i_pitch] = (-g * cp, -g * sr * sp, -g * cr * sp)
         return J
+
+
+class GravityLowPass:
+    """The specific force low-passed in a frame the gyro keeps inertial, in body axes.
+
+    ``update(f, w, t)`` turns the running vector by the rotation ``Exp(w dt)`` of the body
+    since the last sample (into the new body axes: ``Exp(-w dt) v``), then moves it toward
+    ``f`` by ``1 - exp(-dt / tau)``.  A first sample, a stamp that does not advance, or a gap
+    longer than the time constant restarts it at ``f``.
+    """
+
+    def __init__(self, time_constant_s: float) -> None:
+        self.time_constant_s = time_constant_s
+        self.vector: FloatArray | None = None
+        self._last_s = math.nan
+
+    def reset(self) -> None:
+        self.vector = None
+        self._last_s = math.nan
+
+    def update(self, force: FloatArray, rate: FloatArray, t_s: float) -> FloatArray:
+        """The low-passed vector after the sample ``force`` (m/s^2) with the body rate ``rate``
+        (rad/s, bias-corrected), both in body axes, at ``t_s``."""
+        dt = t_s - self._last_s
+        if self.vector is None or not 0.0 < dt <= self.time_constant_s:
+            self.vector = np.array(force, dtype=np.float64)
+        else:
+            turned = exp_so3(-dt * np.asarray(rate, dtype=np.float64)) @ self.vector
+            alpha = -math.expm1(-dt / self.time_constant_s)
+            self.vector = turned + alpha * (np.asarray(force, dtype=np.float64) - turned)
+        self._last_s = t_s
+        return self.vector
 
 
 def gravity_reading(

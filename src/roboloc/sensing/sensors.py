@@ -52,7 +52,7 @@ from roboloc.peer import (
     PEER_TWIST,
 )
 from roboloc.sensing._checks import DropError, check_stamp
-from roboloc.sensing._gravity import GravityDirection, gravity_reading
+from roboloc.sensing._gravity import GravityDirection, GravityLowPass, gravity_reading
 from roboloc.sensing._guard import DefaultGate, Plausibility
 from roboloc.sensing._model_sensors import ModelSensors
 from roboloc.sensing.kinds import RECORD_OF_KIND
@@ -227,6 +227,7 @@ class SensorPipeline:
         )
         self._vyaw = config.layout.find("vyaw")
         self._gravity_model: GravityDirection | None = None
+        self._gravity_low_pass: dict[str, GravityLowPass] = {}
         self.zupt = (
             None
             if config.zero_velocity is None
@@ -260,6 +261,8 @@ class SensorPipeline:
         self._initial_pose.clear()
         self._previous_pose.clear()
         self._model_sensors.reset()
+        for low_pass in self._gravity_low_pass.values():
+            low_pass.reset()
         if self.zupt is not None:
             self.zupt.reset()
 
@@ -398,8 +401,12 @@ class SensorPipeline:
         stamp = msg.stamp_ns * 1e-9
         try:
             base_from_imu = self._lookup(self.base_link_frame, frame, stamp).rotation
+            accel = msg.linear_acceleration
+            if settings.time_constant > 0.0:
+                accel = self._low_passed_force(sensor, msg, base_from_imu, stamp, settings)
+                base_from_imu = np.eye(3)
             z, R = gravity_reading(
-                msg.linear_acceleration, msg.linear_acceleration_covariance, base_from_imu,
+                accel, msg.linear_acceleration_covariance, base_from_imu,
                 gravity=self.config.gravitational_acceleration, settings=settings,
             )  # fmt: skip
         except DropError as drop:
@@ -416,6 +423,29 @@ class SensorPipeline:
                 threshold=sensor.linear_acceleration_rejection_threshold,
             )
         )  # fmt: skip
+
+    def _low_passed_force(
+        self,
+        sensor: SensorConfig,
+        msg: ImuMsg,
+        base_from_imu: FloatArray,
+        stamp: float,
+        settings: GravitySettings,
+    ) -> FloatArray:
+        """The accelerometer low-passed in the frame the gyro keeps inertial, in base_link
+        (:class:`~roboloc.sensing._gravity.GravityLowPass`), the gyro corrected by the IMU's
+        bias states when the state holds them."""
+        accel = np.asarray(msg.linear_acceleration, dtype=np.float64)
+        gyro = np.asarray(msg.angular_velocity, dtype=np.float64)
+        if not (np.all(np.isfinite(accel)) and np.all(np.isfinite(gyro))):
+            raise DropError("non-finite value", "the linear acceleration or the rate is not finite")
+        blocks = self._imu_bias_blocks.get(sensor.name)
+        if blocks is not None and blocks[0]:
+            gyro = gyro - self._filter_state()[list(blocks[0])]
+        low_pass = self._gravity_low_pass.get(sensor.name)
+        if low_pass is None:
+            low_pass = self._gravity_low_pass[sensor.name] = GravityLowPass(settings.time_constant)
+        return low_pass.update(base_from_imu @ accel, base_from_imu @ gyro, stamp)
 
     def _imu(self, sensor: SensorConfig, topic: str, msg: ImuMsg, out: list[Measurement]) -> None:
         """The orientation, angular velocity and acceleration parts of an Imu, in one kernel."""
