@@ -13,7 +13,7 @@ from roboloc.core.ekf import Ekf
 from roboloc.core.imu_ekf import GIMBAL_COS, ImuEkf
 from roboloc.core.layout import OMNI_3D, OMNI_3D_ANGULAR_ACCELERATION, BiasState
 from roboloc.core.measurement import Measurement
-from roboloc.core.models import Heading, ModelMeasurement
+from roboloc.core.models import Heading, ModelMeasurement, VerticalHeading
 from roboloc.core.strapdown import (
     ImuSample,
     exp_so3,
@@ -155,6 +155,32 @@ def test_a_model_reading_takes_its_jacobian_on_the_rotation_error() -> None:
         assert filt.is_finite()
         o = filt.layout.index("roll")
         assert abs(filt.x[o + 1] - pitch) < 1e-3
+
+
+def test_a_vertical_heading_turns_about_the_vertical_and_leaves_the_tilt() -> None:
+    """A magnetometer's heading (VerticalHeading) corrects the attitude by a turn about the
+    world's vertical: at a tilted attitude, and at pitch 90 degrees, the direction of gravity
+    in the body stays; the Euler yaw's chain-rule row (Heading) tilts the body instead."""
+    for roll, pitch in ((0.5, 0.8), (0.3, math.pi / 2 - 1e-4)):
+        R0 = matrix_from_rpy(roll, pitch, 0.2)
+        np.testing.assert_allclose(VerticalHeading().rotation_jacobian(R0), R0[2:3, :])
+        assert Heading().rotation_jacobian(R0) is None
+        tilts = []
+        for model in (VerticalHeading(), Heading()):
+            filt = _filter()
+            filt.process(_pose(1.0, (0.0, 0.0, 0.0), R0, sigma=0.1))
+            reading = ModelMeasurement("h", "/h", 1.0, model, np.array([0.45]), np.eye(1) * 1e-4)
+            assert filt.process(reading).status == "fused"
+            assert filt.is_finite()
+            turn = filt.rotation @ R0.T  # the correction, in the world frame
+            up = np.array([0.0, 0.0, 1.0])
+            tilts.append(float(np.linalg.norm(turn @ up - up)))  # ~ the tilt angle
+            if isinstance(model, VerticalHeading):
+                # a turn about the vertical by most of the 0.25 rad innovation
+                assert 0.2 < float(log_so3(turn)[2]) < 0.26
+        assert tilts[0] < 1e-9
+        if pitch < 1.0:
+            assert tilts[1] > 0.02
 
 
 def test_the_prediction_coasts_then_falls_back_to_the_motion_model() -> None:

@@ -436,7 +436,10 @@ class ImuEkf(KalmanFilter):
         model = measurement.model
         o = self._o0
         H = np.array(model.jacobian(self.x), dtype=np.float64)
-        if np.any(H[:, o : o + 3] != 0.0):
+        on_so3 = model.rotation_jacobian(self.rotation)
+        if on_so3 is not None:
+            H[:, o : o + 3] = on_so3
+        elif np.any(H[:, o : o + 3] != 0.0):
             if abs(math.cos(float(self.x[o + 1]))) >= GIMBAL_COS:
                 H[:, o : o + 3] = H[:, o : o + 3] @ rpy_from_error(
                     float(self.x[o]), float(self.x[o + 1])

@@ -39,6 +39,7 @@ __all__ = [
     "Position",
     "RangeBearingToLandmark",
     "RangeToBeacon",
+    "VerticalHeading",
     "huber_noise_scale",
     "numerical_jacobian",
 ]
@@ -89,6 +90,13 @@ class MeasurementModel(ABC):
     def jacobian(self, x: FloatArray) -> FloatArray:
         """d h / d x (m, n); numerical unless overridden."""
         return numerical_jacobian(self, x)
+
+    def rotation_jacobian(self, world_from_body: FloatArray) -> FloatArray | None:
+        """``dh / d(dtheta)`` (m, 3) with respect to a body-frame rotation error
+        (``R Exp(dtheta)``) at the attitude ``world_from_body``, when the model defines the
+        reading on SO(3) itself; None (the default): an error-state filter takes it from
+        :meth:`jacobian` by the chain rule through the Euler angles."""
+        return None
 
     def residual(self, a: FloatArray, b: FloatArray) -> FloatArray:
         """``a - b`` with angular outputs wrapped into [-pi, pi)."""
@@ -306,6 +314,23 @@ class Heading(MeasurementModel):
         J = np.zeros((1, np.shape(x)[0]))
         J[0, self.layout.index("yaw")] = 1.0
         return J
+
+
+@dataclass(frozen=True)
+class VerticalHeading(Heading):
+    """The yaw read as a rotation about the world's vertical: what a magnetometer levelled
+    with the filter's own roll and pitch measures (docs/imu.md, "Magnetometer heading").
+
+    Levelled by the estimate's tilt, the field's heading differs from the estimate's yaw only
+    by the turn about the vertical that brings the field to north, whatever the Euler angles
+    are, so on SO(3) its row is ``(R' e_z)'`` (:meth:`rotation_jacobian`): a heading
+    correction turns the attitude about the vertical and leaves the tilt to the accelerometer
+    (VQF's decoupling), with no Euler singularity.  Through the Euler angles (the peer's
+    model) it is :class:`Heading`.
+    """
+
+    def rotation_jacobian(self, world_from_body: FloatArray) -> FloatArray | None:
+        return np.array(world_from_body, dtype=np.float64)[2:3, :]
 
 
 @dataclass(frozen=True)

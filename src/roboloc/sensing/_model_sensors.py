@@ -19,8 +19,8 @@ A range sensor with ``rangeN_estimate_bias`` (``rangeN_estimate_scale``) gets
 that bias (``bias_indices``, by bias name); a configured ``rangeN_bias`` is then the bias
 state's initial value, not a constant of the model.
 
-A mag sensor's field becomes a :class:`~roboloc.core.models.Heading` reading, levelled with the
-current roll and pitch and checked against its running reference
+A mag sensor's field becomes a :class:`~roboloc.core.models.VerticalHeading` reading, levelled
+with the current roll and pitch and checked against its running reference
 (:mod:`roboloc.sensing._magnetometer`).
 """
 
@@ -38,11 +38,11 @@ from roboloc.config.sensor_kinds import SENSOR_TABLE
 from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
 from roboloc.core.models import (
     DiffDriveWheelSpeeds,
-    Heading,
     MeasurementModel,
     ModelMeasurement,
     RangeBearingToLandmark,
     RangeToBeacon,
+    VerticalHeading,
 )
 from roboloc.core.state import wrap_angle
 from roboloc.diagnostics import Diagnostics
@@ -207,7 +207,7 @@ class ModelSensors:
         if reference is None:
             reference = self._references.setdefault(sensor.name, MagnetometerReference(settings))
         reference.check(reading, msg.stamp_ns * 1e-9)
-        model = self._models.get((sensor.name, "")) or Heading(layout=self._layout)
+        model = self._models.get((sensor.name, "")) or VerticalHeading(layout=self._layout)
         self._models[(sensor.name, "")] = model
         variance = max(reading.yaw_variance, self._min_variance)
         return model, np.array([reading.yaw]), np.array([[variance]])
