@@ -26,9 +26,9 @@ What the loader writes (docs/datasets.md has the figures):
   as the direction of gravity (``imu0_gravity``, its defaults: low-passed over 3 s in the frame
   the bias-corrected gyro keeps inertial), which holds the tilt; ``mag0`` the heading (a turn
   about the vertical: it leaves the tilt alone), with the disturbance check's defaults,
-  declination 0 (BROAD's ENU is the magnetometer's).  It starts at the orientation of the first accelerometer and
-  magnetometer sample (not the truth) and publishes one estimate per sample.  Nothing in it
-  is taken from the truth or tuned to a trial.
+  declination 0 (BROAD's ENU is the magnetometer's).  It starts at the orientation of the
+  first accelerometer and magnetometer sample (not the truth) and publishes one estimate per
+  sample.  Nothing in it is taken from the truth or tuned to a trial.
 """
 
 from __future__ import annotations
