@@ -163,7 +163,9 @@ def test_a_vertical_heading_turns_about_the_vertical_and_leaves_the_tilt() -> No
     in the body stays; the Euler yaw's chain-rule row (Heading) tilts the body instead."""
     for roll, pitch in ((0.5, 0.8), (0.3, math.pi / 2 - 1e-4)):
         R0 = matrix_from_rpy(roll, pitch, 0.2)
-        np.testing.assert_allclose(VerticalHeading().rotation_jacobian(R0), R0[2:3, :])
+        row = VerticalHeading().rotation_jacobian(R0)
+        assert row is not None
+        np.testing.assert_allclose(row, R0[2:3, :])
         assert Heading().rotation_jacobian(R0) is None
         tilts = []
         for model in (VerticalHeading(), Heading()):

@@ -196,10 +196,11 @@ def test_command_line_convert_and_eval(tmp_path: Path, capsys: pytest.CaptureFix
 
 #: the first seconds of trial 07 the next test runs (26.5 s at rest, then fast rotations)
 HEAD_S = 60.0
-#: bounds of the next test (degrees): the default configuration measured 6.10 total and 5.36
-#: inclination (VQF: 2.10 and 1.39 on the same samples), with a margin
-TOTAL_BOUND_DEG = 7.5
-INCLINATION_BOUND_DEG = 6.5
+#: bounds of the next test (degrees): the default configuration measured 3.11 total and 2.34
+#: inclination (VQF: 2.10 and 1.39 on the same samples; before the accelerometer's low-pass and
+#: the heading about the vertical 6.10 and 5.36), with a margin
+TOTAL_BOUND_DEG = 4.0
+INCLINATION_BOUND_DEG = 3.0
 
 
 @pytest.mark.integration
