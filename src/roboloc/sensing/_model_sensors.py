@@ -21,8 +21,8 @@ state's initial value, not a constant of the model.  A landmark sensor's range o
 (``landmarkN_bias``, ``landmarkN_estimate_bias``) works the same way through
 :class:`RangeBearingToLandmark`.
 
-A mag sensor's field becomes a :class:`~roboloc.core.models.Heading` reading, levelled with the
-current roll and pitch and checked against its running reference
+A mag sensor's field becomes a :class:`~roboloc.core.models.VerticalHeading` reading, levelled
+with the current roll and pitch and checked against its running reference
 (:mod:`roboloc.sensing._magnetometer`).
 """
 
@@ -40,11 +40,11 @@ from roboloc.config.sensor_kinds import SENSOR_TABLE
 from roboloc.core.layout import OMNI_3D, BiasState, StateLayout
 from roboloc.core.models import (
     DiffDriveWheelSpeeds,
-    Heading,
     MeasurementModel,
     ModelMeasurement,
     RangeBearingToLandmark,
     RangeToBeacon,
+    VerticalHeading,
 )
 from roboloc.core.state import wrap_angle
 from roboloc.diagnostics import Diagnostics
@@ -209,7 +209,7 @@ class ModelSensors:
         if reference is None:
             reference = self._references.setdefault(sensor.name, MagnetometerReference(settings))
         reference.check(reading, msg.stamp_ns * 1e-9)
-        model = self._models.get((sensor.name, "")) or Heading(layout=self._layout)
+        model = self._models.get((sensor.name, "")) or VerticalHeading(layout=self._layout)
         self._models[(sensor.name, "")] = model
         variance = max(reading.yaw_variance, self._min_variance)
         return model, np.array([reading.yaw]), np.array([[variance]])
