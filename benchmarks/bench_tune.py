@@ -10,17 +10,23 @@ the fixes' gate on 8 logs (``--trials``, TPE, seed 0) with the mean ATE RMSE aga
 logs' ground truth as the objective; the 4 others (one per scenario) are held out.  The
 issue's target: the held-out mean ATE at least 20 % below the start configuration's.
 
-Then :func:`roboloc.fleet.batch` over 8 of the logs with 1 and 2 local workers; the wall
-times (each including the cluster's start) and the speed-up (target >= 1.7x on 2 cores).
+Then :func:`roboloc.fleet.batch` over 8 logs (seeds 1 and 2 of each scenario, as shipped unless
+``--batch-seconds`` cuts them) with 1 and 2 local workers, ``--repeat`` times each; the median
+wall times (each including the cluster's start) and the speed-up (target >= 1.7x on 2 cores).
+The batch logs are full length because a 45 s log runs in about a second, and then the
+workers' start, not the runs, is what is timed.
 
-Nothing is asserted.  Run: ``.venv/bin/python benchmarks/bench_tune.py [--trials N]``.
+Nothing is asserted.  Run: ``.venv/bin/python benchmarks/bench_tune.py [--trials N]
+[--skip-tune | --skip-batch]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import os
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -77,49 +83,72 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=24)
     parser.add_argument("--seconds", type=float, default=45.0)
     parser.add_argument("--skip-batch", action="store_true")
+    parser.add_argument("--skip-tune", action="store_true")
+    parser.add_argument(
+        "--batch-seconds", type=float, default=math.inf,
+        help="length of the batch logs (default: the scenarios as shipped, 60-120 s)",
+    )  # fmt: skip
+    parser.add_argument("--repeat", type=int, default=3, help="timed batch runs per worker count")
     args = parser.parse_args()
-    load = os.getloadavg()[0]
+    print(f"machine load (1 min) at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory(prefix="bench_tune_") as tmp:
         folder = Path(tmp)
-        tune_logs, held = fleet(folder, args.seconds)
-        logs = tune_logs + held
-        started = time.perf_counter()
-        result = tune(
-            CONFIG, logs, references=logs, params=SPEC, trials=args.trials, holdout=len(held),
-            output=folder / "tuned.yaml", seed=0, workers=2, progress=False,
-        )  # fmt: skip
-        wall = time.perf_counter() - started
-        assert result.holdout_original is not None and result.holdout_tuned is not None
-        gain = 1.0 - result.holdout_tuned / result.holdout_original
-        print(f"machine load (1 min) at start: {load:.1f} on {os.cpu_count()} cores")
-        size = f"{len(tune_logs)} tune + {len(held)} held-out logs, {args.seconds:g} s each"
-        print(f"| fleet | {size} |")
-        print("| --- | --- |")
-        print(f"| trials | {len(result.objectives)} (TPE, seed 0, 2 workers) |")
-        print(f"| tune objective: start / best (mean ATE, m) | {result.start_objective:.4f} / "
-              f"{result.best_objective:.4f} |")  # fmt: skip
-        print(f"| held-out mean ATE: start / tuned (m) | {result.holdout_original:.4f} / "
-              f"{result.holdout_tuned:.4f} ({100 * gain:.1f} % lower; target 20 %) |")  # fmt: skip
-        print(f"| tune wall time | {wall:.0f} s |")
-        for name, value in result.best_values.items():
-            print(f"| tuned {name} | {value:.4g} |")
-        for name, value in result.importances.items():
-            print(f"| importance {name} | {value:.2f} |")
-        if args.skip_batch:
-            return
-        eight = logs[:8]
-        times = {}
+        if not args.skip_tune:
+            _tune_rows(folder / "tune", args.seconds, args.trials)
+        if not args.skip_batch:
+            _batch_rows(folder / "batch", args.batch_seconds, args.repeat)
+    print(f"machine load (1 min) at end: {os.getloadavg()[0]:.1f}")
+
+
+def _tune_rows(folder: Path, seconds: float, trials: int) -> None:
+    folder.mkdir()
+    tune_logs, held = fleet(folder, seconds)
+    logs = tune_logs + held
+    started = time.perf_counter()
+    result = tune(
+        CONFIG, logs, references=logs, params=SPEC, trials=trials, holdout=len(held),
+        output=folder / "tuned.yaml", seed=0, workers=2, progress=False,
+    )  # fmt: skip
+    wall = time.perf_counter() - started
+    assert result.holdout_original is not None and result.holdout_tuned is not None
+    gain = 1.0 - result.holdout_tuned / result.holdout_original
+    size = f"{len(tune_logs)} tune + {len(held)} held-out logs, {seconds:g} s each"
+    print(f"| fleet | {size} |")
+    print("| --- | --- |")
+    print(f"| trials | {len(result.objectives)} (TPE, seed 0, 2 workers) |")
+    print(f"| tune objective: start / best (mean ATE, m) | {result.start_objective:.4f} / "
+          f"{result.best_objective:.4f} |")  # fmt: skip
+    print(f"| held-out mean ATE: start / tuned (m) | {result.holdout_original:.4f} / "
+          f"{result.holdout_tuned:.4f} ({100 * gain:.1f} % lower; target 20 %) |")  # fmt: skip
+    print(f"| tune wall time | {wall:.0f} s |")
+    for name, value in result.best_values.items():
+        print(f"| tuned {name} | {value:.4g} |")
+    for name, value in result.importances.items():
+        print(f"| importance {name} | {value:.2f} |")
+
+
+def _batch_rows(folder: Path, seconds: float, repeat: int) -> None:
+    """8 logs (seeds 1 and 2 of each scenario), timed ``repeat`` times with 1 and 2 workers;
+    each time includes the local cluster's start.  The median of each is compared."""
+    folder.mkdir()
+    tune_logs, _ = fleet(folder, seconds)
+    eight = tune_logs[:8]
+    times: dict[int, list[float]] = {1: [], 2: []}
+    for attempt in range(repeat):
         for workers in (1, 2):
             started = time.perf_counter()
-            run = batch(CONFIG, eight, out_dir=folder / f"batch{workers}", workers=workers,
-                        progress=False, plots=False)  # fmt: skip
-            times[workers] = time.perf_counter() - started
+            run = batch(CONFIG, eight, out_dir=folder / f"batch{workers}_{attempt}",
+                        workers=workers, progress=False, plots=False)  # fmt: skip
+            times[workers].append(time.perf_counter() - started)
             if run.failed:
                 raise SystemExit(f"batch failed: {[r.error for r in run.failed]}")
-        print(f"| batch, 8 logs, 1 worker | {times[1]:.1f} s |")
-        print(f"| batch, 8 logs, 2 workers | {times[2]:.1f} s |")
-        print(f"| speed-up | {times[1] / times[2]:.2f}x (target >= 1.7x) |")
-        print(f"machine load (1 min) at end: {os.getloadavg()[0]:.1f}")
+    length = "as shipped" if math.isinf(seconds) else f"{seconds:g} s each"
+    one, two = statistics.median(times[1]), statistics.median(times[2])
+    print(f"| batch, 8 logs ({length}) | median of {repeat} runs |")
+    print("| --- | --- |")
+    print(f"| 1 worker | {one:.1f} s ({', '.join(f'{t:.1f}' for t in times[1])}) |")
+    print(f"| 2 workers | {two:.1f} s ({', '.join(f'{t:.1f}' for t in times[2])}) |")
+    print(f"| speed-up | {one / two:.2f}x (target >= 1.7x) |")
 
 
 if __name__ == "__main__":
