@@ -90,3 +90,26 @@ def test_a_planar_estimate_reads_as_a_3d_one_with_zeros() -> None:
     assert P3[OMNI_3D.index("x"), OMNI_3D.index("vyaw")] == pytest.approx(0.1)
     assert P3[OMNI_3D.index("z"), OMNI_3D.index("z")] == 0.0
     assert estimate.layout.describe() == "x y yaw vx vy vyaw"
+
+
+def test_select_gives_fresh_arrays_each_call_and_a_plan_per_name_list() -> None:
+    """select keeps its index plan per list of names: each call still returns its own arrays,
+    equal to reading the entries one by one, for each list asked for in any order."""
+    rng = np.random.default_rng(5)
+    x = rng.normal(size=6)
+    P = rng.normal(size=(6, 6))
+    names_a = ("yaw", "z", "x", "vyaw")
+    names_b = ("vx", "x")
+    first_x, first_P = PLANAR.select(x, P, names_a)
+    first_x[0] = 99.0
+    first_P[:] = -1.0
+    for names in (names_a, names_b, names_a):
+        got_x, got_P = PLANAR.select(x, P, names)
+        at = [PLANAR.find(n) for n in names]
+        want_x = [x[i] if i >= 0 else 0.0 for i in at]
+        want_P = [[P[i, j] if i >= 0 and j >= 0 else 0.0 for j in at] for i in at]
+        np.testing.assert_array_equal(got_x, want_x)
+        np.testing.assert_array_equal(got_P, want_P)
+    only_x, zero_P = PLANAR.select(x, None, names_b)
+    np.testing.assert_array_equal(only_x, [x[PLANAR.index("vx")], x[PLANAR.index("x")]])
+    assert not zero_P.any()

@@ -116,6 +116,31 @@ class BiasState:
 
 
 @dataclass(frozen=True)
+class _SelectPlan:
+    """How :meth:`StateLayout.select` reads one list of names: the positions (``have``) of the
+    names the layout holds, their state indices (``source``), and the same as blocks of a
+    covariance."""
+
+    have: IntArray
+    source: IntArray
+    target_block: tuple[IntArray, IntArray]
+    source_block: tuple[IntArray, IntArray]
+
+    @staticmethod
+    def of(at: IntArray) -> _SelectPlan:
+        have = np.flatnonzero(at >= 0)
+        source = at[have]
+        target = np.ix_(have, have)
+        origin = np.ix_(source, source)
+        return _SelectPlan(
+            have=have,
+            source=source,
+            target_block=(target[0], target[1]),
+            source_block=(origin[0], origin[1]),
+        )
+
+
+@dataclass(frozen=True)
 class StateLayout:
     """Named state variables: motion variables (canonical order) then bias states.
 
@@ -130,6 +155,9 @@ class StateLayout:
     motion: tuple[str, ...]
     biases: tuple[BiasState, ...] = ()
     _index: dict[str, int] = field(init=False, repr=False, compare=False)
+    #: :meth:`select`'s index plans by the names asked for (each estimate written, published or
+    #: shown reads its pose through it, so the plan is worked out once per name list)
+    _plans: dict[tuple[str, ...], _SelectPlan] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         names = self.motion + tuple(b.name for b in self.biases)
@@ -137,6 +165,7 @@ class StateLayout:
         if len(index) != len(names):
             raise ConfigError(f"The state variables must have distinct names. Got {list(names)}.")
         object.__setattr__(self, "_index", index)
+        object.__setattr__(self, "_plans", {})
 
     @staticmethod
     def create(motion: Iterable[str], biases: Sequence[BiasState] = ()) -> StateLayout:
@@ -253,16 +282,16 @@ class StateLayout:
         a 3D one.  ``names`` defaults to every motion variable of :data:`MOTION_VARIABLES`.
         """
         wanted = tuple(names) or MOTION_VARIABLES
-        at = self.embedding(wanted)
+        plan = self._plans.get(wanted)
+        if plan is None:
+            plan = self._plans[wanted] = _SelectPlan.of(self.embedding(wanted))
         xs = np.asarray(x, dtype=np.float64)
-        have = at >= 0
         out_x = np.zeros(len(wanted))
-        out_x[have] = xs[at[have]]
+        out_x[plan.have] = xs[plan.source]
         out_P = np.zeros((len(wanted), len(wanted)))
         if P is not None:
             Ps = np.asarray(P, dtype=np.float64)
-            k = np.flatnonzero(have)
-            out_P[np.ix_(k, k)] = Ps[np.ix_(at[k], at[k])]
+            out_P[plan.target_block] = Ps[plan.source_block]
         return out_x, out_P
 
     def describe(self) -> str:
