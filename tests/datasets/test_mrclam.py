@@ -14,7 +14,7 @@ from roboloc.cli import main
 from roboloc.config import load_filter_config
 from roboloc.config.maps import load_landmark_map
 from roboloc.datasets import convert_mrclam
-from roboloc.datasets.mrclam import estimate_command_lag
+from roboloc.datasets.mrclam import POSITION_NOISE, estimate_command_lag
 from roboloc.errors import DataError
 from roboloc.io import open_log
 from roboloc.localize.runner import run_log
@@ -41,6 +41,9 @@ def test_synthetic_robot_converts_and_localizes(tmp_path: Path) -> None:
     with open_log(out / "log.mcap") as log:
         assert log.topics["/odom_cmd"].msgtype == "geometry_msgs/msg/TwistWithCovarianceStamped"
         assert log.topics["/landmarks"].msgtype == "roboloc_msgs/msg/LandmarkObservation"
+    document = yaml.safe_load((out / "config.yaml").read_text(encoding="utf-8"))
+    noise = document["roboloc_ekf"]["ros__parameters"]["process_noise_covariance"]
+    assert noise[:2] == [POSITION_NOISE, POSITION_NOISE]  # the position's own random walk
     config = load_filter_config(out / "config.yaml")
     run = run_log(config, out / "log.mcap")
     assert run.topics["/landmarks"].dropped_total == 0

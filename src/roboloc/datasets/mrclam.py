@@ -23,7 +23,10 @@ What the loader does with the data's quirks (docs/datasets.md has the figures):
   stays off): on robot 1 it makes the ATE 20 % worse (docs/datasets.md).
 * **Motion noise from the commands.**  The process noise of ``vx`` and ``vyaw`` is how fast
   the robot's own commands change (:func:`~roboloc.datasets._common.velocity_noise`, written
-  to ``notes``); the unmeasured accelerations get almost none.
+  to ``notes``); the unmeasured accelerations get almost none.  The position's own random
+  walk (:data:`POSITION_NOISE`) is small beside it: the commands describe the motion well
+  enough that a looser one left the filter underconfident and the smoother's motion prior
+  slack (docs/datasets.md).
 * Odometry stamps that repeat or go back are dropped (``odometry stamp not increasing``).
 
 Messages: ``/odom_cmd`` geometry_msgs/TwistWithCovarianceStamped (vx, and vy = 0 for a
@@ -57,6 +60,7 @@ from roboloc.sensing.messages import LandmarkObservationMsg, TwistMsg, TwistWith
 __all__ = [
     "BEARING_STD_RAD",
     "DEFAULT_LAG_S",
+    "POSITION_NOISE",
     "RANGE_STD_M",
     "convert_mrclam",
     "estimate_command_lag",
@@ -71,6 +75,9 @@ BEARING_STD_RAD = 0.02
 V_STD_MPS = 0.03
 VY_STD_MPS = 0.01
 W_STD_RADPS = 0.1
+#: The process noise density of x and y (m^2/s): the position's own random walk beside the
+#: velocity's, for motion the commands do not describe (docs/datasets.md).
+POSITION_NOISE = 3e-4
 _MAX_LAG_S = 1.0
 _MIN_OVERLAP_S = 30.0
 
@@ -234,7 +241,7 @@ def convert_mrclam(
     q_v = velocity_noise(odometry[:, 0], odometry[:, 1])
     q_w = velocity_noise(odometry[:, 0], odometry[:, 2])
     params["process_noise_covariance"] = planar_process_noise(
-        position=1e-3, yaw=2e-3, vx=q_v, vy=0.5, vyaw=q_w
+        position=POSITION_NOISE, yaw=2e-3, vx=q_v, vy=0.5, vyaw=q_w
     )
     params["initial_state"] = [x0, y0, 0.0, 0.0, 0.0, yaw0] + [0.0] * 9
     params["initial_estimate_covariance"] = [0.01, 0.01, 1e-9, 1e-9, 1e-9, 0.01] + [1e-4] * 9
