@@ -1,15 +1,17 @@
 """The live navsat node against a real ROS master, next to the live map-frame filter.
 
 A private ``rosmaster --core`` on a free loopback port, ``/use_sim_time``; ``roboloc ros1`` runs
-the map filter of ``examples/gps/dual_ekf_navsat_test1.yaml`` (it fuses ``odometry/gps``);
+the map filter of ``examples/gps/dual_ekf_navsat_test1.yaml`` (it fuses ``odometry/gps``; its
+subscription queues made deep enough for the whole span, so that a filter slowed down by a
+loaded machine falls behind instead of dropping messages);
 ``roboloc ros1 navsat`` runs the navsat transform with that file's parameters put on the
 parameter server under its name, the peer's way (the inputs by remapping ``gps/fix:=/fix``,
-``imu/data:=/imu/data``); ``rosbag play --clock`` plays the first :data:`SPAN_S` seconds of
-test1.bag faster than real time; a probe (``_navsat_probe.py``) records ``odometry/gps``,
-``gps/filtered``, ``/fix`` and ``/tf_static`` and then calls ``fromLL``, ``toLL`` and ``datum``.
-The live ``odometry/gps`` is compared with the offline chain
-(:func:`roboloc.localize.chain.run_chain`) fix by fix.  Every process is started and stopped by
-its PID.
+``imu/data:=/imu/data``); ``rosbag play --clock --wait-for-subscribers`` plays the first
+:data:`SPAN_S` seconds of test1.bag faster than real time; a probe (``_navsat_probe.py``)
+records ``odometry/gps``, ``gps/filtered``, ``/fix`` and ``/tf_static`` and then calls
+``fromLL``, ``toLL`` and ``datum``.  The live ``odometry/gps`` is compared with the offline
+chain (:func:`roboloc.localize.chain.run_chain`) fix by fix.  Every process is started and
+stopped by its PID.
 """
 
 from __future__ import annotations
@@ -39,13 +41,18 @@ IMU_TF = "0 -0.3 0.52 -1.570796327 0 1.570796327 base_link imu_link"
 GPS_TF = "0 0 0 0 0 0 base_link gps"
 SPAN_S = 75.0  # seconds of test1.bag played (of 395)
 RATE = 3.0  # playback speed (x real time)
-# Live vs offline odometry/gps, per fix (measured: 4 mm).  The transform is fitted from the map
+# Live vs offline odometry/gps, per fix (measured: 4-8 mm).  The transform is fitted from the map
 # filter's estimate at each fix: offline the filter's last tick before the fix, live the last
 # odometry/filtered that arrived before it, which can be a tick (1/30 s, ~3 cm of driving) or,
 # on a loaded machine, a few ticks older.  0.1 m allows ~3 ticks and is a tenth of the fixes'
-# own sigma (0.8-1.2 m); a wrong heading or datum is metres off.
+# own sigma (0.8-1.2 m); a wrong heading or datum is metres off.  Under load the estimate itself
+# changed, which no tolerance of this kind covers: the filter's queues of 10 (the example's)
+# dropped messages whenever the node fell ~0.1 s behind at 3x, and rosbag's fixed 1 s start delay
+# (-d 1) lost the first messages when the subscribers were slow to connect.  Hence QUEUE and
+# --wait-for-subscribers.
 TOLERANCE_M = 0.1
 PROBE = Path(__file__).with_name("_navsat_probe.py")
+QUEUE = 10_000  # messages a filter subscription may hold (more than the span has)
 
 
 @pytest.fixture
@@ -62,6 +69,17 @@ def _navsat_params() -> dict[str, object]:
     # the peer's way: the inputs by remapping, not roboloc's gps_topic / imu_topic
     del params["gps_topic"], params["imu_topic"]
     return params
+
+
+def _deep_filter_file(path: Path) -> Path:
+    """The example's map filter alone, its subscriptions' queues deep (JSON is YAML)."""
+    data = load_yaml_text(read_text(EXAMPLE), source=str(EXAMPLE))
+    assert isinstance(data, dict)
+    params = dict(data[FILTER])
+    for key in [k for k in params if k.endswith("_queue_size")]:
+        params[key] = QUEUE
+    path.write_text(json.dumps({FILTER: params}))
+    return path
 
 
 def _subscribed(uri: str, node: str, topics: list[str], proc: subprocess.Popen[bytes]) -> bool:
@@ -82,8 +100,8 @@ def test_live_navsat_matches_the_offline_chain(ros: None, peer_data: Path, tmp_p
         # argparse takes the options before the positional arguments (or right after CONFIG)
         ekf = procs.start(
             "ekf",
-            [str(roboloc), "ros1", "--node", FILTER, "--static-tf", IMU_TF, str(EXAMPLE),
-             f"__name:={FILTER}"],
+            [str(roboloc), "ros1", "--node", FILTER, "--static-tf", IMU_TF,
+             str(_deep_filter_file(tmp_path / "ekf_se_map.yaml")), f"__name:={FILTER}"],
         )  # fmt: skip
         navsat = procs.start(
             "navsat",
@@ -103,8 +121,8 @@ def test_live_navsat_matches_the_offline_chain(ros: None, peer_data: Path, tmp_p
             wait_for("the probe", (tmp_path / "ready").exists, timeout=60.0)
             player = procs.start(
                 "rosbag",
-                ["rosbag", "play", "--clock", "-r", str(RATE), "-d", "1", "-u", str(SPAN_S),
-                 "-q", str(bag)],
+                ["rosbag", "play", "--clock", "-r", str(RATE), "--wait-for-subscribers",
+                 "-u", str(SPAN_S), "-q", str(bag)],
             )  # fmt: skip
             player.wait(timeout=SPAN_S / RATE + 120.0)
             assert player.returncode == 0, procs.log("rosbag")

@@ -13,8 +13,9 @@ odometry (at rest, stamped by the wall clock) at 50 Hz throughout and, in turn:
    (robot_localization/srv/SetPose) with x=3, y=2 in ``site`` and waits for the estimate at
    x=103 (so the node read the frame from ``/tf_static``) and for the node's ``/tf``
    odom -> base_link there;
-6. publishes an odometry message with a NaN velocity, then one in an unknown child frame, each
-   until ``/diagnostics`` names ``/odom`` with its reason;
+6. publishes an odometry message with a NaN velocity, then one in an unknown child frame, then
+   one stamped 100 s ahead of the clock (a stamp jump), each until ``/diagnostics`` names
+   ``/odom`` with its reason;
 7. calls ``toggle`` (robot_localization/srv/ToggleFilterProcessing) off, off again and on,
    keeping each answer's ``status``;
 
@@ -35,6 +36,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
 from nav_msgs.msg import Odometry
+from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from robot_localization.srv import SetPose, ToggleFilterProcessing
 from std_srvs.srv import Empty
@@ -57,9 +59,10 @@ class Client:
         node.create_timer(0.02, lambda: self.odom.publish(self.odometry()))
         self.deadline = time.monotonic() + DEADLINE_S
 
-    def odometry(self, *, vx: float = 0.0, child: str = "base_link") -> Any:
+    def odometry(self, *, vx: float = 0.0, child: str = "base_link", ahead_s: float = 0.0) -> Any:
         msg = Odometry()
-        msg.header.stamp = self.node.get_clock().now().to_msg()
+        now = self.node.get_clock().now()
+        msg.header.stamp = (now + Duration(nanoseconds=round(ahead_s * 1e9))).to_msg()
         msg.header.frame_id = "odom"
         msg.child_frame_id = child
         msg.pose.pose.orientation.w = 1.0
@@ -163,10 +166,11 @@ def main(workdir: Path) -> int:
     bad_messages: list[tuple[dict[str, Any], str]] = [
         ({"vx": math.nan}, "non-finite value"),
         ({"child": "no_such_frame"}, "unknown frame"),
+        ({"ahead_s": 100.0}, "stamp far from receive time"),
     ]
     for fields, reason in bad_messages:
         while reason not in c.dropped:
-            c.odom.publish(c.odometry(**fields))  # stamped now, so newer than the last
+            c.odom.publish(c.odometry(**fields))  # newer than the last
             c.spin_for(0.2)
             if time.monotonic() > c.deadline:
                 raise SystemExit(f"/diagnostics never named {reason!r}: {c.dropped}")

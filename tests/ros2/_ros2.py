@@ -21,7 +21,7 @@ from typing import Any
 
 from ..ros1._ros import Processes, wait_for
 
-__all__ = ["REPO", "await_output", "missing_ros2", "ros2_env", "ros2_python"]
+__all__ = ["REPO", "await_output", "convert_to_ros2", "missing_ros2", "ros2_env", "ros2_python"]
 
 REPO = Path(__file__).resolve().parents[2]
 MODULES = (
@@ -118,3 +118,15 @@ def await_output(procs: Processes, process: Any, output: Path, *, timeout: float
         logs = "\n".join(procs.log(name) for name in procs.procs)
         raise AssertionError(f"{err}\n{logs}") from err
     (output.parent / "stop").write_text("")
+
+
+def convert_to_ros2(bag: Path, out: Path) -> Path:
+    """``bag`` (ROS 1) as a ROS 2 bag (sqlite3) at ``out``, with Jazzy's message definitions."""
+    convert = Path(sys.executable).with_name("rosbags-convert")
+    subprocess.run(
+        [str(convert), "--src", str(bag), "--dst", str(out), "--dst-typestore", "ros2_jazzy"],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
+    return out

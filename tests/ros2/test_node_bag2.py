@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +23,7 @@ from roboloc.localize.runner import run_log
 
 from ..conftest import PEER
 from ..ros1._ros import Processes, wait_for
-from ._ros2 import ros2_env
+from ._ros2 import convert_to_ros2, ros2_env
 
 pytestmark = pytest.mark.integration
 
@@ -46,14 +45,7 @@ def bag2_ros2(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """test2.bag as a ROS 2 bag (sqlite3) with Jazzy's message definitions."""
     if not (PEER / "test2.bag").exists():
         pytest.skip(f"robot_localization regression data not found at {PEER}")
-    out = tmp_path_factory.mktemp("bag2") / "test2"
-    convert = Path(sys.executable).with_name("rosbags-convert")
-    subprocess.run(
-        [str(convert), "--src", str(PEER / "test2.bag"), "--dst", str(out),
-         "--dst-typestore", "ros2_jazzy"],
-        check=True, capture_output=True, timeout=300,
-    )  # fmt: skip
-    return out
+    return convert_to_ros2(PEER / "test2.bag", tmp_path_factory.mktemp("bag2") / "test2")
 
 
 def _node_command(ros2: str, params: Path, config: FilterConfig, output: str) -> list[str]:

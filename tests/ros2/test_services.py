@@ -65,6 +65,7 @@ def test_services_and_bad_input(ros2: str, tmp_path: Path) -> None:
     dropped = result["dropped"]
     assert dropped.get("non-finite value", 0) >= 1, dropped
     assert dropped.get("unknown frame", 0) >= 1, dropped
+    assert dropped.get("stamp far from receive time", 0) >= 1, dropped  # a stamp jump
     assert result["estimates_at_end"] > result["estimates_after_enable"]
     assert "enabled." in log and "reset." in log
 

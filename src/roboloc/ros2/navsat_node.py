@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
@@ -64,7 +65,10 @@ except ImportError:  # pragma: no cover - depends on the installation
 
 
 def _stamp_ns(stamp_ns: int) -> Any:
-    return ros_time(stamp_ns * 1e-9)
+    """builtin_interfaces/Time of a stamp in nanoseconds, exactly (through float seconds it
+    would be off by up to ~120 ns: an output's stamp must be its fix's own)."""
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 class NavSatNode:
