@@ -21,7 +21,7 @@ ROS2_VENV := .venv-ros2
 $(ROS2_VENV)/bin/roboloc: pyproject.toml
 	$(PY) -m venv $(ROS2_VENV)
 	$(ROS2_VENV)/bin/python -m pip install --quiet --upgrade pip
-	$(ROS2_VENV)/bin/python -m pip install --quiet -e '.[ros2]'
+	$(ROS2_VENV)/bin/python -m pip install --quiet -e '.[ros2,view]'
 	$(ROS2_VENV)/bin/python -m roboloc.ros2.build_interfaces --work $(ROS2_VENV)/build-interfaces
 	touch $(ROS2_VENV)/bin/roboloc
 

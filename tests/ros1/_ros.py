@@ -20,7 +20,10 @@ import time
 import xmlrpc.client
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
+
+if TYPE_CHECKING:
+    from ..view._client import Received
 
 __all__ = [
     "Processes",
@@ -28,6 +31,7 @@ __all__ = [
     "master_call",
     "missing_ros",
     "python",
+    "read_view",
     "ros_env",
     "ros_master",
     "wait_for",
@@ -177,3 +181,16 @@ def ros_master(tmp: Path) -> Iterator[tuple[Processes, str]]:
 def python() -> str:
     """The interpreter of this test run (the venv's, which sees Debian's rospy)."""
     return sys.executable
+
+
+def read_view(port: int, *, frames: int, timeout_s: float = 60.0) -> Received:
+    """What a live node's Foxglove view (``--foxglove 127.0.0.1:PORT``) sends in its first
+    ``frames`` data frames, read by the view tests' WebSocket client (connecting as soon as the
+    server is up, within ``timeout_s``)."""
+    from ..view._client import FoxgloveClient
+
+    client = FoxgloveClient(f"ws://127.0.0.1:{port}", timeout_s=timeout_s)
+    try:
+        return client.read(until_closed=False, limit=frames)
+    finally:
+        client.close()

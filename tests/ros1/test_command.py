@@ -59,3 +59,19 @@ def test_other_stray_arguments_are_refused(capsys: pytest.CaptureFixture[str]) -
     with pytest.raises(SystemExit):
         main(["run", "cfg.yaml", "--bag", "x.bag", "stray"])
     assert "unrecognized arguments: stray" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["ros1", "ros2"])
+def test_foxglove_options_of_the_live_nodes(
+    command: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a live view stops with its node: no lingering
+    assert main([command, "--foxglove", "0", "--foxglove-linger", "3"]) == EXIT_CONFIG
+    assert "The '--foxglove-linger' parameter is for runs over a log" in capsys.readouterr().err
+    # the navsat node has no estimate to show
+    assert main([command, "--foxglove", "0", "navsat"]) == EXIT_CONFIG
+    err = capsys.readouterr().err
+    why = {"ros1": "has no estimate to show", "ros2": "not of the navsat node"}[command]
+    assert "--foxglove" in err and why in err, err
+    assert main([command, "--foxglove", "not-a-port"]) == EXIT_CONFIG
+    assert "not-a-port" in capsys.readouterr().err

@@ -1,6 +1,8 @@
 """Feasibility probe: ``_pubsub.py pub WORKDIR`` publishes nav_msgs/Odometry at 20 Hz until
 ``WORKDIR/stop`` exists; ``_pubsub.py sub WORKDIR`` writes the first 5 it receives to
-``WORKDIR/received.json`` and exits.  Both stop by themselves after 60 s."""
+``WORKDIR/received.json`` and exits.  ``_pubsub.py drive WORKDIR`` publishes, as ``pub`` does,
+odometry for a filter: stamped by the clock, 1 m/s forward, with a twist covariance.  All stop
+by themselves after 60 s."""
 
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ def main(mode: str, workdir: Path) -> int:
     node = rclpy.create_node(f"roboloc_test_{mode}")
     received: list[dict[str, Any]] = []
     deadline = time.monotonic() + 60.0
-    if mode == "pub":
+    if mode in ("pub", "drive"):
         pub = node.create_publisher(Odometry, "odom", 10)
         k = 0
         while time.monotonic() < deadline and not (workdir / "stop").exists():
@@ -29,6 +31,12 @@ def main(mode: str, workdir: Path) -> int:
             msg.child_frame_id = "base_link"
             msg.pose.pose.position.x = float(k)
             msg.pose.covariance[0] = 0.5
+            if mode == "drive":
+                msg.header.stamp = node.get_clock().now().to_msg()
+                msg.pose.pose.orientation.w = 1.0
+                msg.twist.twist.linear.x = 1.0
+                for i in range(6):
+                    msg.twist.covariance[7 * i] = 0.01
             pub.publish(msg)
             k += 1
             time.sleep(0.05)

@@ -7,17 +7,22 @@ transform (navsat_transform_node).  A CONFIG file called ``navsat`` is given as 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+from roboloc.commands._view import add_view_arguments, open_session, view_options
 from roboloc.errors import ConfigError, FrameError
 
 if TYPE_CHECKING:
+    from roboloc.config import FilterConfig
+    from roboloc.localize.live import LiveView
     from roboloc.localize.runner import StaticTf
 
 __all__ = [
     "NAVSAT_MODE",
     "add_arguments",
     "add_live_options",
+    "live_view",
     "run",
     "split_mode",
     "split_ros_args",
@@ -45,6 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--node", help="which node of a multi-node parameter file to run")
     add_live_options(parser)
+    add_view_arguments(parser, replay=False)
 
 
 def add_live_options(parser: argparse.ArgumentParser) -> None:
@@ -64,6 +70,33 @@ def add_live_options(parser: argparse.ArgumentParser) -> None:
         metavar='"x y z yaw pitch roll parent child"',
         help="a static transform, in static_transform_publisher's argument order (repeatable)",
     )
+
+
+def live_view(
+    args: argparse.Namespace, static: list[StaticTf]
+) -> Callable[[FilterConfig], LiveView] | None:
+    """What opens the filter node's view (``--foxglove``, as for ``roboloc run``), or None.
+
+    The view opens once the node's parameters are known: the same session ``roboloc run``
+    serves, fed with the live filter's estimates and measurement outcomes.
+
+    Raises:
+        ConfigError: a bad address, or ``--foxglove-linger`` (a live view stops with its node).
+    """
+    options = view_options(args)
+    if options is None:
+        return None
+    if args.foxglove_linger is not None:
+        raise ConfigError(
+            "The '--foxglove-linger' parameter is for runs over a log; a live node's view stops "
+            f"with the node. Got --foxglove-linger {args.foxglove_linger}."
+        )
+
+    def open_view(config: FilterConfig) -> LiveView:
+        topics = [s.topic for s in config.sensors]
+        return open_session(options, config, log=None, topics=topics, static_transforms=static)
+
+    return open_view
 
 
 def static_transforms(args: argparse.Namespace) -> list[StaticTf]:
@@ -117,11 +150,17 @@ def run(args: argparse.Namespace) -> int:
     if args.node and config_path is None:
         raise ConfigError("--node picks a node of a CONFIG file; no CONFIG was given.")
     static = static_transforms(args)
+    open_view = live_view(args, static)
     if navsat:
         if args.reorder_window is not None:
             raise ConfigError(
                 "--reorder-window is an option of the filter node; the navsat node "
                 "(roboloc ros1 navsat) has no measurement queue to reorder."
+            )
+        if open_view is not None:
+            raise ConfigError(
+                "--foxglove is an option of the filter node; the navsat node (roboloc ros1 "
+                "navsat) has no estimate to show."
             )
         if config_path is not None:
             # check the file before ROS is touched, so that a bad one fails at once
@@ -143,4 +182,5 @@ def run(args: argparse.Namespace) -> int:
         static_transforms=static,
         ros_args=remaps,
         reorder_window=window,
+        open_view=open_view,
     )

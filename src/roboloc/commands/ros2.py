@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import argparse
 
-from roboloc.commands.ros1 import add_live_options, split_mode, static_transforms
+from roboloc.commands._view import add_view_arguments
+from roboloc.commands.ros1 import add_live_options, live_view, split_mode, static_transforms
 from roboloc.errors import ConfigError
 
 __all__ = ["add_arguments", "run"]
@@ -37,6 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="run as a managed (lifecycle) node: configure, activate, deactivate, cleanup",
     )
+    add_view_arguments(parser, replay=False)
     parser.add_argument(
         "--ros-args",
         dest="ros_args",
@@ -57,11 +59,12 @@ def run(args: argparse.Namespace) -> int:
         )
     config_path = rest[0] if rest else None
     static = static_transforms(args)
+    open_view = live_view(args, static)
     if navsat:
-        if args.reorder_window is not None or args.lifecycle:
+        if args.reorder_window is not None or args.lifecycle or open_view is not None:
             raise ConfigError(
-                "--reorder-window and --lifecycle are options of the filter node, not of the "
-                "navsat node (roboloc ros2 navsat)."
+                "--reorder-window, --lifecycle and --foxglove are options of the filter node, "
+                "not of the navsat node (roboloc ros2 navsat)."
             )
         if config_path is not None:
             from roboloc.config import load_navsat_file
@@ -92,4 +95,5 @@ def run(args: argparse.Namespace) -> int:
         ros_args=list(args.ros_args),
         reorder_window=window,
         lifecycle=args.lifecycle,
+        open_view=open_view,
     )

@@ -32,13 +32,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
+from typing import Protocol
 
 import numpy as np
 
 from roboloc.config import FilterConfig
 from roboloc.core import _prep_kernels as _prep
-from roboloc.core.fusion import FusionSettings
+from roboloc.core.fusion import AnyMeasurement, FusionSettings, OutcomeCallback
+from roboloc.core.measurement import Outcome
 from roboloc.core.state import Gaussian
 from roboloc.diagnostics import Diagnostics
 from roboloc.errors import ConfigError, DataError, FrameError
@@ -62,6 +64,7 @@ __all__ = [
     "DEFAULT_REORDER_WINDOW",
     "SET_POSE_VARIANCE",
     "LiveLocalizer",
+    "LiveView",
     "live_settings",
     "warm_up",
 ]
@@ -77,6 +80,20 @@ _BAD_POSE = {
     _prep.BAD_NEGATIVE: "has a negative variance",
     _prep.BAD_ASYMMETRIC: "has a covariance that is not symmetric",
 }
+
+
+class LiveView(Protocol):
+    """What a live node shows its estimates and measurement outcomes on (``--foxglove``): the
+    callbacks ``roboloc run`` gives the runner, then ``finish`` and ``close`` when the node stops.
+    :class:`roboloc.view.ViewSession` is one."""
+
+    def estimate(self, estimate: Gaussian) -> None: ...
+
+    def outcome(self, measurement: AnyMeasurement, outcome: Outcome) -> None: ...
+
+    def finish(self) -> None: ...
+
+    def close(self) -> None: ...
 
 
 def live_settings(config: FilterConfig, reorder_window: float) -> FusionSettings:
@@ -144,6 +161,8 @@ class LiveLocalizer(Localizer):
         diagnostics: where counts and warnings go.
         reorder_window: seconds within which a late message is fused in stamp order (by
             rewinding); 0 fuses every late message the peer's way, without prediction.
+        on_outcome, on_estimate: called with each measurement's outcome and each estimate a
+            tick makes, as for :class:`~roboloc.localize.runner.Localizer` (a view).
     """
 
     def __init__(
@@ -154,6 +173,8 @@ class LiveLocalizer(Localizer):
         static_transforms: Iterable[StaticTf] = (),
         diagnostics: Diagnostics | None = None,
         reorder_window: float = DEFAULT_REORDER_WINDOW,
+        on_outcome: OutcomeCallback | None = None,
+        on_estimate: Callable[[Gaussian], None] | None = None,
     ) -> None:
         if not (math.isfinite(reorder_window) and reorder_window >= 0.0):
             raise ConfigError(
@@ -166,6 +187,8 @@ class LiveLocalizer(Localizer):
             static_transforms=static_transforms,
             diagnostics=diagnostics,
             settings=live_settings(config, reorder_window),
+            on_outcome=on_outcome,
+            on_estimate=on_estimate,
         )
         self.stamps = StampSanity.from_config(
             config, clock="receive time", warn=self.diagnostics.warn

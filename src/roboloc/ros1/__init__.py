@@ -11,10 +11,11 @@ packages (Debian's ``python3-rospy`` and friends, see docs/ros1.md).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
+from roboloc.config import FilterConfig
 from roboloc.errors import ConfigError
-from roboloc.localize.live import DEFAULT_REORDER_WINDOW
+from roboloc.localize.live import DEFAULT_REORDER_WINDOW, LiveView
 from roboloc.localize.runner import StaticTf
 
 __all__ = ["run_navsat_node", "run_node"]
@@ -34,6 +35,7 @@ def run_node(
     static_transforms: Sequence[StaticTf] = (),
     ros_args: Sequence[str] = (),
     reorder_window: float = DEFAULT_REORDER_WINDOW,
+    open_view: Callable[[FilterConfig], LiveView] | None = None,
 ) -> int:
     """Run the live node until ROS shuts it down (see :func:`roboloc.ros1.node.run_node`).
 
@@ -50,6 +52,7 @@ def run_node(
         static_transforms=static_transforms,
         ros_args=ros_args,
         reorder_window=reorder_window,
+        open_view=open_view,
     )
 
 

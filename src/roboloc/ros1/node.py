@@ -24,7 +24,7 @@ import logging
 import math
 import sys
 import threading
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import rospy
@@ -45,7 +45,7 @@ from roboloc.errors import DataError, FrameError, RobolocError
 from roboloc.frames import estimate_pose, map_from_odom, world_from_base
 from roboloc.io import to_record
 from roboloc.io.outgoing import diagnostics_state, live_summary, topic_warnings
-from roboloc.localize.live import DEFAULT_REORDER_WINDOW, LiveLocalizer, warm_up
+from roboloc.localize.live import DEFAULT_REORDER_WINDOW, LiveLocalizer, LiveView, warm_up
 from roboloc.localize.runner import StaticTf
 from roboloc.sensing.messages import PoseMsg
 
@@ -85,6 +85,7 @@ class LocalizationNode:
         static_transforms: Iterable[StaticTf] = (),
         reorder_window: float = DEFAULT_REORDER_WINDOW,
         start_timer: bool = True,
+        view: LiveView | None = None,
     ) -> None:
         self.config = config
         self.name = str(rospy.get_name())
@@ -97,6 +98,9 @@ class LocalizationNode:
             tree=self.frames,
             static_transforms=static_transforms,
             reorder_window=reorder_window,
+            # the localizer runs under the lock, so the view is fed from one thread at a time
+            on_outcome=None if view is None else view.outcome,
+            on_estimate=None if view is None else view.estimate,
         )
         self.broadcaster = tf2_ros.TransformBroadcaster()
         self._last_tf_stamp = -math.inf
@@ -355,8 +359,13 @@ def run_node(
     static_transforms: Sequence[StaticTf] = (),
     ros_args: Sequence[str] = (),
     reorder_window: float = DEFAULT_REORDER_WINDOW,
+    open_view: Callable[[FilterConfig], LiveView] | None = None,
 ) -> int:
     """Run the node until ROS shuts it down; returns the exit code.
+
+    ``open_view(config)``, when given, opens a view (``--foxglove``) once the parameters are
+    known; the filter's estimates and measurement outcomes go to it, and it is finished and
+    closed when the node stops.
 
     Without ``config_path`` the parameters are the node's private ones on the parameter server
     (the peer's way); with it, they come from that file.  ``ros_args`` are ROS remapping
@@ -370,14 +379,18 @@ def run_node(
     if config is not None and config.node_name:
         name = config.node_name.rsplit("/", 1)[-1]
     rospy.init_node(name, argv=[sys.argv[0], *ros_args])
+    view: LiveView | None = None
     try:
         if config is None:
             params = rospy.get_param("~", {})
             config = config_from_params(params, node_name=str(rospy.get_name()))
+        view = None if open_view is None else open_view(config)
         localization = LocalizationNode(
-            config, static_transforms=static_transforms, reorder_window=reorder_window
+            config, static_transforms=static_transforms, reorder_window=reorder_window, view=view
         )
     except RobolocError as err:
+        if view is not None:
+            view.close()
         rospy.signal_shutdown(f"configuration error: {err}")
         raise
     rospy.loginfo(
@@ -391,4 +404,7 @@ def run_node(
     rospy.spin()
     localization.shutdown()
     print(localization.summary(), flush=True)
+    if view is not None:
+        view.finish()
+        view.close()
     return 0

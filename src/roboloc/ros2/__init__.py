@@ -36,7 +36,7 @@ def _run(module: str, options: dict[str, Any]) -> int:
 def run_node(**options: Any) -> int:
     """Run the live filter node until it is shut down; ``options`` are those of
     :func:`roboloc.ros2.node.run_node` (``config_path``, ``node``, ``static_transforms``,
-    ``ros_args``, ``reorder_window``, ``lifecycle``).
+    ``ros_args``, ``reorder_window``, ``lifecycle``, ``open_view``).
 
     Raises:
         ConfigError: rclpy or a message package is not installed, or a parameter is invalid.

@@ -60,7 +60,7 @@ from roboloc.io.outgoing import (
     live_summary,
     topic_warnings,
 )
-from roboloc.localize.live import DEFAULT_REORDER_WINDOW, LiveLocalizer, warm_up
+from roboloc.localize.live import DEFAULT_REORDER_WINDOW, LiveLocalizer, LiveView, warm_up
 from roboloc.localize.runner import StaticTf
 from roboloc.sensing.messages import PoseMsg
 
@@ -132,6 +132,7 @@ class FilterNode:
         static_transforms: extra fixed transforms (``--static-tf``).
         reorder_window: see :class:`~roboloc.localize.live.LiveLocalizer`.
         start_timer: run the filter from a timer (False lets a caller drive :meth:`step`).
+        view: where the estimates and measurement outcomes are shown too (``--foxglove``).
     """
 
     def __init__(
@@ -142,12 +143,17 @@ class FilterNode:
         static_transforms: Iterable[StaticTf] = (),
         reorder_window: float = DEFAULT_REORDER_WINDOW,
         start_timer: bool = True,
+        view: LiveView | None = None,
     ) -> None:
         self.node = node
         self.config = config
         self.name = str(node.get_fully_qualified_name())
         self.localizer = LiveLocalizer(
-            config, static_transforms=static_transforms, reorder_window=reorder_window
+            config,
+            static_transforms=static_transforms,
+            reorder_window=reorder_window,
+            on_outcome=None if view is None else view.outcome,
+            on_estimate=None if view is None else view.estimate,
         )
         self._reported: dict[str, tuple[int, int]] = {}
         self.published = 0
@@ -487,6 +493,7 @@ def run_node(
     ros_args: Sequence[str] = (),
     reorder_window: float = DEFAULT_REORDER_WINDOW,
     lifecycle: bool = False,
+    open_view: Callable[[FilterConfig], LiveView] | None = None,
 ) -> int:
     """Run the node until it is shut down (SIGINT, SIGTERM); returns the exit code.
 
@@ -494,6 +501,10 @@ def run_node(
     waits, unconfigured, for the lifecycle transitions (``configure`` makes the filter's topics
     and services, ``activate`` starts the filter, ``deactivate`` stops it, ``cleanup`` removes
     it).
+
+    ``open_view(config)``, when given, opens a view (``--foxglove``) once the parameters are
+    checked; the filter's estimates and measurement outcomes go to it, and it is finished and
+    closed when the node stops.
 
     ``config_path`` is handed to rclpy as a parameter file (after those of ``ros_args``, which
     are the arguments that followed ``--ros-args``).  Without a ``__node`` remapping the node
@@ -522,12 +533,14 @@ def run_node(
             static_transforms=static_transforms,
             reorder_window=reorder_window,
             start_timer=start,
+            view=view,
         )
         if not start:
             made.stop()  # until activated: no ticks, incoming messages dropped
         return made
 
     ros_node = _managed_node(name, make) if lifecycle else rclpy.create_node(name)
+    view: LiveView | None = None
     try:
         qualified = str(ros_node.get_fully_qualified_name())
         config = parse_filter_params(
@@ -535,8 +548,11 @@ def run_node(
             source=", ".join(files) if files else "the node's parameters",
             node_name=qualified,
         )
+        view = None if open_view is None else open_view(config)
         localization = None if lifecycle else make(ros_node)
     except Exception:
+        if view is not None:
+            view.close()
         ros_node.destroy_node()
         rclpy.try_shutdown()
         raise
@@ -556,6 +572,9 @@ def run_node(
             localization = ros_node.filter
         if localization is not None:
             print(localization.summary(), flush=True)
+        if view is not None:
+            view.finish()
+            view.close()
         ros_node.destroy_node()
         rclpy.try_shutdown()
     return 0
