@@ -46,7 +46,7 @@ RATE = 3.0  # playback speed (x real time)
 # odometry/filtered that arrived before it, which can be a tick (1/30 s, ~3 cm of driving) or,
 # on a loaded machine, a few ticks older.  0.1 m allows ~3 ticks and is a tenth of the fixes'
 # own sigma (0.8-1.2 m); a wrong heading or datum is metres off.  Under load the estimate itself
-# changed, which no tolerance of this kind covers: the filter's queues of 10 (the example's)
+# could change, which no tolerance of this kind covers: the filter's queues of 10 (the example's)
 # dropped messages whenever the node fell ~0.1 s behind at 3x, and rosbag's fixed 1 s start delay
 # (-d 1) lost the first messages when the subscribers were slow to connect.  Hence QUEUE and
 # --wait-for-subscribers.
