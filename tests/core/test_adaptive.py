@@ -247,6 +247,66 @@ def test_a_whiteness_step_is_clipped_and_bounded_and_the_estimator_checked() -> 
     assert scale.samples == 21
 
 
+def _position_scale(true_q: float, configured_q: float) -> tuple[FloatArray, Ekf]:
+    """A position random walk of variance ``true_q`` per second, fixes at 10 Hz (1 cm, as
+    reported) and a still robot's odometry (1 cm/s, as reported) at 10 Hz, a filter whose
+    position process noise is ``configured_q``: the position estimator's scale after each
+    step, the filter and the number of fixes."""
+    rng = np.random.default_rng(8)
+    q = np.eye(STATE_SIZE) * 1e-6
+    q[0, 0] = q[1, 1] = configured_q
+    ekf = Ekf(process_noise=q, initial_covariance=np.eye(STATE_SIZE) * 1e-4)
+    estimator = AdaptiveNoise(window=20, lower=1e-3, upper=1e3, estimator="position")
+    loop = FusionLoop(ekf, FusionSettings(adaptive_process_noise=estimator))
+    position = np.zeros(2)
+    values = []
+    for k in range(3000):  # 300 s
+        t = 0.1 * k
+        position += rng.normal(0.0, math.sqrt(true_q * 0.1), 2)
+        z = position + rng.normal(0.0, 0.01, 2)
+        loop.add(Measurement.create("pose0_pose", "/gps", t, [0, 1], z, np.eye(2) * 1e-4))
+        twist = rng.normal(0.0, 0.01, 3)
+        loop.add(Measurement.create("odom0_twist", "/odom", t, [VX, VY, VYAW], twist,
+                                    np.eye(3) * 1e-4))  # fmt: skip
+        loop.update(t)
+        assert loop.adaptation is not None and loop.adaptation.process is not None
+        values.append(loop.adaptation.process.value)
+    return np.array(values), ekf
+
+
+@pytest.mark.parametrize("ratio", [0.1, 1.0, 10.0])
+def test_the_position_estimator_finds_the_true_position_process_noise(ratio: float) -> None:
+    """The position's process noise 10x too large, right, 10x too small: the scale learnt from
+    the fixes' NIS (the odometry's left out) has a geometric mean over the second half of the
+    true ratio within 30 %, and it scales the position block of ``Q`` only."""
+    values, ekf = _position_scale(1e-3, 1e-3 / ratio)
+    mean = math.exp(float(np.mean(np.log(values[1500:]))))
+    assert mean == pytest.approx(ratio, rel=0.3)
+    last = values[-1]
+    assert ekf.Q[0, 0] == pytest.approx(1e-3 / ratio * last, rel=0.02)
+    assert ekf.Q[1, 1] == pytest.approx(1e-3 / ratio * last, rel=0.02)
+    assert ekf.Q[VX, VX] == 1e-6 and ekf.Q[VYAW, VYAW] == 1e-6
+
+
+def test_the_position_estimator_learns_from_position_sources_only() -> None:
+    """Only the fused fixes move it: one update per fix, none per odometry message."""
+    rng = np.random.default_rng(9)
+    ekf = Ekf(process_noise=np.eye(STATE_SIZE) * 1e-3, initial_covariance=np.eye(STATE_SIZE))
+    estimator = AdaptiveNoise(window=10, estimator="position")
+    loop = FusionLoop(ekf, FusionSettings(adaptive_process_noise=estimator))
+    for k in range(100):
+        t = 0.1 * k
+        twist = rng.normal(0.0, 0.3, 3)  # 30x its reported standard deviation
+        loop.add(Measurement.create("odom0_twist", "/odom", t, [VX, VY, VYAW], twist,
+                                    np.eye(3) * 1e-4))  # fmt: skip
+        if k % 5 == 0:
+            z = rng.normal(0.0, 0.1, 2)
+            loop.add(Measurement.create("pose0_pose", "/gps", t, [0, 1], z, np.eye(2) * 0.01))
+        loop.update(t)
+    assert loop.adaptation is not None and loop.adaptation.process is not None
+    assert loop.adaptation.process.samples == 20
+
+
 def _kidnap(loop: FusionLoop) -> list[float]:
     """Fixes at 5 Hz and a still robot's odometry at 10 Hz; at 20 s the robot is carried
     10 m along x: the errors of x after each fix."""

@@ -68,7 +68,7 @@ def test_the_keys_are_parsed() -> None:
         ({"adaptive_process_noise_bounds": [0.0, 1.0]}, "'adaptive_process_noise_bounds' "
          "parameter must be two numbers 0 < lower"),
         ({"adaptive_process_noise_estimator": "mean"}, "'adaptive_process_noise_estimator' "
-         "parameter must be one of nis, whiteness. Got 'mean'"),
+         "parameter must be one of nis, whiteness, position. Got 'mean'"),
         ({"divergence_recovery": "yes"}, "'divergence_recovery' parameter must be a boolean"),
         ({"divergence_window": 0}, "'divergence_window' parameter must be at least 1"),
         ({"divergence_probability": 0.5}, "'divergence_probability' parameter must be at most "

@@ -3,8 +3,8 @@
 Per sensor: ``<name>_adaptive_noise`` (false), ``<name>_adaptive_noise_window`` (50
 measurements) and ``<name>_adaptive_noise_bounds`` ([0.1, 100]).  Per filter:
 ``adaptive_process_noise`` (false), ``adaptive_process_noise_window`` (200),
-``adaptive_process_noise_bounds`` ([0.1, 10]), ``adaptive_process_noise_estimator`` ("nis" or
-"whiteness"); ``divergence_recovery`` (false),
+``adaptive_process_noise_bounds`` ([0.1, 10]), ``adaptive_process_noise_estimator`` ("nis",
+"whiteness" or "position"); ``divergence_recovery`` (false),
 ``divergence_window`` (10 measurements), ``divergence_probability`` (1e-4).
 """
 

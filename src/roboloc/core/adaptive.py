@@ -12,6 +12,10 @@ each fused measurement; docs/adaptive.md explains each estimator and its default
   the innovation covariance ``HPH'`` takes; a measurement further than ``outlier`` per degree
   of freedom counts as ``outlier`` (a bounded influence: one wild reading moves the scale by at
   most ``(outlier - 1) / N``).
+  The "position" form of the process scale learns only from fused measurements of the
+  position (a fix, a range or landmark model) and scales only the position block of ``Q``
+  (``Q <- D Q0 D``, ``D`` = ``sqrt(s)`` on x, y, z): the fixes measure the position, so their
+  innovations tell how large the position's share of ``Q`` should be, not the velocities'.
 * :class:`DivergenceMonitor`: per source, the sum of the last ``window`` squared distances
   (each capped at its own chi-square quantile, so that one outlier alone cannot trip it)
   against the chi-square quantile of their summed degrees of freedom at ``probability``.  A
@@ -62,7 +66,7 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 #: The estimators of a noise scale (:class:`AdaptiveNoise`).
-ESTIMATORS = ("nis", "whiteness")
+ESTIMATORS = ("nis", "whiteness", "position")
 #: what the fusion loop hands over: measurements, and the samples of a driving IMU
 AnyObservation = Measurement | ModelMeasurement | ImuSample
 
@@ -79,7 +83,9 @@ class AdaptiveNoise:
             this, > 1.
         estimator: "nis" (the scale at which the mean NIS per degree of freedom is 1) or, for
             the process noise only, "whiteness" (the scale at which the position fixes'
-            successive normalised innovations are uncorrelated; docs/adaptive.md).
+            successive normalised innovations are uncorrelated) or "position" (a scale on the
+            position block of ``Q`` only, at which the fused position measurements' mean NIS
+            per degree of freedom is 1; docs/adaptive.md).
     """
 
     window: int = 50
@@ -281,8 +287,15 @@ def inflate(P: FloatArray, indices: npt.ArrayLike, factor: float) -> None:
     """Scale in place the variances of ``indices`` by ``factor`` (>= 1) and their covariances
     with the other states by ``sqrt(factor)``: ``P <- D P D`` with ``D`` = ``sqrt(factor)`` on
     ``indices`` and 1 elsewhere."""
+    if factor > 1.0:
+        _scale_block(P, indices, factor)
+
+
+def _scale_block(P: FloatArray, indices: npt.ArrayLike, factor: float) -> None:
+    """``P <- D P D`` in place, ``D`` = ``sqrt(factor)`` on ``indices`` and 1 elsewhere (any
+    factor > 0: it keeps ``P`` positive semi-definite)."""
     idx = np.asarray(indices, dtype=np.int64)
-    if idx.size == 0 or not factor > 1.0:
+    if idx.size == 0:
         return
     d = np.ones(P.shape[0])
     d[idx] = math.sqrt(factor)
@@ -333,6 +346,7 @@ class Adaptation:
         self._applied_q = 1.0
         self.process = None if process is None else NoiseScale(process)
         self._whiteness = process is not None and process.estimator == "whiteness"
+        self._position_only = process is not None and process.estimator == "position"
         found = (filt.layout.find(name) for name in ("x", "y", "z"))
         self._position = frozenset(i for i in found if i >= 0) - self._pinned
         #: the whitened position innovation of the measurement being fused, by source
@@ -415,6 +429,9 @@ class Adaptation:
             scale.update(nis, size)
         elif self._whiteness:
             self._learn_whiteness(measurement, outcome.status == "fused")
+        elif self.process is not None and self._position_only:
+            if outcome.status == "fused" and self._measures_position(measurement):
+                self.process.update(nis, size)
         elif self.process is not None:
             self.process.update(nis, size)
         if self.monitor is None or scale is not None:
@@ -471,6 +488,10 @@ class Adaptation:
             return
         process.update_correlation(float(u @ previous) / u.size)
 
+    def _measures_position(self, measurement: Measurement | ModelMeasurement) -> bool:
+        """Whether the measurement observes a position state (x, y or z, not pinned)."""
+        return any(i in self._position for i in self._states_of(measurement))
+
     def _dof(self, measurement: Measurement | ModelMeasurement) -> int:
         """The measurement's degrees of freedom: its rows less those of pinned states (measured
         as the constant the state is pinned at, they add nothing to its squared distance)."""
@@ -498,7 +519,12 @@ class Adaptation:
             return
         value = process.value
         if force or abs(value - self._applied_q) > 0.01 * self._applied_q:
-            self.filter.Q = self._Q0 * value
+            if self._position_only:
+                Q = self._Q0.copy()
+                _scale_block(Q, sorted(self._position), value)
+                self.filter.Q = Q
+            else:
+                self.filter.Q = self._Q0 * value
             self._applied_q = value
 
     @property
