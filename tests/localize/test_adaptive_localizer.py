@@ -51,6 +51,10 @@ def test_the_keys_are_parsed() -> None:
                     "adaptive_process_noise_estimator": "whiteness"})  # fmt: skip
     assert white.adaptive_process_noise is not None
     assert white.adaptive_process_noise.estimator == "whiteness"
+    position = config({**ODOM, "adaptive_process_noise": True,
+                       "adaptive_process_noise_estimator": "position"})  # fmt: skip
+    assert position.adaptive_process_noise is not None
+    assert position.adaptive_process_noise.estimator == "position"
     assert c.divergence is not None
     assert (c.divergence.window, c.divergence.probability) == (4, 1e-3)
 
