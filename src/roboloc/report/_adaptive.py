@@ -27,16 +27,16 @@ __all__ = [
 #: eight scenarios (docs/adaptive.md, "In the demo"), adapting the wheel odometry's noise takes
 #: it out of the divergence monitor and gave back the figures of the fixed noise.
 ADAPTIVE_SENSOR_KINDS: frozenset[str] = frozenset()
-#: The demo's process-noise scale: the position estimator over 20 fixes, bounds [0.01, 10]
+#: The demo's process-noise scale: the position estimator over 15 fixes, bounds [0.01, 10]
 #: (docs/adaptive.md, "In the demo"): a scale on the position block of ``Q`` only, learnt from
 #: the fused fixes' NIS.  The NIS estimator over every trusted sensor fell to its lower bound,
 #: after which the filter followed neither the kidnap nor the slip (the IMU's and the
 #: odometry's unmodelled errors); the whiteness estimator's fixed point is biased by the
 #: odometry's scale error (a drift that reads as too little process noise).  A window of 10
-#: fixes puts more scenarios inside their bounds but makes the kidnap's NEES worse than the
-#: fixed noise's; of 5, 10, 20 and 50 fixes, 20 is the shortest that did not (seed 1).
+#: fixes makes the kidnap's NEES worse than the fixed noise's on seeds 1-3; of 5, 10, 15, 20
+#: and 50 fixes, 15 is the shortest that did not.
 ADAPTIVE_PROCESS_NOISE: AdaptiveNoise | None = AdaptiveNoise(
-    window=20, lower=0.01, upper=10.0, estimator="position"
+    window=15, lower=0.01, upper=10.0, estimator="position"
 )
 
 
