@@ -51,6 +51,10 @@ def test_the_keys_are_parsed() -> None:
                     "adaptive_process_noise_estimator": "whiteness"})  # fmt: skip
     assert white.adaptive_process_noise is not None
     assert white.adaptive_process_noise.estimator == "whiteness"
+    position = config({**ODOM, "adaptive_process_noise": True,
+                       "adaptive_process_noise_estimator": "position"})  # fmt: skip
+    assert position.adaptive_process_noise is not None
+    assert position.adaptive_process_noise.estimator == "position"
     assert c.divergence is not None
     assert (c.divergence.window, c.divergence.probability) == (4, 1e-3)
 
@@ -68,7 +72,7 @@ def test_the_keys_are_parsed() -> None:
         ({"adaptive_process_noise_bounds": [0.0, 1.0]}, "'adaptive_process_noise_bounds' "
          "parameter must be two numbers 0 < lower"),
         ({"adaptive_process_noise_estimator": "mean"}, "'adaptive_process_noise_estimator' "
-         "parameter must be one of nis, whiteness. Got 'mean'"),
+         "parameter must be one of nis, whiteness, position. Got 'mean'"),
         ({"divergence_recovery": "yes"}, "'divergence_recovery' parameter must be a boolean"),
         ({"divergence_window": 0}, "'divergence_window' parameter must be at least 1"),
         ({"divergence_probability": 0.5}, "'divergence_probability' parameter must be at most "
