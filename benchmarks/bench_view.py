@@ -2,12 +2,16 @@
 the server and no client, with a client subscribed to every channel (in a process of its own,
 as Foxglove would be), and writing the view's MCAP file.
 
-Usage: python benchmarks/bench_view.py [--bag PATH] [--config PATH]
+Usage: python benchmarks/bench_view.py [--bag PATH] [--config PATH] [--in-process]
 
+The view runs as ``roboloc run`` runs it: in a process of its own (ViewProcess), the run
+handing it each estimate and outcome; ``--in-process`` times the view in the run's own process
+(ViewSession, what the other commands use).  The time of a row runs from the start of the
+replay to the end of ``finish()`` (the view has published everything and closed its MCAP file).
 One run per row after a warm-up run (the machine is shared: no loops); the overhead is against
-the run without a view, in wall time and in CPU time of this process (all its threads, the
-server's included; the client's process is not counted).  The issue's target: at most 20 %
-with a client connected.
+the run without a view, in wall time and in CPU time: of this process (all its threads) and
+of the view's process (the client's process is not counted).  The issue's target: at most
+20 % with a client connected.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -80,6 +85,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bag", default=str(DATA / "test1.bag"))
     parser.add_argument("--config", default=str(CONFIG))
+    parser.add_argument(
+        "--in-process", action="store_true", help="the view in the run's own process"
+    )
     parser.add_argument("--client", help=argparse.SUPPRESS)
     parser.add_argument("--skip", default="", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -89,6 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     from roboloc.config import load_filter_config
     from roboloc.localize.runner import run_log
     from roboloc.view import ServerAddress, ViewFrames, ViewOptions, ViewSession
+    from roboloc.view.worker import ViewProcess
 
     config = load_filter_config(args.config)
     frames = ViewFrames(
@@ -103,8 +112,15 @@ def main(argv: list[str] | None = None) -> int:
         result = run_log(config, args.bag, sink=lambda e: None)
         counted.append(result.estimate_count)
 
+    view_class = ViewSession if args.in_process else ViewProcess
+
+    def children_cpu() -> float:
+        usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return usage.ru_utime + usage.ru_stime
+
     def with_view(options: ViewOptions, *, client: str | None = None) -> tuple[float, float]:
-        with ViewSession(frames, options, topics=topics, fixes=args.bag) as session:
+        child_cpu = children_cpu()
+        with view_class(frames, options, topics=topics, fixes=args.bag) as session:
             reader = None
             if client is not None and session.url is not None:
                 reader = subprocess.Popen(
@@ -119,6 +135,7 @@ def main(argv: list[str] | None = None) -> int:
             session.finish()
             wall, cpu = time.perf_counter() - started, time.process_time() - cpu
             session.close()
+            cpu += children_cpu() - child_cpu  # the view's process (joined), not the client
             if reader is not None:
                 out, _ = reader.communicate(timeout=120)
                 frames_read = int(out.strip() or 0)
@@ -143,7 +160,11 @@ def main(argv: list[str] | None = None) -> int:
         size = mcap.stat().st_size
 
     wall0, cpu0 = rows[0][1]
-    print(f"{Path(args.bag).name}: {counted[-1]} estimates; view MCAP {size / 1e6:.1f} MB")
+    where = "in the run's process" if args.in_process else "in a process of its own"
+    print(
+        f"{Path(args.bag).name}: {counted[-1]} estimates; view MCAP {size / 1e6:.1f} MB; "
+        f"the view {where}"
+    )
     print(f"{'mode':46s} {'wall s':>7s} {'overhead':>9s} {'CPU s':>7s} {'overhead':>9s}")
     for name, (wall, cpu) in rows:
         print(

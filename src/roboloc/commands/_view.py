@@ -14,6 +14,7 @@ if TYPE_CHECKING:
     from roboloc.config import FilterConfig
     from roboloc.frames import Transform
     from roboloc.view import ViewOptions, ViewSession
+    from roboloc.view.worker import ViewProcess
 
 __all__ = ["add_view_arguments", "announce", "linger_notice", "open_session", "view_options"]
 
@@ -113,9 +114,12 @@ def open_session(
     log: str | None,
     topics: Iterable[str] = (),
     static_transforms: Iterable[tuple[str, str, Transform]] = (),
-) -> ViewSession:
-    """A started view of a run of ``config`` (server up, MCAP file open), announced."""
+    worker: bool = False,
+) -> ViewSession | ViewProcess:
+    """A started view of a run of ``config`` (server up, MCAP file open), announced; with
+    ``worker``, in a process of its own (:class:`~roboloc.view.worker.ViewProcess`)."""
     from roboloc.view import ViewFrames, ViewSession
+    from roboloc.view.worker import ViewProcess
 
     frames = ViewFrames(
         world_frame=config.world_frame.lstrip("/"),
@@ -123,7 +127,7 @@ def open_session(
         state_names=tuple(config.layout.names),
     )
     statics = [(s.parent, s.child, s.transform) for s in config.static_transforms]
-    session = ViewSession(
+    session = (ViewProcess if worker else ViewSession)(
         frames,
         options,
         topics=topics,
@@ -134,7 +138,7 @@ def open_session(
     return session
 
 
-def announce(session: ViewSession) -> None:
+def announce(session: ViewSession | ViewProcess) -> None:
     """Say where the server listens (on stderr), then wait for a viewer if asked."""
     url = session.url
     if url is None:
@@ -152,7 +156,7 @@ def announce(session: ViewSession) -> None:
         )
 
 
-def linger_notice(session: ViewSession) -> None:
+def linger_notice(session: ViewSession | ViewProcess) -> None:
     """Tell how long the server stays up after the run."""
     if session.url is None:
         return

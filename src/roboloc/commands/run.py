@@ -274,7 +274,14 @@ def _run_with_view(
     topics = [s.topic for s in config.sensors]
     with (
         (
-            open_session(options, config, log=args.bag, topics=topics, static_transforms=static)
+            open_session(
+                options,
+                config,
+                log=args.bag,
+                topics=topics,
+                static_transforms=static,
+                worker=True,
+            )
         ) as view,
         _output(args, config) if ros_output else nullcontext() as out,
     ):

@@ -17,7 +17,7 @@ import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from roboloc.core.fusion import AnyMeasurement
 from roboloc.core.measurement import Outcome
@@ -33,7 +33,15 @@ from roboloc.view.sink import FoxgloveView, ViewFrames
 if TYPE_CHECKING:
     import foxglove
 
-__all__ = ["FIX_TYPE", "FixFeed", "Pacer", "ViewOptions", "ViewSession", "fix_topics"]
+__all__ = [
+    "FIX_TYPE",
+    "FixFeed",
+    "Pacer",
+    "ViewOptions",
+    "ViewSession",
+    "fix_topics",
+    "replay_into",
+]
 
 #: The message type of GPS fixes (ROS 2 spelling, as :class:`~roboloc.io.TopicInfo` gives it).
 FIX_TYPE = "sensor_msgs/msg/NavSatFix"
@@ -156,6 +164,29 @@ class FixFeed:
             self._log.close()
 
 
+class _Fed(Protocol):
+    def estimate(self, estimate: Gaussian) -> None: ...
+
+    def outcome(self, measurement: AnyMeasurement, outcome: Outcome) -> None: ...
+
+
+def replay_into(
+    view: _Fed,
+    estimates: Iterable[Gaussian],
+    outcomes: Iterable[tuple[AnyMeasurement, Outcome]],
+) -> None:
+    """Estimates and measurement outcomes of a finished run into ``view`` (a session), merged
+    in time order (a measurement before an estimate of the same time)."""
+    stamped: Iterator[tuple[float, int, Gaussian | None, tuple[Any, Outcome] | None]]
+    stamped = ((e.stamp, 1, e, None) for e in estimates)
+    measured = ((m.stamp, 0, None, (m, o)) for m, o in outcomes)
+    for _, _, estimate, outcome in heapq.merge(stamped, measured, key=lambda t: t[:2]):
+        if estimate is not None:
+            view.estimate(estimate)
+        elif outcome is not None:
+            view.outcome(*outcome)
+
+
 def _ignore(topic: str, index: int, reason: str) -> None:
     return None
 
@@ -264,14 +295,7 @@ class ViewSession:
     ) -> None:
         """A finished run's estimates and measurement outcomes, merged in time order (what a
         smoother shows: its estimates exist only after the backward pass)."""
-        stamped: Iterator[tuple[float, int, Gaussian | None, tuple[Any, Outcome] | None]]
-        stamped = ((e.stamp, 1, e, None) for e in estimates)
-        measured = ((m.stamp, 0, None, (m, o)) for m, o in outcomes)
-        for _, _, estimate, outcome in heapq.merge(stamped, measured, key=lambda t: t[:2]):
-            if estimate is not None:
-                self.estimate(estimate)
-            elif outcome is not None:
-                self.outcome(*outcome)
+        replay_into(self, estimates, outcomes)
 
     # -- the end ------------------------------------------------------------------------------
     def finish(self) -> None:

@@ -41,8 +41,9 @@ from roboloc.core.measurement import Measurement, Outcome
 from roboloc.core.state import Gaussian
 from roboloc.frames import Transform, estimate_pose
 from roboloc.sensing.messages import NavSatFixMsg, TransformMsg
+from roboloc.view import _wire
 from roboloc.view._sdk import require_foxglove
-from roboloc.view.tracks import PATH_PERIOD_S, Outbox, Track, ns_of, pose_parts, timestamp_of
+from roboloc.view.tracks import PATH_PERIOD_S, Outbox, Track, ns_of, protobuf_channel, timestamp_of
 
 if TYPE_CHECKING:
     import foxglove
@@ -51,8 +52,10 @@ __all__ = [
     "ELLIPSE_SIGMA",
     "TOPICS",
     "FoxgloveView",
+    "OutcomeRecord",
     "ViewFrames",
     "channel_key",
+    "outcome_record",
 ]
 
 #: The covariance ellipse is drawn at this many standard deviations: the 95 % region of a 2D
@@ -71,6 +74,8 @@ _MEASUREMENTS = "/roboloc/measurements/"
 _NIS = "/roboloc/nis/"
 _FIX = "/roboloc/fix/"
 _ELLIPSE_POINTS = 36
+_ELLIPSE_ID = b"position_covariance"
+_ORANGE = (1.0, 0.6, 0.0, 1.0)
 _FUSED = ("fused", "initialized")
 
 _MEASUREMENT_SCHEMA: dict[str, Any] = {
@@ -119,6 +124,30 @@ def channel_key(topic: str) -> str:
     return topic.strip("/") or "root"
 
 
+#: What the view shows of one measurement's outcome: topic, source, status, NIS (NaN: none),
+#: stamp (s), gate (sigmas, inf: none), the measured state indices and their values (empty for
+#: a measurement that is not of state variables: an IMU sample or a model's pseudo-measurement).
+OutcomeRecord = tuple[str, str, str, float, float, float, list[int], list[float]]
+
+
+def outcome_record(measurement: AnyMeasurement, outcome: Outcome) -> OutcomeRecord:
+    """The fields of a measurement's outcome that :meth:`FoxgloveView.measured` shows."""
+    threshold, indices, z = math.inf, [], []
+    if isinstance(measurement, Measurement):
+        threshold = float(measurement.threshold)
+        indices, z = measurement.indices.tolist(), measurement.z.tolist()
+    return (
+        measurement.topic,
+        measurement.source,
+        outcome.status,
+        float(outcome.nis),
+        measurement.stamp,
+        threshold,
+        indices,
+        z,
+    )
+
+
 @dataclass(frozen=True)
 class ViewFrames:
     """The frames a view draws in: the estimate's ``world_frame`` and ``base_link_frame``,
@@ -155,12 +184,9 @@ class FoxgloveView:
         fix_topics: Iterable[str] = (),
     ) -> None:
         fg = require_foxglove()
-        from foxglove import channels
-        from foxglove import messages as fm
-
-        self._fm = fm
-        self._orange = fm.Color(r=1.0, g=0.6, b=0.0, a=1.0)
         self.frames = frames
+        self._world = frames.world_frame.encode()
+        self._base = frames.base_link_frame.encode()
         self.context: foxglove.Context = context if context is not None else fg.Context()
         ctx = self.context
         #: messages are sent in bursts (see :class:`~roboloc.view.tracks.Outbox`)
@@ -169,20 +195,20 @@ class FoxgloveView:
         self.track = Track(
             TOPICS["pose"], TOPICS["path"], frames.world_frame, context=ctx, outbox=self.outbox
         )
-        self._covariance = channels.SceneUpdateChannel(TOPICS["covariance"], context=ctx)
-        self._tf = channels.FrameTransformsChannel(TOPICS["tf"], context=ctx)
-        self._log = channels.LogChannel(TOPICS["log"], context=ctx)
+        self._covariance = protobuf_channel(TOPICS["covariance"], "SceneUpdate", ctx)
+        self._tf = protobuf_channel(TOPICS["tf"], "FrameTransforms", ctx)
+        self._log = protobuf_channel(TOPICS["log"], "Log", ctx)
         self._counts_channel = fg.Channel(TOPICS["counts"], schema=_COUNTS_SCHEMA, context=ctx)
         self._measurements: dict[str, foxglove.Channel] = {}
         self._pairs: dict[str, tuple[foxglove.Channel, foxglove.Channel]] = {}
         self._nis: dict[str, foxglove.Channel] = {}
-        self._fixes: dict[str, Any] = {}
+        self._fixes: dict[str, foxglove.Channel] = {}
         for topic in topics:
             self._topic_channels(topic)
         for topic in fix_topics:
             self._fix_channel(topic)
         self._tally: dict[tuple[str, str], int] = {}
-        self._names = tuple(json.dumps(n)[1:-1] for n in frames.state_names)
+        self._keys = tuple(json.dumps(n) + ":" for n in frames.state_names)
         self.last_stamp = 0.0
         self.estimates = 0
         self._counts_due = -math.inf
@@ -211,13 +237,11 @@ class FoxgloveView:
             pair = self._pairs[topic] = (measurements, nis)
         return pair
 
-    def _fix_channel(self, topic: str) -> Any:
+    def _fix_channel(self, topic: str) -> foxglove.Channel:
         channel = self._fixes.get(topic)
         if channel is None:
-            from foxglove.channels import LocationFixChannel
-
-            channel = self._fixes[topic] = LocationFixChannel(
-                _FIX + channel_key(topic), context=self.context
+            channel = self._fixes[topic] = protobuf_channel(
+                _FIX + channel_key(topic), "LocationFix", self.context
             )
         return channel
 
@@ -230,57 +254,52 @@ class FoxgloveView:
         track, tf_channel = self.track, self._tf
         wants_tf, wants_ellipse = tf_channel.has_sinks(), self._covariance.has_sinks()
         if track.wanted or wants_tf or wants_ellipse:
-            fm = self._fm
             pose = estimate_pose(estimate)
-            translation, rotation = pose_parts(pose.position, pose.q_xyzw)
-            track.add(stamp, fm.Pose(position=translation, orientation=rotation))
+            position: tuple[float, float, float] = tuple(pose.position.tolist())
+            q_xyzw: tuple[float, float, float, float] = tuple(pose.q_xyzw.tolist())
+            track.add(stamp, _wire.pose(position, q_xyzw))
             log_time = ns_of(stamp)
             if wants_tf:
-                world_from_base = fm.FrameTransform(
-                    timestamp=timestamp_of(log_time),
-                    parent_frame_id=self.frames.world_frame,
-                    child_frame_id=self.frames.base_link_frame,
-                    translation=translation,
-                    rotation=rotation,
+                message = _wire.frame_transforms(
+                    [(log_time, self._world, self._base, position, q_xyzw)]
                 )
-                self.outbox.send(
-                    tf_channel, fm.FrameTransforms(transforms=[world_from_base]), log_time
-                )
+                self.outbox.send(tf_channel, message, log_time)
             if wants_ellipse:
-                self._ellipse(pose.position, pose.pose_covariance[:2, :2], log_time)
+                self._ellipse(position, pose.pose_covariance, log_time)
         else:
             self.track.poses += 1
         self._counts_when_due(stamp)
         self.outbox.tick()
 
-    def _ellipse(self, position: np.ndarray, covariance: np.ndarray, log_time: int) -> None:
-        fm = self._fm
-        px, py, pz = (float(v) for v in position)
-        xs, ys = _ellipse_xy(covariance, ELLIPSE_SIGMA)
-        point = fm.Point3
-        line = fm.LinePrimitive(
-            type=fm.LinePrimitiveLineType.LineLoop,
+    def _ellipse(
+        self, position: tuple[float, float, float], covariance: np.ndarray, log_time: int
+    ) -> None:
+        px, py, pz = position
+        xs, ys = _ellipse_arrays(covariance, ELLIPSE_SIGMA)
+        message = _wire.ellipse_update(
+            log_time,
+            self._world,
+            _ELLIPSE_ID,
+            xs + px,
+            ys + py,
+            pz,
             thickness=2.0,
-            scale_invariant=True,
-            points=[point(x=px + x, y=py + y, z=pz) for x, y in zip(xs, ys, strict=True)],
-            color=self._orange,
+            rgba=_ORANGE,
         )
-        entity = fm.SceneEntity(
-            timestamp=timestamp_of(log_time),
-            frame_id=self.frames.world_frame,
-            id="position_covariance",
-            lines=[line],
-        )
-        self.outbox.send(self._covariance, fm.SceneUpdate(entities=[entity]), log_time)
+        self.outbox.send(self._covariance, message, log_time)
 
     def outcome(self, measurement: AnyMeasurement, outcome: Outcome) -> None:
         """What the filter did with one measurement: a message on the measurement channel of
-        its topic (fused and rejected ones distinguished by ``status``), and its NIS.
+        its topic (fused and rejected ones distinguished by ``status``), and its NIS."""
+        self.measured(outcome_record(measurement, outcome))
+
+    def measured(self, record: OutcomeRecord) -> None:
+        """:meth:`outcome` from the fields of :func:`outcome_record` (what a view in another
+        process is given).
 
         Called once per measurement, so the JSON is written by hand (the values are finite:
         the sensor pipeline drops the others; a NaN NIS or an infinite gate is null)."""
-        topic = measurement.topic
-        status = outcome.status
+        topic, source, status, nis, stamp, threshold, indices, z = record
         key = (topic, status)
         tally = self._tally
         tally[key] = tally.get(key, 0) + 1
@@ -289,43 +308,37 @@ class FoxgloveView:
             channels = self._topic_channels(topic)
         measurements, nis_channel = channels
         wants_measurement = measurements.has_sinks()
-        nis = outcome.nis
         finite = nis == nis  # not NaN (a NIS is never infinite)
         wants_nis = finite and nis_channel.has_sinks()
         if not (wants_measurement or wants_nis):
             return
-        log_time = ns_of(measurement.stamp)
+        log_time = ns_of(stamp)
         head = (
             f'{{"timestamp":{{"sec":{log_time // 1_000_000_000},'
-            f'"nsec":{log_time % 1_000_000_000}}},"source":{_json(measurement.source)},'
+            f'"nsec":{log_time % 1_000_000_000}}},"source":{_json(source)},'
             f'"status":"{status}",'
         )
-        nis_text = repr(float(nis)) if finite else "null"
+        nis_text = repr(nis) if finite else "null"
         if wants_measurement:
             fused = "true" if status in _FUSED else "false"
             rejected = "true" if status == "rejected" else "false"
-            values = ""
-            threshold = "null"
-            if isinstance(measurement, Measurement):
-                names = self._names
-                size = len(names)
-                values = ",".join(
-                    f'"{names[i] if i < size else "x" + str(i)}":{v!r}'
-                    for i, v in zip(
-                        measurement.indices.tolist(), measurement.z.tolist(), strict=True
-                    )
-                )
-                if math.isfinite(measurement.threshold):
-                    threshold = repr(float(measurement.threshold))
-            self.outbox.send(
-                measurements,
-                f'{head}"topic":{_json(topic)},"fused":{fused},"rejected":{rejected},'
-                f'"nis":{nis_text},"threshold":{threshold},"values":{{{values}}}}}',
-                log_time,
+            keys = self._keys
+            size = len(keys)
+            values = ",".join(
+                [
+                    (keys[i] if i < size else f'"x{i}":') + repr(v)
+                    for i, v in zip(indices, z, strict=True)
+                ]
             )
+            threshold_text = repr(threshold) if math.isfinite(threshold) else "null"
+            text = (
+                f'{head}"topic":{_json(topic)},"fused":{fused},"rejected":{rejected},'
+                f'"nis":{nis_text},"threshold":{threshold_text},"values":{{{values}}}}}'
+            )
+            self.outbox.send(measurements, text.encode(), log_time)
         if wants_nis:
-            dof = measurement.size if isinstance(measurement, Measurement) else 0
-            self.outbox.send(nis_channel, f'{head}"nis":{nis_text},"dof":{dof}}}', log_time)
+            text = f'{head}"nis":{nis_text},"dof":{len(indices)}}}'
+            self.outbox.send(nis_channel, text.encode(), log_time)
 
     @property
     def fused(self) -> Counter[str]:
@@ -377,7 +390,7 @@ class FoxgloveView:
                 altitude=fix.altitude_m if math.isfinite(fix.altitude_m) else 0.0,
                 position_covariance=covariance if len(covariance) == 9 else None,
                 position_covariance_type=kind,
-            ),
+            ).encode(),
             log_time,
         )
 
@@ -425,7 +438,7 @@ class FoxgloveView:
                 level=levels.get(level, LogLevel.Unknown),
                 message=text,
                 name=name,
-            ),
+            ).encode(),
             log_time,
         )
 
@@ -455,16 +468,13 @@ class FoxgloveView:
         for t in topics:
             total = fused[t] + rejected[t] + other[t]
             percent[keys[t]] = 100.0 * rejected[t] / total if total else 0.0
-        self.outbox.send(
-            self._counts_channel,
-            {
-                "timestamp": _timestamp(stamp),
-                "fused": {keys[t]: fused[t] for t in topics},
-                "rejected": {keys[t]: rejected[t] for t in topics},
-                "rejected_percent": percent,
-            },
-            ns_of(stamp),
-        )
+        counts = {
+            "timestamp": _timestamp(stamp),
+            "fused": {keys[t]: fused[t] for t in topics},
+            "rejected": {keys[t]: rejected[t] for t in topics},
+            "rejected_percent": percent,
+        }
+        self.outbox.send(self._counts_channel, json.dumps(counts).encode(), ns_of(stamp))
 
 
 @functools.lru_cache(maxsize=4096)
@@ -482,34 +492,30 @@ _ANGLES = np.linspace(0.0, 2.0 * math.pi, _ELLIPSE_POINTS, endpoint=False)
 _COS, _SIN = np.cos(_ANGLES), np.sin(_ANGLES)
 
 
-def _ellipse_xy(covariance: np.ndarray, sigma: float) -> tuple[list[float], list[float]]:
-    """The x and y offsets of :data:`_ELLIPSE_POINTS` points on the ``sigma`` ellipse of a 2x2
-    covariance (an empty or non-finite one: all at the centre)."""
+def _ellipse_arrays(covariance: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """The x and y offsets of :data:`_ELLIPSE_POINTS` points on the ``sigma`` ellipse of the
+    x-y block of a covariance (an empty or non-finite one: all at the centre)."""
     a, b, c = float(covariance[0, 0]), float(covariance[0, 1]), float(covariance[1, 1])
-    if not all(math.isfinite(v) for v in (a, b, c)):
-        zeros = [0.0] * _ELLIPSE_POINTS
-        return zeros, list(zeros)
+    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+        return np.zeros(_ELLIPSE_POINTS), np.zeros(_ELLIPSE_POINTS)
     half_trace, det = (a + c) / 2.0, a * c - b * b
     spread = math.sqrt(max(half_trace * half_trace - det, 0.0))
     major, minor = max(half_trace + spread, 0.0), max(half_trace - spread, 0.0)
     angle = 0.5 * math.atan2(2.0 * b, a - c)
     u, v = sigma * math.sqrt(major) * _COS, sigma * math.sqrt(minor) * _SIN
     ca, sa = math.cos(angle), math.sin(angle)
-    xs: list[float] = (ca * u - sa * v).tolist()
-    ys: list[float] = (sa * u + ca * v).tolist()
-    return xs, ys
+    return ca * u - sa * v, sa * u + ca * v
 
 
 def _ellipse(covariance: np.ndarray, sigma: float) -> list[tuple[float, float]]:
-    """The points of :func:`_ellipse_xy` as pairs."""
-    xs, ys = _ellipse_xy(covariance, sigma)
-    return list(zip(xs, ys, strict=True))
+    """The points of :func:`_ellipse_arrays` as pairs."""
+    xs, ys = _ellipse_arrays(covariance, sigma)
+    return list(zip(xs.tolist(), ys.tolist(), strict=True))
 
 
-def _frame_transforms(transforms: Sequence[TransformMsg]) -> tuple[Any, int]:
-    """TF records as one foxglove FrameTransforms message and its log time (the newest)."""
-    from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Vector3
-
+def _frame_transforms(transforms: Sequence[TransformMsg]) -> tuple[bytes, int]:
+    """TF records as one foxglove FrameTransforms message (encoded) and its log time (the
+    newest)."""
     items = []
     newest = 0
     for tf in transforms:
@@ -517,13 +523,6 @@ def _frame_transforms(transforms: Sequence[TransformMsg]) -> tuple[Any, int]:
         newest = max(newest, ns)
         tx, ty, tz = (float(v) for v in tf.translation)
         qx, qy, qz, qw = (float(v) for v in tf.q_xyzw)
-        items.append(
-            FrameTransform(
-                timestamp=timestamp_of(ns),
-                parent_frame_id=tf.parent_frame.lstrip("/"),
-                child_frame_id=tf.child_frame.lstrip("/"),
-                translation=Vector3(x=tx, y=ty, z=tz),
-                rotation=Quaternion(x=qx, y=qy, z=qz, w=qw),
-            )
-        )
-    return FrameTransforms(transforms=items), newest
+        parent, child = tf.parent_frame.lstrip("/").encode(), tf.child_frame.lstrip("/").encode()
+        items.append((ns, parent, child, (tx, ty, tz), (qx, qy, qz, qw)))
+    return _wire.frame_transforms(items), newest

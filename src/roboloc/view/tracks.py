@@ -6,12 +6,25 @@ from __future__ import annotations
 import functools
 import math
 import time
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
+
+from roboloc.view import _wire
+from roboloc.view._sdk import require_foxglove
 
 if TYPE_CHECKING:
     import foxglove
 
-__all__ = ["PATH_PERIOD_S", "Outbox", "Track", "ns_of", "pose_of", "pose_parts", "timestamp_of"]
+__all__ = [
+    "PATH_PERIOD_S",
+    "Outbox",
+    "Track",
+    "ns_of",
+    "pose_of",
+    "pose_parts",
+    "protobuf_channel",
+    "timestamp_of",
+]
 
 #: The path is published once per this many seconds of data (and at the end).
 PATH_PERIOD_S = 1.0
@@ -40,6 +53,18 @@ def _messages() -> Any:
     return messages
 
 
+def protobuf_channel(topic: str, schema: str, context: foxglove.Context) -> foxglove.Channel:
+    """A channel of the foxglove schema ``schema`` (``"PoseInFrame"``) that is given its
+    messages as protobuf bytes (:mod:`roboloc.view._wire`, or an SDK message's ``encode()``);
+    clients and MCAP readers see it as the SDK's own channel of that schema."""
+    fg = require_foxglove()
+    described = getattr(_messages(), schema).get_schema()
+    channel: foxglove.Channel = fg.Channel(
+        topic, schema=described, message_encoding="protobuf", context=context
+    )
+    return channel
+
+
 class Outbox:
     """Messages held back and handed to their channels in bursts.
 
@@ -52,12 +77,13 @@ class Outbox:
     def __init__(self, *, size: int = 512, period_s: float = 0.05) -> None:
         self.size = size
         self.period_s = period_s
-        self._held: list[tuple[Any, Any, int]] = []
+        self._held: list[tuple[Callable[[bytes, int], None], bytes, int]] = []
         self._last = time.monotonic()
 
-    def send(self, channel: Any, message: Any, log_time: int) -> None:
+    def send(self, channel: foxglove.Channel, message: bytes, log_time: int) -> None:
+        """``message`` (encoded: protobuf or JSON bytes) for ``channel`` at ``log_time``."""
         held = self._held
-        held.append((channel, message, log_time))
+        held.append((channel.base.log, message, log_time))
         if len(held) >= self.size:
             self.flush()
 
@@ -69,8 +95,8 @@ class Outbox:
     def flush(self) -> None:
         held, self._held = self._held, []
         self._last = time.monotonic()
-        for channel, message, log_time in held:
-            channel.log(message, log_time=log_time)
+        for log, message, log_time in held:
+            log(message, log_time)
 
 
 class Track:
@@ -86,14 +112,13 @@ class Track:
         context: foxglove.Context,
         outbox: Outbox,
     ) -> None:
-        from foxglove.channels import PoseInFrameChannel, PosesInFrameChannel
-
         self.frame_id = frame_id
+        self._frame = frame_id.encode()
         self.outbox = outbox
-        self.pose_channel = PoseInFrameChannel(pose_topic, context=context)
-        self.path_channel = PosesInFrameChannel(path_topic, context=context)
+        self.pose_channel = protobuf_channel(pose_topic, "PoseInFrame", context)
+        self.path_channel = protobuf_channel(path_topic, "PosesInFrame", context)
         self.poses = 0
-        self._path: list[Any] = []
+        self._path: list[bytes] = []
         self._next_kept = -math.inf
         self._next_published = -math.inf
         self._spacing = _PATH_SPACING_S
@@ -108,18 +133,14 @@ class Track:
             or self._last_stamp >= self._next_kept
         )
 
-    def add(self, stamp: float, pose: Any) -> None:
-        """One pose (a foxglove ``Pose``) at ``stamp`` seconds."""
+    def add(self, stamp: float, pose: bytes) -> None:
+        """One pose (a foxglove ``Pose`` encoded: :func:`pose_of`) at ``stamp`` seconds."""
         self.poses += 1
         self._last_stamp = stamp
-        log_time = ns_of(stamp)
         if self.pose_channel.has_sinks():
+            log_time = ns_of(stamp)
             self.outbox.send(
-                self.pose_channel,
-                _messages().PoseInFrame(
-                    timestamp=timestamp_of(log_time), frame_id=self.frame_id, pose=pose
-                ),
-                log_time,
+                self.pose_channel, _wire.pose_in_frame(log_time, self._frame, pose), log_time
             )
         if stamp >= self._next_kept:
             self._next_kept = stamp + self._spacing
@@ -136,15 +157,9 @@ class Track:
         self._next_published = stamp + PATH_PERIOD_S
         if not self._path or not self.path_channel.has_sinks():
             return
-        from foxglove.messages import PosesInFrame
-
         log_time = ns_of(stamp)
         self.outbox.send(
-            self.path_channel,
-            PosesInFrame(
-                timestamp=timestamp_of(log_time), frame_id=self.frame_id, poses=list(self._path)
-            ),
-            log_time,
+            self.path_channel, _wire.poses_in_frame(log_time, self._frame, self._path), log_time
         )
 
 
@@ -157,9 +172,8 @@ def pose_parts(position: Any, q_xyzw: Any) -> tuple[Any, Any]:
     return fm.Vector3(x=px, y=py, z=pz), fm.Quaternion(x=qx, y=qy, z=qz, w=qw)
 
 
-def pose_of(position: Any, q_xyzw: Any) -> Any:
-    """A foxglove ``Pose`` from a position (3,) and a quaternion (x, y, z, w)."""
-    from foxglove.messages import Pose
-
-    translation, rotation = pose_parts(position, q_xyzw)
-    return Pose(position=translation, orientation=rotation)
+def pose_of(position: Any, q_xyzw: Any) -> bytes:
+    """A foxglove ``Pose``, encoded, from a position (3,) and a quaternion (x, y, z, w)."""
+    px, py, pz = (float(v) for v in position)
+    qx, qy, qz, qw = (float(v) for v in q_xyzw)
+    return _wire.pose((px, py, pz), (qx, qy, qz, qw))
