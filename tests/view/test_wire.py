@@ -30,7 +30,16 @@ def _same(schema: str, ours: bytes, sdk: Any) -> None:
     assert _decoded(schema, ours) == _decoded(schema, sdk.encode())
 
 
-@pytest.mark.parametrize(("value", "encoded"), [(0, b"\x00"), (1, b"\x01"), (300, b"\xac\x02")])
+@pytest.mark.parametrize(
+    ("value", "encoded"),
+    [
+        (0, b"\x00"),
+        (1, b"\x01"),
+        (300, b"\xac\x02"),
+        (2**14, b"\x80\x80\x01"),
+        (2**35, b"\x80" * 5 + b"\x01"),
+    ],
+)
 def test_varint(value: int, encoded: bytes) -> None:
     assert _wire.varint(value) == encoded
 
@@ -60,7 +69,7 @@ def test_pose_in_frame_decodes_as_the_sdks() -> None:
 
 
 def test_poses_in_frame_decodes_as_the_sdks() -> None:
-    ours = _wire.poses_in_frame(7, b"map", [_wire.pose(POSITION, Q_XYZW)] * 3)
+    ours = _wire.poses_in_frame(7, b"map", [_wire.path_pose(_wire.pose(POSITION, Q_XYZW))] * 3)
     sdk = fm.PosesInFrame(timestamp=_stamp(7), frame_id="map", poses=[_sdk_pose()] * 3)
     _same("PosesInFrame", ours, sdk)
     assert len(_decoded("PosesInFrame", ours).poses) == 3

@@ -19,6 +19,7 @@ import numpy as np
 __all__ = [
     "ellipse_update",
     "frame_transforms",
+    "path_pose",
     "pose",
     "pose_in_frame",
     "poses_in_frame",
@@ -34,14 +35,25 @@ _POSE = struct.Struct("<BBBdBdBdBBBdBdBdBd")
 _POSE_SIZE = _POSE.size  # 67
 
 
+_SMALL = tuple(bytes((i,)) for i in range(0x80))
+
+
 def varint(value: int) -> bytes:
     """A non-negative integer as a protobuf varint."""
+    if value < 0x80:
+        return _SMALL[value]
+    if value < 0x4000:
+        return bytes(((value & 0x7F) | 0x80, value >> 7))
     out = bytearray()
     while value > 0x7F:
         out.append((value & 0x7F) | 0x80)
         value >>= 7
     out.append(value)
     return bytes(out)
+
+
+#: The seconds of the latest timestamps, encoded (a run's messages share few seconds).
+_seconds: dict[int, bytes] = {}
 
 
 def _field(tag: int, payload: bytes) -> bytes:
@@ -52,7 +64,12 @@ def _field(tag: int, payload: bytes) -> bytes:
 def timestamp(log_time: int) -> bytes:
     """A google.protobuf.Timestamp of ``log_time`` nanoseconds (its fields, no key)."""
     seconds, nanos = divmod(log_time, 1_000_000_000)
-    return b"\x08" + varint(seconds) + b"\x10" + varint(nanos)
+    head = _seconds.get(seconds)
+    if head is None:
+        if len(_seconds) > 64:
+            _seconds.clear()
+        head = _seconds[seconds] = b"\x08" + varint(seconds) + b"\x10"
+    return head + varint(nanos)
 
 
 def pose(position: Sequence[float], q_xyzw: Sequence[float]) -> bytes:
@@ -69,11 +86,15 @@ def pose_in_frame(log_time: int, frame_id: bytes, pose_bytes: bytes) -> bytes:
     return _field(0x0A, timestamp(log_time)) + _field(0x12, frame_id) + _field(0x1A, pose_bytes)
 
 
+def path_pose(pose_bytes: bytes) -> bytes:
+    """A pose (:func:`pose`) as one of the poses of :func:`poses_in_frame` (with its key)."""
+    return _field(0x1A, pose_bytes)
+
+
 def poses_in_frame(log_time: int, frame_id: bytes, poses: Sequence[bytes]) -> bytes:
-    """A foxglove.PosesInFrame: timestamp (1), frame_id (2), poses (3, repeated)."""
-    key = b"\x1a" + varint(_POSE_SIZE)
-    body = b"".join(key + p if len(p) == _POSE_SIZE else _field(0x1A, p) for p in poses)
-    return _field(0x0A, timestamp(log_time)) + _field(0x12, frame_id) + body
+    """A foxglove.PosesInFrame: timestamp (1), frame_id (2), poses (3, repeated: each from
+    :func:`path_pose`)."""
+    return _field(0x0A, timestamp(log_time)) + _field(0x12, frame_id) + b"".join(poses)
 
 
 def frame_transforms(

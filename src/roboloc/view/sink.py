@@ -209,6 +209,7 @@ class FoxgloveView:
             self._fix_channel(topic)
         self._tally: dict[tuple[str, str], int] = {}
         self._keys = tuple(json.dumps(n) + ":" for n in frames.state_names)
+        self._measurement_forms: dict[tuple[Any, ...], str] = {}
         self.last_stamp = 0.0
         self.estimates = 0
         self._counts_due = -math.inf
@@ -257,8 +258,8 @@ class FoxgloveView:
             pose = estimate_pose(estimate)
             position: tuple[float, float, float] = tuple(pose.position.tolist())
             q_xyzw: tuple[float, float, float, float] = tuple(pose.q_xyzw.tolist())
-            track.add(stamp, _wire.pose(position, q_xyzw))
             log_time = ns_of(stamp)
+            track.add(stamp, _wire.pose(position, q_xyzw), log_time)
             if wants_tf:
                 message = _wire.frame_transforms(
                     [(log_time, self._world, self._base, position, q_xyzw)]
@@ -275,13 +276,13 @@ class FoxgloveView:
         self, position: tuple[float, float, float], covariance: np.ndarray, log_time: int
     ) -> None:
         px, py, pz = position
-        xs, ys = _ellipse_arrays(covariance, ELLIPSE_SIGMA)
+        xs, ys = _ellipse_points(covariance, ELLIPSE_SIGMA, px, py)
         message = _wire.ellipse_update(
             log_time,
             self._world,
             _ELLIPSE_ID,
-            xs + px,
-            ys + py,
+            xs,
+            ys,
             pz,
             thickness=2.0,
             rgba=_ORANGE,
@@ -313,32 +314,46 @@ class FoxgloveView:
         if not (wants_measurement or wants_nis):
             return
         log_time = ns_of(stamp)
-        head = (
-            f'{{"timestamp":{{"sec":{log_time // 1_000_000_000},'
-            f'"nsec":{log_time % 1_000_000_000}}},"source":{_json(source)},'
-            f'"status":"{status}",'
-        )
+        sec, nsec = divmod(log_time, 1_000_000_000)
         nis_text = repr(nis) if finite else "null"
         if wants_measurement:
-            fused = "true" if status in _FUSED else "false"
-            rejected = "true" if status == "rejected" else "false"
-            keys = self._keys
-            size = len(keys)
-            values = ",".join(
-                [
-                    (keys[i] if i < size else f'"x{i}":') + repr(v)
-                    for i, v in zip(indices, z, strict=True)
-                ]
-            )
+            form_key = (topic, source, status, *indices)
+            form = self._measurement_forms.get(form_key)
+            if form is None:
+                form = self._measurement_forms[form_key] = self._measurement_form(
+                    topic, source, status, indices
+                )
             threshold_text = repr(threshold) if math.isfinite(threshold) else "null"
-            text = (
-                f'{head}"topic":{_json(topic)},"fused":{fused},"rejected":{rejected},'
-                f'"nis":{nis_text},"threshold":{threshold_text},"values":{{{values}}}}}'
-            )
+            text = form % (sec, nsec, nis_text, threshold_text, *z)
             self.outbox.send(measurements, text.encode(), log_time)
         if wants_nis:
-            text = f'{head}"nis":{nis_text},"dof":{len(indices)}}}'
+            text = (
+                f'{{"timestamp":{{"sec":{sec},"nsec":{nsec}}},"source":{_json(source)},'
+                f'"status":"{status}","nis":{nis_text},"dof":{len(indices)}}}'
+            )
             self.outbox.send(nis_channel, text.encode(), log_time)
+
+    def _measurement_form(
+        self, topic: str, source: str, status: str, indices: Sequence[int]
+    ) -> str:
+        """The JSON of a measurement message as a %-format of (sec, nsec, nis, threshold and
+        the values): what stays the same for a source's measurements of one status."""
+        keys = self._keys
+        size = len(keys)
+        values = ",".join(_escaped(keys[i] if i < size else f'"x{i}":') + "%r" for i in indices)
+        fused = "true" if status in _FUSED else "false"
+        rejected = "true" if status == "rejected" else "false"
+        fixed = (
+            f'"source":{_json(source)},"status":"{status}","topic":{_json(topic)},'
+            f'"fused":{fused},"rejected":{rejected},'
+        )
+        return (
+            '{"timestamp":{"sec":%d,"nsec":%d},'
+            + _escaped(fixed)
+            + '"nis":%s,"threshold":%s,"values":{'
+            + values
+            + "}}"
+        )
 
     @property
     def fused(self) -> Counter[str]:
@@ -477,6 +492,11 @@ class FoxgloveView:
         self.outbox.send(self._counts_channel, json.dumps(counts).encode(), ns_of(stamp))
 
 
+def _escaped(text: str) -> str:
+    """``text`` as a literal part of a %-format."""
+    return text.replace("%", "%%")
+
+
 @functools.lru_cache(maxsize=4096)
 def _json(text: str) -> str:
     """A string as JSON (the few topic and source names, cached)."""
@@ -489,28 +509,34 @@ def _timestamp(stamp: float) -> dict[str, int]:
 
 
 _ANGLES = np.linspace(0.0, 2.0 * math.pi, _ELLIPSE_POINTS, endpoint=False)
-_COS, _SIN = np.cos(_ANGLES), np.sin(_ANGLES)
+#: The unit circle's points as columns (cos, sin, 1): an affine map of them is the ellipse.
+_CIRCLE = np.stack([np.cos(_ANGLES), np.sin(_ANGLES), np.ones(_ELLIPSE_POINTS)])
 
 
-def _ellipse_arrays(covariance: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
-    """The x and y offsets of :data:`_ELLIPSE_POINTS` points on the ``sigma`` ellipse of the
-    x-y block of a covariance (an empty or non-finite one: all at the centre)."""
+def _ellipse_points(
+    covariance: np.ndarray, sigma: float, cx: float = 0.0, cy: float = 0.0
+) -> np.ndarray:
+    """The x (row 0) and y (row 1) of :data:`_ELLIPSE_POINTS` points on the ``sigma`` ellipse
+    of the x-y block of a covariance, centred at (cx, cy) (an empty or non-finite covariance:
+    all at the centre)."""
     a, b, c = float(covariance[0, 0]), float(covariance[0, 1]), float(covariance[1, 1])
     if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
-        return np.zeros(_ELLIPSE_POINTS), np.zeros(_ELLIPSE_POINTS)
+        a = b = c = 0.0
     half_trace, det = (a + c) / 2.0, a * c - b * b
     spread = math.sqrt(max(half_trace * half_trace - det, 0.0))
-    major, minor = max(half_trace + spread, 0.0), max(half_trace - spread, 0.0)
+    major = sigma * math.sqrt(max(half_trace + spread, 0.0))
+    minor = sigma * math.sqrt(max(half_trace - spread, 0.0))
     angle = 0.5 * math.atan2(2.0 * b, a - c)
-    u, v = sigma * math.sqrt(major) * _COS, sigma * math.sqrt(minor) * _SIN
     ca, sa = math.cos(angle), math.sin(angle)
-    return ca * u - sa * v, sa * u + ca * v
+    affine = np.array([[ca * major, -sa * minor, cx], [sa * major, ca * minor, cy]])
+    points: np.ndarray = affine @ _CIRCLE
+    return points
 
 
 def _ellipse(covariance: np.ndarray, sigma: float) -> list[tuple[float, float]]:
-    """The points of :func:`_ellipse_arrays` as pairs."""
-    xs, ys = _ellipse_arrays(covariance, sigma)
-    return list(zip(xs.tolist(), ys.tolist(), strict=True))
+    """The points of :func:`_ellipse_points` as pairs."""
+    xs, ys = _ellipse_points(covariance, sigma).tolist()
+    return list(zip(xs, ys, strict=True))
 
 
 def _frame_transforms(transforms: Sequence[TransformMsg]) -> tuple[bytes, int]:

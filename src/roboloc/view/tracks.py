@@ -133,18 +133,20 @@ class Track:
             or self._last_stamp >= self._next_kept
         )
 
-    def add(self, stamp: float, pose: bytes) -> None:
-        """One pose (a foxglove ``Pose`` encoded: :func:`pose_of`) at ``stamp`` seconds."""
+    def add(self, stamp: float, pose: bytes, log_time: int | None = None) -> None:
+        """One pose (a foxglove ``Pose`` encoded: :func:`pose_of`) at ``stamp`` seconds (its
+        log time: ``log_time`` nanoseconds, default from ``stamp``)."""
         self.poses += 1
         self._last_stamp = stamp
         if self.pose_channel.has_sinks():
-            log_time = ns_of(stamp)
+            if log_time is None:
+                log_time = ns_of(stamp)
             self.outbox.send(
                 self.pose_channel, _wire.pose_in_frame(log_time, self._frame, pose), log_time
             )
         if stamp >= self._next_kept:
             self._next_kept = stamp + self._spacing
-            self._path.append(pose)
+            self._path.append(_wire.path_pose(pose))
             if len(self._path) > _PATH_MAX_POSES:
                 self._path = self._path[::2]
                 self._spacing *= 2.0
