@@ -125,17 +125,19 @@ def channel_key(topic: str) -> str:
 
 
 #: What the view shows of one measurement's outcome: topic, source, status, NIS (NaN: none),
-#: stamp (s), gate (sigmas, inf: none), the measured state indices and their values (empty for
+#: stamp (s), gate (sigmas, inf: none) and the bytes of the measurement's packed array
+#: (:func:`~roboloc.core.measurement.pack_measurement`: its state indices and values; empty for
 #: a measurement that is not of state variables: an IMU sample or a model's pseudo-measurement).
-OutcomeRecord = tuple[str, str, str, float, float, float, list[int], list[float]]
+OutcomeRecord = tuple[str, str, str, float, float, float, bytes]
 
 
 def outcome_record(measurement: AnyMeasurement, outcome: Outcome) -> OutcomeRecord:
-    """The fields of a measurement's outcome that :meth:`FoxgloveView.measured` shows."""
-    threshold, indices, z = math.inf, [], []
+    """The fields of a measurement's outcome that :meth:`FoxgloveView.measured` shows (cheap
+    to make and to pickle: a run makes one per measurement)."""
     if isinstance(measurement, Measurement):
-        threshold = float(measurement.threshold)
-        indices, z = measurement.indices.tolist(), measurement.z.tolist()
+        threshold, packed = measurement.threshold, measurement.packed.tobytes()
+    else:
+        threshold, packed = math.inf, b""
     return (
         measurement.topic,
         measurement.source,
@@ -143,8 +145,7 @@ def outcome_record(measurement: AnyMeasurement, outcome: Outcome) -> OutcomeReco
         float(outcome.nis),
         measurement.stamp,
         threshold,
-        indices,
-        z,
+        packed,
     )
 
 
@@ -300,7 +301,7 @@ class FoxgloveView:
 
         Called once per measurement, so the JSON is written by hand (the values are finite:
         the sensor pipeline drops the others; a NaN NIS or an infinite gate is null)."""
-        topic, source, status, nis, stamp, threshold, indices, z = record
+        topic, source, status, nis, stamp, threshold, packed = record
         key = (topic, status)
         tally = self._tally
         tally[key] = tally.get(key, 0) + 1
@@ -313,6 +314,13 @@ class FoxgloveView:
         wants_nis = finite and nis_channel.has_sinks()
         if not (wants_measurement or wants_nis):
             return
+        indices: list[int] = []
+        z: list[float] = []
+        if packed:
+            head = np.frombuffer(packed, dtype=np.float64)
+            size = int(head[0])
+            parts = head[1 : 1 + 2 * size].tolist()
+            indices, z = [int(i) for i in parts[:size]], parts[size:]
         log_time = ns_of(stamp)
         sec, nsec = divmod(log_time, 1_000_000_000)
         nis_text = repr(nis) if finite else "null"
