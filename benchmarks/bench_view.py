@@ -9,9 +9,9 @@ handing it each estimate and outcome; ``--in-process`` times the view in the run
 (ViewSession, what the other commands use).  The time of a row runs from the start of the
 replay to the end of ``finish()`` (the view has published everything and closed its MCAP file).
 One run per row after a warm-up run (the machine is shared: no loops); the overhead is against
-the run without a view, in wall time and in CPU time: of this process (all its threads) and
-of the view's process (the client's process is not counted).  The issue's target: at most
-20 % with a client connected.
+the run without a view, in wall time and in CPU time of this process (all its threads, the
+run's); the last column is the CPU time of the view's process (the client's is not
+counted).  The issue's target: at most 20 % with a client connected.
 """
 
 from __future__ import annotations
@@ -74,11 +74,12 @@ def _client(url: str, skip: str = "") -> int:
     return 0
 
 
-def _timed(run: Callable[[], object]) -> tuple[float, float]:
-    """Wall and CPU seconds (CPU: every thread of this process, the server's too)."""
+def _timed(run: Callable[[], object]) -> tuple[float, float, float]:
+    """Wall and CPU seconds (CPU: every thread of this process, the server's too; no view
+    process)."""
     started, cpu = time.perf_counter(), time.process_time()
     run()
-    return time.perf_counter() - started, time.process_time() - cpu
+    return time.perf_counter() - started, time.process_time() - cpu, 0.0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -118,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
         usage = resource.getrusage(resource.RUSAGE_CHILDREN)
         return usage.ru_utime + usage.ru_stime
 
-    def with_view(options: ViewOptions, *, client: str | None = None) -> tuple[float, float]:
+    def with_view(options: ViewOptions, *, client: str | None = None) -> tuple[float, float, float]:
         child_cpu = children_cpu()
         with view_class(frames, options, topics=topics, fixes=args.bag) as session:
             reader = None
@@ -135,15 +136,15 @@ def main(argv: list[str] | None = None) -> int:
             session.finish()
             wall, cpu = time.perf_counter() - started, time.process_time() - cpu
             session.close()
-            cpu += children_cpu() - child_cpu  # the view's process (joined), not the client
+            view_cpu = children_cpu() - child_cpu  # the view's process (joined), not the client
             if reader is not None:
                 out, _ = reader.communicate(timeout=120)
                 frames_read = int(out.strip() or 0)
                 print(f"  (the client read {frames_read} message frames)", file=sys.stderr)
-        return wall, cpu
+        return wall, cpu, view_cpu
 
     plain()  # warm-up: the kernels compile
-    rows: list[tuple[str, tuple[float, float]]] = [("roboloc run, no view", _timed(plain))]
+    rows: list[tuple[str, tuple[float, float, float]]] = [("roboloc run, no view", _timed(plain))]
     server = ServerAddress("127.0.0.1", 0)
     waiting = ViewOptions(address=server, linger_s=0, wait_s=60.0)
     rows.append(("--foxglove, no client", with_view(ViewOptions(address=server, linger_s=0))))
@@ -159,17 +160,20 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(("--view-mcap", with_view(ViewOptions(mcap_path=mcap))))
         size = mcap.stat().st_size
 
-    wall0, cpu0 = rows[0][1]
+    wall0, cpu0, _ = rows[0][1]
     where = "in the run's process" if args.in_process else "in a process of its own"
     print(
         f"{Path(args.bag).name}: {counted[-1]} estimates; view MCAP {size / 1e6:.1f} MB; "
         f"the view {where}"
     )
-    print(f"{'mode':46s} {'wall s':>7s} {'overhead':>9s} {'CPU s':>7s} {'overhead':>9s}")
-    for name, (wall, cpu) in rows:
+    print(
+        f"{'mode':46s} {'wall s':>7s} {'overhead':>9s} {'run CPU s':>9s} {'overhead':>9s} "
+        f"{'view CPU s':>10s}"
+    )
+    for name, (wall, cpu, view_cpu) in rows:
         print(
             f"{name:46s} {wall:7.2f} {100.0 * (wall - wall0) / wall0:+8.1f}% "
-            f"{cpu:7.2f} {100.0 * (cpu - cpu0) / cpu0:+8.1f}%"
+            f"{cpu:9.2f} {100.0 * (cpu - cpu0) / cpu0:+8.1f}% {view_cpu:10.2f}"
         )
     return 0
 

@@ -7,9 +7,20 @@ from types import ModuleType
 
 from roboloc.errors import ConfigError
 
-__all__ = ["INSTALL_HINT", "require_foxglove"]
+__all__ = ["INSTALL_HINT", "foxglove_started", "mark_foxglove_started", "require_foxglove"]
 
 INSTALL_HINT = "pip install 'roboloc[view]'"
+_started: list[bool] = []
+
+
+def mark_foxglove_started() -> None:
+    """Note that this process started a foxglove server or MCAP writer (its runtime threads)."""
+    _started.append(True)
+
+
+def foxglove_started() -> bool:
+    """Whether :func:`mark_foxglove_started` was called in this process."""
+    return bool(_started)
 
 
 def require_foxglove() -> ModuleType:

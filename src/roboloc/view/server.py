@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from roboloc.errors import ConfigError
-from roboloc.view._sdk import require_foxglove
+from roboloc.view._sdk import mark_foxglove_started, require_foxglove
 
 if TYPE_CHECKING:
     import foxglove
@@ -140,6 +140,7 @@ def start_view_server(
         ConfigError: the port is in use (or the host cannot be bound).
     """
     fg = require_foxglove()
+    mark_foxglove_started()
     listener = _Subscriptions()
     try:
         server = fg.start_server(

@@ -26,7 +26,7 @@ from roboloc.errors import ConfigError, DataError
 from roboloc.frames import Transform
 from roboloc.io import TF_TOPICS, LogReader, open_log
 from roboloc.sensing.messages import NavSatFixMsg, TransformMsg
-from roboloc.view._sdk import require_foxglove
+from roboloc.view._sdk import mark_foxglove_started, require_foxglove
 from roboloc.view.server import ServerAddress, ViewServer, start_view_server
 from roboloc.view.sink import FoxgloveView, ViewFrames
 
@@ -256,6 +256,7 @@ class ViewSession:
     def _open_mcap(self, path: Path) -> None:
         fg = require_foxglove()
         part = path.with_name(path.name + ".part")
+        mark_foxglove_started()
         try:
             self._mcap = fg.open_mcap(part, allow_overwrite=True, context=self.context)
         except (OSError, RuntimeError) as err:

@@ -22,6 +22,7 @@ import logging
 import multiprocessing
 import os
 import signal
+import threading
 import time
 from collections.abc import Iterable
 from multiprocessing.connection import Connection
@@ -36,7 +37,7 @@ from roboloc.core.measurement import Outcome
 from roboloc.core.state import Gaussian
 from roboloc.errors import ConfigError, DataError, RobolocError
 from roboloc.frames import Transform
-from roboloc.view._sdk import require_foxglove
+from roboloc.view._sdk import foxglove_started, require_foxglove
 from roboloc.view.session import Pacer, ViewOptions, ViewSession, replay_into
 from roboloc.view.sink import ViewFrames, outcome_record
 
@@ -80,11 +81,7 @@ class ViewProcess:
     ) -> None:
         require_foxglove()
         self.options = options
-        # fork: the child starts at once, with the run's modules already imported
-        if "fork" in multiprocessing.get_all_start_methods():
-            context: ForkContext | SpawnContext = multiprocessing.get_context("fork")
-        else:
-            context = multiprocessing.get_context("spawn")
+        context = _start_method()
         ours, theirs = context.Pipe()
         self._conn: Connection | None = ours
         self._process = context.Process(
@@ -218,6 +215,20 @@ class ViewProcess:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _start_method() -> ForkContext | SpawnContext:
+    """fork (the child starts at once, the run's modules imported) when this process has one
+    thread and has started no foxglove server or writer; else spawn (a forked child would
+    inherit foxglove-sdk's runtime, or another thread's locks, without the threads: a server
+    started in this process before makes the child's hang)."""
+    if (
+        "fork" in multiprocessing.get_all_start_methods()
+        and threading.active_count() == 1
+        and not foxglove_started()
+    ):
+        return multiprocessing.get_context("fork")
+    return multiprocessing.get_context("spawn")
 
 
 def _serve(
