@@ -86,7 +86,7 @@ class ViewProcess:
         self._conn: Connection | None = ours
         self._process = context.Process(
             target=_serve,
-            args=(theirs, frames, options, list(topics), fixes, list(static_transforms)),
+            args=(theirs, ours, frames, options, list(topics), fixes, list(static_transforms)),
             name="roboloc-view",
             daemon=True,
         )
@@ -233,6 +233,7 @@ def _start_method() -> ForkContext | SpawnContext:
 
 def _serve(
     conn: Connection,
+    runs_end: Connection,
     frames: ViewFrames,
     options: ViewOptions,
     topics: list[str],
@@ -240,6 +241,7 @@ def _serve(
     statics: list[tuple[str, str, Transform]],
 ) -> None:
     """The child: a session fed from ``conn`` until told to close (or the run goes away)."""
+    runs_end.close()  # a forked child holds it too: the run's end, so its exit reads as EOF
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's to handle
     try:
         session = ViewSession(
