@@ -13,7 +13,7 @@ from roboloc.config.schema import DEFAULT_GATE_PARTS, PLAUSIBILITY_LIMITS
 from roboloc.core.measurement import Measurement
 from roboloc.errors import ConfigError
 from roboloc.localize.runner import Localizer
-from roboloc.sensing._guard import gate_sigmas
+from roboloc.sensing._guard import chi_square_isf, gate_sigmas
 from roboloc.sensing.messages import PoseMsg, WheelSpeedsMsg
 from tests._records import (
     NS_PER_S,
@@ -56,6 +56,26 @@ def test_the_defaults_are_documented_values() -> None:
 def test_the_default_gate_is_the_chi_square_quantile(size: int) -> None:
     assert gate_sigmas(1e-9, size) ** 2 == pytest.approx(chi2.isf(1e-9, size), rel=1e-12)
     assert gate_sigmas(0.0, size) == math.inf
+
+
+@pytest.mark.parametrize("probability", [1e-100, 1e-12, 1e-9, 1e-6, 1e-3, 0.05, 0.5, 0.9])
+def test_the_own_chi_square_quantile_matches_scipy(probability: float) -> None:
+    for size in range(1, 101):
+        assert chi_square_isf(probability, size) == pytest.approx(
+            chi2.isf(probability, size), rel=1e-13
+        )
+
+
+def test_the_gate_beyond_the_own_quantile_s_range_is_scipy_s() -> None:
+    assert gate_sigmas(0.99, 3) ** 2 == pytest.approx(chi2.isf(0.99, 3), rel=1e-14)
+    assert gate_sigmas(1e-9, 150) ** 2 == pytest.approx(chi2.isf(1e-9, 150), rel=1e-14)
+
+
+def test_the_chi_square_quantile_refuses_a_probability_outside_0_1_and_no_size() -> None:
+    with pytest.raises(ConfigError, match="The 'probability' parameter must be in"):
+        chi_square_isf(1.0, 3)
+    with pytest.raises(ConfigError, match="The 'size' parameter must be at least 1"):
+        chi_square_isf(0.5, 0)
 
 
 def test_one_odometry_vx_of_1e6_is_dropped_as_implausible() -> None:
