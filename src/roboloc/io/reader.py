@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING
 import apsw
 import yaml
 from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.rosbag1 import Reader as Rosbag1Reader
 from rosbags.rosbag1 import ReaderError as Rosbag1ReaderError
 from rosbags.rosbag2 import ReaderError as Rosbag2ReaderError
 from rosbags.serde import SerdeError
@@ -46,6 +47,7 @@ from rosbags.typesys import Stores, TypesysError, get_typestore
 from roboloc.errors import DataError
 from roboloc.io._cdrfast import CDR_DECODERS
 from roboloc.io._convert import converter_for
+from roboloc.io._ros1chunks import ros1_messages
 from roboloc.io._ros1fast import ROS1_DECODERS
 from roboloc.io._salvage import SalvagedLog, SalvageReport, salvage_log
 
@@ -332,7 +334,7 @@ class LogReader:
         }
         counts: dict[str, int] = dict.fromkeys({c.topic for c in connections}, 0)
         try:
-            for connection, log_ns, raw in reader.messages(connections):
+            for connection, log_ns, raw in _raw_messages(reader, connections):
                 topic = connection.topic
                 index = counts[topic]
                 counts[topic] = index + 1
@@ -369,6 +371,18 @@ class LogReader:
             _LOG.warning(
                 "%s: reading stopped part way, the rest of the log is lost: %s", self.path, err
             )
+
+
+def _raw_messages(
+    reader: AnyReader | SalvagedLog, connections: list[Connection]
+) -> Iterator[tuple[Connection, int, bytes]]:
+    """``reader.messages(connections)``; an intact ROS 1 bag through
+    :func:`~roboloc.io._ros1chunks.ros1_messages` (the same messages, faster)."""
+    if isinstance(reader, AnyReader) and len(reader.readers) == 1:
+        (inner,) = reader.readers
+        if isinstance(inner, Rosbag1Reader):
+            return ros1_messages(inner, connections)
+    return reader.messages(connections)
 
 
 def open_log(path: str | os.PathLike[str], *, salvage: bool = False) -> LogReader:
