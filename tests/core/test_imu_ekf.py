@@ -109,6 +109,24 @@ def test_a_constant_rotation_integrates_exactly() -> None:
     np.testing.assert_allclose(filt.x[filt.layout.block("angular_velocity")], w, atol=1e-15)
 
 
+def test_interval_samples_drive_the_step_to_their_own_stamp() -> None:
+    """process_model_imu_sample: interval: each sample's rate turns the body over the interval
+    that ends at its stamp (BROAD's and VQF's convention), so a rate that steps at one sample
+    is integrated from the step before it; the point reading holds the earlier sample there."""
+    w1, w2 = np.array([0.0, 0.0, 0.4]), np.array([0.2, 0.0, -0.6])
+    gyros = [w1] * 11 + [w2] * 10  # samples 0..20, 0.01 s apart, the rate steps at sample 11
+    results = {}
+    for interval in (True, False):
+        filt = _filter(gravity=0.0, interval_samples=interval)
+        for k, w in enumerate(gyros):
+            filt.process(_sample(1.0 + 0.01 * k, gyro=w, accel=(0.0, 0.0, 0.0)))
+        results[interval] = filt.rotation.copy()
+        assert filt.stats.samples == len(gyros)  # each sample counted once
+    # interval: samples 1..10 over their intervals, then 11..20
+    np.testing.assert_allclose(results[True], exp_so3(w1 * 0.1) @ exp_so3(w2 * 0.1), atol=1e-12)
+    assert np.linalg.norm(log_so3(results[True].T @ results[False])) > 1e-3
+
+
 def test_orientation_at_pitch_90_is_fused_as_a_rotation_error() -> None:
     filt = _filter()
     up = matrix_from_rpy(0.0, math.pi / 2, 0.3)

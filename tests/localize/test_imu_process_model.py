@@ -62,6 +62,11 @@ def test_process_model_imu_builds_the_imu_driven_filter() -> None:
     filt = build_filter(cfg)
     assert isinstance(filt, ImuEkf)
     assert filt.imu == "imu0" and filt.imu_timeout == 0.5 and filt.gravity == G
+    assert cfg.process_model_imu_sample == "point" and not filt.interval_samples
+    interval = config(_params(process_model_imu_sample="interval"))
+    assert interval.process_model_imu_sample == "interval"
+    built = build_filter(interval)
+    assert isinstance(built, ImuEkf) and built.interval_samples
 
 
 @pytest.mark.parametrize(
@@ -72,6 +77,11 @@ def test_process_model_imu_builds_the_imu_driven_filter() -> None:
         ({"process_model_imu": "imu1"}, r"must name a configured IMU sensor .* Got 'imu1'"),
         ({"process_model_imu": "odom0"}, r"must name a configured IMU sensor"),
         ({"process_model_imu_timeout": 0}, r"'process_model_imu_timeout'"),
+        (
+            {"process_model_imu_sample": "mean"},
+            r"The 'process_model_imu_sample' parameter must be 'point' or 'interval'. Got 'mean'",
+        ),
+        ({"process_model_imu_sample": 1}, r"'process_model_imu_sample'"),
         ({"filter_type": "ukf"}, r"'imu' is available for the EKF only"),
         (
             {

@@ -55,6 +55,7 @@ from .schema import (
     TWO_D_PINNED_VARIABLES,
     FilterConfig,
     FilterType,
+    ImuSampleTiming,
     ProcessModelName,
     SensorConfig,
     SensorKind,
@@ -276,6 +277,7 @@ def parse_filter_params(
         process_model=process_model,
         process_model_imu=process_imu,
         process_model_imu_timeout=imu_timeout,
+        process_model_imu_sample=_imu_sample_timing(where, p),
         adaptive_process_noise=adaptive_process_noise(where, p),
         divergence=divergence_settings(where, p),
         sensors=sensors,
@@ -401,6 +403,17 @@ def _check_keys(where: Where, params: Mapping[str, object]) -> dict[tuple[str, i
 
 #: The motion variables the IMU-driven process model needs (the peer's 15, in 3D).
 _IMU_MODEL_VARIABLES = MOTION_VARIABLES[:15]
+
+
+def _imu_sample_timing(where: Where, params: Mapping[str, object]) -> ImuSampleTiming:
+    """``process_model_imu_sample``: ``point`` (default) or ``interval`` (docs/imu.md)."""
+    if "process_model_imu_sample" not in params:
+        return "point"
+    key = "process_model_imu_sample"
+    value = v.text(where, key, params[key], what="'point' or 'interval'").lower()
+    if value not in ("point", "interval"):
+        raise where.error(f"The '{key}' parameter must be 'point' or 'interval'. Got {value!r}.")
+    return cast(ImuSampleTiming, value)
 
 
 def _process_model(

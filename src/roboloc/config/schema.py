@@ -59,6 +59,7 @@ __all__ = [
     "FilterConfig",
     "FilterType",
     "GravitySettings",
+    "ImuSampleTiming",
     "MagnetometerSettings",
     "NonholonomicSettings",
     "ProcessModelName",
@@ -73,6 +74,9 @@ FloatArray = npt.NDArray[np.float64]
 SensorKind = str
 FilterType = Literal["ekf", "ukf"]
 ProcessModelName = Literal["omni", "imu"]
+#: What a sample of the driving IMU stands for (``process_model_imu_sample``): the rate and
+#: specific force at its stamp (``point``) or their means over the interval ending there.
+ImuSampleTiming = Literal["point", "interval"]
 #: How long (s) an IMU-driven prediction coasts on the last good sample
 #: (``process_model_imu_timeout``).
 DEFAULT_PROCESS_MODEL_IMU_TIMEOUT = 0.25
@@ -157,6 +161,7 @@ FILTER_KEYS: frozenset[str] = frozenset(
         "process_model",
         "process_model_imu",
         "process_model_imu_timeout",
+        "process_model_imu_sample",
         # adaptive process noise and divergence recovery (docs/adaptive.md)
         *ADAPTIVE_FILTER_KEYS,
     }
@@ -475,6 +480,9 @@ class FilterConfig:
     process_model_imu: str = ""
     #: seconds without a good sample after which the ``imu`` model falls back to ``omni``
     process_model_imu_timeout: float = DEFAULT_PROCESS_MODEL_IMU_TIMEOUT
+    #: ``point`` (a sample is the value at its stamp: first-order hold) or ``interval`` (the
+    #: mean over the interval ending at its stamp: it drives the step to its stamp)
+    process_model_imu_sample: ImuSampleTiming = "point"
     #: the process-noise scale's estimator (``adaptive_process_noise``; None: Q as configured)
     adaptive_process_noise: AdaptiveNoise | None = None
     #: the divergence monitor and recovery (``divergence_recovery``; None: off)

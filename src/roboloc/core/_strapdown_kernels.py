@@ -323,24 +323,18 @@ def _predict(x: np.ndarray, P: np.ndarray, R: np.ndarray, dt: float, gravity: fl
         for j in range(n):
             P[i, j] = FP[r, j]
             P[j, i] = FP[r, j]
-    for r in range(ns):  # the block: (F P F')[rows, rows]
+    for r in range(ns):  # the block (F P F')[rows, rows]: its upper half, mirrored
         i = rows[r]
-        for c2 in range(ns):
+        for c2 in range(r, ns):
             j = rows[c2]
             acc = 0.0
             for c in range(cols.shape[0]):
                 k = cols[c]
                 acc += FP[r, k] * F[j, k]
             P[i, j] = acc
+            P[j, i] = acc
     for i in range(n):
         P[i, i] += dt * q[i]
-    for r in range(ns):  # the block exactly symmetric
-        i = rows[r]
-        for c2 in range(r + 1, ns):
-            j = rows[c2]
-            v = 0.5 * (P[i, j] + P[j, i])
-            P[i, j] = v
-            P[j, i] = v
     for r in range(ns):  # subnormals flushed in the rows (and columns) that changed
         i = rows[r]
         for j in range(n):
@@ -490,7 +484,7 @@ def inject(
 ) -> None:  # pragma: no cover - compiled
     """Move the rotation error ``x[o0:o0+3] - before`` into ``R``, write ``R``'s Euler angles
     back, and apply the reset ``G = I - [dtheta / 2]x`` to ``P``'s orientation rows and
-    columns.  ``ws`` (3, n) is scratch."""
+    columns.  ``ws`` (3, n), ``n >= 6``, is scratch."""
     n = x.shape[0]
     d0 = x[o0] - before[0]
     d1 = x[o0 + 1] - before[1]
@@ -499,8 +493,8 @@ def inject(
         for i in range(3):
             x[o0 + i] = before[i]
         return
-    E = np.empty((3, 3))
-    J = np.empty((3, 3))
+    E = ws[0:3, 0:3]  # scratch until the reset's rows overwrite it
+    J = ws[0:3, 3:6]
     _exp_jr(d0, d1, d2, E, J)
     for i in range(3):
         r0, r1, r2 = R[i, 0], R[i, 1], R[i, 2]

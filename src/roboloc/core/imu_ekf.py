@@ -105,6 +105,10 @@ class StrapdownSnapshot(FilterSnapshot):
     hold: FloatArray | None = None
 
 
+#: the outcome of every sample taken as the input (records are immutable: one serves all)
+_FUSED = Outcome("fused")
+
+
 class _Workspace(_EkfWorkspace):
     """The EKF's update workspace plus the strapdown kernels' scratch (few, large arrays: each
     argument of a compiled call costs its dispatch time)."""
@@ -146,6 +150,7 @@ class ImuEkf(KalmanFilter):
         gravity: float = 9.80665,
         imu_timeout: float = DEFAULT_IMU_TIMEOUT,
         level: bool = True,
+        interval_samples: bool = False,
     ) -> None:
         if not (math.isfinite(gravity) and gravity >= 0.0):
             raise ConfigError(f"The 'gravity' must be a finite number >= 0. Got {gravity!r}.")
@@ -157,6 +162,9 @@ class ImuEkf(KalmanFilter):
         #: whether the first sample levels roll and pitch (not for a robot held level, such as
         #: two_d_mode's)
         self.level = level
+        #: a sample is the mean rate and specific force over the interval that ends at its
+        #: stamp (``process_model_imu_sample: interval``): it drives the step to its stamp
+        self.interval_samples = interval_samples
         self.stats = ImuStats()
         self.last_sample: float | None = None
         #: the last sample before the latest counted fallback
@@ -286,6 +294,28 @@ class ImuEkf(KalmanFilter):
         )
 
     # -- the input -------------------------------------------------------------------------------
+    def process(self, measurement: Observation) -> Outcome:
+        """As the base class; with :attr:`interval_samples` a sample of the driving IMU first
+        becomes the input of the step to its own stamp (held flat over it: the interval the
+        sample covers), then is taken at its stamp as usual."""
+        if (
+            self.interval_samples
+            and not self.rate_observed
+            and isinstance(measurement, ImuSample)
+            and self.initialized
+            and not self.stats.in_fallback
+            and self.last_sample is not None
+            and measurement.stamp - self.last_measurement_time > 0.0
+            and measurement.stamp - self.last_sample <= self.imu_timeout
+        ):
+            _strapdown_kernels.take_input(
+                self.x, self.P, self.rotation, measurement.packed, self.at.packed,
+                self.gravity, True, self._ws.take, self._hold, 0.0,
+            )  # fmt: skip
+            self._hold[0] = 0.0
+            self.last_sample = self.last_measurement_time
+        return super().process(measurement)
+
     def fuse_imu(self, sample: ImuSample) -> Outcome:
         """Make ``sample`` the prediction's input from its stamp on (the filter has predicted
         to it); with the angular-acceleration layout its gyro is fused as a measurement.
@@ -310,7 +340,7 @@ class ImuEkf(KalmanFilter):
         self.last_sample = sample.stamp
         stats.samples += 1
         stats.in_fallback = False
-        return Outcome("fused")
+        return _FUSED
 
     def _fuse_gyro(self, sample: ImuSample) -> Outcome:
         """The gyro as a measurement of ``R_bi' w + b_g`` (the rates observe it)."""

@@ -224,6 +224,9 @@ def _params(trial: BroadTrial, good: np.ndarray) -> dict[str, object]:
         "world_frame": "map",
         "process_model": "imu",
         "process_model_imu": "imu0",
+        # BROAD's convention (its example code, VQF): sample k's rate turns the body over the
+        # interval that ends at its stamp
+        "process_model_imu_sample": "interval",
         "imu0": IMU_TOPIC,
         "imu0_config": [False] * PEER_SIZE,
         "imu0_gyro_bias": True,

@@ -114,6 +114,7 @@ def build_filter(config: FilterConfig) -> KalmanFilter:
             gravity=config.gravitational_acceleration,
             imu_timeout=config.process_model_imu_timeout,
             level=not config.two_d_mode,
+            interval_samples=config.process_model_imu_sample == "interval",
         )
     if config.filter_type == "ukf":
         return Ukf(
