@@ -47,7 +47,11 @@ ekf_filter_node:
                    false, false, false]
     pose0_rejection_threshold: 4.0
 
-    process_noise_covariance: [0.05, 0.05, 0.06, 0.03, 0.03, 0.06, 0.025, 0.025, 0.04,
+    # driven by the IMU only the position and velocity entries act (docs/imu.md); the position's
+    # absorbs what nothing models (the wheels' 2 % speed and -3 % yaw-rate scale errors). The
+    # peer's 0.05 left the position NEES below its bounds (0.66-0.90 on seeds 1-3), 0 far above
+    # (148); 0.01 is inside on seeds 1-3 (README, "IMU-driven process model")
+    process_noise_covariance: [0.01, 0.01, 0.012, 0.03, 0.03, 0.06, 0.025, 0.025, 0.04,
                                0.01, 0.01, 0.02, 0.01, 0.01, 0.015]
     initial_estimate_covariance: [0.01, 0.01, 1e-9, 1e-9, 1e-9, 0.01, 0.01, 0.01, 1e-9,
                                   1e-9, 1e-9, 0.01, 0.01, 0.01, 1e-9]

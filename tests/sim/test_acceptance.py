@@ -85,8 +85,8 @@ def test_scenario_checks(name: str, tmp_path: Path) -> None:
 
 def test_the_imu_driven_model_beats_the_peer_on_imu_bias(tmp_path: Path) -> None:
     """issue 11: on imu_bias's messages the IMU-driven model with bias states has at most 0.7x
-    the ATE and 0.5x the heading RMSE of the peer-equivalent 15-state EKF (seed 1: 0.580 m
-    against 1.737 m, 1.90 deg against 7.64 deg)."""
+    the ATE and 0.5x the heading RMSE of the peer-equivalent 15-state EKF (seed 1: 0.597 m
+    against 1.737 m, 1.95 deg against 7.64 deg)."""
     driven = evaluate_scenario("imu_bias_imu", tmp_path, seed=1, plots=False, smoothing=False)
     peer = evaluate_scenario("imu_bias_peer", tmp_path, seed=1, plots=False, smoothing=False)
     assert driven.fused.ate.rmse <= 0.7 * peer.fused.ate.rmse
