@@ -52,6 +52,28 @@ def test_a_name_without_a_range_spans_a_tenth_to_ten_times_its_value() -> None:
     assert (gate.low, gate.start, gate.high) == (1.0, 4.0, 30.0)
 
 
+def test_a_sensor_covariance_scale_is_searched_and_written_back(tmp_path: Path) -> None:
+    config = load_filter_config(CONFIG)
+    (odom, fix) = parse_spec("odom0_covariance_scale,pose0_covariance_scale=0.5:4", config)
+    assert (odom.low, odom.start, odom.high) == pytest.approx((0.1, 1.0, 10.0))
+    assert (fix.low, fix.start, fix.high) == (0.5, 1.0, 4.0)
+    with pytest.raises(ConfigError, match="closest valid name is 'imu0_covariance_scale'"):
+        parse_spec("imu0_covariance_scal", config)
+    text = CONFIG.read_text()
+    out = edit_yaml_text(text, {"odom0_covariance_scale": 3.5}, config, source=str(CONFIG))
+    assert out.splitlines()[:-1] == text.splitlines()
+    assert out.splitlines()[-1] == "    odom0_covariance_scale: 3.5"
+    path = tmp_path / "scaled.yaml"
+    path.write_text(out)
+    tuned = {s.name: s.covariance_scale for s in load_filter_config(path).sensors}
+    assert tuned == {"odom0": 3.5, "imu0": 1.0, "pose0": 1.0}
+    # a second write changes the value in place
+    again = edit_yaml_text(out, {"odom0_covariance_scale": 0.25}, load_filter_config(path),
+                           source=str(path))  # fmt: skip
+    assert again.splitlines()[-1] == "    odom0_covariance_scale: 0.25"
+    assert len(again.splitlines()) == len(out.splitlines())
+
+
 def test_the_tuned_yaml_changes_only_the_tuned_values(tmp_path: Path) -> None:
     text = CONFIG.read_text()
     config = load_filter_config(CONFIG)

@@ -723,6 +723,9 @@ def _sensor(
             imu_bias_states(where, params, name, "accel_bias") if "accel_bias" in suffixes else ()
         ),
         adaptive_noise=adaptive_noise_of_sensor(where, params, name),
+        covariance_scale=v.number(
+            where, f"{name}_covariance_scale", get("covariance_scale", 1.0), positive=True
+        ),
         gravity=gravity_settings(where, params, name) if "gravity" in suffixes else None,
     )
 

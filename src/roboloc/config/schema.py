@@ -377,6 +377,9 @@ class SensorConfig:
     #: the estimator of a scale on this sensor's reported noise (``<name>_adaptive_noise``;
     #: None: the noise as reported; docs/adaptive.md)
     adaptive_noise: AdaptiveNoise | None = None
+    #: a constant factor on the covariance this sensor's messages report
+    #: (``<name>_covariance_scale``, roboloc's key; 1: the covariance as reported)
+    covariance_scale: float = 1.0
     # an IMU's accelerometer fused as the direction of gravity (imuN_gravity), or None
     gravity: GravitySettings | None = None
 

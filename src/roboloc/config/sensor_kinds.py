@@ -20,6 +20,7 @@ from roboloc.errors import ConfigError
 
 __all__ = [
     "ADAPTIVE_NOISE_SUFFIXES",
+    "COVARIANCE_SCALE_SUFFIX",
     "IMU_BIAS_SUFFIXES",
     "IMU_GRAVITY_SUFFIXES",
     "MAGNETOMETER_SUFFIXES",
@@ -101,6 +102,9 @@ ADAPTIVE_NOISE_SUFFIXES = frozenset(
 )
 #: Suffixes every kind accepts (the subscriber's settings, live only, and the adaptive noise).
 _SUBSCRIBER = frozenset({"queue_size", "nodelay"}) | ADAPTIVE_NOISE_SUFFIXES
+#: roboloc's suffix (not the peer's) of the peer's four kinds: a constant factor on the
+#: covariance the sensor's messages report (docs/config.md).
+COVARIANCE_SCALE_SUFFIX = "covariance_scale"
 #: Suffixes of the peer's pose-measuring kinds.
 _POSE_MODES = frozenset({"config", "differential", "relative"})
 #: Suffixes of the model sensors that see a mapped landmark or beacon.
@@ -129,6 +133,7 @@ _SPECS = (
         suffixes=_SUBSCRIBER
         | _POSE_MODES
         | {"pose_rejection_threshold", "twist_rejection_threshold", "pose_use_child_frame"}
+        | {COVARIANCE_SCALE_SUFFIX}
         | set(YAW_RATE_BIAS_SUFFIXES)
         | set(SPEED_SCALE_SUFFIXES),
         pose_threshold="pose_rejection_threshold",
@@ -144,6 +149,7 @@ _SPECS = (
             "twist_rejection_threshold",
             "linear_acceleration_rejection_threshold",
             "remove_gravitational_acceleration",
+            COVARIANCE_SCALE_SUFFIX,
             *IMU_BIAS_SUFFIXES,
             *IMU_GRAVITY_SUFFIXES,
         },
@@ -154,14 +160,16 @@ _SPECS = (
     SensorKindSpec(
         kind="pose",
         message_type="geometry_msgs/msg/PoseWithCovarianceStamped",
-        suffixes=_SUBSCRIBER | _POSE_MODES | {"rejection_threshold", "pose_use_child_frame"},
+        suffixes=_SUBSCRIBER
+        | _POSE_MODES
+        | {"rejection_threshold", "pose_use_child_frame", COVARIANCE_SCALE_SUFFIX},
         pose_threshold="rejection_threshold",
     ),
     SensorKindSpec(
         kind="twist",
         message_type="geometry_msgs/msg/TwistWithCovarianceStamped",
         suffixes=_SUBSCRIBER
-        | {"config", "rejection_threshold"}
+        | {"config", "rejection_threshold", COVARIANCE_SCALE_SUFFIX}
         | set(YAW_RATE_BIAS_SUFFIXES)
         | set(SPEED_SCALE_SUFFIXES),
         twist_threshold="rejection_threshold",

@@ -6,7 +6,9 @@ range; without one, a tenth to ten times the configured value).  The names:
 * ``process_noise_covariance.<variable>``: a diagonal entry of the process noise, by the
   peer's variable name (``x`` ... ``az``);
 * ``<sensor>_<threshold>``: a sensor's rejection threshold, by the key the peer's file uses
-  (``pose0_rejection_threshold``, ``odom0_twist_rejection_threshold``, ...).
+  (``pose0_rejection_threshold``, ``odom0_twist_rejection_threshold``, ...);
+* ``<sensor>_covariance_scale``: roboloc's factor on the covariance a sensor's messages report
+  (odom, imu, pose and twist sensors; 1 when the file does not set it).
 
 The tuned file is the input's text with only those values' characters replaced (PyYAML's node
 marks say where each value stands); a key the file does not set is added as one line after the
@@ -25,7 +27,7 @@ from pathlib import Path
 import yaml
 
 from roboloc.config import FilterConfig
-from roboloc.config.sensor_kinds import SENSOR_TABLE
+from roboloc.config.sensor_kinds import COVARIANCE_SCALE_SUFFIX, SENSOR_TABLE
 from roboloc.errors import ConfigError
 from roboloc.peer import PEER_INDEX, PEER_SIZE, PEER_VARIABLES
 
@@ -70,6 +72,8 @@ def _starts(config: FilterConfig) -> dict[str, float]:
             suffix = getattr(spec, attr)
             if suffix is not None:
                 out[f"{sensor.name}_{suffix}"] = float(getattr(sensor, _SENSOR_FIELDS[attr]))
+        if COVARIANCE_SCALE_SUFFIX in spec.suffixes:
+            out[f"{sensor.name}_{COVARIANCE_SCALE_SUFFIX}"] = sensor.covariance_scale
     return out
 
 

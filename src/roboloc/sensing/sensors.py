@@ -237,6 +237,12 @@ class SensorPipeline:
         self._scaled = np.array(
             [config.layout.find(n) for n in ("vx", "vy", "vz", "vyaw")], dtype=np.int64
         )
+        # sensors whose reported covariances are scaled (<name>_covariance_scale), and the
+        # state indices two_d_mode measures with its own variance, which no scale touches
+        self._covariance_scale = {
+            s.name: s.covariance_scale for s in config.sensors if s.covariance_scale != 1.0
+        }
+        self._forced_states = frozenset(int(self._state_at[i]) for i in self._forced)
         self._gravity_model: GravityDirection | None = None
         self._gravity_low_pass: dict[str, GravityLowPass] = {}
         self.zupt = (
@@ -423,6 +429,7 @@ class SensorPipeline:
         except DropError as drop:
             self.diagnostics.drop(topic, drop.reason, f"{sensor.name} gravity: {drop.message}")
             return
+        R = R * self._covariance_scale.get(sensor.name, 1.0)
         model = self._gravity_model
         if model is None:
             model = self._gravity_model = GravityDirection(
@@ -504,6 +511,8 @@ class SensorPipeline:
                 continue
             packed = results[k]
             if packed[0] > 0:
+                if self._covariance_scale:
+                    self._scale_noise(sensor.name, packed)
                 if self._limited and _first_beyond(packed, self._limits) >= 0:
                     problem = self._plausibility.problem(packed)
                     self.diagnostics.drop(
@@ -665,6 +674,22 @@ class SensorPipeline:
         )
 
     # -- compaction -------------------------------------------------------------------------------
+    def _scale_noise(self, name: str, packed: FloatArray) -> None:
+        """Multiply the noise of a packed measurement by the sensor's covariance scale, in
+        place; the variables two_d_mode measures keep their variance, and no variance falls
+        below :data:`MIN_VARIANCE`."""
+        scale = self._covariance_scale.get(name)
+        if scale is None:
+            return
+        m = int(packed[0])
+        R = packed[1 + 2 * m :].reshape(m, m)
+        R *= scale
+        for a in range(m):
+            if int(packed[1 + a]) in self._forced_states:
+                R[a, a] = _TWO_D_VARIANCE  # its row and column are otherwise 0
+            elif R[a, a] < MIN_VARIANCE:
+                R[a, a] = MIN_VARIANCE
+
     def _threshold(
         self, sensor: SensorConfig, gate_part: str, packed: FloatArray
     ) -> tuple[float, bool]:
@@ -687,6 +712,8 @@ class SensorPipeline:
         b.dirty = False
         if packed[0] == 0:
             return None
+        if self._covariance_scale:
+            self._scale_noise(sensor.name, packed)
         if self._limited and _first_beyond(packed, self._limits) >= 0:
             raise DropError("implausible value", str(self._plausibility.problem(packed)))
         threshold, default = self._threshold(sensor, gate_part, packed)
