@@ -5,9 +5,10 @@ sensors (wheel odometry, IMU, 5 Hz position fixes with multipath): ``gradual_tur
 ``straight_sharp_turns``, ``wheel_slip`` and ``gps_outage``, each cut to its first
 ``--seconds`` of motion (default 45 s) to keep the benchmark's wall time modest.  The start
 configuration is ``examples/sim/gradual_turns.yaml``, whose process noise is the peer's
-default.  :func:`roboloc.fleet.tune` searches the process noise of x, y, yaw, vx and vyaw and
-the fixes' gate on 8 logs (``--trials``, TPE, seed 0) with the mean ATE RMSE against the
-logs' ground truth as the objective; the 4 others (one per scenario) are held out.  The
+default.  :func:`roboloc.fleet.tune` searches the process noise of x, y, yaw, vx and vyaw,
+the fixes' gate and the covariance scales of the wheel odometry and the fixes (0.1-10) on 8
+logs (``--trials``, TPE, seed 0) with the mean ATE RMSE against the logs' ground truth as the
+objective; the 4 others (one per scenario) are held out.  The
 issue's target: the held-out mean ATE at least 20 % below the start configuration's.
 
 Then :func:`roboloc.fleet.batch` over 8 logs (seeds 1 and 2 of each scenario, as shipped unless
@@ -43,7 +44,7 @@ SCENARIOS = ("gradual_turns", "straight_sharp_turns", "wheel_slip", "gps_outage"
 PNC = "process_noise_covariance"
 SPEC = (
     f"{PNC}.x=1e-5:1,{PNC}.y=1e-5:1,{PNC}.yaw=1e-6:1,{PNC}.vx=1e-5:1,{PNC}.vyaw=1e-5:1,"
-    "pose0_rejection_threshold=2:30"
+    "pose0_rejection_threshold=2:30,odom0_covariance_scale,pose0_covariance_scale"
 )
 
 

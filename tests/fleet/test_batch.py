@@ -183,3 +183,19 @@ def test_smooth_rts_runs_roboloc_smooth_on_each_log(
     assert row.ate_rmse_m < local_run.rows[0].ate_rmse_m  # type: ignore[operator]
     with pytest.raises(ConfigError, match="'smooth' parameter must be one of"):
         batch(CONFIG, [str(fleet_logs[0])], out_dir=tmp_path, smooth="ukf", progress=False)
+
+
+def test_the_largest_logs_get_the_highest_priority(tmp_path: Path) -> None:
+    from roboloc.fleet.batch import LogJob, _sizes
+
+    folder = tmp_path / "bagdir"
+    folder.mkdir()
+    (folder / "a.db3").write_bytes(b"x" * 500)
+    (folder / "metadata.yaml").write_bytes(b"x" * 10)
+    files = {"small.bag": 100, "large.bag": 900}
+    for name, size in files.items():
+        (tmp_path / name).write_bytes(b"x" * size)
+    logs = [tmp_path / "small.bag", tmp_path / "missing.bag", folder, tmp_path / "large.bag"]
+    jobs = [LogJob(log=str(p), name=p.stem, out_dir=str(tmp_path)) for p in logs]
+    # sizes 100, 0 (missing), 510 (a bag folder's files), 900
+    assert _sizes(jobs) == [1, 0, 2, 3]

@@ -16,6 +16,16 @@ from roboloc.fleet._spec import edit_yaml_text, parse_spec
 from .conftest import CONFIG
 
 PNC = "process_noise_covariance"
+LAUNCH = """<launch>
+  <node pkg="robot_localization" type="ekf_localization_node" name="ekf">
+    <param name="two_d_mode" value="true"/>
+    <param name="odom0" value="/wheel/odom"/>
+    <rosparam param="odom0_config">[false, false, false, false, false, false,
+                                    true, true, false, false, false, true,
+                                    false, false, false]</rosparam>
+  </node>
+</launch>
+"""
 
 
 def test_an_unknown_name_is_a_config_error_naming_the_closest_valid_one() -> None:
@@ -140,10 +150,26 @@ def test_tune_searches_writes_the_best_and_scores_the_held_out_log(
     assert output.with_suffix(".report.png").stat().st_size > 0
 
 
+def test_a_launch_xml_that_roboloc_run_reads_is_refused_naming_the_formats(
+    tmp_path: Path,
+) -> None:
+    launch = tmp_path / "ekf.launch"
+    launch.write_text(LAUNCH)
+    assert load_filter_config(launch).sensors[0].name == "odom0"  # roboloc run reads it
+    out = tmp_path / "o.yaml"
+    code = main(["tune", str(launch), "--bag", "a.bag", "--params", f"{PNC}.vx",
+                 "--trials", "1", "--output", str(out)])  # fmt: skip
+    assert code == 2 and not out.exists()
+    from roboloc.fleet import tune
+
+    with pytest.raises(ConfigError, match="launch XML file is read by roboloc run but not edited"):
+        tune(launch, ["a.bag"], params=f"{PNC}.vx", trials=1, output=out)
+
+
 def test_tune_refuses_a_launch_file_and_a_bad_holdout(tmp_path: Path) -> None:
     launch = tmp_path / "ekf.launch"
     launch.write_text("<launch/>")
-    with pytest.raises(ConfigError, match="not one"):
+    with pytest.raises(ConfigError, match=r"must be a YAML parameter file .*\.yaml / \.yml"):
         from roboloc.fleet import tune
 
         tune(launch, ["a.bag"], params="x", trials=1, output=tmp_path / "o.yaml")
@@ -151,3 +177,32 @@ def test_tune_refuses_a_launch_file_and_a_bad_holdout(tmp_path: Path) -> None:
     code = main(["tune", str(CONFIG), "--bag", "a.bag", "--params", f"{PNC}.vx",
                  "--trials", "1", "--holdout", "1", "--output", out])  # fmt: skip
     assert code == 2
+
+
+def test_without_a_reference_the_score_adds_the_prediction_error(fleet_logs: list[Path]) -> None:
+    from roboloc.eval.nis import OutcomeCollector
+    from roboloc.fleet.tune import prediction_term, score_log
+    from roboloc.localize.runner import run_log
+
+    text = CONFIG.read_text()
+    log = str(fleet_logs[0])
+    scored = score_log(text, suffix=".yaml", node=None, log=log, reference=None)
+    assert not scored.error and scored.ate_rmse_m is None
+    assert scored.consistency is not None and scored.prediction is not None
+    assert scored.score == pytest.approx(scored.consistency + scored.prediction)
+    config = load_filter_config(CONFIG)
+    collector = OutcomeCollector(pinned=config.pinned_state_indices)
+    run_log(config, log, on_outcome=collector)
+    error = collector.prediction_error()
+    # every sensor of the simulated robot has innovations: wheel speeds, IMU, fixes
+    assert set(error) == {"/wheel/odom", "/imu/data", "/gps/pose"}
+    assert set(error["/gps/pose"]) == {"0", "1"}  # x, y (z is pinned in two_d_mode)
+    assert 0.1 < error["/gps/pose"]["0"] < 2.0  # the fixes' 0.5 m noise, and the filter's
+    assert scored.prediction == pytest.approx(prediction_term(error))
+    # a worse process noise predicts the fixes worse
+    worse = text.replace(
+        "process_noise_covariance: [0.05, 0.05,", "process_noise_covariance: [5.0, 5.0,"
+    )
+    assert worse != text
+    bad = score_log(worse, suffix=".yaml", node=None, log=log, reference=None)
+    assert bad.prediction is not None and bad.prediction > scored.prediction

@@ -66,6 +66,7 @@ __all__ = [
     "ACCEPTED",
     "ACCEPTED_NEEDS_REPAIR",
     "ANGLE_VARIANCE_CAP",
+    "INNOVATION",
     "MATS",
     "NEEDS_REPAIR",
     "NON_FINITE",
@@ -97,6 +98,8 @@ _L, _PF, _PN, _R, _S, _LS, _BT = range(MATS)
 #: Number of (n,) scratch vectors: g0, sig, gi, sx, xn, y, v, trig, out.
 VECS = 9
 _G0, _SIG, _GI, _SX, _XN, _Y, _V, _TRIG, _OUT = range(VECS)
+#: the row of ``vecs`` that holds a direct update's innovation (its first m entries) after it
+INNOVATION = _Y
 
 
 @njit(cache=True, error_model="numpy", inline="always")

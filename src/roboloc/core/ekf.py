@@ -148,7 +148,7 @@ class _Steps:
         if status == _kernels.OUTSIDE_STATE:
             check_indices(m, self.layout)  # raises for an index outside the state
             raise DataError(f"{m.source}: {m.size} rows do not fit a state of {self.size}.")
-        return Outcome(_STATUS[status], ws.nis.item(0))
+        return Outcome(_STATUS[status], ws.nis.item(0), ws.y[: int(m.packed[0])].copy())
 
     def _correct_rows(self, x: FloatArray, P: FloatArray, m: Measurement) -> Outcome:
         ws = self.ws
@@ -156,7 +156,7 @@ class _Steps:
             x, P, m.packed, m.threshold, self.angles, ws.idx, ws.bias, ws.R, ws.L, ws.rows, ws.K,
             ws.A, ws.y, ws.nis,
         )  # fmt: skip
-        return Outcome(_STATUS[status], ws.nis.item(0))
+        return Outcome(_STATUS[status], ws.nis.item(0), ws.y[: int(m.packed[0])].copy())
 
     def correct_model(self, x: FloatArray, P: FloatArray, m: ModelMeasurement) -> Outcome:
         """EKF update through a measurement model's Jacobian (Joseph form), in place."""
@@ -283,7 +283,7 @@ def _joseph(
         nis,
         angles,
     )
-    return Outcome(_STATUS[status], nis.item(0))
+    return Outcome(_STATUS[status], nis.item(0), np.array(y, dtype=np.float64))
 
 
 def ekf_predict(

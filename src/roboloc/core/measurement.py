@@ -16,7 +16,7 @@ filter does the work.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -181,11 +181,15 @@ class Outcome:
     finite; state untouched), "rolled back" (the updated state failed the integrity check: not
     finite, a negative variance or an impossible correlation; state untouched) or "lagged"
     (older than the filter's history; dropped by the fusion loop).
-    ``nis`` is the squared Mahalanobis distance of the innovation (NaN when not computed).
+    ``nis`` is the squared Mahalanobis distance of the innovation (NaN when not computed);
+    ``innovation`` the innovation itself, ``z - h(x)`` of the predicted state (the one-step
+    prediction error, one entry per measured row, angles wrapped), where the update computed
+    one (None otherwise: not reached, or a filter that does not report it).
     """
 
     status: str
     nis: float = math.nan
+    innovation: FloatArray | None = field(default=None, compare=False)
 
 
 class Fuser(Protocol):

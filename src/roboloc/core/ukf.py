@@ -280,15 +280,16 @@ def _correct_kernel(
                 x, P, m.packed, m.threshold, ws.mats, ws.vecs, ws.idx, ws.bias, lay.angles
             )
         nis = ws.out
+        innovation = ws.vecs[_k.INNOVATION, : int(m.packed[0])].copy()
         if status == _k.ACCEPTED:
-            return Outcome("fused", nis)
+            return Outcome("fused", nis, innovation)
         if status == _k.ACCEPTED_NEEDS_REPAIR:
             _repair(P, stats)
-            return Outcome("fused", nis)
+            return Outcome("fused", nis, innovation)
         if status == _k.REJECTED:
-            return Outcome("rejected", nis)
+            return Outcome("rejected", nis, innovation)
         if status == _k.ROLLED_BACK:
-            return Outcome("rolled back", nis)
+            return Outcome("rolled back", nis, innovation)
         if status == _k.NEEDS_REPAIR and _repair(P, stats):
             continue
         break
@@ -360,7 +361,7 @@ def _correct_model(
         if attempt == 0:
             reported = nis
             if nis >= m.threshold * m.threshold:
-                return Outcome("rejected", nis)
+                return Outcome("rejected", nis, y)
             scale = huber_noise_scale(nis, m.robust_threshold)
             if scale <= 1.0:
                 break
@@ -380,7 +381,7 @@ def _correct_model(
         np.linalg.cholesky(P)
     except np.linalg.LinAlgError:
         _repair(P, stats)
-    return Outcome("fused", reported)
+    return Outcome("fused", reported, y)
 
 
 class Ukf(KalmanFilter):

@@ -16,6 +16,11 @@ counting them would make every 2D filter look underconfident.
 
 Only fused measurements enter the mean: the gate truncates the distribution, and what it cut off
 is reported as the rejected percentage instead.
+
+The one-step prediction error (:meth:`OutcomeCollector.prediction_error`): the RMS of the fused
+measurements' innovations (``Outcome.innovation``, ``z - h(x)`` of the predicted state), per
+topic and measured variable (a model measurement's rows by position), in that variable's own
+units; the pinned variables are left out.  A filter that records no innovation adds nothing.
 """
 
 from __future__ import annotations
@@ -103,6 +108,8 @@ class OutcomeCollector:
         self.statuses: list[str] = []
         self.nis: list[float] = []
         self.dofs: list[int] = []
+        #: (topic, row key) -> [sum of squared innovations, count], fused measurements only
+        self._squares: dict[tuple[str, str], list[float]] = {}
 
     def __len__(self) -> int:
         return len(self.topics)
@@ -123,6 +130,31 @@ class OutcomeCollector:
         self.statuses.append(outcome.status)
         self.nis.append(outcome.nis)
         self.dofs.append(self.dof_of(measurement))
+        if outcome.status == "fused" and outcome.innovation is not None:
+            self._add_innovation(measurement, outcome.innovation)
+
+    def _add_innovation(self, measurement: AnyMeasurement, innovation: np.ndarray) -> None:
+        if isinstance(measurement, ImuSample):
+            return  # a prediction input, not a measurement of the state
+        if isinstance(measurement, Measurement):
+            keys = [str(int(i)) for i in measurement.indices]
+            rows = [a for a, i in enumerate(measurement.indices) if int(i) not in self.pinned]
+        else:
+            keys = [f"{measurement.source}[{a}]" for a in range(innovation.shape[0])]
+            rows = list(range(innovation.shape[0]))
+        for a in rows:
+            if a < innovation.shape[0]:
+                entry = self._squares.setdefault((measurement.topic, keys[a]), [0.0, 0.0])
+                entry[0] += float(innovation[a]) ** 2
+                entry[1] += 1.0
+
+    def prediction_error(self) -> dict[str, dict[str, float]]:
+        """Per topic, per measured variable (its state index; a model's rows as
+        ``source[row]``): the RMS of the fused measurements' innovations."""
+        out: dict[str, dict[str, float]] = {}
+        for (topic, key), (total, count) in sorted(self._squares.items()):
+            out.setdefault(topic, {})[key] = math.sqrt(total / count)
+        return out
 
     def summary(
         self, *, confidence: float = 0.95, topics: Sequence[str] | None = None

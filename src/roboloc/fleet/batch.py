@@ -177,6 +177,8 @@ class Scored:
     final_error_m: float | None
     nees_position_mean: float | None
     nis_per_dof: Mapping[str, float]
+    #: per topic, per measured variable: the RMS one-step prediction error (innovation)
+    prediction_error: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
 
 
 def run_and_score(
@@ -216,6 +218,7 @@ def run_and_score(
         final_error_m=final,
         nees_position_mean=nees,
         nis_per_dof=_mean_nis_per_dof(collector) if smooth is None else {},
+        prediction_error=collector.prediction_error() if smooth is None else {},
     )
 
 
@@ -401,6 +404,28 @@ def _jobs(
     return jobs
 
 
+def _sizes(jobs: Sequence[LogJob]) -> list[int]:
+    """Each job's rank by its log's size on disk (the largest highest; a path that cannot be
+    read, or a bag directory, counts its files' sizes or 0)."""
+    sizes = []
+    for job in jobs:
+        path = Path(job.log)
+        try:
+            size = (
+                sum(p.stat().st_size for p in path.iterdir() if p.is_file())
+                if path.is_dir()
+                else path.stat().st_size
+            )
+        except OSError:
+            size = 0
+        sizes.append(size)
+    order = sorted(range(len(jobs)), key=lambda k: sizes[k])
+    ranks = [0] * len(jobs)
+    for rank, k in enumerate(order):
+        ranks[k] = rank
+    return ranks
+
+
 def batch(
     config: str | os.PathLike[str] | FilterConfig,
     logs: Sequence[str | os.PathLike[str]],
@@ -450,11 +475,20 @@ def batch(
         # the configuration goes with each task (no scattered copy: a copy held by a worker
         # that dies cannot be recomputed, and its tasks would be cancelled with it)
         token = uuid.uuid4().hex[:8]
+        # longest first: the scheduler runs higher priorities first, and a log's size is what
+        # its run takes, so the last task to finish is a short one (less time with an idle
+        # worker at the end)
+        sizes = _sizes(jobs)
         futures = [
             client.submit(
-                process_log, loaded, job, key=f"roboloc-batch-{job.name}-{k}-{token}", pure=False
+                process_log,
+                loaded,
+                job,
+                key=f"roboloc-batch-{job.name}-{k}-{token}",
+                pure=False,
+                priority=rank,
             )
-            for k, job in enumerate(jobs)
+            for k, (job, rank) in enumerate(zip(jobs, sizes, strict=True))
         ]
         by_key = {f.key: job for f, job in zip(futures, jobs, strict=True)}
         bar = ProgressBar(len(jobs), label="logs", enabled=progress)

@@ -9,8 +9,10 @@ all its logs are done.  The tuned file is the best trial's text, so what was sco
 is written.
 
 Objective (lower is better; docs/fleet.md): with references, the mean ATE RMSE (m) over the
-logs; without, the mean over logs and sensors of ``|ln(mean NIS per degree of freedom)|`` --
-0 when every sensor's innovations are as large as the filter expects.
+logs; without, over the logs the mean of two terms from the innovations alone: the mean over
+sensors (topics) of ``|ln(mean NIS per degree of freedom)|`` -- 0 when every sensor's
+innovations are as large as the filter expects -- plus :func:`prediction_term`, the mean
+``ln`` of the RMS one-step prediction error per measured variable.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from ._engine import ProgressBar, fleet_client, import_optuna
 from ._spec import TunedParameter, edit_yaml_text, is_yaml_file, parse_spec
 from .batch import DEFAULT_REFERENCE_TOPIC, run_and_score
 
-__all__ = ["LogScore", "TuneResult", "score_log", "tune"]
+__all__ = ["LogScore", "TuneResult", "prediction_term", "score_log", "tune"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -45,6 +47,7 @@ class LogScore:
     score: float
     ate_rmse_m: float | None = None
     consistency: float | None = None
+    prediction: float | None = None
     error: str = ""
 
 
@@ -100,6 +103,19 @@ def _consistency(nis_per_dof: Mapping[str, float]) -> float:
     return sum(values) / len(values)
 
 
+def prediction_term(prediction_error: Mapping[str, Mapping[str, float]]) -> float:
+    """The mean over topics and measured variables of ``ln(RMS innovation)`` (each in its
+    variable's units): a change of configuration changes it by the mean log-ratio of the
+    prediction errors, so it is unit-free in comparisons; 0 without innovations."""
+    values = [
+        math.log(v)
+        for per_variable in prediction_error.values()
+        for v in per_variable.values()
+        if v > 0.0 and math.isfinite(v)
+    ]
+    return sum(values) / len(values) if values else 0.0
+
+
 def score_log(
     text: str,
     *,
@@ -125,8 +141,14 @@ def score_log(
         scored = run_and_score(config, log, reference=ref)
         if ref is not None and scored.ate_rmse_m is not None:
             return LogScore(log=log, score=scored.ate_rmse_m, ate_rmse_m=scored.ate_rmse_m)
-        value = _consistency(scored.nis_per_dof)
-        return LogScore(log=log, score=value, consistency=value)
+        consistency = _consistency(scored.nis_per_dof)
+        prediction = prediction_term(scored.prediction_error)
+        return LogScore(
+            log=log,
+            score=consistency + prediction,
+            consistency=consistency,
+            prediction=prediction,
+        )
     except (RobolocError, OSError) as err:
         return LogScore(log=log, score=math.inf, error=f"{type(err).__name__}: {err}")
     finally:
@@ -227,8 +249,11 @@ def tune(
         raise ConfigError(f"The 'trials' parameter must be at least 1. Got {trials}.")
     if not is_yaml_file(config_path):
         raise ConfigError(
-            f"roboloc tune writes the tuned values into the text of a YAML file; "
-            f"{config_path} is not one (.yaml / .yml)."
+            f"The configuration of roboloc tune must be a YAML parameter file (ROS 2 "
+            f"'ros__parameters' or ROS 1 rosparam YAML, .yaml / .yml), the formats it writes the "
+            f"tuned values back into; a launch XML file is read by roboloc run but not edited. "
+            f"Got {config_path}. Move the filter's parameters into a YAML file (<rosparam "
+            f'command="load" file=...> in the launch file) and tune that.'
         )
     names = [str(p) for p in logs]
     if not names:
@@ -243,7 +268,11 @@ def tune(
     config: FilterConfig = load_filter_config(config_path, node=node)
     space = parse_spec(params, config)
     edit_yaml_text(text, {p.name: p.low for p in space}, config, source=source)  # fails early
-    kind = "mean ATE RMSE (m)" if all(refs.values()) else "mean |ln(NIS/dof)| per sensor"
+    kind = (
+        "mean ATE RMSE (m)"
+        if all(refs.values())
+        else "mean |ln(NIS/dof)| per sensor + mean ln(RMS innovation) per variable"
+    )
     out = Path(output)
     if not out.resolve().parent.is_dir():
         raise DataError(f"The output folder {out.resolve().parent} does not exist.")
