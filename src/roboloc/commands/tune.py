@@ -22,7 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="+",
         metavar="REF",
         help="one reference per log (TUM, CSV, or a log with --reference-topic); without: the "
-        "innovation-consistency objective",
+        "innovations' objective (NIS consistency plus one-step prediction error)",
     )
     parser.add_argument(
         "--reference-topic",
@@ -35,7 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         metavar="SPEC",
         help="NAME[=LOW:HIGH],...: process_noise_covariance.<variable>, "
-        "<sensor>_<rejection threshold key> (log-scale ranges; repeatable)",
+        "<sensor>_<rejection threshold key>, <sensor>_covariance_scale (log-scale ranges; "
+        "repeatable)",
     )
     parser.add_argument("--trials", type=int, required=True, help="optuna trials")
     parser.add_argument("--output", "-o", required=True, help="the tuned configuration (YAML)")
