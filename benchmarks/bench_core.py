@@ -238,7 +238,9 @@ def long_log_messages(minutes: float, seed: int = 17) -> Iterator[tuple[str, int
 
 
 #: run in a fresh interpreter: replay a log with the estimates streamed away (as ``roboloc
-#: run -o`` does), print the wall time, the data's duration and the peak resident memory
+#: run -o`` does), print the wall time, the data's duration and the peak resident memory.
+#: The peak is the process's own high-water mark (VmHWM): Linux carries ``ru_maxrss`` over
+#: from the forking parent through exec, so getrusage would report the benchmark's own size.
 _REPLAY = """
 import resource, sys
 from roboloc.config import load_filter_config
@@ -251,7 +253,9 @@ start = resource.getrusage(resource.RUSAGE_SELF)
 result = run_log(config, sys.argv[2], sink=sink)
 end = resource.getrusage(resource.RUSAGE_SELF)
 cpu = end.ru_utime + end.ru_stime - start.ru_utime - start.ru_stime
-print(result.wall_s, result.data_duration_s, end.ru_maxrss / 1024, cpu, count[0])
+with open("/proc/self/status") as status:
+    peak_kb = next(int(line.split()[1]) for line in status if line.startswith("VmHWM:"))
+print(result.wall_s, result.data_duration_s, peak_kb / 1024, cpu, count[0])
 """
 
 
