@@ -429,7 +429,9 @@ class SensorPipeline:
         except DropError as drop:
             self.diagnostics.drop(topic, drop.reason, f"{sensor.name} gravity: {drop.message}")
             return
-        R = R * self._covariance_scale.get(sensor.name, 1.0)
+        scale = self._covariance_scale.get(sensor.name)
+        if scale is not None:
+            R = R * scale
         model = self._gravity_model
         if model is None:
             model = self._gravity_model = GravityDirection(
