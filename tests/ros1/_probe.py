@@ -69,6 +69,11 @@ class Recorder:
         with self.lock:
             return len(self.odometry)
 
+    def received(self) -> int:
+        """Odometry messages and transforms received so far (grows while the node publishes)."""
+        with self.lock:
+            return len(self.odometry) + sum(e["count"] for e in self.tf.values())
+
     def last_position(self) -> list[float] | None:
         with self.lock:
             return list(self.odometry[-1]["position"]) if self.odometry else None
@@ -96,6 +101,21 @@ class ClockDriver(threading.Thread):
             self.now += 0.01
             self.pub.publish(Clock(clock=rospy.Time.from_sec(self.now)))
             time.sleep(0.01)
+
+
+def _settle(rec: Recorder, quiet_s: float = 1.0, timeout: float = 60.0) -> None:
+    """Waits until nothing new has arrived for ``quiet_s``: a loaded node may still be working
+    through its queue after the player has finished, and its last odometry and last transform
+    (which can share a stamp but not a position, after a late measurement) must both be in."""
+    deadline = time.monotonic() + timeout
+    seen, since = rec.received(), time.monotonic()
+    while time.monotonic() - since < quiet_s:
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"probe: the node kept publishing for {timeout} s after the bag")
+        time.sleep(0.05)
+        now = rec.received()
+        if now != seen:
+            seen, since = now, time.monotonic()
 
 
 def _pose(stamp: float, xyz: tuple[float, float, float], yaw: float) -> Any:
@@ -126,7 +146,7 @@ def main(node_name: str, workdir: Path) -> int:
     _wait("the node's publishers", lambda: all(s.get_num_connections() > 0 for s in subs))
     (workdir / "ready").write_text("ready")
     _wait("the end of the bag", (workdir / "bag_done").exists, timeout=600.0)
-    time.sleep(0.3)  # let the last messages arrive
+    _settle(rec)
     result: dict[str, Any] = {}
     with rec.lock:
         result["bag_odometry_count"] = len(rec.odometry)
