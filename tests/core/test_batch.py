@@ -102,6 +102,33 @@ def test_batch_lowers_the_cost_below_rts_on_a_nonlinear_case() -> None:
         assert np.all(np.linalg.eigvalsh(state.P) > 0.0)
 
 
+class _NoDescent(BatchProblem):
+    """A problem whose line search finds no lower cost: every trial point costs more."""
+
+    def cost(self, X: np.ndarray) -> float:
+        return math.inf
+
+
+def test_a_failed_line_search_returns_the_start_with_its_marginals() -> None:
+    # the Gauss-Newton step factors the normal equations in place; when no step lowers the
+    # cost the solver must not take the marginals from that factor
+    recorder, ekf, Q = _beacon_forward(2)
+    segment = recorder.segments[0]
+    density = ekf.model.noise_density(Q, np.zeros(0))
+    start = np.array([s.x for s in rts_smooth(segment, ekf.model)])
+    result = _NoDescent(segment, ekf.model, density).solve(start)
+    assert result.iterations == 1
+    assert result.final_cost == result.initial_cost
+    np.testing.assert_array_equal(result.states[5].x, start[5])
+    reference = BatchProblem(segment, ekf.model, density)
+    _, D, B, g = reference._normal_equations(start)
+    assert _batch_kernels.block_solve(D, B, g, np.zeros_like(start))
+    marginals = np.empty((reference.N, reference.n, reference.n))
+    _batch_kernels.block_marginals(D, B, marginals)
+    for k in (0, 5, reference.N - 1):
+        np.testing.assert_allclose(result.states[k].P, marginals[k], rtol=1e-12, atol=0.0)
+
+
 def test_a_huber_loss_bounds_an_outlier_s_pull() -> None:
     recorder, ekf, Q = _beacon_forward(3)
     segment = recorder.segments[0]

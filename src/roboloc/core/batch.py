@@ -257,7 +257,8 @@ class BatchProblem:
                     accepted = True
                     break
                 scale *= 0.5
-            if not accepted:
+            if not accepted:  # the factor overwrote D and B: assemble them again at X
+                cost, D, B, g = self._normal_equations(X)
                 break
             gain = cost - trial_cost
             X = trial
