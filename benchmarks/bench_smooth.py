@@ -13,7 +13,12 @@ Prints one table:
   position fix at 1 Hz, generated in memory and fused by the EKF with a recorder attached, no
   log file): the recorder's memory, and the peak memory (``tracemalloc``) of the forward pass
   and of the RTS backward pass keeping every smoothed state (the worst case: ``roboloc smooth``
-  keeps only the states of its estimates, one per timer tick).  Target: under 2 GiB.
+  keeps only the states of its estimates, one per timer tick).  Target: under 2 GiB.  The
+  last row is the process's peak resident memory (``ru_maxrss``) over the whole benchmark, the
+  MRCLAM runs included: an upper bound of what the hour needs outside tracemalloc's count.
+
+Each target row says "met" or "not met" for the CPU time and for the wall time (the wall time
+is stretched when other jobs share the machine: compare the CPU figures then).
 
 Nothing is asserted.  Run: ``.venv/bin/python benchmarks/bench_smooth.py``.
 """
@@ -21,6 +26,7 @@ Nothing is asserted.  Run: ``.venv/bin/python benchmarks/bench_smooth.py``.
 from __future__ import annotations
 
 import gc
+import resource
 import sys
 import tempfile
 import time
@@ -42,6 +48,10 @@ from roboloc.sim import get_scenario, simulate, write_log
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 GIB = 1024.0**3
+
+
+def _met(ok: bool) -> str:
+    return "met" if ok else "not met"
 
 
 def _warm_up(folder: Path) -> None:
@@ -79,9 +89,14 @@ def _mrclam_rows(folder: Path) -> list[str]:
             f"adds {wall - filter_s:.1f} s = {(wall - filter_s) / filter_s:.2f}x the filter"
         )
         if method == "batch":
-            note += f"; {info['iterations']} iterations; target < 60 s"
+            note += (
+                f"; {info['iterations']} iterations; target < 60 s: CPU {_met(used < 60.0)}, "
+                f"wall {_met(wall < 60.0)}"
+            )
         else:
-            note += "; target <= 1x"
+            cpu_ratio = (used - filter_cpu) / filter_cpu
+            wall_ratio = (wall - filter_s) / filter_s
+            note += f"; target <= 1x: CPU {_met(cpu_ratio <= 1.0)}, wall {_met(wall_ratio <= 1.0)}"
         rows.append(f"| | smooth_log {method} | {wall:.1f} s | {note} |")
     return rows
 
@@ -118,11 +133,16 @@ def _hour_rows(hours: float = 1.0, rate_hz: float = 100.0) -> list[str]:
     tracemalloc.stop()
     label = f"{hours:g} h at {rate_hz:g} Hz ({recorder.steps} steps, 15 variables)"
     per_step = recorder.segments[0].steps.bytes_per_step
+    worst = max(peak, forward_peak)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024.0  # KiB on Linux
     return [
         f"| {label} | recorder | {stored / GIB:.2f} GiB | {per_step} B a step |",
         f"| | peak, forward pass | {forward_peak / GIB:.2f} GiB | {forward_s:.0f} s traced |",
-        f"| | peak, forward + backward pass | {max(peak, forward_peak) / GIB:.2f} GiB | "
-        f"{len(kept)} states kept, backward {backward_s:.0f} s traced; target < 2 GiB |",
+        f"| | peak, forward + backward pass | {worst / GIB:.2f} GiB | "
+        f"{len(kept)} states kept, backward {backward_s:.0f} s traced; target < 2 GiB: "
+        f"{_met(worst < 2.0 * GIB)} |",
+        f"| | peak resident memory of the process | {rss / GIB:.2f} GiB | ru_maxrss over the "
+        f"whole benchmark (MRCLAM runs included); target < 2 GiB: {_met(rss < 2.0 * GIB)} |",
     ]
 
 
