@@ -4,6 +4,7 @@ fusion loop (issue 18, items 1-3)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 
 import numpy as np
 import numpy.typing as npt
@@ -57,6 +58,10 @@ def test_quantile_arguments_are_checked() -> None:
         ({"lower": 0.0}, "'bounds' parameter must be two finite numbers"),
         ({"lower": 2.0, "upper": 1.0}, "'bounds' parameter must be two finite numbers"),
         ({"outlier": 1.0}, "'outlier' parameter must be a finite number above 1"),
+        (
+            {"estimator": "mean"},
+            "'estimator' parameter must be one of nis, whiteness, position, rows. Got 'mean'",
+        ),
     ],
 )
 def test_adaptive_noise_settings_are_checked(kwargs: dict[str, float], match: str) -> None:
@@ -123,6 +128,26 @@ def _filter(kind: str) -> Ekf | Ukf:
     return Ekf(process_noise=q, initial_covariance=np.eye(STATE_SIZE))
 
 
+def _straight_drive(
+    loop: FusionLoop, rng: np.random.Generator, *, true: FloatArray, reported: FloatArray
+) -> Iterator[int]:
+    """60 s at 50 Hz of a robot driving straight at 1 m/s: an odometry twist (vx, vy, vyaw)
+    with noise of std ``true`` reporting ``reported``, trusted position fixes (0.1 m, as
+    reported) at 5 Hz; yields after each step's update."""
+    for k in range(3000):
+        t = 0.02 * k
+        twist = np.array([1.0, 0.0, 0.0]) + rng.normal(0.0, true)
+        loop.add(
+            Measurement.create("odom0_twist", "/odom", t, [VX, VY, VYAW], twist,
+                               np.diag(reported**2))
+        )  # fmt: skip
+        if k % 10 == 0:
+            xy = np.array([t, 0.0]) + rng.normal(0.0, 0.1, 2)
+            loop.add(Measurement.create("pose0_pose", "/gps", t, [0, 1], xy, np.eye(2) * 0.01))
+        loop.update(t)
+        yield k
+
+
 @pytest.mark.parametrize("kind", ["ekf", "ukf"])
 def test_a_3x_noisier_sensor_gets_a_scale_of_9_within_20_percent(kind: str) -> None:
     """A robot driving straight at 1 m/s: trusted position fixes (0.1 m, as reported) and an
@@ -132,17 +157,7 @@ def test_a_3x_noisier_sensor_gets_a_scale_of_9_within_20_percent(kind: str) -> N
     loop = FusionLoop(_filter(kind), settings)
     reported = np.array([0.02, 0.02, 0.01])
     history = []
-    for k in range(3000):  # 60 s at 50 Hz
-        t = 0.02 * k
-        twist = np.array([1.0, 0.0, 0.0]) + rng.normal(0.0, 3.0 * reported)
-        loop.add(
-            Measurement.create("odom0_twist", "/odom", t, [VX, VY, VYAW], twist,
-                               np.diag(reported**2))
-        )  # fmt: skip
-        if k % 10 == 0:
-            xy = np.array([t, 0.0]) + rng.normal(0.0, 0.1, 2)
-            loop.add(Measurement.create("pose0_pose", "/gps", t, [0, 1], xy, np.eye(2) * 0.01))
-        loop.update(t)
+    for _ in _straight_drive(loop, rng, true=3.0 * reported, reported=reported):
         assert loop.adaptation is not None
         history.append(loop.adaptation.scales["odom0_twist"].value)
     assert loop.adaptation is not None
@@ -150,6 +165,44 @@ def test_a_3x_noisier_sensor_gets_a_scale_of_9_within_20_percent(kind: str) -> N
     assert history[-1] == pytest.approx(9.0, rel=0.2)
     assert float(np.mean(history[1500:])) == pytest.approx(9.0, rel=0.1)
     assert history[200] > 6.0  # within 4 s of data most of the way there
+
+
+@pytest.mark.parametrize("kind", ["ekf", "ukf"])
+def test_the_rows_estimator_scales_only_the_row_that_is_wrong(kind: str) -> None:
+    """The same drive, the odometry's vx 3x noisier than it reports, its vy and vyaw as
+    reported: one scale per row ("rows") finds 9 on vx and keeps vy and vyaw near 1, where one
+    scale for the source would inflate them all."""
+    rng = np.random.default_rng(21)
+    rows = AdaptiveNoise(estimator="rows")
+    loop = FusionLoop(_filter(kind), FusionSettings(adaptive_noise=(("odom0", rows),)))
+    reported = np.array([0.02, 0.02, 0.01])
+    true = reported * np.array([3.0, 1.0, 1.0])
+    history = []
+    for _ in _straight_drive(loop, rng, true=true, reported=reported):
+        assert loop.adaptation is not None
+        scale = loop.adaptation.scales.get("odom0_twist")
+        if scale is not None and scale.rows is not None:  # from the first learnt twist on
+            history.append(scale.rows.copy())
+    assert len(history) > 2900
+    values = np.array(history)
+    late = values[1500:].mean(axis=0)
+    assert late[0] == pytest.approx(9.0, rel=0.2)
+    assert late[1] == pytest.approx(1.0, rel=0.2)
+    assert late[2] == pytest.approx(1.0, rel=0.2)
+    assert loop.adaptation is not None
+    reported_value = loop.adaptation.scales["odom0_twist"].value  # their geometric mean
+    assert reported_value == pytest.approx(float(np.exp(np.mean(np.log(values[-1])))))
+
+
+def test_row_scales_start_afresh_when_the_size_changes_and_skip_nan() -> None:
+    scale = NoiseScale(AdaptiveNoise(window=2, estimator="rows"))
+    scale.update_rows(np.array([3.0, math.nan]))
+    assert scale.rows is not None
+    assert scale.rows.tolist() == [2.0, 1.0]  # 1 * (1 + (3 - 1) / 2); the NaN row unchanged
+    scale.update_rows(np.array([1.0, 1.0, 1.0]))
+    assert scale.rows.tolist() == [1.0, 1.0, 1.0]
+    scale.reset()
+    assert scale.rows is None and scale.value == 1.0
 
 
 def test_a_consistent_sensor_keeps_a_scale_near_1() -> None:

@@ -57,6 +57,9 @@ def test_the_keys_are_parsed() -> None:
     assert position.adaptive_process_noise.estimator == "position"
     assert c.divergence is not None
     assert (c.divergence.window, c.divergence.probability) == (4, 1e-3)
+    rows = config({**ODOM, "odom0_adaptive_noise": True,
+                   "odom0_adaptive_noise_estimator": "rows"})  # fmt: skip
+    assert rows.sensors[0].adaptive_noise == AdaptiveNoise(estimator="rows")
 
 
 @pytest.mark.parametrize(
@@ -73,6 +76,10 @@ def test_the_keys_are_parsed() -> None:
          "parameter must be two numbers 0 < lower"),
         ({"adaptive_process_noise_estimator": "mean"}, "'adaptive_process_noise_estimator' "
          "parameter must be one of nis, whiteness, position. Got 'mean'"),
+        ({"odom0_adaptive_noise_estimator": "position"}, "'odom0_adaptive_noise_estimator' "
+         "parameter must be one of nis, rows. Got 'position'"),
+        ({"adaptive_process_noise_estimator": "rows"}, "'adaptive_process_noise_estimator' "
+         "parameter must be one of nis, whiteness, position. Got 'rows'"),
         ({"divergence_recovery": "yes"}, "'divergence_recovery' parameter must be a boolean"),
         ({"divergence_window": 0}, "'divergence_window' parameter must be at least 1"),
         ({"divergence_probability": 0.5}, "'divergence_probability' parameter must be at most "

@@ -1,8 +1,9 @@
 """The adaptive-noise and divergence-recovery keys (docs/adaptive.md), checked once here.
 
 Per sensor: ``<name>_adaptive_noise`` (false), ``<name>_adaptive_noise_window`` (50
-measurements) and ``<name>_adaptive_noise_bounds`` ([0.1, 100]).  Per filter:
-``adaptive_process_noise`` (false), ``adaptive_process_noise_window`` (200),
+measurements), ``<name>_adaptive_noise_bounds`` ([0.1, 100]) and
+``<name>_adaptive_noise_estimator`` ("nis": one scale per source, or "rows": one per row).
+Per filter: ``adaptive_process_noise`` (false), ``adaptive_process_noise_window`` (200),
 ``adaptive_process_noise_bounds`` ([0.1, 10]), ``adaptive_process_noise_estimator`` ("nis",
 "whiteness" or "position"); ``divergence_recovery`` (false),
 ``divergence_window`` (10 measurements), ``divergence_probability`` (1e-4).
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from roboloc.core.adaptive import ESTIMATORS, AdaptiveNoise, DivergenceSettings
+from roboloc.core.adaptive import ESTIMATORS, SENSOR_ESTIMATORS, AdaptiveNoise, DivergenceSettings
 
 from . import _values as v
 from ._values import Where
@@ -92,7 +93,9 @@ def adaptive_noise_of_sensor(
     where: Where, params: Mapping[str, object], name: str
 ) -> AdaptiveNoise | None:
     """The sensor's measurement-noise estimator (``<name>_adaptive_noise``), or None."""
-    return _estimator(where, params, f"{name}_adaptive_noise", DEFAULT_ADAPTIVE_NOISE)
+    return _estimator(
+        where, params, f"{name}_adaptive_noise", DEFAULT_ADAPTIVE_NOISE, SENSOR_ESTIMATORS
+    )
 
 
 def adaptive_process_noise(where: Where, params: Mapping[str, object]) -> AdaptiveNoise | None:

@@ -98,7 +98,7 @@ IMU_GRAVITY_SUFFIXES = (
 #: roboloc's suffixes (not the peer's) of a sensor whose measurement noise is scaled from its
 #: innovations (docs/adaptive.md).
 ADAPTIVE_NOISE_SUFFIXES = frozenset(
-    {"adaptive_noise", "adaptive_noise_window", "adaptive_noise_bounds"}
+    {"adaptive_noise", "adaptive_noise_window", "adaptive_noise_bounds", "adaptive_noise_estimator"}
 )
 #: Suffixes every kind accepts (the subscriber's settings, live only, and the adaptive noise).
 _SUBSCRIBER = frozenset({"queue_size", "nodelay"}) | ADAPTIVE_NOISE_SUFFIXES

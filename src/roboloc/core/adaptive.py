@@ -52,6 +52,7 @@ from roboloc.errors import ConfigError
 
 __all__ = [
     "ESTIMATORS",
+    "SENSOR_ESTIMATORS",
     "Adaptation",
     "AdaptiveNoise",
     "DivergenceMonitor",
@@ -67,6 +68,9 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 #: The estimators of a noise scale (:class:`AdaptiveNoise`).
 ESTIMATORS = ("nis", "whiteness", "position")
+#: The estimators of a sensor's measurement-noise scale: one scale for the source ("nis"), or
+#: one per measured row ("rows").
+SENSOR_ESTIMATORS = ("nis", "rows")
 #: what the fusion loop hands over: measurements, and the samples of a driving IMU
 AnyObservation = Measurement | ModelMeasurement | ImuSample
 
@@ -85,7 +89,9 @@ class AdaptiveNoise:
             the process noise only, "whiteness" (the scale at which the position fixes'
             successive normalised innovations are uncorrelated) or "position" (a scale on the
             position block of ``Q`` only, at which the fused position measurements' mean NIS
-            per degree of freedom is 1; docs/adaptive.md).
+            per degree of freedom is 1; docs/adaptive.md), or, for a sensor only, "rows" (one
+            scale per measured row, at which that row's mean squared normalised innovation is
+            1: a range read long inflates the range's noise, not the bearing's).
     """
 
     window: int = 50
@@ -95,9 +101,10 @@ class AdaptiveNoise:
     estimator: str = "nis"
 
     def __post_init__(self) -> None:
-        if self.estimator not in ESTIMATORS:
+        if self.estimator not in ESTIMATORS + SENSOR_ESTIMATORS[1:]:
+            known = ESTIMATORS + SENSOR_ESTIMATORS[1:]
             raise ConfigError(
-                f"The 'estimator' parameter must be one of {', '.join(ESTIMATORS)}. "
+                f"The 'estimator' parameter must be one of {', '.join(known)}. "
                 f"Got {self.estimator!r}."
             )
         if self.window < 2:
@@ -200,13 +207,18 @@ class NoiseScale:
     def __init__(self, settings: AdaptiveNoise) -> None:
         self.settings = settings
         self._gain = 1.0 / settings.window
-        #: the current scale on the reported noise
+        #: the current scale on the reported noise (with one scale per row: their geometric
+        #: mean)
         self.value = 1.0
+        #: the scale of each measured row ("rows" estimator; None until the first measurement,
+        #: and for the other estimators)
+        self.rows: FloatArray | None = None
         #: the measurements that moved it
         self.samples = 0
 
     def reset(self) -> None:
         self.value = 1.0
+        self.rows = None
         self.samples = 0
 
     def update(self, nis: float, size: int) -> None:
@@ -218,6 +230,23 @@ class NoiseScale:
         ratio = min(ratio, self.settings.outlier)
         s = self.value * (1.0 + (ratio - 1.0) * self._gain)
         self.value = min(max(s, self.settings.lower), self.settings.upper)
+        self.samples += 1
+
+    def update_rows(self, ratios: FloatArray) -> None:
+        """Take one squared normalised innovation per row (``v_i^2 / S_ii``, computed with the
+        scaled noise): each row's scale moves as :meth:`update` moves the source's; a NaN row
+        is left out.  A measurement of another size than the last starts the rows afresh."""
+        rows = self.rows
+        if rows is None or rows.shape != ratios.shape:
+            rows = self.rows = np.ones(ratios.shape)
+        settings = self.settings
+        ok = ratios >= 0.0
+        if not np.any(ok):
+            return
+        capped = np.minimum(ratios[ok], settings.outlier)
+        rows[ok] = np.clip(rows[ok] * (1.0 + (capped - 1.0) * self._gain), settings.lower,
+                           settings.upper)  # fmt: skip
+        self.value = float(np.exp(np.mean(np.log(rows))))
         self.samples += 1
 
     def update_correlation(self, correlation: float) -> None:
@@ -357,6 +386,8 @@ class Adaptation:
         #: the measurement-noise scale of each source seen so far
         self.scales: dict[str, NoiseScale] = {}
         self._of_source: dict[str, NoiseScale | None] = {}
+        #: the state's share of each row's innovation variance, by source ("rows" estimator)
+        self._row_prior: dict[str, FloatArray] = {}
         self.active = bool(self._noise) or self.process is not None or self.monitor is not None
 
     def reset(self) -> None:
@@ -370,6 +401,7 @@ class Adaptation:
             self.monitor.reset()
         self._pending = None
         self._last_innovation.clear()
+        self._row_prior.clear()
 
     def scale_of(self, source: str) -> NoiseScale | None:
         """The measurement-noise scale of ``source`` (None: its noise is not adapted)."""
@@ -397,18 +429,72 @@ class Adaptation:
             if self._whiteness:
                 self._pending = self._whitened_position(measurement)
             scale = self.scale_of(measurement.source)
-            if scale is None or scale.value == 1.0:
+            if scale is None:
                 return measurement
-            packed = measurement.packed.copy()
             m = measurement.size
-            packed[1 + 2 * m :] *= scale.value
+            if scale.settings.estimator == "rows":
+                self._row_prior[measurement.source] = self._direct_prior(measurement)
+                factor = self._row_factor(scale, m)
+                if factor is None:
+                    return measurement
+            elif scale.value == 1.0:
+                return measurement
+            else:
+                factor = np.full((m, m), scale.value)
+            packed = measurement.packed.copy()
+            packed[1 + 2 * m :] *= factor.ravel()
             return dataclasses.replace(measurement, packed=packed)
         if isinstance(measurement, ModelMeasurement):
             scale = self.scale_of(measurement.source)
-            if scale is None or scale.value == 1.0:
+            if scale is None:
+                return measurement
+            if scale.settings.estimator == "rows":
+                J = measurement.model.jacobian(self.filter.x)
+                prior = np.einsum("ij,jk,ik->i", J, self.filter.P, J)
+                self._row_prior[measurement.source] = prior
+                factor = self._row_factor(scale, measurement.model.size)
+                if factor is None:
+                    return measurement
+                return dataclasses.replace(measurement, R=measurement.R * factor)
+            if scale.value == 1.0:
                 return measurement
             return dataclasses.replace(measurement, R=measurement.R * scale.value)
         return measurement
+
+    def _direct_prior(self, measurement: Measurement) -> FloatArray:
+        """The state's share of each row's innovation variance (``P_ii``, before the filter
+        predicts to the stamp); NaN on a pinned row, which then teaches its scale nothing."""
+        idx = measurement.indices
+        prior = np.diag(self.filter.P)[idx].copy()
+        for k, i in enumerate(idx):
+            if int(i) in self._pinned:
+                prior[k] = math.nan
+        return prior
+
+    @staticmethod
+    def _row_factor(scale: NoiseScale, size: int) -> FloatArray | None:
+        """``sqrt(s_i s_j)``, the factor on each entry of ``R`` (``D R D``, ``D = sqrt(s)``), or
+        None while every row's scale is 1."""
+        rows = scale.rows
+        if rows is None or rows.shape != (size,) or np.all(rows == 1.0):
+            return None
+        d = np.sqrt(rows)
+        return np.asarray(np.outer(d, d), dtype=np.float64)
+
+    def _learn_rows(
+        self, scale: NoiseScale, measurement: Measurement | ModelMeasurement, outcome: Outcome
+    ) -> None:
+        """Each row's squared innovation over its variance (the state's share, taken in
+        :meth:`prepare`, plus the row's scaled noise) into the source's row scales."""
+        prior = self._row_prior.pop(measurement.source, None)
+        v = outcome.innovation
+        if prior is None or v is None or v.shape != prior.shape:
+            return
+        noise = np.diag(measurement.R).copy()
+        rows = scale.rows
+        if rows is not None and rows.shape == noise.shape:
+            noise *= rows
+        scale.update_rows(np.asarray(v * v / (prior + noise), dtype=np.float64))
 
     def learn(
         self, measurement: AnyObservation, outcome: Outcome, readmitted: bool
@@ -425,7 +511,9 @@ class Adaptation:
             return None
         nis = outcome.nis
         scale = self.scale_of(measurement.source)
-        if scale is not None:
+        if scale is not None and scale.settings.estimator == "rows":
+            self._learn_rows(scale, measurement, outcome)
+        elif scale is not None:
             scale.update(nis, size)
         elif self._whiteness:
             self._learn_whiteness(measurement, outcome.status == "fused")
