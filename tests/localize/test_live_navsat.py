@@ -34,7 +34,7 @@ def test_an_unreadable_message_is_read_and_dropped_with_its_reason() -> None:
     assert (stats.read, stats.dropped["unreadable message"]) == (1, 1)
     live.handle_odometry(None, topic="odometry/filtered")  # nothing to handle: no new count
     assert stats.read == 1
-    assert live.handle_fix(None) is None
+    assert live.handle_fix(None) == []  # nothing to publish
 
 
 def test_the_cartesian_transform_goes_out_once_per_transform() -> None:

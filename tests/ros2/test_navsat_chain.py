@@ -63,6 +63,7 @@ RATE = 2.0
 PLAYER = Path(__file__).with_name("_player.py")
 PROBE = Path(__file__).with_name("_gps_probe.py")
 GPS_ODOMETRY = "/odometry/gps"
+FILTERED = "/odometry/filtered"  # recorded too, to tell what the navsat node was given
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +119,7 @@ def test_live_navsat_chain_matches_the_offline_chain(
                                "--ros-args", "--params-file", str(params), "-r",
                                f"__node:={NAVSAT}", "-r", "gps/fix:=/fix", "-r",
                                "imu/data:=/imu/data", *sim])  # fmt: skip
-        procs.start("probe", [ros2, str(PROBE), str(tmp_path), GPS_ODOMETRY])
+        procs.start("probe", [ros2, str(PROBE), str(tmp_path), GPS_ODOMETRY, FILTERED])
         wait_for("the probe", (tmp_path / "ready").exists, timeout=60.0)
         # every sensor topic subscribed by its node (/fix: the navsat node, which subscribes
         # odometry/filtered with it); the player waits for the filter to read all it sent

@@ -54,6 +54,7 @@ from roboloc.sensing.messages import (
     TransformMsg,
 )
 from roboloc.sensing.navsat import GeoTransform, NavSatStats, NavSatTransform
+from roboloc.sensing.odometry_history import FixHold
 from roboloc.sensing.stamps import StampSanity
 
 __all__ = [
@@ -238,6 +239,7 @@ def run_chain(
             world_frame=target_config.world_frame,
             base_link_frame=target_config.base_link_frame,
             tree=tree,
+            hold=FixHold(),
         )
         tracks[target_index].watched.add(gps_input)
     partner = None if target_index is None else _odom_partner(chain, chain.filters[target_index])
@@ -314,6 +316,9 @@ def run_chain(
                 if index == target_index and estimate is not None:
                     if navsat is not None:
                         navsat.add_odometry(estimate)
+                        for measurement in navsat.take_released():  # held for this estimate
+                            gps_odometry.append(measurement)
+                            nodes[index].handle(gps_input, measurement)
                     if partner is not None and tracks[partner].estimates:
                         odom_from_base = world_from_base(tracks[partner].estimates[-1])
                         map_odom.append((t, map_from_odom(estimate, odom_from_base)))
@@ -423,9 +428,13 @@ def _feed_navsat(
         return
     fixes.append(record)
     measurement = navsat.add_fix(record)
-    if measurement is not None and target_index is not None:
-        gps_odometry.append(measurement)
-        nodes[target_index].handle(gps_input, measurement)
+    out = navsat.take_released()  # held fixes given up on, older than this one
+    if measurement is not None:
+        out.append(measurement)
+    if target_index is not None:
+        for m in out:
+            gps_odometry.append(m)
+            nodes[target_index].handle(gps_input, m)
 
 
 # -- figures of merit ---------------------------------------------------------------------------

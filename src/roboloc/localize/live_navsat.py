@@ -27,6 +27,7 @@ from roboloc.io import to_record
 from roboloc.localize.runner import StaticTf
 from roboloc.sensing.messages import ImuMsg, NavSatFixMsg, OdometryMsg, TransformMsg
 from roboloc.sensing.navsat import NavSatTransform, estimate_from_odometry
+from roboloc.sensing.odometry_history import FixHold
 
 __all__ = ["CartesianBroadcast", "LiveNavSat"]
 
@@ -61,8 +62,10 @@ class LiveNavSat:
         self.config = config
         # the world and base_link frames are the odometry's, as the peer takes them; until the
         # first odometry message arrives these are the peer's defaults
+        # a fix that makes the transform waits for the filter's estimate at its stamp, as in
+        # the offline chain (the peer pairs it with the latest estimate received)
         self.navsat = NavSatTransform(
-            config, world_frame="odom", base_link_frame="base_link", tree=tree
+            config, world_frame="odom", base_link_frame="base_link", tree=tree, hold=FixHold()
         )
         for parent, child, transform in static_transforms:
             self.navsat.tree.add_static(parent, child, transform)
@@ -90,40 +93,49 @@ class LiveNavSat:
         if isinstance(records, list):
             self.navsat.add_transforms(r for r in records if isinstance(r, TransformMsg))
 
-    def handle_odometry(self, record: object, *, topic: str) -> None:
-        """The GPS-fed filter's estimate (``odometry/filtered``)."""
+    def handle_odometry(self, record: object, *, topic: str) -> list[OdometryMsg]:
+        """The GPS-fed filter's estimate (``odometry/filtered``); the measurements of the
+        held fixes it released, for ``odometry/gps``."""
         if not isinstance(record, OdometryMsg):
-            return
+            return []
         self.navsat.count_read(topic)
         try:
             estimate = estimate_from_odometry(record)
         except DataError as err:
             self.navsat.count_dropped(topic, "non-finite value", f"navsat: {err}")
-            return
+            return []
         if record.stamp_ns <= 0:
             self.navsat.count_dropped(topic, "zero timestamp", "navsat: odometry stamp 0")
-            return
+            return []
         self.navsat.add_odometry(
             estimate,
             world_frame=record.frame_id,
             base_link_frame=record.child_frame_id,
             topic=topic,
         )
+        return self._published(self.navsat.take_released())
 
     def handle_imu(self, record: object) -> None:
         if isinstance(record, ImuMsg):
             self.navsat.count_read(self.navsat.imu_topic)
             self.navsat.add_imu(record)
 
-    def handle_fix(self, record: object) -> OdometryMsg | None:
-        """A fix, converted at once: the measurement for ``odometry/gps``, or None."""
+    def handle_fix(self, record: object) -> list[OdometryMsg]:
+        """A fix: the measurements for ``odometry/gps``, oldest first.  Usually the fix's own,
+        converted at once, or nothing (dropped, or held for the filter's estimate at its
+        stamp); a fix may also release older held fixes, given up on."""
         if not isinstance(record, NavSatFixMsg):
-            return None
+            return []
         self.navsat.count_read(self.navsat.gps_topic)
         measurement = self.navsat.add_fix(record)
+        out = self.navsat.take_released()
         if measurement is not None:
-            self.published_odometry += 1
-        return measurement
+            out.append(measurement)
+        return self._published(out)
+
+    def _published(self, measurements: list[OdometryMsg]) -> list[OdometryMsg]:
+        self.published_odometry += len(measurements)
+        return measurements
 
     def filtered_gps(self) -> NavSatFixMsg | None:
         """The filter's position as a fix (``gps/filtered``), once the transform is known."""
@@ -217,6 +229,8 @@ class LiveNavSat:
             "fixes": s.fixes,
             "converted": s.converted,
             "rejected as jumps": s.jumps_rejected,
+            "held for the estimate at their stamp": s.held,
+            "held too long (paired with the latest estimate)": s.hold_expired,
             "odometry/gps published": self.published_odometry,
             "gps/filtered published": self.published_filtered,
         }
@@ -237,5 +251,10 @@ class LiveNavSat:
             f"jumps; {self.published_odometry} odometry/gps and {self.published_filtered} "
             "gps/filtered published; transform "
             + ("not known" if t is None else f"from {t.source} ({t.grid})")
+        )
+        lines.append(
+            f"  {s.held} fixes held for the filter's estimate at their stamp, "
+            f"{s.hold_expired} of them too long (paired with the latest estimate), "
+            f"{s.before_first_estimate} before the first estimate received"
         )
         return "\n".join(lines)

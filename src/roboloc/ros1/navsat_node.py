@@ -155,22 +155,32 @@ class NavSatNode:
         """The GPS-fed filter's estimate."""
         with self._lock:
             record = self.live.read(msg, "nav_msgs/Odometry", _ODOMETRY_TOPIC)
-            self.live.handle_odometry(record, topic=_ODOMETRY_TOPIC)
+            had_transform = self.navsat.transform is not None
+            released = self.live.handle_odometry(record, topic=_ODOMETRY_TOPIC)
+            self._transform_made(had_transform)
+        self._publish(released)
 
     def on_imu(self, msg: Any) -> None:
         with self._lock:
             self.live.handle_imu(self.live.read(msg, "sensor_msgs/Imu", self.config.imu_topic))
 
     def on_fix(self, msg: Any) -> None:
-        """A fix: converted at once; its measurement goes out on ``odometry/gps``."""
+        """A fix: its measurement (or a held one's) goes out on ``odometry/gps``."""
         with self._lock:
             record = self.live.read(msg, "sensor_msgs/NavSatFix", self.config.gps_topic)
             had_transform = self.navsat.transform is not None
-            measurement = self.live.handle_fix(record)
-            if not had_transform and self.navsat.transform is not None:
-                self._log_transform()
-                self._broadcast()
-        if measurement is not None:
+            measurements = self.live.handle_fix(record)
+            self._transform_made(had_transform)
+        self._publish(measurements)
+
+    def _transform_made(self, had_transform: bool) -> None:
+        """Log and broadcast a transform just made (call with the lock)."""
+        if not had_transform and self.navsat.transform is not None:
+            self._log_transform()
+            self._broadcast()
+
+    def _publish(self, measurements: list[OdometryMsg]) -> None:
+        for measurement in measurements:
             self.odometry_pub.publish(odometry_record_message(measurement))
 
     def _on_timer(self, event: Any) -> None:

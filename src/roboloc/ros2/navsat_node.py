@@ -48,6 +48,7 @@ from roboloc.io.outgoing import (
 )
 from roboloc.localize.live_navsat import LiveNavSat
 from roboloc.localize.runner import StaticTf
+from roboloc.sensing.messages import OdometryMsg
 
 from ._args import read_ros_args
 from .node import _DIAGNOSTICS, _TF_QOS, _TF_STATIC_QOS, TF_CACHE_S, _override_values, ros_time
@@ -137,20 +138,25 @@ class NavSatNode:
     def on_odometry(self, msg: Any) -> None:
         """The GPS-fed filter's estimate."""
         record = self.live.read(msg, "nav_msgs/msg/Odometry", _ODOMETRY_TOPIC)
-        self.live.handle_odometry(record, topic=_ODOMETRY_TOPIC)
+        had_transform = self.live.navsat.transform is not None
+        released = self.live.handle_odometry(record, topic=_ODOMETRY_TOPIC)
+        self._after(had_transform, released)
 
     def on_imu(self, msg: Any) -> None:
         self.live.handle_imu(self.live.read(msg, "sensor_msgs/msg/Imu", self.config.imu_topic))
 
     def on_fix(self, msg: Any) -> None:
-        """A fix: converted at once; its measurement goes out on ``odometry/gps``."""
+        """A fix: its measurement (or a held one's) goes out on ``odometry/gps``."""
         record = self.live.read(msg, "sensor_msgs/msg/NavSatFix", self.config.gps_topic)
         had_transform = self.live.navsat.transform is not None
-        measurement = self.live.handle_fix(record)
+        self._after(had_transform, self.live.handle_fix(record))
+
+    def _after(self, had_transform: bool, measurements: list[OdometryMsg]) -> None:
+        """Log and broadcast a transform just made; publish the measurements."""
         if not had_transform and self.live.navsat.transform is not None:
             self._log_transform()
             self._broadcast()
-        if measurement is not None:
+        for measurement in measurements:
             stamp = _stamp_ns(measurement.stamp_ns)
             self.odometry_pub.publish(fill_gps_odometry(Odometry(), measurement, stamp=stamp))
 

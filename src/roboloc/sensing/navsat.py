@@ -42,7 +42,7 @@ by the convergence as well.
 from __future__ import annotations
 
 import math
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
@@ -85,6 +85,7 @@ from roboloc.sensing.messages import (
     TwistWithCovariance,
     add_transforms_to_tree,
 )
+from roboloc.sensing.odometry_history import FixHold, OdometryHistory
 
 __all__ = [
     "CourseOffsets",
@@ -142,6 +143,13 @@ class NavSatStats:
     lever_arm_assumed_zero: int = 0
     filtered_published: int = 0
     waiting: Counter[str] = field(default_factory=Counter)
+    #: fixes held for an estimate at or after their stamp, before the transform was known
+    held: int = 0
+    #: held fixes given up on (past the hold's bound): converted with the latest estimate
+    hold_expired: int = 0
+    #: fixes paired, before the transform was known, with an estimate after their stamp
+    #: because the estimates kept began after it (the filter's first ones were not received)
+    before_first_estimate: int = 0
 
 
 class NavSatTransform:
@@ -152,6 +160,16 @@ class NavSatTransform:
         world_frame, base_link_frame: the frames of the filter it feeds.
         tree: static transforms (base_link -> antenna, base_link -> IMU).
         diagnostics: where drops are counted (by the gps and imu topics).
+        hold: with it (the offline chain and the live nodes), a fix that needs the robot's
+            pose to make the transform and is newer than the latest estimate is held until an
+            estimate at or after its stamp arrives (bounded by ``hold``); its measurement, if
+            any, then comes from :meth:`take_released`.  Without it a fix newer than every
+            estimate is paired with the latest at once, the peer's way.
+
+    The pose of a fix is the filter's estimate *at the fix's stamp*: interpolated between the
+    two estimates around it (:class:`~roboloc.sensing.odometry_history.OdometryHistory`), the
+    latest one for a fix newer than all.  The peer takes the latest estimate whatever its time,
+    which live pairs a fix with a state one network hop and timer tick older than offline.
     """
 
     def __init__(
@@ -162,8 +180,10 @@ class NavSatTransform:
         base_link_frame: str,
         tree: TransformTree | None = None,
         diagnostics: Diagnostics | None = None,
+        hold: FixHold | None = None,
     ) -> None:
         self.config = config
+        self.hold = hold
         self.world_frame = normalize_frame_id(world_frame)
         self.base_link_frame = normalize_frame_id(base_link_frame)
         self.tree = tree if tree is not None else TransformTree()
@@ -178,6 +198,11 @@ class NavSatTransform:
         self._last_fix_ns: int | None = None
         self._odometry: Gaussian | None = None
         self._odometry_new = False
+        span = 10.0 if hold is None else max(10.0, 2.0 * hold.max_s)
+        self._history = OdometryHistory(span)
+        self._held: deque[NavSatFixMsg] = deque()
+        self._released: list[OdometryMsg] = []
+        self._newest_stamp = -math.inf
         self._imu_world_from_base: FloatArray | None = None
         self._imu_last_ns: int | None = None
         self._pairs: list[tuple[FloatArray, FloatArray]] = []
@@ -213,8 +238,13 @@ class NavSatTransform:
         self._seen(estimate.stamp)
         self._odometry = estimate
         self._odometry_new = True
+        self._history.add(estimate)
+        self._newest_stamp = max(self._newest_stamp, estimate.stamp)
         if topic:
             self.diagnostics.stats(topic).fused += 1
+        if self._held:
+            self._expire_held()
+            self._release_held()
 
     def count_read(self, topic: str) -> None:
         """Count a message received on ``topic`` before it is handled (by a node or the chain;
@@ -262,14 +292,87 @@ class NavSatTransform:
             return None
         stamp = msg.stamp_ns * 1e-9
         self._seen(stamp)
+        self._newest_stamp = max(self._newest_stamp, stamp)
         self.gps_frame = normalize_frame_id(msg.frame_id) or self.gps_frame
+        if self._held and self.transform is not None:  # a datum came while fixes were held
+            self._release_held()
+        if self.transform is None and self._must_hold(stamp):
+            self._held.append(msg)
+            self.stats.held += 1
+            self._expire_held()
+            self._release_held()
+            return None
+        return self._convert(msg, stamp)
+
+    def take_released(self) -> list[OdometryMsg]:
+        """The measurements of held fixes converted since the last call, oldest first (after
+        :meth:`add_odometry` and :meth:`add_fix`, with a ``hold``)."""
+        out, self._released = self._released, []
+        return out
+
+    @property
+    def held_fixes(self) -> int:
+        """How many fixes wait for an estimate at or after their stamp."""
+        return len(self._held)
+
+    def _convert(self, msg: NavSatFixMsg, stamp: float) -> OdometryMsg | None:
         if self.transform is None:
             waiting = self._try_transform(msg, stamp)
             if waiting is not None:
                 self.stats.waiting[waiting] += 1
-                self.diagnostics.drop(topic, waiting, f"navsat: fix at {stamp:.3f} s: {waiting}")
+                text = f"navsat: fix at {stamp:.3f} s: {waiting}"
+                self.diagnostics.drop(self.gps_topic, waiting, text)
                 return None
         return self._measurement(msg, stamp)
+
+    # -- holding fixes for the estimate at their stamp -------------------------------------------
+    def _must_hold(self, stamp: float) -> bool:
+        """Whether a fix that is not dropped would make the transform (or a course pair) from
+        an estimate older than itself: then it waits for a newer one."""
+        if self.hold is None:
+            return False
+        if self._held:
+            return True  # in stamp order behind the others
+        first = self._first_stamp if self._first_stamp is not None else stamp
+        if stamp < first + self.config.delay or self.config.heading_source == "datum":
+            return False  # dropped without looking at the pose
+        return not self._history.covers(stamp)
+
+    def _expire_held(self) -> None:
+        """Convert the held fixes past the hold's bound with what is there (counted)."""
+        assert self.hold is not None
+        while self._held and (
+            len(self._held) > self.hold.max_fixes
+            or self._newest_stamp - self._held[0].stamp_ns * 1e-9 > self.hold.max_s
+        ):
+            msg = self._held.popleft()
+            stamp = msg.stamp_ns * 1e-9
+            latest = self._history.latest_stamp
+            if latest is not None:
+                self.stats.hold_expired += 1
+                self.diagnostics.warn(
+                    self.gps_topic,
+                    "held too long",
+                    f"navsat: fix at {stamp:.3f} s: no estimate at or after it within "
+                    f"{self.hold.max_s:g} s / {self.hold.max_fixes} fixes; paired with the "
+                    f"latest, at {latest:.3f} s",
+                )
+            out = self._convert(msg, stamp)
+            if out is not None:
+                self._released.append(out)
+
+    def _release_held(self) -> None:
+        """Convert the held fixes an estimate at or after their stamp has come for (all of
+        them once the transform is known: then the pose is needed for the lever arm only)."""
+        while self._held:
+            msg = self._held[0]
+            stamp = msg.stamp_ns * 1e-9
+            if self.transform is None and not self._history.covers(stamp):
+                return
+            self._held.popleft()
+            out = self._convert(msg, stamp)
+            if out is not None:
+                self._released.append(out)
 
     # -- checks -------------------------------------------------------------------------------
     def _check_fix(self, msg: NavSatFixMsg) -> tuple[str, str] | None:
@@ -348,6 +451,7 @@ class NavSatTransform:
         self._course_datum = None
         self._last_accepted = None
         self._set_datum_transform(datum, altitude_m)
+        self._release_held()
         assert self.transform is not None
         return self.transform
 
@@ -410,8 +514,9 @@ class NavSatTransform:
             return None
         return float(arm[0]), float(arm[1]), float(arm[2])
 
-    def _robot_pose(self) -> EstimatedPose | None:
-        return None if self._odometry is None else estimate_pose(self._odometry)
+    def _robot_pose(self, stamp: float) -> EstimatedPose | None:
+        """The filter's pose at ``stamp`` (see the class documentation)."""
+        return self._history.pose_at(stamp)
 
     @staticmethod
     def _rotation(pose: EstimatedPose | None) -> FloatArray:
@@ -423,9 +528,11 @@ class NavSatTransform:
         first = self._first_stamp if self._first_stamp is not None else stamp
         if stamp < first + c.delay:
             return "waiting for the delay"
-        pose = self._robot_pose()
+        pose = self._robot_pose(stamp)
         if pose is None:
             return "waiting for the filter's odometry"
+        if self._history.before_first(stamp):
+            self.stats.before_first_estimate += 1
         source = c.heading_source
         if source == "datum":  # wait_for_datum without a datum: only set_datum fixes it
             return "waiting for a datum (the datum service)"
@@ -508,7 +615,7 @@ class NavSatTransform:
         T = self.transform.world_from_cartesian
         cart, gamma = self.grid.from_geodetic(msg.latitude_deg, msg.longitude_deg, msg.altitude_m)
         antenna_world = T.apply(cart)
-        pose = self._robot_pose()
+        pose = self._robot_pose(stamp)
         robot = antenna_world - self._rotation(pose) @ self._lever_arm(stamp)
         if self.config.zero_altitude:
             robot[2] = 0.0
