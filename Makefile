@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= out
 
-.PHONY: demo test test-timing coverage lint setup setup-ros2 clean bench fuzz soak
+.PHONY: demo test coverage lint setup setup-ros2 clean bench fuzz soak
 
 $(BIN)/roboloc: pyproject.toml
 	$(PY) -m venv --system-site-packages $(VENV)
@@ -43,12 +43,7 @@ lint: setup
 WORKERS ?= auto
 test: setup setup-ros2 lint
 	$(BIN)/python -m pytest -n $(WORKERS) -m "not live" --durations=15
-	$(BIN)/python -m pytest -m "live and not timing" --durations=5
-
-# The live tests whose result depends on the order in which the nodes start receiving (see
-# tests/ros2/test_navsat_chain.py): run on their own, not part of make test.
-test-timing: setup setup-ros2
-	$(BIN)/python -m pytest -m timing -v
+	$(BIN)/python -m pytest -m live --durations=5
 
 # The same suite under coverage: line tracing makes it two to four times slower, which is why it
 # is not what CI runs.

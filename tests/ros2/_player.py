@@ -1,11 +1,14 @@
 """An rclpy bag player: ``_player.py BAG2_DIR RATE WORKDIR NODES TOPIC... [--span S]
-[--drain NODE]...``.
+[--drain NODE]... [--connected NODE]...``.
 
 Plays a ROS 2 bag (its first S seconds with ``--span``; rosbags reads it, each message goes out
 as its stored CDR bytes) at RATE times real time, with ``/clock`` (rosgraph_msgs/Clock) set to a
 message's log time before it is sent when that moves the clock on by 5 ms or more.  It starts
 once every TOPIC has NODES subscribers (at most 400 s: a node without numba's cache compiles its
-kernels first).  After the last message it waits until the ``/diagnostics`` of NODES nodes
+kernels first), and with ``--connected`` once the ``/diagnostics`` of the nodes whose names end
+in NODE report at least one publisher for each topic they count publishers of (the navsat node:
+the filter's ``odometry/filtered``, so that its first estimates are not lost to discovery).
+After the last message it waits until the ``/diagnostics`` of NODES nodes
 (with ``--drain``: of the nodes whose names end in NODE) count every message of the topics they
 read as read, then moves the clock on by 50 ms twice, so that the filters tick past the bag's
 end without reaching a sensor timeout; then it writes ``WORKDIR/played`` and exits.
@@ -73,6 +76,30 @@ def _wait_until_read(
         raise SystemExit(f"the nodes did not read all of {sent}: {read}")
 
 
+def _wait_until_connected(node: Any, connected: Sequence[str], timeout: float) -> None:
+    """Wait until the ``/diagnostics`` of a node whose name ends in each of ``connected`` has
+    its ``... publishers`` values all at least 1."""
+    seen: dict[str, bool] = {}
+
+    def on_diagnostics(msg: Any) -> None:
+        for status in msg.status:
+            counts = [kv.value for kv in status.values if kv.key.endswith(" publishers")]
+            name = status.name.partition(": ")[0]
+            if counts and name.endswith(tuple(connected)):
+                seen[name] = all(int(c) >= 1 for c in counts)
+
+    def done() -> bool:
+        return all(any(n.endswith(c) and ok for n, ok in seen.items()) for c in connected)
+
+    subscription = node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
+    deadline = time.monotonic() + timeout
+    while not done() and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    node.destroy_subscription(subscription)
+    if not done():
+        raise SystemExit(f"the nodes {connected} did not see their publishers: {seen}")
+
+
 def main(
     bag: Path,
     rate: float,
@@ -82,6 +109,7 @@ def main(
     *,
     span: float = math.inf,
     drain: Sequence[str] = (),
+    connected: Sequence[str] = (),
 ) -> int:
     rclpy.init()
     node = rclpy.create_node("roboloc_test_player")
@@ -97,6 +125,8 @@ def main(
             if time.monotonic() > deadline:
                 raise SystemExit(f"no subscriber on {topics} after {SUBSCRIBER_TIMEOUT_S} s")
             time.sleep(0.05)
+        if connected:
+            _wait_until_connected(node, connected, SUBSCRIBER_TIMEOUT_S)
         time.sleep(0.5)  # let the subscriptions' discovery settle both ways
         start_wall, start_log, last, clock_ns = time.monotonic(), None, 0, 0
         sent: dict[str, int] = dict.fromkeys(topics, 0)
@@ -135,5 +165,17 @@ if __name__ == "__main__":
     parser.add_argument("topics", nargs="+")
     parser.add_argument("--span", type=float, default=math.inf)
     parser.add_argument("--drain", action="append", default=[])
+    parser.add_argument("--connected", action="append", default=[])
     a = parser.parse_args()
-    sys.exit(main(a.bag, a.rate, a.workdir, a.nodes, a.topics, span=a.span, drain=a.drain))
+    sys.exit(
+        main(
+            a.bag,
+            a.rate,
+            a.workdir,
+            a.nodes,
+            a.topics,
+            span=a.span,
+            drain=a.drain,
+            connected=a.connected,
+        )
+    )

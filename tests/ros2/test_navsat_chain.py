@@ -4,28 +4,25 @@ The peer's dual_ekf_navsat_example.yaml layout with test1.bag's topics
 (``examples/gps/dual_ekf_navsat_test1.yaml``, as the ROS 1 live test runs it) written as a ROS 2
 parameter file: ``roboloc ros2`` runs its map-frame filter ``ekf_se_map`` (it fuses
 ``odometry/gps``), ``roboloc ros2 navsat`` its ``navsat_transform`` with the inputs remapped the
-peer's way (``gps/fix:=/fix``, ``imu/data:=/imu/data``), both on ``use_sim_time``; the filter
-with ``--reorder-window 0``, so that it fuses a late message as the offline chain does (the
-peer's way, without prediction: test1.bag's IMU is logged 36 ms after its stamp, after the
-odometry of the same instant).  test1.bag, converted to a ROS 2 bag with rosbags, is played by
-the rclpy player (``_player.py``) with ``/clock`` at 2x; a probe (``_gps_probe.py``) records
-every ``odometry/gps``, which is compared with the offline chain's
-(:func:`roboloc.localize.chain.run_chain`) measurement of the same fix, matched by stamp.
+peer's way (``gps/fix:=/fix``, ``imu/data:=/imu/data``), both on ``use_sim_time``.  test1.bag,
+converted to a ROS 2 bag with rosbags, is played by the rclpy player (``_player.py``) with
+``/clock`` at 2x, once the navsat node sees the filter's ``odometry/filtered`` publisher (its
+``/diagnostics``); a probe (``_gps_probe.py``) records every ``odometry/gps`` (and the
+``odometry/filtered`` the navsat node was given), which is compared with the offline chain's
+(:func:`roboloc.localize.chain.run_chain`) measurement of the same fix, matched by stamp:
+within 1 cm (issue 14).
 
-Issue 14 asks for 1 cm; measured here (load 15-17): median 1.9 cm, max 3.1 cm.  What is left is
-the tick phase: the GPS course heading is fitted from the filter's estimate at each fix, the
-state at its last tick before the fix.  Offline the ticks are phase-locked to the 30 Hz IMU (the
-first tick is at the first message, an IMU one), so every published state is an IMU-stamped
-one; live the timer's phase is the clock's, and some ticks publish the state after an odometry
-message instead: a pair one message (~1/40 s, 3-4 cm of driving) newer or older, which turns the
-fitted heading by ~0.5 mrad.  :data:`TOLERANCE_M` is the ROS 1 test's, for the same reason.
-
-Marked ``timing`` and left out of ``make test`` (``make test-timing`` runs it): in a clean
-``make test`` the navsat node took its first three fixes after the delay before the filter's
-first ``odometry/filtered`` had reached it, so its GPS course started 1.2 s later than the
-offline chain's, the fitted heading differed, and the fixes were 0.49 m (median) and 0.87 m
-(max) off.  Until the live navsat transform waits for the filter's state at a fix's stamp, the
-result depends on which process starts receiving first.
+Two things make the live chain equal the offline one whatever the load.  The filter runs with
+its default reorder window (0.25 s): test1.bag's IMU is logged 36 ms after its stamp, after
+the odometry of the same instant, so live (``/clock`` follows the log time) most IMU messages
+come after the filter has fused a newer one; within the window they are fused in stamp order,
+as offline (with ``--reorder-window 0`` about 6,000 of 8,000 measurements were fused late,
+without prediction, and the filter's own estimate drifted 0.4-0.8 m from the offline one in
+the first 14 s).  And the navsat transform pairs each fix with the filter's estimate at the
+fix's stamp, holding a fix newer than every estimate until one at or after it arrives
+(:class:`~roboloc.sensing.odometry_history.FixHold`), in both chains; with the latest
+estimate received (the peer's way) the GPS course started on later fixes whenever the filter's
+first estimates reached the navsat node late (0.49 m median in a loaded ``make test``).
 """
 
 from __future__ import annotations
@@ -53,16 +50,17 @@ from ..ros1.test_navsat_node import (
     NAVSAT,
     QUEUE,
     SPAN_S,
-    TOLERANCE_M,
 )
 from ._ros2 import convert_to_ros2, ros2_env
 
-pytestmark = [pytest.mark.integration, pytest.mark.timing]
+pytestmark = pytest.mark.integration
 
 RATE = 2.0
 PLAYER = Path(__file__).with_name("_player.py")
 PROBE = Path(__file__).with_name("_gps_probe.py")
 GPS_ODOMETRY = "/odometry/gps"
+#: live against offline, per fix (issue 14; measured: at most 0.3 mm)
+LIVE_TOLERANCE_M = 0.01
 FILTERED = "/odometry/filtered"  # recorded too, to tell what the navsat node was given
 
 
@@ -112,7 +110,7 @@ def test_live_navsat_chain_matches_the_offline_chain(
     procs = Processes(ros2_env(0, tmp_path), tmp_path)
     roboloc = [ros2, "-m", "roboloc.cli", "ros2"]
     try:
-        procs.start("ekf", [*roboloc, "--static-tf", IMU_TF, "--reorder-window", "0",
+        procs.start("ekf", [*roboloc, "--static-tf", IMU_TF,
                             "--ros-args", "--params-file",
                             str(params), "-r", f"__node:={FILTER}", *sim, *deep])  # fmt: skip
         procs.start("navsat", [*roboloc, "--static-tf", IMU_TF, "--static-tf", GPS_TF, "navsat",
@@ -125,7 +123,7 @@ def test_live_navsat_chain_matches_the_offline_chain(
         # odometry/filtered with it); the player waits for the filter to read all it sent
         player = procs.start("player", [ros2, str(PLAYER), str(bag1_ros2), str(RATE),
                                         str(tmp_path), "1", *topics, "--span", str(SPAN_S),
-                                        "--drain", FILTER])  # fmt: skip
+                                        "--drain", FILTER, "--connected", NAVSAT])  # fmt: skip
         player.wait(timeout=SPAN_S / RATE + 600.0)
         assert player.returncode == 0, procs.log("player")
         (tmp_path / "stop").write_text("")
@@ -159,12 +157,12 @@ def test_live_navsat_chain_matches_the_offline_chain(
         f"live vs offline odometry/gps over {gaps.size} fixes: median {np.median(gaps):.5f} m, "
         f"max {gaps.max():.5f} m"
     )
-    assert gaps.max() < TOLERANCE_M, f"worst fix {gaps.max():.4f} m off\n{summary}"
-    # the same transform (from the GPS course, at the same fix), its heading within 5 mrad
+    assert gaps.max() < LIVE_TOLERANCE_M, f"worst fix {gaps.max():.4f} m off\n{summary}"
+    # the same transform (from the GPS course, at the same fix), its heading within 1 mrad
     found = re.search(r"transform from gps_course at t=([\d.]+) s, .* yaw (-?[\d.]+) rad", summary)
     assert found is not None and offline.navsat.transform is not None, summary
     assert float(found[1]) == pytest.approx(offline.navsat.transform.stamp, abs=1e-3)
-    assert float(found[2]) == pytest.approx(offline.navsat.transform.yaw_rad, abs=5e-3)
+    assert float(found[2]) == pytest.approx(offline.navsat.transform.yaw_rad, abs=1e-3)
     # every fix of the span the offline chain converted came out live too
     end_ns = live[-1]["stamp_ns"]
     expected = [s for s in by_stamp if live[0]["stamp_ns"] <= s <= end_ns]

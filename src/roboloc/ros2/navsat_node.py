@@ -100,7 +100,9 @@ class NavSatNode:
         )
         self.diagnostics_pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.static_pub = None
-        node.create_subscription(Odometry, _ODOMETRY_TOPIC, self.on_odometry, 10)
+        self._odometry_sub = node.create_subscription(
+            Odometry, _ODOMETRY_TOPIC, self.on_odometry, 10
+        )
         node.create_subscription(Imu, config.imu_topic, self.on_imu, 10)
         node.create_subscription(NavSatFix, config.gps_topic, self.on_fix, 10)
         if TFMessage is None:
@@ -236,6 +238,12 @@ class NavSatNode:
         return response
 
     # -- diagnostics ----------------------------------------------------------------------------
+    def _connections(self) -> dict[str, object]:
+        """How many publishers of the filter's estimate this node sees (0: its odometry cannot
+        arrive yet, e.g. while discovery is still going on)."""
+        topic = self._odometry_sub.topic_name
+        return {f"{topic} publishers": self.node.count_publishers(topic)}
+
     def _on_diagnostics(self) -> None:
         topics = dict(self.live.navsat.diagnostics.topics)
         message = fill_diagnostics(
@@ -244,7 +252,7 @@ class NavSatNode:
             node_name=self.name,
             stamp=ros_time(self.node.get_clock().now().nanoseconds * 1e-9),
             topics=topics,
-            state=self.live.diagnostics_state(),
+            state={**self.live.diagnostics_state(), **self._connections()},
             warnings=topic_warnings(topics, self._reported),
         )
         self.diagnostics_pub.publish(message)
