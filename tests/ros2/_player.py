@@ -20,7 +20,7 @@ import argparse
 import math
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +41,19 @@ SUBSCRIBER_TIMEOUT_S = 400.0
 CLASSES = {**SENSOR_CLASSES, "sensor_msgs/msg/NavSatFix": NavSatFix}
 #: /clock goes out before a message when it moved on by at least this much (ns)
 CLOCK_STEP_NS = 5_000_000
+
+
+def _diagnostics_until(
+    node: Any, on_diagnostics: Callable[[Any], None], done: Callable[[], bool], timeout: float
+) -> bool:
+    """Feed ``/diagnostics`` to ``on_diagnostics`` until ``done()`` or ``timeout`` seconds;
+    whether it is done."""
+    subscription = node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
+    deadline = time.monotonic() + timeout
+    while not done() and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    node.destroy_subscription(subscription)
+    return done()
 
 
 def _wait_until_read(
@@ -67,12 +80,7 @@ def _wait_until_read(
     def done() -> bool:
         return len(read) >= nodes and all(caught_up(topics) for topics in read.values())
 
-    subscription = node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
-    deadline = time.monotonic() + timeout
-    while not done() and time.monotonic() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.1)
-    node.destroy_subscription(subscription)
-    if not done():
+    if not _diagnostics_until(node, on_diagnostics, done, timeout):
         raise SystemExit(f"the nodes did not read all of {sent}: {read}")
 
 
@@ -91,12 +99,7 @@ def _wait_until_connected(node: Any, connected: Sequence[str], timeout: float) -
     def done() -> bool:
         return all(any(n.endswith(c) and ok for n, ok in seen.items()) for c in connected)
 
-    subscription = node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
-    deadline = time.monotonic() + timeout
-    while not done() and time.monotonic() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.1)
-    node.destroy_subscription(subscription)
-    if not done():
+    if not _diagnostics_until(node, on_diagnostics, done, timeout):
         raise SystemExit(f"the nodes {connected} did not see their publishers: {seen}")
 
 
