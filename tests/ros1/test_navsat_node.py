@@ -41,16 +41,16 @@ IMU_TF = "0 -0.3 0.52 -1.570796327 0 1.570796327 base_link imu_link"
 GPS_TF = "0 0 0 0 0 0 base_link gps"
 SPAN_S = 75.0  # seconds of test1.bag played (of 395)
 RATE = 3.0  # playback speed (x real time)
-# Live vs offline odometry/gps, per fix (measured: 4-8 mm).  The transform is fitted from the map
-# filter's estimate at each fix: offline the filter's last tick before the fix, live the last
-# odometry/filtered that arrived before it, which can be a tick (1/30 s, ~3 cm of driving) or,
-# on a loaded machine, a few ticks older.  0.1 m allows ~3 ticks and is a tenth of the fixes'
-# own sigma (0.8-1.2 m); a wrong heading or datum is metres off.  Under load the estimate itself
-# could change, which no tolerance of this kind covers: the filter's queues of 10 (the example's)
-# dropped messages whenever the node fell ~0.1 s behind at 3x, and rosbag's fixed 1 s start delay
-# (-d 1) lost the first messages when the subscribers were slow to connect.  Hence QUEUE and
+# Live vs offline odometry/gps and gps/filtered, per fix / estimate (measured: at most 0.3 mm).
+# The transform is fitted from the map filter's estimate at each fix's stamp, live and offline
+# (a fix newer than every estimate waits for one).  It was 0.1 m while the navsat node took the
+# latest odometry/filtered that had arrived (4-8 mm, 6 cm at a load average of 17): up to a tick
+# (1/30 s, ~3 cm of driving) older than offline.  Under load the estimate itself could change,
+# which no tolerance of this kind covers: the filter's queues of 10 (the example's) dropped
+# messages whenever the node fell ~0.1 s behind at 3x, and rosbag's fixed 1 s start delay (-d 1)
+# lost the first messages when the subscribers were slow to connect.  Hence QUEUE and
 # --wait-for-subscribers.
-TOLERANCE_M = 0.1
+TOLERANCE_M = 0.01
 PROBE = Path(__file__).with_name("_navsat_probe.py")
 QUEUE = 10_000  # messages a filter subscription may hold (more than the span has)
 

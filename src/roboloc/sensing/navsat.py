@@ -99,6 +99,8 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 
 _STATUS_GBAS_FIX = 2
+#: the reason the fix that completes the GPS-course fit is counted under (not converted)
+COURSE_FIX_USED = "used for the GPS course heading"
 _COVARIANCE_KNOWN = 3
 
 
@@ -607,7 +609,10 @@ class NavSatTransform:
             rms=rms,
         )
         self._pairs.clear()
-        return None
+        # like the fixes before it, this one went into the heading; it is not sent to the filter
+        # either: its stamp is older than the estimate the fit waited for, so the filter would
+        # take it as a late measurement at a tick that depends on the network, live
+        return COURSE_FIX_USED
 
     # -- measurements -----------------------------------------------------------------------------
     def _measurement(self, msg: NavSatFixMsg, stamp: float) -> OdometryMsg | None:
