@@ -36,7 +36,10 @@ The heading of the datum, i.e. the rotation between grid and world, comes from o
 Differences from the peer, on purpose: frame ids are normalised (the peer's tf2 lookup of a ROS 1
 ``/gps`` frame fails); an antenna frame that cannot be looked up is assumed at the origin *and
 counted*; an unknown covariance is dropped instead of fused as zero; the fix covariance is rotated
-by the convergence as well.
+by the convergence as well; the robot's pose at a fix is the filter's estimate at the fix's stamp
+(interpolated), not the latest one received, and with a :class:`FixHold` a fix that makes the
+transform waits for it (see :class:`NavSatTransform`); the fix that completes a GPS-course fit
+is used for the heading only.
 """
 
 from __future__ import annotations
@@ -88,7 +91,9 @@ from roboloc.sensing.messages import (
 from roboloc.sensing.odometry_history import FixHold, OdometryHistory
 
 __all__ = [
+    "COURSE_FIX_USED",
     "CourseOffsets",
+    "FixHold",
     "GeoTransform",
     "NavSatTransform",
     "course_yaw_offsets",
