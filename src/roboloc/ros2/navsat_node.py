@@ -48,6 +48,7 @@ from roboloc.io.outgoing import (
 )
 from roboloc.localize.live_navsat import LiveNavSat
 from roboloc.localize.runner import StaticTf
+from roboloc.sensing.messages import OdometryMsg
 
 from ._args import read_ros_args
 from .node import _DIAGNOSTICS, _TF_QOS, _TF_STATIC_QOS, TF_CACHE_S, _override_values, ros_time
@@ -99,7 +100,9 @@ class NavSatNode:
         )
         self.diagnostics_pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.static_pub = None
-        node.create_subscription(Odometry, _ODOMETRY_TOPIC, self.on_odometry, 10)
+        self._odometry_sub = node.create_subscription(
+            Odometry, _ODOMETRY_TOPIC, self.on_odometry, 10
+        )
         node.create_subscription(Imu, config.imu_topic, self.on_imu, 10)
         node.create_subscription(NavSatFix, config.gps_topic, self.on_fix, 10)
         if TFMessage is None:
@@ -137,20 +140,25 @@ class NavSatNode:
     def on_odometry(self, msg: Any) -> None:
         """The GPS-fed filter's estimate."""
         record = self.live.read(msg, "nav_msgs/msg/Odometry", _ODOMETRY_TOPIC)
-        self.live.handle_odometry(record, topic=_ODOMETRY_TOPIC)
+        had_transform = self.live.navsat.transform is not None
+        released = self.live.handle_odometry(record, topic=_ODOMETRY_TOPIC)
+        self._after(had_transform, released)
 
     def on_imu(self, msg: Any) -> None:
         self.live.handle_imu(self.live.read(msg, "sensor_msgs/msg/Imu", self.config.imu_topic))
 
     def on_fix(self, msg: Any) -> None:
-        """A fix: converted at once; its measurement goes out on ``odometry/gps``."""
+        """A fix: its measurement (or a held one's) goes out on ``odometry/gps``."""
         record = self.live.read(msg, "sensor_msgs/msg/NavSatFix", self.config.gps_topic)
         had_transform = self.live.navsat.transform is not None
-        measurement = self.live.handle_fix(record)
+        self._after(had_transform, self.live.handle_fix(record))
+
+    def _after(self, had_transform: bool, measurements: list[OdometryMsg]) -> None:
+        """Log and broadcast a transform just made; publish the measurements."""
         if not had_transform and self.live.navsat.transform is not None:
             self._log_transform()
             self._broadcast()
-        if measurement is not None:
+        for measurement in measurements:
             stamp = _stamp_ns(measurement.stamp_ns)
             self.odometry_pub.publish(fill_gps_odometry(Odometry(), measurement, stamp=stamp))
 
@@ -230,6 +238,12 @@ class NavSatNode:
         return response
 
     # -- diagnostics ----------------------------------------------------------------------------
+    def _connections(self) -> dict[str, object]:
+        """How many publishers of the filter's estimate this node sees (0: its odometry cannot
+        arrive yet, e.g. while discovery is still going on)."""
+        topic = self._odometry_sub.topic_name
+        return {f"{topic} publishers": self.node.count_publishers(topic)}
+
     def _on_diagnostics(self) -> None:
         topics = dict(self.live.navsat.diagnostics.topics)
         message = fill_diagnostics(
@@ -238,7 +252,7 @@ class NavSatNode:
             node_name=self.name,
             stamp=ros_time(self.node.get_clock().now().nanoseconds * 1e-9),
             topics=topics,
-            state=self.live.diagnostics_state(),
+            state={**self.live.diagnostics_state(), **self._connections()},
             warnings=topic_warnings(topics, self._reported),
         )
         self.diagnostics_pub.publish(message)
