@@ -72,7 +72,7 @@ class Recorder:
     def received(self) -> int:
         """Odometry messages and transforms received so far (grows while the node publishes)."""
         with self.lock:
-            return len(self.odometry) + sum(e["count"] for e in self.tf.values())
+            return len(self.odometry) + sum(int(e["count"]) for e in self.tf.values())
 
     def last_position(self) -> list[float] | None:
         with self.lock:
