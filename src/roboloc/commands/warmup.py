@@ -4,7 +4,8 @@ The filters' kernels are compiled by numba on their first call and cached on dis
 (``cache=True``): in the package's ``__pycache__`` folders, or, when those are read only, in
 numba's per-user cache (``NUMBA_CACHE_DIR`` moves it).  Without the cache the first command
 spends up to a minute compiling; ``roboloc warmup`` pays that once, by running each filter
-(EKF, UKF, the IMU-driven EKF, the RTS smoother) over a few seconds of a simulated robot.
+(EKF, UKF, the IMU-driven EKF, the RTS smoother, the offline runner's compiled fusion loop)
+over a few seconds of a simulated robot.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ imu0_config: [false, false, false, true, true, true,
               false, false, false, true, true, true,
               true, true, true]
 imu0_remove_gravitational_acceleration: true
+"""
+_POSE = """
 pose0: /gps/pose
 pose0_config: [true, true, false, false, false, false,
                false, false, false, false, false, false,
@@ -71,11 +74,15 @@ def run(args: argparse.Namespace) -> int:
         write_log(log, simulate(scenario, np.random.default_rng(0)))
         for name, extra in FILTERS.items():
             config_path = Path(folder) / f"{name.replace(' ', '_')}.yaml"
-            config_path.write_text(_SENSORS + extra)
+            config_path.write_text(_SENSORS + _POSE + extra)
             config = load_filter_config(config_path)
             result = run_log(config, log)
             if name == "ekf":
                 smooth_log(config, log, method="rts")
+                # without the pose sensor: the offline runner's compiled fusion loop
+                fast_path = Path(folder) / "ekf_odometry_imu.yaml"
+                fast_path.write_text(_SENSORS + extra)
+                run_log(load_filter_config(fast_path), log)
             if not args.quiet:
                 print(f"{name}: {result.fusion.processed} measurements")
     if not args.quiet:

@@ -71,6 +71,8 @@ __all__ = [
     "FusionSettings",
     "FusionStats",
     "OutcomeCallback",
+    "jump_message",
+    "readmitted_message",
 ]
 
 #: what the loop queues: measurements, and the samples of an IMU that drives the prediction
@@ -289,9 +291,7 @@ class FusionLoop:
                 self._on_event(
                     measurement,
                     "readmitted",
-                    f"{measurement.source} re-admitted after {recovery.count} rejections in a "
-                    "row by the default gate (fused without it until as many in a row fall "
-                    "inside it)",
+                    readmitted_message(measurement.source, recovery.count),
                 )
         if adaptation is not None and not replayed and self.filter.initialized:
             done = adaptation.learn(measurement, outcome, readmitted)
@@ -333,11 +333,7 @@ class FusionLoop:
             self.stats.estimate_jumps += 1
             if self._on_event is not None:
                 self._on_event(
-                    last,
-                    "estimate jump",
-                    f"{last.source} at {last.stamp:.3f} s moved the estimate by "
-                    f"{math.sqrt(moved2):.6g} m in one step, more than any plausible motion "
-                    f"({limit:g} m)",
+                    last, "estimate jump", jump_message(last.source, last.stamp, moved2, limit)
                 )
 
     def _revert_to(self, stamp: float) -> bool:
@@ -358,6 +354,23 @@ class FusionLoop:
         cutoff = self.filter.last_measurement_time - self.settings.replay_window
         while self._history and self._history[0].measurement.stamp < cutoff:
             self._base = self._history.popleft().after
+
+
+def readmitted_message(source: str, count: int) -> str:
+    """The warning of a source the gate recovery re-admits after ``count`` rejections."""
+    return (
+        f"{source} re-admitted after {count} rejections in a row by the default gate (fused "
+        "without it until as many in a row fall inside it)"
+    )
+
+
+def jump_message(source: str, stamp: float, moved2: float, limit: float) -> str:
+    """The warning of a step that moved the estimate by ``sqrt(moved2)`` m, beyond ``limit``;
+    ``source`` at ``stamp`` was the last measurement fused in it."""
+    return (
+        f"{source} at {stamp:.3f} s moved the estimate by {math.sqrt(moved2):.6g} m in one "
+        f"step, more than any plausible motion ({limit:g} m)"
+    )
 
 
 class _GateRecovery:

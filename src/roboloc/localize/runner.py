@@ -48,6 +48,7 @@ from roboloc.diagnostics import Diagnostics, TopicStats
 from roboloc.errors import ConfigError, DataError, FrameError
 from roboloc.frames import Transform, TransformTree, normalize_frame_id
 from roboloc.io import LogReader, open_log
+from roboloc.localize._fastpath import FastRun, fast_path_problem, run_ticks
 from roboloc.sensing.imu_input import ImuInput
 from roboloc.sensing.kinds import DIRECT_RECORD_TYPES, MODEL_RECORD_TYPES
 from roboloc.sensing.messages import (
@@ -254,35 +255,50 @@ class Localizer:
         self._bad_transforms: set[tuple[bool, int, str, str]] = set()
 
     def _count(self, measurement: AnyMeasurement, outcome: Outcome) -> None:
-        stats = self.diagnostics.stats(measurement.topic)
         status = outcome.status
+        self._count_outcome(
+            measurement.topic,
+            measurement.source,
+            status,
+            nis=outcome.nis,
+            threshold=measurement.threshold,
+            stamp=measurement.stamp,
+        )
+        if status == "fused" and isinstance(measurement, NonholonomicMeasurement):
+            self._check_heading(measurement)
+        if self._on_outcome is not None:
+            self._on_outcome(measurement, outcome)
+
+    def _count_outcome(
+        self, topic: str, source: str, status: str, *, nis: float, threshold: float, stamp: float
+    ) -> None:
+        """Count what the filter did with a measurement of ``source`` on ``topic`` (and warn
+        about a rejection, a failure, a roll back or a lagged drop); the fast path's counts
+        come here too (:mod:`roboloc.localize._fastpath`)."""
+        stats = self.diagnostics.stats(topic)
         if status == "fused" or status == "initialized":
             stats.fused += 1
-            if isinstance(measurement, NonholonomicMeasurement) and status == "fused":
-                self._check_heading(measurement)
         elif status == "rejected":
             stats.rejected += 1
             self.diagnostics.warn(
-                measurement.topic,
+                topic,
                 "rejected",
-                f"{measurement.source} rejected by the Mahalanobis gate "
-                f"(squared distance {outcome.nis:.3g} >= {measurement.threshold:.3g}^2)",
+                f"{source} rejected by the Mahalanobis gate "
+                f"(squared distance {nis:.3g} >= {threshold:.3g}^2)",
             )
         elif status == "failed":
             stats.failed += 1
             self.diagnostics.warn(
-                measurement.topic,
-                "failed",
-                f"{measurement.source}: innovation covariance not positive definite; skipped",
+                topic, "failed", f"{source}: innovation covariance not positive definite; skipped"
             )
         elif status == "rolled back":
             stats.failed += 1
-            self._event(
-                measurement,
+            self._event_on(
+                topic,
                 "rolled back",
-                f"{measurement.source}: the update gave a state or covariance that failed the "
-                "integrity check (not finite, a negative variance or an impossible "
-                "correlation); rolled back",
+                f"{source}: the update gave a state or covariance that failed the integrity "
+                "check (not finite, a negative variance or an impossible correlation); rolled "
+                "back",
             )
         else:
             reason = (
@@ -292,14 +308,11 @@ class Localizer:
             )
             stats.dropped[reason] += 1
             self.diagnostics.warn(
-                measurement.topic,
+                topic,
                 "lagged",
-                f"dropped: {measurement.source} at {measurement.stamp:.3f} s is older than the "
-                "last fused measurement"
+                f"dropped: {source} at {stamp:.3f} s is older than the last fused measurement"
                 + ("" if self.config.smooth_lagged_data else " (smooth_lagged_data is off)"),
             )
-        if self._on_outcome is not None:
-            self._on_outcome(measurement, outcome)
 
     def _check_heading(self, measurement: NonholonomicMeasurement) -> None:
         """The sign test of the forward speed; a reversal is applied, counted and warned
@@ -326,8 +339,11 @@ class Localizer:
 
     def _event(self, measurement: AnyMeasurement, kind: str, message: str) -> None:
         """A protection acted on ``measurement``: counted per topic and warned about."""
-        self.diagnostics.stats(measurement.topic).events[kind] += 1
-        self.diagnostics.warn(measurement.topic, kind, message)
+        self._event_on(measurement.topic, kind, message)
+
+    def _event_on(self, topic: str, kind: str, message: str) -> None:
+        self.diagnostics.stats(topic).events[kind] += 1
+        self.diagnostics.warn(topic, kind, message)
 
     def _emit(self, estimate: Gaussian | None) -> None:
         if estimate is not None and estimate.stamp > self._last_estimate_stamp:
@@ -851,7 +867,6 @@ def run_log(
     started = time.perf_counter()
     estimates: list[Gaussian] = []  # kept only without a sink
     period = 1.0 / config.frequency
-    next_tick = math.inf
     # a damaged log (cut short, bad bytes) is read up to its last whole message
     with open_log(log_path, salvage=True) as log:
         localizer = Localizer(
@@ -863,17 +878,12 @@ def run_log(
             observer=observer,
         )
 
-        def advance(clock: float, first: bool) -> None:
-            nonlocal next_tick
-            if first:
-                next_tick = clock
-            next_tick, skipped = bounded_ticks(next_tick, clock, period)
-            if skipped:
-                localizer.skip_ticks(skipped, clock)
-            while next_tick <= clock:
-                localizer.tick(next_tick)
-                next_tick += period
-
+        # the compiled fusion loop when the run allows it (localize._fastpath), else one
+        # Python call per message and tick
+        fast = None
+        if fast_path_problem(localizer, plain=on_outcome is None and observer is None) is None:
+            fast = FastRun(localizer)
+        advance = run_ticks(period, localizer, localizer.tick if fast is None else fast.tick)
         missing = [t for t in localizer.topics if t not in log.topics]
         if missing:
             have = ", ".join(sorted(log.topics)) or "no topics"
@@ -885,11 +895,13 @@ def run_log(
             localizer.topics,
             transforms=localizer.add_transforms,
             advance=advance,
-            handle=localizer.handle,
+            handle=localizer.handle if fast is None else fast.handle,
             progress=progress,
             dropped=localizer.count_dropped,
             admit=localizer.admit,
         )
+    if fast is not None:
+        fast.finish()
     final = localizer.finish()
     result = localizer.run_result(
         estimates, final, log_pass=done, wall_s=time.perf_counter() - started

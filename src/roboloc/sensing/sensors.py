@@ -21,7 +21,8 @@ has its centripetal part removed.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -66,7 +67,14 @@ from roboloc.sensing.messages import (
 )
 from roboloc.sensing.zupt import StillnessDetector
 
-__all__ = ["MIN_VARIANCE", "TWO_D_VARIABLES", "SensorPipeline", "imu_bias_terms"]
+__all__ = [
+    "FAST_PARTS",
+    "MIN_VARIANCE",
+    "TWO_D_VARIABLES",
+    "FastTables",
+    "SensorPipeline",
+    "imu_bias_terms",
+]
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -98,6 +106,27 @@ _THRESHOLD_FIELD = {
     "twist": "twist_rejection_threshold",
     "linear_acceleration": "linear_acceleration_rejection_threshold",
 }
+
+
+#: the parts the compiled fast path prepares, by their index in its source ids (4 per sensor)
+FAST_PARTS = (*_IMU_PARTS, "twist")
+
+
+@dataclass(frozen=True)
+class FastTables:
+    """What the compiled fast path (:mod:`roboloc.core._fusion_kernels`) reads of a pipeline:
+    each sensor's update vector (S, 15), the threshold of each sensor's gate part (pose, twist,
+    linear acceleration) by measurement size and whether it is the default gate (S, 3, m + 1),
+    the plausibility limit of each state variable, the variables two_d_mode measures, and the
+    state index of each of a message's 15 quantities."""
+
+    update_vectors: BoolArray
+    gates: FloatArray
+    default_gates: BoolArray
+    limits: FloatArray
+    limited: bool
+    forced: IntArray
+    state_at: IntArray
 
 
 def _raise_for(code: int, what: str) -> None:
@@ -159,6 +188,7 @@ class SensorPipeline:
         self._update_vectors = {
             s.name: np.array(s.update_vector, dtype=np.bool_) for s in config.sensors
         }
+        self._sensor_index = {s.name: i for i, s in enumerate(config.sensors)}
         self._forced = np.array(TWO_D_VARIABLES if config.two_d_mode else (), dtype=np.int64)
         self._buf = _Buffers()
         self._codes = np.zeros(3, dtype=np.int64)
@@ -314,12 +344,7 @@ class SensorPipeline:
         as the direction of gravity, ``imuN_gravity``) are appended to it.
         """
         out: list[Measurement] = []
-        for sensor in self.by_topic.get(topic, ()):
-            try:
-                self._check_stamp(sensor, msg)
-            except DropError as drop:
-                self.diagnostics.drop(topic, drop.reason, f"{sensor.name}: {drop.message}")
-                continue
+        for sensor in self._stamped_sensors(topic, msg):
             if isinstance(msg, ImuMsg):
                 self._imu(sensor, topic, msg, out)
                 if models is not None and sensor.gravity is not None:
@@ -356,6 +381,95 @@ class SensorPipeline:
                 if zupt is not None:
                     out.append(zupt)
         return out
+
+    # -- the compiled fast path's share (roboloc.localize._fastpath) ------------------------------
+    def fast_tables(self) -> FastTables:
+        """The sensors' tables the compiled fast path reads (sensors in configuration order)."""
+        sensors = self.config.sensors
+        size = self.config.layout.size + 1
+        gates = np.full((len(sensors), 3, size), math.inf)
+        defaults = np.zeros((len(sensors), 3, size), dtype=np.bool_)
+        for i, s in enumerate(sensors):
+            for g, part in enumerate(_THRESHOLD_FIELD):
+                for m, (threshold, default) in enumerate(self._gates[(s.name, part)]):
+                    gates[i, g, m] = threshold
+                    defaults[i, g, m] = default
+        return FastTables(
+            update_vectors=np.array([self._update_vectors[s.name] for s in sensors]),
+            gates=gates,
+            default_gates=defaults,
+            limits=np.ascontiguousarray(self._limits, dtype=np.float64),
+            limited=bool(self._limited),
+            forced=self._forced,
+            state_at=np.ascontiguousarray(self._state_at, dtype=np.int64),
+        )
+
+    def fast_parts(self, topic: str, msg: SensorMsg) -> list[tuple[bool, int, Transform, int]]:
+        """What :meth:`convert` checks of a message before its kernels, for a pipeline the
+        fast path runs (no pose parts, no relative or differential sensor, no bias terms,
+        scales, gravity models or zero-velocity updates): the stamp, the message type and the
+        frames, a drop counted here as :meth:`convert` counts it.  For each sensor of
+        ``topic`` that prepares a part: (an IMU?, the sensor's index in the configuration,
+        ``base_from_sensor``, flags), the flags of an IMU its wanted parts (bits 1, 2, 4:
+        orientation, angular velocity, acceleration) and 8 times its gravity mode (0 keep, 1
+        remove with the message's orientation, 2 with the state's)."""
+        out: list[tuple[bool, int, Transform, int]] = []
+        stamp = msg.stamp_ns * 1e-9
+        for sensor in self._stamped_sensors(topic, msg):
+            index = self._sensor_index[sensor.name]
+            if isinstance(msg, ImuMsg):
+                uses = self._imu_uses[sensor.name]
+                has_orientation = not _absent(msg.orientation_covariance)
+                flags = (
+                    (1 if uses[0] and has_orientation else 0)
+                    | (2 if uses[1] and not _absent(msg.angular_velocity_covariance) else 0)
+                    | (4 if uses[2] and not _absent(msg.linear_acceleration_covariance) else 0)
+                )
+                if not flags:
+                    continue
+                frame = normalize_frame_id(msg.frame_id) or self.base_link_frame
+                what = f"{sensor.name}: "
+            else:  # an odometry's or a twist message's twist
+                if not self._update_vectors[sensor.name][PEER_TWIST].any():
+                    continue
+                child = msg.child_frame_id if isinstance(msg, OdometryMsg) else msg.frame_id
+                frame = normalize_frame_id(child) or self.base_link_frame
+                flags = 0
+                what = f"{sensor.name} twist: "
+            try:
+                base_from_sensor = self._lookup(self.base_link_frame, frame, stamp)
+            except DropError as drop:
+                self.diagnostics.drop(topic, drop.reason, what + drop.message)
+                continue
+            if isinstance(msg, ImuMsg) and sensor.remove_gravitational_acceleration:
+                # relative IMUs do not take the fast path: gravity_mode as in _imu
+                flags |= 8 if not _absent(msg.orientation_covariance) else 16
+            out.append((isinstance(msg, ImuMsg), index, base_from_sensor, flags))
+        return out
+
+    def fast_drop(self, topic: str, source: int, code: int, packed: FloatArray | None) -> None:
+        """Count a part the fast path's kernels dropped, as :meth:`convert` counts it:
+        ``source`` is ``4 * sensor index + part`` (:data:`FAST_PARTS`), ``packed`` the part
+        when it was beyond a plausibility limit, else ``code`` the kernel's reason."""
+        name = self.config.sensors[source // 4].name
+        part = FAST_PARTS[source % 4]
+        if packed is not None:
+            problem = self._plausibility.problem(packed)
+            self.diagnostics.drop(topic, "implausible value", f"{name} {part}: {problem}")
+            return
+        reason, text = _CODES[code]
+        self.diagnostics.drop(topic, reason, f"{name} {part}: {part} {text}")
+
+    def _stamped_sensors(self, topic: str, msg: SensorMsg) -> Iterator[SensorConfig]:
+        """The sensors of ``topic`` for which ``msg`` has the right type and a new stamp (the
+        others drop it, counted with the reason)."""
+        for sensor in self.by_topic.get(topic, ()):
+            try:
+                self._check_stamp(sensor, msg)
+            except DropError as drop:
+                self.diagnostics.drop(topic, drop.reason, f"{sensor.name}: {drop.message}")
+                continue
+            yield sensor
 
     def _check_stamp(self, sensor: SensorConfig, msg: SensorMsg) -> None:
         expected = RECORD_OF_KIND[sensor.kind]
