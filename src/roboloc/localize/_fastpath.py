@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -90,7 +90,8 @@ def fast_path_problem(localizer: Localizer, *, plain: bool) -> str | None:
 
 class FastRun:
     """One offline run's fast path over ``localizer`` (see the module's docstring): give
-    :meth:`advance`'s ticks and :meth:`handle`'s messages in log order, then :meth:`finish`."""
+    :meth:`tick` the timer ticks and :meth:`handle` the messages in log order, then
+    :meth:`finish`."""
 
     def __init__(self, localizer: Localizer) -> None:
         self.localizer = localizer
@@ -101,9 +102,7 @@ class FastRun:
         self._sources = [
             f"{s.name}_{part}" for s in localizer.config.sensors for part in FAST_PARTS
         ]
-        filt = localizer.filter
-        if not isinstance(filt, Ekf):  # fast_path_problem refused it
-            raise TypeError("the fast path runs the EKF")
+        filt = cast(Ekf, localizer.filter)  # fast_path_problem took nothing else
         self._filter = filt
         # the predict and correct kernels' workspaces (J zero outside its pattern)
         square = [np.zeros((15, 15)) for _ in range(7)]
@@ -117,7 +116,6 @@ class FastRun:
         )
         settings = localizer.settings
         config = localizer.config
-        from roboloc.sensing.sensors import _TWO_D_VARIANCE, MIN_VARIANCE
 
         self._cfg = np.array(
             [
@@ -127,8 +125,8 @@ class FastRun:
                 float(settings.gate_recovery_count),
                 settings.max_step_speed,  # inf: no jump check (the peer's layout has x, y, z)
                 config.gravitational_acceleration,
-                _TWO_D_VARIANCE,
-                MIN_VARIANCE,
+                self._tables.forced_variance,
+                self._tables.min_variance,
                 1.0 if self._tables.limited else 0.0,
             ]
         )

@@ -117,8 +117,9 @@ class FastTables:
     """What the compiled fast path (:mod:`roboloc.core._fusion_kernels`) reads of a pipeline:
     each sensor's update vector (S, 15), the threshold of each sensor's gate part (pose, twist,
     linear acceleration) by measurement size and whether it is the default gate (S, 3, m + 1),
-    the plausibility limit of each state variable, the variables two_d_mode measures, and the
-    state index of each of a message's 15 quantities."""
+    the plausibility limit of each state variable, the variables two_d_mode measures (and
+    their variance), the smallest variance, and the state index of each of a message's 15
+    quantities."""
 
     update_vectors: BoolArray
     gates: FloatArray
@@ -126,6 +127,8 @@ class FastTables:
     limits: FloatArray
     limited: bool
     forced: IntArray
+    forced_variance: float
+    min_variance: float
     state_at: IntArray
 
 
@@ -401,6 +404,8 @@ class SensorPipeline:
             limits=np.ascontiguousarray(self._limits, dtype=np.float64),
             limited=bool(self._limited),
             forced=self._forced,
+            forced_variance=_TWO_D_VARIANCE,
+            min_variance=MIN_VARIANCE,
             state_at=np.ascontiguousarray(self._state_at, dtype=np.int64),
         )
 
