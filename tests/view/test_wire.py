@@ -115,3 +115,42 @@ def test_ellipse_update_decodes_as_the_sdks() -> None:
     _same("SceneUpdate", ours, fm.SceneUpdate(entities=[entity]))
     decoded = _decoded("SceneUpdate", ours).entities[0].lines[0]
     assert [p.x for p in decoded.points] == xs.tolist()
+
+
+def test_pose_rows_are_the_poses_one_after_another() -> None:
+    rng = np.random.default_rng(11)
+    positions, quaternions = rng.normal(size=(4, 3)), rng.normal(size=(4, 4))
+    rows = _wire.pose_rows(positions, quaternions)
+    assert rows == b"".join(
+        _wire.pose(tuple(p), tuple(q)) for p, q in zip(positions, quaternions, strict=True)
+    )
+
+
+def test_pose_transform_decodes_as_the_sdks() -> None:
+    ours = _wire.pose_transform(LOG_TIME, b"odom", b"base_link", _wire.pose(POSITION, Q_XYZW))
+    px, py, pz = POSITION
+    qx, qy, qz, qw = Q_XYZW
+    transform = fm.FrameTransform(
+        timestamp=_stamp(LOG_TIME),
+        parent_frame_id="odom",
+        child_frame_id="base_link",
+        translation=fm.Vector3(x=px, y=py, z=pz),
+        rotation=fm.Quaternion(x=qx, y=qy, z=qz, w=qw),
+    )
+    _same("FrameTransforms", ours, fm.FrameTransforms(transforms=[transform]))
+    assert ours == _wire.frame_transforms([(LOG_TIME, b"odom", b"base_link", POSITION, Q_XYZW)])
+
+
+def test_point_rows_of_several_lines_are_each_lines_points() -> None:
+    rng = np.random.default_rng(12)
+    xs, ys, zs = rng.normal(size=(3, 5)), rng.normal(size=(3, 5)), rng.normal(size=3)
+    rows = _wire.point_rows(xs, ys, zs)
+    size = 29 * 5
+    for i in range(3):
+        one = _wire.point_rows(xs[i : i + 1], ys[i : i + 1], zs[i : i + 1])
+        assert rows[size * i : size * (i + 1)] == one
+    update = _wire.line_loop_update(
+        7, b"odom", b"e", rows[size : 2 * size], thickness=1.0, rgba=(1, 1, 1, 1)
+    )
+    points = _decoded("SceneUpdate", update).entities[0].lines[0].points
+    assert [(p.x, p.y, p.z) for p in points] == [(x, ys[1][k], zs[1]) for k, x in enumerate(xs[1])]

@@ -19,9 +19,13 @@ import numpy as np
 __all__ = [
     "ellipse_update",
     "frame_transforms",
+    "line_loop_update",
     "path_pose",
+    "point_rows",
     "pose",
     "pose_in_frame",
+    "pose_rows",
+    "pose_transform",
     "poses_in_frame",
     "timestamp",
     "varint",
@@ -81,6 +85,40 @@ def pose(position: Sequence[float], q_xyzw: Sequence[float]) -> bytes:
     )
 
 
+def _doubles(names: str, prefix: str = "") -> list[tuple[str, str]]:
+    """The numpy fields of a keyed message of doubles (a Vector3, Point3, Quaternion): its key
+    and length bytes (``<prefix>key``, ``<prefix>size``), then each field's key byte
+    (``k<prefix><name>``) and value (``<prefix><name>``), fields 1, 2, ... in order."""
+    fields = [(prefix + "key", "u1"), (prefix + "size", "u1")]
+    for name in names:
+        fields += [(f"k{prefix}{name}", "u1"), (prefix + name, "<f8")]
+    return fields
+
+
+def _keyed(rows: np.ndarray, key: int, names: str, prefix: str = "") -> None:
+    """The key and length bytes of the fields of :func:`_doubles` in ``rows``."""
+    rows[prefix + "key"], rows[prefix + "size"] = key, 9 * len(names)
+    for number, name in enumerate(names, start=1):
+        rows[f"k{prefix}{name}"] = number << 3 | 1
+
+
+#: A Pose's fields as a numpy record (:func:`pose_rows`): the same 67 bytes as :data:`_POSE`.
+_POSE_ROW = np.dtype(_doubles("xyz") + _doubles("xyzw", "q"))
+
+
+def pose_rows(positions: np.ndarray, q_xyzw: np.ndarray) -> bytes:
+    """The poses (:func:`pose`) of N positions (N, 3) and quaternions (N, 4), one after the
+    other: pose ``i`` is bytes ``67 i`` to ``67 (i + 1)``."""
+    rows = np.empty(len(positions), dtype=_POSE_ROW)
+    _keyed(rows, 0x0A, "xyz")
+    _keyed(rows, 0x12, "xyzw", "q")
+    for i, name in enumerate(("x", "y", "z")):
+        rows[name] = positions[:, i]
+    for i, name in enumerate(("qx", "qy", "qz", "qw")):
+        rows[name] = q_xyzw[:, i]
+    return rows.tobytes()
+
+
 def pose_in_frame(log_time: int, frame_id: bytes, pose_bytes: bytes) -> bytes:
     """A foxglove.PoseInFrame: timestamp (1), frame_id (2), pose (3)."""
     return _field(0x0A, timestamp(log_time)) + _field(0x12, frame_id) + _field(0x1A, pose_bytes)
@@ -95,6 +133,21 @@ def poses_in_frame(log_time: int, frame_id: bytes, poses: Sequence[bytes]) -> by
     """A foxglove.PosesInFrame: timestamp (1), frame_id (2), poses (3, repeated: each from
     :func:`path_pose`)."""
     return _field(0x0A, timestamp(log_time)) + _field(0x12, frame_id) + b"".join(poses)
+
+
+def pose_transform(log_time: int, parent: bytes, child: bytes, pose_bytes: bytes) -> bytes:
+    """A foxglove.FrameTransforms of one transform, ``parent`` -> ``child``, whose translation
+    and rotation are the position and orientation of a pose (:func:`pose`: the same fields)."""
+    body = (
+        _field(0x0A, timestamp(log_time))
+        + _field(0x12, parent)
+        + _field(0x1A, child)
+        + b"\x22"
+        + pose_bytes[1:29]
+        + b"\x2a"
+        + pose_bytes[30:]
+    )
+    return _field(0x0A, body)
 
 
 def frame_transforms(
@@ -119,35 +172,18 @@ def frame_transforms(
 
 
 #: One Point3 of a LinePrimitive's points (field 5): key, length, then x, y, z.
-_POINT = np.dtype(
-    [
-        ("key", "u1"),
-        ("size", "u1"),
-        ("kx", "u1"),
-        ("x", "<f8"),
-        ("ky", "u1"),
-        ("y", "<f8"),
-        ("kz", "u1"),
-        ("z", "<f8"),
-    ]
-)
+_POINT = np.dtype(_doubles("xyz"))
 
 
-class _Points:
-    """A reusable array of encoded Point3s: only x, y and z change between messages."""
-
-    def __init__(self, count: int) -> None:
-        self.array = np.zeros(count, dtype=_POINT)
-        self.array["key"], self.array["size"] = 0x2A, 27
-        self.array["kx"], self.array["ky"], self.array["kz"] = 0x09, 0x11, 0x19
-
-    def encode(self, xs: np.ndarray, ys: np.ndarray, z: float) -> bytes:
-        array = self.array
-        array["x"], array["y"], array["z"] = xs, ys, z
-        return array.tobytes()
-
-
-_points: dict[int, _Points] = {}
+def point_rows(xs: np.ndarray, ys: np.ndarray, zs: np.ndarray) -> bytes:
+    """The Point3s (with their keys: the points field of a LinePrimitive) of N lines of K
+    points each: ``xs`` and ``ys`` (N, K), ``zs`` (N,); line ``i`` is bytes ``29 K i`` to
+    ``29 K (i + 1)``."""
+    rows = np.empty(xs.shape, dtype=_POINT)
+    _keyed(rows, 0x2A, "xyz")
+    rows["x"], rows["y"] = xs, ys
+    rows["z"] = np.asarray(zs, dtype=np.float64).reshape(-1, 1)
+    return rows.tobytes()
 
 
 def ellipse_update(
@@ -164,15 +200,26 @@ def ellipse_update(
     """A foxglove.SceneUpdate of one entity (1: timestamp, 2: frame_id, 3: id) with one line
     loop (field 11: LinePrimitive of type LINE_LOOP, thickness, scale invariant, the points,
     the colour) through the points ``(xs[i], ys[i], z)``."""
-    points = _points.get(len(xs))
-    if points is None:
-        points = _points[len(xs)] = _Points(len(xs))
+    points = point_rows(np.reshape(xs, (1, -1)), np.reshape(ys, (1, -1)), np.array([z]))
+    return line_loop_update(log_time, frame_id, entity_id, points, thickness=thickness, rgba=rgba)
+
+
+def line_loop_update(
+    log_time: int,
+    frame_id: bytes,
+    entity_id: bytes,
+    points: bytes,
+    *,
+    thickness: float,
+    rgba: tuple[float, float, float, float],
+) -> bytes:
+    """:func:`ellipse_update` of points already encoded (:func:`point_rows`)."""
     r, g, b, a = rgba
     line = (
         b"\x08\x01\x19"
         + struct.pack("<d", thickness)
         + b"\x20\x01"
-        + points.encode(xs, ys, z)
+        + points
         + b"\x32\x24"
         + _FOUR.pack(0x09, r, 0x11, g, 0x19, b, 0x21, a)
     )

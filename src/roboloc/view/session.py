@@ -28,7 +28,7 @@ from roboloc.io import TF_TOPICS, LogReader, open_log
 from roboloc.sensing.messages import NavSatFixMsg, TransformMsg
 from roboloc.view._sdk import mark_foxglove_started, require_foxglove
 from roboloc.view.server import ServerAddress, ViewServer, start_view_server
-from roboloc.view.sink import FoxgloveView, ViewFrames
+from roboloc.view.sink import EstimateBatch, FoxgloveView, ViewFrames
 
 if TYPE_CHECKING:
     import foxglove
@@ -276,15 +276,20 @@ class ViewSession:
 
     # -- the runner's callbacks ---------------------------------------------------------------
     def estimate(self, estimate: Gaussian) -> None:
+        self.estimate_of(EstimateBatch.of((estimate,)), 0)
+
+    def estimate_of(self, batch: EstimateBatch, i: int) -> None:
+        """:meth:`estimate` of the estimate ``i`` of a batch (what a view process is given)."""
+        stamp = batch.stamps[i]
         if not self._started:
             self._started = True
-            self.view.last_stamp = estimate.stamp
+            self.view.last_stamp = stamp
             self.view.static_transforms(self._statics)
         if self._pacer is not None:
-            self._pacer(estimate.stamp)
+            self._pacer(stamp)
         if self.fixes is not None:
-            self.fixes.until(estimate.stamp, self.view)
-        self.view.estimate(estimate)
+            self.fixes.until(stamp, self.view)
+        self.view.estimate_of(batch, i)
 
     def outcome(self, measurement: AnyMeasurement, outcome: Outcome) -> None:
         self.view.outcome(measurement, outcome)

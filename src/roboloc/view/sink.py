@@ -37,9 +37,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from roboloc.core.fusion import AnyMeasurement
+from roboloc.core.layout import StateLayout
 from roboloc.core.measurement import Measurement, Outcome
 from roboloc.core.state import Gaussian
-from roboloc.frames import Transform, estimate_pose
+from roboloc.frames import Transform
 from roboloc.sensing.messages import NavSatFixMsg, TransformMsg
 from roboloc.view import _wire
 from roboloc.view._sdk import require_foxglove
@@ -51,6 +52,7 @@ if TYPE_CHECKING:
 __all__ = [
     "ELLIPSE_SIGMA",
     "TOPICS",
+    "EstimateBatch",
     "FoxgloveView",
     "OutcomeRecord",
     "ViewFrames",
@@ -74,6 +76,8 @@ _MEASUREMENTS = "/roboloc/measurements/"
 _NIS = "/roboloc/nis/"
 _FIX = "/roboloc/fix/"
 _ELLIPSE_POINTS = 36
+_POSE_BYTES = 67
+_ELLIPSE_BYTES = 29 * _ELLIPSE_POINTS
 _ELLIPSE_ID = b"position_covariance"
 _ORANGE = (1.0, 0.6, 0.0, 1.0)
 _FUSED = ("fused", "initialized")
@@ -125,9 +129,10 @@ def channel_key(topic: str) -> str:
 
 
 #: What the view shows of one measurement's outcome: topic, source, status, NIS (NaN: none),
-#: stamp (s), gate (sigmas, inf: none) and the bytes of the measurement's packed array
-#: (:func:`~roboloc.core.measurement.pack_measurement`: its state indices and values; empty for
-#: a measurement that is not of state variables: an IMU sample or a model's pseudo-measurement).
+#: stamp (s), gate (sigmas, inf: none) and the bytes of the head of the measurement's packed
+#: array (:func:`~roboloc.core.measurement.pack_measurement`: its size, state indices and
+#: values, not its noise; empty for a measurement that is not of state variables: an IMU
+#: sample or a model's pseudo-measurement).
 OutcomeRecord = tuple[str, str, str, float, float, float, bytes]
 
 
@@ -135,7 +140,8 @@ def outcome_record(measurement: AnyMeasurement, outcome: Outcome) -> OutcomeReco
     """The fields of a measurement's outcome that :meth:`FoxgloveView.measured` shows (cheap
     to make and to pickle: a run makes one per measurement)."""
     if isinstance(measurement, Measurement):
-        threshold, packed = measurement.threshold, measurement.packed.tobytes()
+        whole = measurement.packed
+        threshold, packed = measurement.threshold, whole[: 1 + 2 * int(whole[0])].tobytes()
     else:
         threshold, packed = math.inf, b""
     return (
@@ -157,6 +163,83 @@ class ViewFrames:
     world_frame: str
     base_link_frame: str
     state_names: tuple[str, ...]
+
+
+#: The state variables a pose is read from (a layout's missing ones read as 0).
+_POSE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw")
+
+
+class EstimateBatch:
+    """The poses and covariance ellipses of consecutive estimates of one state layout,
+    computed together (numpy over the batch, encoded as protobuf at once).
+
+    Args:
+        stamps: the estimates' times (s), N.
+        states: their means (N, n).
+        covariances: their covariances (N, n, n).
+        layout: the state layout of all of them.
+
+    What :func:`~roboloc.frames.estimate_pose` reads of an estimate, for N at once: the
+    position and the roll, pitch, yaw as a quaternion (a variable the layout lacks is 0), and
+    the x-y block of the covariance for the ellipse.
+    """
+
+    def __init__(
+        self,
+        stamps: Sequence[float],
+        states: np.ndarray,
+        covariances: np.ndarray,
+        layout: StateLayout,
+    ) -> None:
+        self.stamps = [float(s) for s in stamps]
+        self.log_times = [ns_of(s) for s in self.stamps]
+        count = len(self.stamps)
+        at = [layout.find(name) for name in _POSE_NAMES]
+        pose = np.zeros((count, len(_POSE_NAMES)))
+        for k, index in enumerate(at):
+            if index >= 0:
+                pose[:, k] = states[:, index]
+        self._positions = pose[:, :3]
+        self._poses = _wire.pose_rows(self._positions, _quaternions(pose[:, 3:]))
+        ix, iy = at[0], at[1]
+        self._xy = np.zeros((count, 3))  # (xx, xy, yy)
+        if ix >= 0:
+            self._xy[:, 0] = covariances[:, ix, ix]
+        if iy >= 0:
+            self._xy[:, 2] = covariances[:, iy, iy]
+        if ix >= 0 and iy >= 0:
+            self._xy[:, 1] = covariances[:, ix, iy]
+        self._ellipses: bytes | None = None
+
+    @classmethod
+    def of(cls, estimates: Sequence[Gaussian]) -> EstimateBatch:
+        """A batch of estimates (of one layout) as they are."""
+        return cls(
+            [e.stamp for e in estimates],
+            np.array([e.x for e in estimates], dtype=np.float64),
+            np.array([e.P for e in estimates], dtype=np.float64),
+            estimates[0].layout,
+        )
+
+    def __len__(self) -> int:
+        return len(self.stamps)
+
+    def pose(self, i: int) -> bytes:
+        """The pose of estimate ``i``, encoded (:func:`~roboloc.view._wire.pose`)."""
+        size = _POSE_BYTES
+        return self._poses[size * i : size * (i + 1)]
+
+    def ellipse(self, i: int) -> bytes:
+        """The points of the covariance ellipse of estimate ``i``, encoded (the ellipses of
+        the whole batch are computed on the first call)."""
+        if self._ellipses is None:
+            xy, positions = self._xy, self._positions
+            xs, ys = _ellipses(
+                xy[:, 0], xy[:, 1], xy[:, 2], ELLIPSE_SIGMA, positions[:, 0], positions[:, 1]
+            )
+            self._ellipses = _wire.point_rows(xs, ys, positions[:, 2])
+        size = _ELLIPSE_BYTES
+        return self._ellipses[size * i : size * (i + 1)]
 
 
 class FoxgloveView:
@@ -225,6 +308,20 @@ class FoxgloveView:
         names += [_FIX + channel_key(t) for t in self._fixes]
         return names
 
+    def wants_outcomes(self) -> bool:
+        """Whether a measurement or NIS channel has a listener (a client subscribed to it, or
+        an MCAP file): if not, :meth:`measured` builds nothing and :meth:`tally` will do."""
+        return any(m.has_sinks() or n.has_sinks() for m, n in self._pairs.values())
+
+    def tally(self, counts: dict[tuple[str, str], int]) -> None:
+        """Count measurements not shown (``(topic, status)``: how many), for the counts: what
+        :meth:`measured` counts of each, its channels advertised."""
+        tally = self._tally
+        for (topic, status), n in counts.items():
+            if topic not in self._pairs:
+                self._topic_channels(topic)
+            tally[(topic, status)] = tally.get((topic, status), 0) + n
+
     def _topic_channels(self, topic: str) -> tuple[foxglove.Channel, foxglove.Channel]:
         pair = self._pairs.get(topic)
         if pair is None:
@@ -250,45 +347,37 @@ class FoxgloveView:
     # -- inputs -----------------------------------------------------------------------------
     def estimate(self, estimate: Gaussian) -> None:
         """One estimate: pose, covariance ellipse, world->base transform, the path when due."""
-        stamp = estimate.stamp
+        self.estimate_of(EstimateBatch.of((estimate,)), 0)
+
+    def estimate_of(self, batch: EstimateBatch, i: int) -> None:
+        """:meth:`estimate` of the estimate ``i`` of ``batch`` (the estimates a view in
+        another process is given at once: their poses and ellipses computed together)."""
+        stamp = batch.stamps[i]
         self.last_stamp = stamp
         self.estimates += 1
         track, tf_channel = self.track, self._tf
         wants_tf, wants_ellipse = tf_channel.has_sinks(), self._covariance.has_sinks()
         if track.wanted or wants_tf or wants_ellipse:
-            pose = estimate_pose(estimate)
-            position: tuple[float, float, float] = tuple(pose.position.tolist())
-            q_xyzw: tuple[float, float, float, float] = tuple(pose.q_xyzw.tolist())
-            log_time = ns_of(stamp)
-            track.add(stamp, _wire.pose(position, q_xyzw), log_time)
+            pose = batch.pose(i)
+            log_time = batch.log_times[i]
+            track.add(stamp, pose, log_time)
             if wants_tf:
-                message = _wire.frame_transforms(
-                    [(log_time, self._world, self._base, position, q_xyzw)]
-                )
+                message = _wire.pose_transform(log_time, self._world, self._base, pose)
                 self.outbox.send(tf_channel, message, log_time)
             if wants_ellipse:
-                self._ellipse(position, pose.pose_covariance, log_time)
+                message = _wire.line_loop_update(
+                    log_time,
+                    self._world,
+                    _ELLIPSE_ID,
+                    batch.ellipse(i),
+                    thickness=2.0,
+                    rgba=_ORANGE,
+                )
+                self.outbox.send(self._covariance, message, log_time)
         else:
             self.track.poses += 1
         self._counts_when_due(stamp)
         self.outbox.tick()
-
-    def _ellipse(
-        self, position: tuple[float, float, float], covariance: np.ndarray, log_time: int
-    ) -> None:
-        px, py, pz = position
-        xs, ys = _ellipse_points(covariance, ELLIPSE_SIGMA, px, py)
-        message = _wire.ellipse_update(
-            log_time,
-            self._world,
-            _ELLIPSE_ID,
-            xs,
-            ys,
-            pz,
-            thickness=2.0,
-            rgba=_ORANGE,
-        )
-        self.outbox.send(self._covariance, message, log_time)
 
     def outcome(self, measurement: AnyMeasurement, outcome: Outcome) -> None:
         """What the filter did with one measurement: a message on the measurement channel of
@@ -314,13 +403,12 @@ class FoxgloveView:
         wants_nis = finite and nis_channel.has_sinks()
         if not (wants_measurement or wants_nis):
             return
-        indices: list[int] = []
+        indices: list[float] = []
         z: list[float] = []
         if packed:
-            head = np.frombuffer(packed, dtype=np.float64)
-            size = int(head[0])
-            parts = head[1 : 1 + 2 * size].tolist()
-            indices, z = [int(i) for i in parts[:size]], parts[size:]
+            parts = np.frombuffer(packed, dtype=np.float64).tolist()
+            size = int(parts[0])
+            indices, z = parts[1 : 1 + size], parts[1 + size : 1 + 2 * size]
         log_time = ns_of(stamp)
         sec, nsec = divmod(log_time, 1_000_000_000)
         nis_text = repr(nis) if finite else "null"
@@ -329,7 +417,7 @@ class FoxgloveView:
             form = self._measurement_forms.get(form_key)
             if form is None:
                 form = self._measurement_forms[form_key] = self._measurement_form(
-                    topic, source, status, indices
+                    topic, source, status, [int(i) for i in indices]
                 )
             threshold_text = repr(threshold) if math.isfinite(threshold) else "null"
             text = form % (sec, nsec, nis_text, threshold_text, *z)
@@ -517,8 +605,8 @@ def _timestamp(stamp: float) -> dict[str, int]:
 
 
 _ANGLES = np.linspace(0.0, 2.0 * math.pi, _ELLIPSE_POINTS, endpoint=False)
-#: The unit circle's points as columns (cos, sin, 1): an affine map of them is the ellipse.
-_CIRCLE = np.stack([np.cos(_ANGLES), np.sin(_ANGLES), np.ones(_ELLIPSE_POINTS)])
+#: The unit circle's points (rows: cos, sin): an affine map of them is the ellipse.
+_CIRCLE = np.stack([np.cos(_ANGLES), np.sin(_ANGLES)])
 
 
 def _ellipse_points(
@@ -527,18 +615,58 @@ def _ellipse_points(
     """The x (row 0) and y (row 1) of :data:`_ELLIPSE_POINTS` points on the ``sigma`` ellipse
     of the x-y block of a covariance, centred at (cx, cy) (an empty or non-finite covariance:
     all at the centre)."""
-    a, b, c = float(covariance[0, 0]), float(covariance[0, 1]), float(covariance[1, 1])
-    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
-        a = b = c = 0.0
+    xs, ys = _ellipses(
+        np.array([covariance[0, 0]]),
+        np.array([covariance[0, 1]]),
+        np.array([covariance[1, 1]]),
+        sigma,
+        np.array([cx]),
+        np.array([cy]),
+    )
+    return np.stack([xs[0], ys[0]])
+
+
+def _ellipses(
+    a: np.ndarray,
+    b: np.ndarray,
+    c: np.ndarray,
+    sigma: float,
+    cx: np.ndarray,
+    cy: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The x and y (N, :data:`_ELLIPSE_POINTS`) of the ``sigma`` ellipses of N x-y
+    covariances ``[[a, b], [b, c]]`` (each (N,); one with a non-finite entry: all at its
+    centre) centred at (cx, cy): the unit circle under the map of the covariance's
+    eigenvectors scaled by sigma times the square roots of its eigenvalues."""
+    finite = np.isfinite(a) & np.isfinite(b) & np.isfinite(c)
+    a, b, c = (np.where(finite, v, 0.0) for v in (a, b, c))
     half_trace, det = (a + c) / 2.0, a * c - b * b
-    spread = math.sqrt(max(half_trace * half_trace - det, 0.0))
-    major = sigma * math.sqrt(max(half_trace + spread, 0.0))
-    minor = sigma * math.sqrt(max(half_trace - spread, 0.0))
-    angle = 0.5 * math.atan2(2.0 * b, a - c)
-    ca, sa = math.cos(angle), math.sin(angle)
-    affine = np.array([[ca * major, -sa * minor, cx], [sa * major, ca * minor, cy]])
-    points: np.ndarray = affine @ _CIRCLE
-    return points
+    spread = np.sqrt(np.maximum(half_trace * half_trace - det, 0.0))
+    major = sigma * np.sqrt(np.maximum(half_trace + spread, 0.0))
+    minor = sigma * np.sqrt(np.maximum(half_trace - spread, 0.0))
+    angle = 0.5 * np.arctan2(2.0 * b, a - c)
+    ca, sa = np.cos(angle), np.sin(angle)
+    cos, sin = _CIRCLE[0], _CIRCLE[1]
+    xs = (ca * major)[:, None] * cos - (sa * minor)[:, None] * sin + cx[:, None]
+    ys = (sa * major)[:, None] * cos + (ca * minor)[:, None] * sin + cy[:, None]
+    return xs, ys
+
+
+def _quaternions(rpy: np.ndarray) -> np.ndarray:
+    """Unit quaternions (N, 4: x, y, z, w) of N fixed-axis roll, pitch, yaw (N, 3): what
+    :func:`~roboloc.frames.quaternion_from_rpy` gives one at a time."""
+    half = 0.5 * rpy
+    cr, cp, cy = np.cos(half).T
+    sr, sp, sy = np.sin(half).T
+    return np.stack(
+        [
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy,
+        ],
+        axis=1,
+    )
 
 
 def _ellipse(covariance: np.ndarray, sigma: float) -> list[tuple[float, float]]:

@@ -39,7 +39,7 @@ from roboloc.errors import ConfigError, DataError, RobolocError
 from roboloc.frames import Transform
 from roboloc.view._sdk import foxglove_started, require_foxglove
 from roboloc.view.session import Pacer, ViewOptions, ViewSession, replay_into
-from roboloc.view.sink import ViewFrames, outcome_record
+from roboloc.view.sink import EstimateBatch, OutcomeRecord, ViewFrames, outcome_record
 
 __all__ = ["BATCH", "PERIOD_S", "ViewProcess"]
 
@@ -47,7 +47,7 @@ __all__ = ["BATCH", "PERIOD_S", "ViewProcess"]
 BATCH = 512
 #: ... or after this much wall time, so a paced or slow run is shown as it goes.
 PERIOD_S = 0.05
-_ESTIMATE, _OUTCOME, _LOG, _LAYOUT = 0, 1, 2, 3
+_ESTIMATE, _OUTCOME, _LOG = 0, 1, 2
 _ERRORS: dict[str, type[RobolocError]] = {"ConfigError": ConfigError, "DataError": DataError}
 
 
@@ -59,7 +59,7 @@ class _ToList(logging.Handler):
         self.items = items
 
     def emit(self, record: logging.LogRecord) -> None:
-        self.items._add((_LOG, record.levelname, record.getMessage(), record.name))
+        self.items._log(record.levelname, record.getMessage(), record.name)
 
 
 class ViewProcess:
@@ -84,16 +84,35 @@ class ViewProcess:
         context = _start_method()
         ours, theirs = context.Pipe()
         self._conn: Connection | None = ours
+        #: set by the child: 1 while a measurement or NIS channel has a listener (or MCAP)
+        self._wanted: Any = context.RawValue("b", 0)
         self._process = context.Process(
             target=_serve,
-            args=(theirs, ours, frames, options, list(topics), fixes, list(static_transforms)),
+            args=(
+                theirs,
+                ours,
+                self._wanted,
+                frames,
+                options,
+                list(topics),
+                fixes,
+                list(static_transforms),
+            ),
             name="roboloc-view",
             daemon=True,
         )
         self._process.start()
         theirs.close()
         self.url: str | None = self._reply("ready")
-        self._items: list[tuple[Any, ...]] = []
+        self._wants_outcomes = bool(self._wanted.value)
+        # the batch being gathered: what each item is, in order, and the items by kind
+        self._kinds = bytearray()
+        self._stamps: list[float] = []
+        self._states: list[bytes] = []
+        self._covariances: list[bytes] = []
+        self._outcomes: list[OutcomeRecord] = []
+        self._logs: list[tuple[str, str, str]] = []
+        self._tally: dict[tuple[str, str], int] = {}
         self._last = time.monotonic()
         self._layout: StateLayout | None = None
         self._pacer = Pacer(options.rate) if options.rate is not None else None
@@ -138,17 +157,32 @@ class ViewProcess:
             )
         return answer[1]
 
-    def _add(self, item: tuple[Any, ...]) -> None:
-        items = self._items
-        items.append(item)
-        if len(items) >= BATCH:
-            self._send()
+    def _log(self, level: str, text: str, name: str) -> None:
+        self._kinds.append(_LOG)
+        self._logs.append((level, text, name))
 
     def _send(self) -> None:
-        items, self._items = self._items, []
+        """Hand the batch over (one pickle: the kinds as bytes, the estimates' means and
+        covariances as two byte strings, the outcome records, the warnings, and the tally of
+        the outcomes not shown) and read whether the child wants the outcomes now."""
         self._last = time.monotonic()
-        if items:
-            self._request("items", items)
+        if self._kinds or self._tally:
+            message = (
+                "items",
+                bytes(self._kinds),
+                self._layout,
+                self._stamps,
+                b"".join(self._states),
+                b"".join(self._covariances),
+                self._outcomes,
+                self._logs,
+                self._tally,
+            )
+            self._kinds = bytearray()
+            self._stamps, self._states, self._covariances = [], [], []
+            self._outcomes, self._logs, self._tally = [], [], {}
+            self._request(*message)
+        self._wants_outcomes = bool(self._wanted.value)
 
     # -- the runner's callbacks -------------------------------------------------------------
     def wait_for_client(self) -> bool:
@@ -156,20 +190,36 @@ class ViewProcess:
         if self.url is None:
             return False
         self._request("wait")
-        return bool(self._reply("waited"))
+        waited = bool(self._reply("waited"))
+        self._wants_outcomes = bool(self._wanted.value)
+        return waited
 
     def estimate(self, estimate: Gaussian) -> None:
         if self._pacer is not None:
             self._pacer(estimate.stamp)
         if estimate.layout is not self._layout:
+            if self._stamps:
+                self._send()  # one layout per batch
             self._layout = estimate.layout
-            self._items.append((_LAYOUT, estimate.layout))
-        self._add((_ESTIMATE, estimate.stamp, estimate.x.tobytes(), estimate.P.tobytes()))
-        if time.monotonic() - self._last >= PERIOD_S:
+        self._kinds.append(_ESTIMATE)
+        self._stamps.append(estimate.stamp)
+        self._states.append(estimate.x.tobytes())
+        self._covariances.append(estimate.P.tobytes())
+        if len(self._kinds) >= BATCH or time.monotonic() - self._last >= PERIOD_S:
             self._send()
 
     def outcome(self, measurement: AnyMeasurement, outcome: Outcome) -> None:
-        self._add((_OUTCOME, outcome_record(measurement, outcome)))
+        """A measurement's outcome: its record when the child wants them (a listener on a
+        measurement or NIS channel, or an MCAP file), else only its count (for the counts)."""
+        if self._wants_outcomes:
+            self._kinds.append(_OUTCOME)
+            self._outcomes.append(outcome_record(measurement, outcome))
+            if len(self._kinds) >= BATCH:
+                self._send()
+        else:
+            key = (measurement.topic, outcome.status)
+            tally = self._tally
+            tally[key] = tally.get(key, 0) + 1
 
     def replay(
         self,
@@ -234,6 +284,7 @@ def _start_method() -> ForkContext | SpawnContext:
 def _serve(
     conn: Connection,
     runs_end: Connection,
+    wanted: Any,
     frames: ViewFrames,
     options: ViewOptions,
     topics: list[str],
@@ -255,12 +306,12 @@ def _serve(
         conn.send(("error", type(err).__name__, str(err)))
         return
     with session:
+        wanted.value = session.view.wants_outcomes()
         conn.send(("ready", session.url))
-        _play(conn, session, options.linger_s)
+        _play(conn, session, wanted, options.linger_s)
 
 
-def _play(conn: Connection, session: ViewSession, linger_s: float | None) -> None:
-    layout: StateLayout | None = None
+def _play(conn: Connection, session: ViewSession, wanted: Any, linger_s: float | None) -> None:
     view = session.view
     while True:
         try:
@@ -269,22 +320,12 @@ def _play(conn: Connection, session: ViewSession, linger_s: float | None) -> Non
             return
         kind = message[0]
         if kind == "items":
-            for item in message[1]:
-                tag = item[0]
-                if tag == _ESTIMATE:
-                    if layout is None:
-                        raise DataError("An estimate came before its state layout.")
-                    x = np.frombuffer(item[2], dtype=np.float64)
-                    P = np.frombuffer(item[3], dtype=np.float64).reshape(x.size, x.size)
-                    session.estimate(Gaussian(item[1], x, P, layout))
-                elif tag == _OUTCOME:
-                    view.measured(item[1])
-                elif tag == _LOG:
-                    view.log(item[1], item[2], name=item[3])
-                elif tag == _LAYOUT:
-                    layout = item[1]
+            _play_items(session, *message[1:])
+            wanted.value = view.wants_outcomes()
         elif kind == "wait":
-            conn.send(("waited", session.wait_for_client()))
+            waited = session.wait_for_client()
+            wanted.value = view.wants_outcomes()
+            conn.send(("waited", waited))
         elif kind == "finish":
             try:
                 session.finish()
@@ -299,3 +340,43 @@ def _play(conn: Connection, session: ViewSession, linger_s: float | None) -> Non
             conn.send(("lingered", None))
         elif kind == "close":
             return
+
+
+def _play_items(
+    session: ViewSession,
+    kinds: bytes,
+    layout: StateLayout | None,
+    stamps: list[float],
+    states: bytes,
+    covariances: bytes,
+    outcomes: list[OutcomeRecord],
+    logs: list[tuple[str, str, str]],
+    tally: dict[tuple[str, str], int],
+) -> None:
+    """One batch of the run's items into the session, in the run's order."""
+    view = session.view
+    if tally:
+        view.tally(tally)
+    batch = None
+    if stamps:
+        if layout is None:
+            raise DataError("An estimate came before its state layout.")
+        count, size = len(stamps), layout.size
+        batch = EstimateBatch(
+            stamps,
+            np.frombuffer(states, dtype=np.float64).reshape(count, size),
+            np.frombuffer(covariances, dtype=np.float64).reshape(count, size, size),
+            layout,
+        )
+    estimates = measured = logged = 0
+    for kind in kinds:
+        if kind == _ESTIMATE and batch is not None:
+            session.estimate_of(batch, estimates)
+            estimates += 1
+        elif kind == _OUTCOME:
+            view.measured(outcomes[measured])
+            measured += 1
+        elif kind == _LOG:
+            level, text, name = logs[logged]
+            view.log(level, text, name=name)
+            logged += 1
