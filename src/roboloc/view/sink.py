@@ -285,6 +285,8 @@ class FoxgloveView:
         self._counts_channel = fg.Channel(TOPICS["counts"], schema=_COUNTS_SCHEMA, context=ctx)
         self._measurements: dict[str, foxglove.Channel] = {}
         self._pairs: dict[str, tuple[foxglove.Channel, foxglove.Channel]] = {}
+        #: per topic: its measurement and NIS channels' has_sinks and log (the hot path)
+        self._hot: dict[str, tuple[Callable[[], bool], Any, Callable[[], bool], Any]] = {}
         self._nis: dict[str, foxglove.Channel] = {}
         self._fixes: dict[str, foxglove.Channel] = {}
         for topic in topics:
@@ -293,7 +295,7 @@ class FoxgloveView:
             self._fix_channel(topic)
         self._tally: dict[tuple[str, str], int] = {}
         self._keys = tuple(json.dumps(n) + ":" for n in frames.state_names)
-        self._measurement_forms: dict[tuple[Any, ...], str] = {}
+        self._measurement_forms: dict[tuple[Any, ...], tuple[str, str, str]] = {}
         self.last_stamp = 0.0
         self.estimates = 0
         self._counts_due = -math.inf
@@ -334,6 +336,12 @@ class FoxgloveView:
                 _NIS + key, schema=_NIS_SCHEMA, context=self.context
             )
             pair = self._pairs[topic] = (measurements, nis)
+            self._hot[topic] = (
+                measurements.base.has_sinks,
+                measurements.base.log,
+                nis.base.has_sinks,
+                nis.base.log,
+            )
         return pair
 
     def _fix_channel(self, topic: str) -> foxglove.Channel:
@@ -394,46 +402,44 @@ class FoxgloveView:
         key = (topic, status)
         tally = self._tally
         tally[key] = tally.get(key, 0) + 1
-        channels = self._pairs.get(topic)
-        if channels is None:
-            channels = self._topic_channels(topic)
-        measurements, nis_channel = channels
-        wants_measurement = measurements.has_sinks()
+        hot = self._hot.get(topic)
+        if hot is None:
+            self._topic_channels(topic)
+            hot = self._hot[topic]
+        wants_measurement = hot[0]()
         finite = nis == nis  # not NaN (a NIS is never infinite)
-        wants_nis = finite and nis_channel.has_sinks()
+        wants_nis = finite and hot[2]()
         if not (wants_measurement or wants_nis):
             return
-        indices: list[float] = []
-        z: list[float] = []
-        if packed:
-            parts = np.frombuffer(packed, dtype=np.float64).tolist()
-            size = int(parts[0])
-            indices, z = parts[1 : 1 + size], parts[1 + size : 1 + 2 * size]
-        log_time = ns_of(stamp)
+        parts = np.frombuffer(packed, dtype=np.float64).tolist() if packed else [0.0]
+        size = int(parts[0])
+        form_key = (topic, source, status, threshold, *parts[1 : 1 + size])
+        forms = self._measurement_forms.get(form_key)
+        if forms is None:
+            indices = [int(i) for i in parts[1 : 1 + size]]
+            forms = self._measurement_forms[form_key] = (
+                self._measurement_form(topic, source, status, threshold, indices),
+                f'"source":{_json(source)},"status":"{status}",',
+                f',"dof":{size}}}',
+            )
+        log_time = round(stamp * 1e9) if stamp > 0.0 else 0  # ns_of
         sec, nsec = divmod(log_time, 1_000_000_000)
         nis_text = repr(nis) if finite else "null"
+        send = self.outbox.send_via
         if wants_measurement:
-            form_key = (topic, source, status, *indices)
-            form = self._measurement_forms.get(form_key)
-            if form is None:
-                form = self._measurement_forms[form_key] = self._measurement_form(
-                    topic, source, status, [int(i) for i in indices]
-                )
-            threshold_text = repr(threshold) if math.isfinite(threshold) else "null"
-            text = form % (sec, nsec, nis_text, threshold_text, *z)
-            self.outbox.send(measurements, text.encode(), log_time)
+            text = forms[0] % (sec, nsec, nis_text, *parts[1 + size : 1 + 2 * size])
+            send(hot[1], text.encode(), log_time)
         if wants_nis:
             text = (
-                f'{{"timestamp":{{"sec":{sec},"nsec":{nsec}}},"source":{_json(source)},'
-                f'"status":"{status}","nis":{nis_text},"dof":{len(indices)}}}'
+                f'{{"timestamp":{{"sec":{sec},"nsec":{nsec}}},{forms[1]}"nis":{nis_text}{forms[2]}'
             )
-            self.outbox.send(nis_channel, text.encode(), log_time)
+            send(hot[3], text.encode(), log_time)
 
     def _measurement_form(
-        self, topic: str, source: str, status: str, indices: Sequence[int]
+        self, topic: str, source: str, status: str, threshold: float, indices: Sequence[int]
     ) -> str:
-        """The JSON of a measurement message as a %-format of (sec, nsec, nis, threshold and
-        the values): what stays the same for a source's measurements of one status."""
+        """The JSON of a measurement message as a %-format of (sec, nsec, nis and the
+        values): what stays the same for a source's measurements of one status and gate."""
         keys = self._keys
         size = len(keys)
         values = ",".join(_escaped(keys[i] if i < size else f'"x{i}":') + "%r" for i in indices)
@@ -446,7 +452,9 @@ class FoxgloveView:
         return (
             '{"timestamp":{"sec":%d,"nsec":%d},'
             + _escaped(fixed)
-            + '"nis":%s,"threshold":%s,"values":{'
+            + '"nis":%s,"threshold":'
+            + (repr(threshold) if math.isfinite(threshold) else "null")
+            + ',"values":{'
             + values
             + "}}"
         )

@@ -82,8 +82,12 @@ class Outbox:
 
     def send(self, channel: foxglove.Channel, message: bytes, log_time: int) -> None:
         """``message`` (encoded: protobuf or JSON bytes) for ``channel`` at ``log_time``."""
+        self.send_via(channel.base.log, message, log_time)
+
+    def send_via(self, log: Callable[[bytes, int], None], message: bytes, log_time: int) -> None:
+        """:meth:`send` to a channel's ``base.log`` (looked up once by a caller)."""
         held = self._held
-        held.append((channel.base.log, message, log_time))
+        held.append((log, message, log_time))
         if len(held) >= self.size:
             self.flush()
 
