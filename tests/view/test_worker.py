@@ -4,6 +4,7 @@ when the run does not finish."""
 
 from __future__ import annotations
 
+import pstats
 import socket
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from roboloc.config import FilterConfig, load_filter_config
 from roboloc.errors import ConfigError
 from roboloc.localize.runner import run_log
 from roboloc.view import ServerAddress, ViewFrames, ViewOptions, ViewSession
-from roboloc.view.worker import ViewProcess
+from roboloc.view.worker import PROFILE_ENV, ViewProcess
 
 from .conftest import NODE
 
@@ -76,3 +77,16 @@ def test_an_unfinished_view_process_leaves_no_file(
         run_log(config, gps_log, sink=view.estimate, on_outcome=view.outcome)
     assert not path.exists()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_view_process_profiles_itself_when_asked(
+    tmp_path: Path, gps_log: Path, gated_config: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    config, frames, topics = _frames(gated_config)
+    profile = tmp_path / "view.prof"
+    monkeypatch.setenv(PROFILE_ENV, str(profile))
+    with ViewProcess(frames, ViewOptions(mcap_path=tmp_path / "v.mcap"), topics=topics) as view:
+        run_log(config, gps_log, sink=view.estimate, on_outcome=view.outcome)
+        view.finish()
+    stats = pstats.Stats(str(profile))
+    assert any(name == "_play_items" for _, _, name in stats.stats)  # type: ignore[attr-defined]

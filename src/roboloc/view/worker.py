@@ -17,6 +17,7 @@ stays with the run; warnings of the ``roboloc`` logger are handed over in order 
 from __future__ import annotations
 
 import contextlib
+import cProfile
 import dataclasses
 import logging
 import multiprocessing
@@ -41,12 +42,14 @@ from roboloc.view._sdk import foxglove_started, require_foxglove
 from roboloc.view.session import Pacer, ViewOptions, ViewSession, replay_into
 from roboloc.view.sink import EstimateBatch, OutcomeRecord, ViewFrames, outcome_record
 
-__all__ = ["BATCH", "PERIOD_S", "ViewProcess"]
+__all__ = ["BATCH", "PERIOD_S", "PROFILE_ENV", "ViewProcess"]
 
 #: Items handed over at once (one pipe write, one pickle).
 BATCH = 512
 #: ... or after this much wall time, so a paced or slow run is shown as it goes.
 PERIOD_S = 0.05
+#: An environment variable: a file name for the view process's profile (cProfile, pstats).
+PROFILE_ENV = "ROBOLOC_VIEW_PROFILE"
 _ESTIMATE, _OUTCOME, _LOG = 0, 1, 2
 _ERRORS: dict[str, type[RobolocError]] = {"ConfigError": ConfigError, "DataError": DataError}
 
@@ -291,9 +294,31 @@ def _serve(
     fixes: str | os.PathLike[str] | None,
     statics: list[tuple[str, str, Transform]],
 ) -> None:
-    """The child: a session fed from ``conn`` until told to close (or the run goes away)."""
+    """The child: a session fed from ``conn`` until told to close (or the run goes away);
+    profiled into the file :data:`PROFILE_ENV` names, when it is set."""
     runs_end.close()  # a forked child holds it too: the run's end, so its exit reads as EOF
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's to handle
+    arguments = (conn, wanted, frames, options, topics, fixes, statics)
+    target = os.environ.get(PROFILE_ENV)
+    if not target:
+        _serve_session(*arguments)
+        return
+    profile = cProfile.Profile()
+    try:
+        profile.runcall(_serve_session, *arguments)
+    finally:
+        profile.dump_stats(target)
+
+
+def _serve_session(
+    conn: Connection,
+    wanted: Any,
+    frames: ViewFrames,
+    options: ViewOptions,
+    topics: list[str],
+    fixes: str | os.PathLike[str] | None,
+    statics: list[tuple[str, str, Transform]],
+) -> None:
     try:
         session = ViewSession(
             frames,
