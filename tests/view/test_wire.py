@@ -38,6 +38,9 @@ def _same(schema: str, ours: bytes, sdk: Any) -> None:
         (300, b"\xac\x02"),
         (2**14, b"\x80\x80\x01"),
         (2**35, b"\x80" * 5 + b"\x01"),
+        (2**28, b"\x80" * 4 + b"\x01"),
+        (2**35 - 1, b"\xff" * 4 + b"\x7f"),
+        (999_999_999, b"\xff\x93\xeb\xdc\x03"),
     ],
 )
 def test_varint(value: int, encoded: bytes) -> None:

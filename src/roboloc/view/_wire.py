@@ -48,6 +48,16 @@ def varint(value: int) -> bytes:
         return _SMALL[value]
     if value < 0x4000:
         return bytes(((value & 0x7F) | 0x80, value >> 7))
+    if 0x10000000 <= value < 0x800000000:  # five bytes: most nanoseconds of a timestamp
+        return bytes(
+            (
+                (value & 0x7F) | 0x80,
+                ((value >> 7) & 0x7F) | 0x80,
+                ((value >> 14) & 0x7F) | 0x80,
+                ((value >> 21) & 0x7F) | 0x80,
+                value >> 28,
+            )
+        )
     out = bytearray()
     while value > 0x7F:
         out.append((value & 0x7F) | 0x80)
@@ -62,18 +72,30 @@ _seconds: dict[int, bytes] = {}
 
 def _field(tag: int, payload: bytes) -> bytes:
     """A length-delimited field (``tag`` is the key byte: field number << 3 | 2)."""
-    return bytes((tag,)) + varint(len(payload)) + payload
+    size = len(payload)
+    if size < 0x80:
+        return bytes((tag, size)) + payload
+    return bytes((tag,)) + varint(size) + payload
+
+
+#: The last timestamp encoded, and its time (an estimate's pose, transform and ellipse share it).
+_last_timestamp: list[tuple[int, bytes]] = [(-1, b"")]
 
 
 def timestamp(log_time: int) -> bytes:
     """A google.protobuf.Timestamp of ``log_time`` nanoseconds (its fields, no key)."""
+    last_time, last = _last_timestamp[0]
+    if log_time == last_time:
+        return last
     seconds, nanos = divmod(log_time, 1_000_000_000)
     head = _seconds.get(seconds)
     if head is None:
         if len(_seconds) > 64:
             _seconds.clear()
         head = _seconds[seconds] = b"\x08" + varint(seconds) + b"\x10"
-    return head + varint(nanos)
+    encoded = head + varint(nanos)
+    _last_timestamp[0] = (log_time, encoded)
+    return encoded
 
 
 def pose(position: Sequence[float], q_xyzw: Sequence[float]) -> bytes:
