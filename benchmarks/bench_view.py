@@ -10,8 +10,8 @@ handing it each estimate and outcome; ``--in-process`` times the view in the run
 replay to the end of ``finish()`` (the view has published everything and closed its MCAP file).
 One run per row after a warm-up run (the machine is shared: no loops); the overhead is against
 the run without a view, in wall time and in CPU time of this process (all its threads, the
-run's); the last column is the CPU time of the view's process (the client's is not
-counted).  The issue's target: at most 20 % with a client connected.
+run's); then the CPU time of the view's process and of the client's (the two share the
+machine's cores with the run).  The issue's target: at most 20 % with a client connected.
 """
 
 from __future__ import annotations
@@ -74,12 +74,12 @@ def _client(url: str, skip: str = "") -> int:
     return 0
 
 
-def _timed(run: Callable[[], object]) -> tuple[float, float, float]:
+def _timed(run: Callable[[], object]) -> tuple[float, float, float, float]:
     """Wall and CPU seconds (CPU: every thread of this process, the server's too; no view
-    process)."""
+    process, no client)."""
     started, cpu = time.perf_counter(), time.process_time()
     run()
-    return time.perf_counter() - started, time.process_time() - cpu, 0.0
+    return time.perf_counter() - started, time.process_time() - cpu, 0.0, 0.0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -119,7 +119,9 @@ def main(argv: list[str] | None = None) -> int:
         usage = resource.getrusage(resource.RUSAGE_CHILDREN)
         return usage.ru_utime + usage.ru_stime
 
-    def with_view(options: ViewOptions, *, client: str | None = None) -> tuple[float, float, float]:
+    def with_view(
+        options: ViewOptions, *, client: str | None = None
+    ) -> tuple[float, float, float, float]:
         child_cpu = children_cpu()
         with view_class(frames, options, topics=topics, fixes=args.bag) as session:
             reader = None
@@ -137,14 +139,17 @@ def main(argv: list[str] | None = None) -> int:
             wall, cpu = time.perf_counter() - started, time.process_time() - cpu
             session.close()
             view_cpu = children_cpu() - child_cpu  # the view's process (joined), not the client
+            client_cpu = 0.0
             if reader is not None:
                 out, _ = reader.communicate(timeout=120)
                 frames_read = int(out.strip() or 0)
+                client_cpu = children_cpu() - child_cpu - view_cpu
                 print(f"  (the client read {frames_read} message frames)", file=sys.stderr)
-        return wall, cpu, view_cpu
+        return wall, cpu, view_cpu, client_cpu
 
     plain()  # warm-up: the kernels compile
-    rows: list[tuple[str, tuple[float, float, float]]] = [("roboloc run, no view", _timed(plain))]
+    Row = tuple[str, tuple[float, float, float, float]]
+    rows: list[Row] = [("roboloc run, no view", _timed(plain))]
     server = ServerAddress("127.0.0.1", 0)
     waiting = ViewOptions(address=server, linger_s=0, wait_s=60.0)
     rows.append(("--foxglove, no client", with_view(ViewOptions(address=server, linger_s=0))))
@@ -160,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(("--view-mcap", with_view(ViewOptions(mcap_path=mcap))))
         size = mcap.stat().st_size
 
-    wall0, cpu0, _ = rows[0][1]
+    wall0, cpu0, _, _ = rows[0][1]
     where = "in the run's process" if args.in_process else "in a process of its own"
     print(
         f"{Path(args.bag).name}: {counted[-1]} estimates; view MCAP {size / 1e6:.1f} MB; "
@@ -168,12 +173,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"{'mode':46s} {'wall s':>7s} {'overhead':>9s} {'run CPU s':>9s} {'overhead':>9s} "
-        f"{'view CPU s':>10s}"
+        f"{'view CPU s':>10s} {'client CPU s':>12s}"
     )
-    for name, (wall, cpu, view_cpu) in rows:
+    for name, (wall, cpu, view_cpu, client_cpu) in rows:
         print(
             f"{name:46s} {wall:7.2f} {100.0 * (wall - wall0) / wall0:+8.1f}% "
-            f"{cpu:9.2f} {100.0 * (cpu - cpu0) / cpu0:+8.1f}% {view_cpu:10.2f}"
+            f"{cpu:9.2f} {100.0 * (cpu - cpu0) / cpu0:+8.1f}% {view_cpu:10.2f} "
+            f"{client_cpu:12.2f}"
         )
     return 0
 

@@ -96,7 +96,7 @@ def test_a_batch_reads_each_estimate_as_estimate_pose(layout: StateLayout) -> No
         ours = struct.unpack("<BBBdBdBdBBBdBdBdBd", batch.pose(i))
         assert list(ours[3:8:2]) == pytest.approx(position, abs=1e-12)
         assert list(ours[11:18:2]) == pytest.approx(q, abs=1e-12)
-        points = np.frombuffer(batch.ellipse(i), dtype=np.dtype(_wire._doubles("xyz")))
+        points = np.frombuffer(batch.ellipse(i), dtype=_wire._POINT)
         expected = _ellipse(pose.pose_covariance, ELLIPSE_SIGMA)
         np.testing.assert_allclose(points["x"] - position[0], [p[0] for p in expected], atol=1e-9)
         np.testing.assert_allclose(points["y"] - position[1], [p[1] for p in expected], atol=1e-9)

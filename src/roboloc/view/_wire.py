@@ -107,38 +107,16 @@ def pose(position: Sequence[float], q_xyzw: Sequence[float]) -> bytes:
     )
 
 
-def _doubles(names: str, prefix: str = "") -> list[tuple[str, str]]:
-    """The numpy fields of a keyed message of doubles (a Vector3, Point3, Quaternion): its key
-    and length bytes (``<prefix>key``, ``<prefix>size``), then each field's key byte
-    (``k<prefix><name>``) and value (``<prefix><name>``), fields 1, 2, ... in order."""
-    fields = [(prefix + "key", "u1"), (prefix + "size", "u1")]
-    for name in names:
-        fields += [(f"k{prefix}{name}", "u1"), (prefix + name, "<f8")]
-    return fields
-
-
-def _keyed(rows: np.ndarray, key: int, names: str, prefix: str = "") -> None:
-    """The key and length bytes of the fields of :func:`_doubles` in ``rows``."""
-    rows[prefix + "key"], rows[prefix + "size"] = key, 9 * len(names)
-    for number, name in enumerate(names, start=1):
-        rows[f"k{prefix}{name}"] = number << 3 | 1
-
-
-#: A Pose's fields as a numpy record (:func:`pose_rows`): the same 67 bytes as :data:`_POSE`.
-_POSE_ROW = np.dtype(_doubles("xyz") + _doubles("xyzw", "q"))
-
-
 def pose_rows(positions: np.ndarray, q_xyzw: np.ndarray) -> bytes:
     """The poses (:func:`pose`) of N positions (N, 3) and quaternions (N, 4), one after the
     other: pose ``i`` is bytes ``67 i`` to ``67 (i + 1)``."""
-    rows = np.empty(len(positions), dtype=_POSE_ROW)
-    _keyed(rows, 0x0A, "xyz")
-    _keyed(rows, 0x12, "xyzw", "q")
-    for i, name in enumerate(("x", "y", "z")):
-        rows[name] = positions[:, i]
-    for i, name in enumerate(("qx", "qy", "qz", "qw")):
-        rows[name] = q_xyzw[:, i]
-    return rows.tobytes()
+    pack = _POSE.pack
+    return b"".join(
+        pack(
+            0x0A, 27, 0x09, px, 0x11, py, 0x19, pz, 0x12, 36, 0x09, qx, 0x11, qy, 0x19, qz, 0x21, qw
+        )
+        for (px, py, pz), (qx, qy, qz, qw) in zip(positions.tolist(), q_xyzw.tolist(), strict=True)
+    )
 
 
 def pose_in_frame(log_time: int, frame_id: bytes, pose_bytes: bytes) -> bytes:
@@ -194,15 +172,34 @@ def frame_transforms(
 
 
 #: One Point3 of a LinePrimitive's points (field 5): key, length, then x, y, z.
-_POINT = np.dtype(_doubles("xyz"))
+_POINT = np.dtype(
+    [
+        ("key", "u1"),
+        ("size", "u1"),
+        ("kx", "u1"),
+        ("x", "<f8"),
+        ("ky", "u1"),
+        ("y", "<f8"),
+        ("kz", "u1"),
+        ("z", "<f8"),
+    ]
+)
+#: Encoded points with their keys, by points per line: only x, y and z change between uses.
+_point_templates: dict[int, np.ndarray] = {}
 
 
 def point_rows(xs: np.ndarray, ys: np.ndarray, zs: np.ndarray) -> bytes:
     """The Point3s (with their keys: the points field of a LinePrimitive) of N lines of K
     points each: ``xs`` and ``ys`` (N, K), ``zs`` (N,); line ``i`` is bytes ``29 K i`` to
     ``29 K (i + 1)``."""
-    rows = np.empty(xs.shape, dtype=_POINT)
-    _keyed(rows, 0x2A, "xyz")
+    count, size = xs.shape
+    template = _point_templates.get(size)
+    if template is None or len(template) < count:
+        template = np.zeros((max(count, 64), size), dtype=_POINT)
+        template["key"], template["size"] = 0x2A, 27
+        template["kx"], template["ky"], template["kz"] = 0x09, 0x11, 0x19
+        _point_templates[size] = template
+    rows = template[:count]
     rows["x"], rows["y"] = xs, ys
     rows["z"] = np.asarray(zs, dtype=np.float64).reshape(-1, 1)
     return rows.tobytes()

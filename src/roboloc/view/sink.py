@@ -32,6 +32,7 @@ import math
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -40,7 +41,7 @@ from roboloc.core.fusion import AnyMeasurement
 from roboloc.core.layout import StateLayout
 from roboloc.core.measurement import Measurement, Outcome
 from roboloc.core.state import Gaussian
-from roboloc.frames import Transform
+from roboloc.frames import Transform, quaternion_from_rpy
 from roboloc.sensing.messages import NavSatFixMsg, TransformMsg
 from roboloc.view import _wire
 from roboloc.view._sdk import require_foxglove
@@ -169,6 +170,15 @@ class ViewFrames:
 _POSE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
+@functools.lru_cache(maxsize=64)
+def _pose_plan(layout: StateLayout) -> tuple[list[int], list[int], int, int]:
+    """Where a layout holds the variables of a pose (:data:`_POSE_NAMES`): the positions in
+    the pose of those it has, their state indices, and the indices of x and y (-1: none)."""
+    at = [layout.find(name) for name in _POSE_NAMES]
+    have = [k for k, index in enumerate(at) if index >= 0]
+    return have, [at[k] for k in have], at[0], at[1]
+
+
 class EstimateBatch:
     """The poses and covariance ellipses of consecutive estimates of one state layout,
     computed together (numpy over the batch, encoded as protobuf at once).
@@ -193,22 +203,15 @@ class EstimateBatch:
     ) -> None:
         self.stamps = [float(s) for s in stamps]
         self.log_times = [ns_of(s) for s in self.stamps]
-        count = len(self.stamps)
-        at = [layout.find(name) for name in _POSE_NAMES]
-        pose = np.zeros((count, len(_POSE_NAMES)))
-        for k, index in enumerate(at):
-            if index >= 0:
-                pose[:, k] = states[:, index]
+        have, source, ix, iy = _pose_plan(layout)
+        if len(have) == len(_POSE_NAMES):
+            pose = states[:, source]
+        else:
+            pose = np.zeros((len(self.stamps), len(_POSE_NAMES)))
+            pose[:, have] = states[:, source]
         self._positions = pose[:, :3]
         self._poses = _wire.pose_rows(self._positions, _quaternions(pose[:, 3:]))
-        ix, iy = at[0], at[1]
-        self._xy = np.zeros((count, 3))  # (xx, xy, yy)
-        if ix >= 0:
-            self._xy[:, 0] = covariances[:, ix, ix]
-        if iy >= 0:
-            self._xy[:, 2] = covariances[:, iy, iy]
-        if ix >= 0 and iy >= 0:
-            self._xy[:, 1] = covariances[:, ix, iy]
+        self._covariances, self._ix, self._iy = covariances, ix, iy
         self._ellipses: bytes | None = None
 
     @classmethod
@@ -233,10 +236,12 @@ class EstimateBatch:
         """The points of the covariance ellipse of estimate ``i``, encoded (the ellipses of
         the whole batch are computed on the first call)."""
         if self._ellipses is None:
-            xy, positions = self._xy, self._positions
-            xs, ys = _ellipses(
-                xy[:, 0], xy[:, 1], xy[:, 2], ELLIPSE_SIGMA, positions[:, 0], positions[:, 1]
-            )
+            P, ix, iy, positions = self._covariances, self._ix, self._iy, self._positions
+            none = np.zeros(len(P))
+            xx = P[:, ix, ix] if ix >= 0 else none
+            yy = P[:, iy, iy] if iy >= 0 else none
+            xy = P[:, ix, iy] if ix >= 0 and iy >= 0 else none
+            xs, ys = _ellipses(xx, xy, yy, ELLIPSE_SIGMA, positions[:, 0], positions[:, 1])
             self._ellipses = _wire.point_rows(xs, ys, positions[:, 2])
         size = _ELLIPSE_BYTES
         return self._ellipses[size * i : size * (i + 1)]
@@ -646,23 +651,44 @@ def _ellipses(
     covariances ``[[a, b], [b, c]]`` (each (N,); one with a non-finite entry: all at its
     centre) centred at (cx, cy): the unit circle under the map of the covariance's
     eigenvectors scaled by sigma times the square roots of its eigenvalues."""
-    finite = np.isfinite(a) & np.isfinite(b) & np.isfinite(c)
-    a, b, c = (np.where(finite, v, 0.0) for v in (a, b, c))
-    half_trace, det = (a + c) / 2.0, a * c - b * b
-    spread = np.sqrt(np.maximum(half_trace * half_trace - det, 0.0))
-    major = sigma * np.sqrt(np.maximum(half_trace + spread, 0.0))
-    minor = sigma * np.sqrt(np.maximum(half_trace - spread, 0.0))
-    angle = 0.5 * np.arctan2(2.0 * b, a - c)
-    ca, sa = np.cos(angle), np.sin(angle)
+    if len(a) == 1:  # one estimate (a view in the run's process): math on floats is quicker
+        one = [float(a[0]), float(b[0]), float(c[0])]
+        if not all(math.isfinite(v) for v in one):
+            one = [0.0, 0.0, 0.0]
+        m = _axes(one[0], one[1], one[2], sigma, _SCALAR)
+        maps = np.array([[v] for v in m])
+    else:
+        finite = np.isfinite(a) & np.isfinite(b) & np.isfinite(c)
+        a, b, c = (np.where(finite, v, 0.0) for v in (a, b, c))
+        maps = np.array(_axes(a, b, c, sigma, _ARRAY))
     cos, sin = _CIRCLE[0], _CIRCLE[1]
-    xs = (ca * major)[:, None] * cos - (sa * minor)[:, None] * sin + cx[:, None]
-    ys = (sa * major)[:, None] * cos + (ca * minor)[:, None] * sin + cy[:, None]
+    xs = maps[0][:, None] * cos + maps[1][:, None] * sin + cx[:, None]
+    ys = maps[2][:, None] * cos + maps[3][:, None] * sin + cy[:, None]
     return xs, ys
+
+
+#: The functions :func:`_axes` computes with: on floats, and on arrays.
+_SCALAR = SimpleNamespace(sqrt=math.sqrt, maximum=max, atan2=math.atan2, cos=math.cos, sin=math.sin)
+_ARRAY = SimpleNamespace(sqrt=np.sqrt, maximum=np.maximum, atan2=np.arctan2, cos=np.cos, sin=np.sin)
+
+
+def _axes(a: Any, b: Any, c: Any, sigma: float, m: SimpleNamespace) -> tuple[Any, Any, Any, Any]:
+    """The linear map (row-major 2 x 2) that takes the unit circle to the ``sigma`` ellipse of
+    ``[[a, b], [b, c]]``, in the functions of ``m`` (floats or arrays)."""
+    half_trace, det = (a + c) / 2.0, a * c - b * b
+    spread = m.sqrt(m.maximum(half_trace * half_trace - det, 0.0))
+    major = sigma * m.sqrt(m.maximum(half_trace + spread, 0.0))
+    minor = sigma * m.sqrt(m.maximum(half_trace - spread, 0.0))
+    angle = 0.5 * m.atan2(2.0 * b, a - c)
+    ca, sa = m.cos(angle), m.sin(angle)
+    return ca * major, -sa * minor, sa * major, ca * minor
 
 
 def _quaternions(rpy: np.ndarray) -> np.ndarray:
     """Unit quaternions (N, 4: x, y, z, w) of N fixed-axis roll, pitch, yaw (N, 3): what
     :func:`~roboloc.frames.quaternion_from_rpy` gives one at a time."""
+    if len(rpy) == 1:
+        return quaternion_from_rpy(*rpy[0].tolist())[None, :]
     half = 0.5 * rpy
     cr, cp, cy = np.cos(half).T
     sr, sp, sy = np.sin(half).T
