@@ -4,11 +4,14 @@ Building, encoding and serving the view's ~110,000 messages of a test1.bag run c
 than the run itself (docs/view.md, "What it costs").  :class:`ViewProcess` has the surface of
 :class:`~roboloc.view.session.ViewSession` that a run uses (``estimate``, ``outcome``,
 ``wait_for_client``, ``finish``, ``linger``, ``close``, ``url``) and runs the session, with its
-server, MCAP file and GPS fixes, in a child process.  Each estimate (its stamp and the bytes of
-its mean and covariance) and each measurement's outcome (:func:`~roboloc.view.sink.
-outcome_record`) is appended to a list; the list goes over a pipe every :data:`BATCH` items or
-:data:`PERIOD_S` of wall time, and the child plays it, in order, into the same
-:class:`~roboloc.view.session.ViewSession` the run would have used in its own process.
+server, MCAP file and GPS fixes, in a child process.  The estimates are gathered as columns
+(their stamps; the bytes of their means and covariances) and each measurement's outcome as a
+record (:func:`~roboloc.view.sink.outcome_record`), in order; the batch goes over a pipe every
+:data:`BATCH` items or :data:`PERIOD_S` of wall time, and the child plays it, in order, into
+the same :class:`~roboloc.view.session.ViewSession` the run would have used in its own process,
+the batch's poses and ellipses computed together (:class:`~roboloc.view.sink.EstimateBatch`).
+While no measurement or NIS channel has a listener (the child says so in a shared flag) the run
+sends only how many outcomes each topic had of each status.
 
 The run is held back only when the pipe is full (the child fell behind). Pacing (``--rate``)
 stays with the run; warnings of the ``roboloc`` logger are handed over in order with the rest.
