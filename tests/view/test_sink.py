@@ -17,7 +17,7 @@ from roboloc.errors import ConfigError
 from roboloc.frames import estimate_pose
 from roboloc.view import FoxgloveView, ServerAddress, ViewFrames, _wire, parse_address
 from roboloc.view import _sdk as sdk
-from roboloc.view.sink import ELLIPSE_SIGMA, EstimateBatch, _ellipse
+from roboloc.view.sink import ELLIPSE_SIGMA, EstimateBatch, _ellipse, xy_covariance
 
 
 @pytest.mark.parametrize(
@@ -123,3 +123,11 @@ def test_a_view_without_listeners_wants_no_outcomes_and_tallies_them(tmp_path: P
     writer = fg.open_mcap(tmp_path / "x.mcap", context=context)
     assert view.wants_outcomes()
     writer.close()
+
+
+@pytest.mark.parametrize("layout", [OMNI_3D, PLANAR])
+def test_the_xy_block_of_a_covariance(layout: StateLayout) -> None:
+    P = np.arange(float(layout.size**2)).reshape(layout.size, layout.size)
+    ix, iy = layout.index("x"), layout.index("y")
+    expected = [[P[ix, ix], P[ix, iy]], [P[iy, ix], P[iy, iy]]]
+    np.testing.assert_array_equal(xy_covariance(P, layout), expected)

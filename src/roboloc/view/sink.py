@@ -59,6 +59,8 @@ __all__ = [
     "ViewFrames",
     "channel_key",
     "outcome_record",
+    "xy_block_of",
+    "xy_covariance",
 ]
 
 #: The covariance ellipse is drawn at this many standard deviations: the 95 % region of a 2D
@@ -179,6 +181,22 @@ def _pose_plan(layout: StateLayout) -> tuple[list[int], list[int], int, int]:
     return have, [at[k] for k in have], at[0], at[1]
 
 
+def xy_covariance(P: np.ndarray, layout: StateLayout) -> np.ndarray:
+    """The x-y block (2 x 2) of a covariance of ``layout`` (every layout holds x and y): what
+    the covariance ellipse is drawn from, and all of the covariance a view process is given."""
+    return xy_block_of(layout)(P)
+
+
+def xy_block_of(layout: StateLayout) -> Callable[[np.ndarray], np.ndarray]:
+    """:func:`xy_covariance` for covariances of one layout (what a run calls per estimate)."""
+    _, _, ix, iy = _pose_plan(layout)
+    if iy == ix + 1:
+        end = ix + 2
+        return lambda P: P[ix:end, ix:end]
+    index = np.ix_([ix, iy], [ix, iy])
+    return lambda P: P[index]
+
+
 class EstimateBatch:
     """The poses and covariance ellipses of consecutive estimates of one state layout,
     computed together (numpy over the batch, encoded as protobuf at once).
@@ -186,7 +204,7 @@ class EstimateBatch:
     Args:
         stamps: the estimates' times (s), N.
         states: their means (N, n).
-        covariances: their covariances (N, n, n).
+        covariances: the x-y blocks of their covariances (N, 2, 2: :func:`xy_covariance`).
         layout: the state layout of all of them.
 
     What :func:`~roboloc.frames.estimate_pose` reads of an estimate, for N at once: the
@@ -203,7 +221,7 @@ class EstimateBatch:
     ) -> None:
         self.stamps = [float(s) for s in stamps]
         self.log_times = [ns_of(s) for s in self.stamps]
-        have, source, ix, iy = _pose_plan(layout)
+        have, source, _, _ = _pose_plan(layout)
         if len(have) == len(_POSE_NAMES):
             pose = states[:, source]
         else:
@@ -211,7 +229,7 @@ class EstimateBatch:
             pose[:, have] = states[:, source]
         self._positions = pose[:, :3]
         self._poses = _wire.pose_rows(self._positions, _quaternions(pose[:, 3:]))
-        self._covariances, self._ix, self._iy = covariances, ix, iy
+        self._covariances = covariances
         self._ellipses: bytes | None = None
 
     @classmethod
@@ -220,7 +238,7 @@ class EstimateBatch:
         return cls(
             [e.stamp for e in estimates],
             np.array([e.x for e in estimates], dtype=np.float64),
-            np.array([e.P for e in estimates], dtype=np.float64),
+            np.array([xy_covariance(e.P, e.layout) for e in estimates], dtype=np.float64),
             estimates[0].layout,
         )
 
@@ -236,12 +254,10 @@ class EstimateBatch:
         """The points of the covariance ellipse of estimate ``i``, encoded (the ellipses of
         the whole batch are computed on the first call)."""
         if self._ellipses is None:
-            P, ix, iy, positions = self._covariances, self._ix, self._iy, self._positions
-            none = np.zeros(len(P))
-            xx = P[:, ix, ix] if ix >= 0 else none
-            yy = P[:, iy, iy] if iy >= 0 else none
-            xy = P[:, ix, iy] if ix >= 0 and iy >= 0 else none
-            xs, ys = _ellipses(xx, xy, yy, ELLIPSE_SIGMA, positions[:, 0], positions[:, 1])
+            P, positions = self._covariances, self._positions
+            xs, ys = _ellipses(
+                P[:, 0, 0], P[:, 0, 1], P[:, 1, 1], ELLIPSE_SIGMA, positions[:, 0], positions[:, 1]
+            )
             self._ellipses = _wire.point_rows(xs, ys, positions[:, 2])
         size = _ELLIPSE_BYTES
         return self._ellipses[size * i : size * (i + 1)]

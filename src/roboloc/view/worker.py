@@ -28,7 +28,7 @@ import os
 import signal
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from multiprocessing.connection import Connection
 from multiprocessing.context import ForkContext, SpawnContext
 from typing import Any
@@ -43,7 +43,13 @@ from roboloc.errors import ConfigError, DataError, RobolocError
 from roboloc.frames import Transform
 from roboloc.view._sdk import foxglove_started, require_foxglove
 from roboloc.view.session import Pacer, ViewOptions, ViewSession, replay_into
-from roboloc.view.sink import EstimateBatch, OutcomeRecord, ViewFrames, outcome_record
+from roboloc.view.sink import (
+    EstimateBatch,
+    OutcomeRecord,
+    ViewFrames,
+    outcome_record,
+    xy_block_of,
+)
 
 __all__ = ["BATCH", "PERIOD_S", "PROFILE_ENV", "ViewProcess"]
 
@@ -121,6 +127,7 @@ class ViewProcess:
         self._tally: dict[tuple[str, str], int] = {}
         self._last = time.monotonic()
         self._layout: StateLayout | None = None
+        self._xy_block: Callable[[np.ndarray], np.ndarray] = np.asarray
         self._pacer = Pacer(options.rate) if options.rate is not None else None
         self._handler = _ToList(self)
         logging.getLogger("roboloc").addHandler(self._handler)
@@ -207,10 +214,11 @@ class ViewProcess:
             if self._stamps:
                 self._send()  # one layout per batch
             self._layout = estimate.layout
+            self._xy_block = xy_block_of(estimate.layout)
         self._kinds.append(_ESTIMATE)
         self._stamps.append(estimate.stamp)
         self._states.append(estimate.x.tobytes())
-        self._covariances.append(estimate.P.tobytes())
+        self._covariances.append(self._xy_block(estimate.P).tobytes())
         if len(self._kinds) >= BATCH or time.monotonic() - self._last >= PERIOD_S:
             self._send()
 
@@ -393,7 +401,7 @@ def _play_items(
         batch = EstimateBatch(
             stamps,
             np.frombuffer(states, dtype=np.float64).reshape(count, size),
-            np.frombuffer(covariances, dtype=np.float64).reshape(count, size, size),
+            np.frombuffer(covariances, dtype=np.float64).reshape(count, 2, 2),
             layout,
         )
     estimates = measured = logged = 0
