@@ -5,11 +5,12 @@ than the run itself (docs/view.md, "What it costs").  :class:`ViewProcess` has t
 :class:`~roboloc.view.session.ViewSession` that a run uses (``estimate``, ``outcome``,
 ``wait_for_client``, ``finish``, ``linger``, ``close``, ``url``) and runs the session, with its
 server, MCAP file and GPS fixes, in a child process.  The estimates are gathered as columns
-(their stamps; the bytes of their means and covariances) and each measurement's outcome as a
-record (:func:`~roboloc.view.sink.outcome_record`), in order; the batch goes over a pipe every
-:data:`BATCH` items or :data:`PERIOD_S` of wall time, and the child plays it, in order, into
-the same :class:`~roboloc.view.session.ViewSession` the run would have used in its own process,
-the batch's poses and ellipses computed together (:class:`~roboloc.view.sink.EstimateBatch`).
+(their stamps; the bytes of their means and of their covariances' x-y blocks) and each
+measurement's outcome as a record (:func:`~roboloc.view.sink.outcome_record`), in order;
+the batch goes over a pipe every :data:`BATCH` items or :data:`PERIOD_S` of wall time, and the
+child plays it, in order, into the same :class:`~roboloc.view.session.ViewSession` the run
+would have used in its own process, the batch's poses and ellipses computed together
+(:class:`~roboloc.view.sink.EstimateBatch`).
 While no measurement or NIS channel has a listener (the child says so in a shared flag) the run
 sends only how many outcomes each topic had of each status.
 
@@ -176,8 +177,8 @@ class ViewProcess:
 
     def _send(self) -> None:
         """Hand the batch over (one pickle: the kinds as bytes, the estimates' means and
-        covariances as two byte strings, the outcome records, the warnings, and the tally of
-        the outcomes not shown) and read whether the child wants the outcomes now."""
+        covariances' x-y blocks as two byte strings, the outcome records, the warnings, and
+        the tally of the outcomes not shown) and read whether the child wants the outcomes now."""
         self._last = time.monotonic()
         if self._kinds or self._tally:
             message = (
