@@ -37,10 +37,11 @@ sample drives the prediction again.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, cast
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -80,6 +81,9 @@ _LEVELLING_TOLERANCE = 0.1
 _DIFF_STEP = 1e-6
 _NO_ANGLES = np.zeros(0, dtype=np.int64)
 _STATUS = ("fused", "rejected", "failed", "failed")
+_correct_rows = _strapdown_kernels.correct_rows
+_OUTSIDE_STATE = _kernels.OUTSIDE_STATE
+_ANGLE_ROWS = _strapdown_kernels.ANGLE_ROWS
 
 
 @dataclass
@@ -218,6 +222,17 @@ class ImuEkf(KalmanFilter):
         self._plan = _strapdown_kernels.predict_plan(at.packed, self._rows, self._cols)
         self._ws = _Workspace(n)
         self._sync_rotation()
+        # the compiled steps, called past numba's dispatcher (see :func:`_entry_point`) while
+        # the filter holds the arrays they were bound to
+        self._bound = (self.x, self.P, self.rotation)
+        self._predict_step = _entry_point(
+            _strapdown_kernels.predict, self.x, self.P, self.rotation, 0.0, self.gravity,
+            self._plan, self._q_imu, self._hold, self._ws.predict,
+        )  # fmt: skip
+        self._take_step = _entry_point(
+            _strapdown_kernels.take_input, self.x, self.P, self.rotation, np.empty((7, 3)),
+            self.at.packed, self.gravity, True, self._ws.take, self._hold, 0.0,
+        )  # fmt: skip
 
     # -- the nominal rotation --------------------------------------------------------------------
     def _orientation_start(self) -> int:
@@ -227,7 +242,7 @@ class ImuEkf(KalmanFilter):
         """The nominal rotation from the state's Euler angles (after a reset, a set state, an
         initialisation: whatever wrote the angles directly)."""
         o = self._orientation_start()
-        self.rotation = matrix_from_rpy(*(float(v) for v in self.x[o : o + 3]))
+        self.rotation[:] = matrix_from_rpy(*(float(v) for v in self.x[o : o + 3]))
 
     def reset(self) -> None:
         super().reset()
@@ -257,7 +272,7 @@ class ImuEkf(KalmanFilter):
     def restore(self, snapshot: FilterSnapshot) -> None:
         super().restore(snapshot)
         if isinstance(snapshot, StrapdownSnapshot) and snapshot.rotation is not None:
-            self.rotation = snapshot.rotation.copy()
+            self.rotation[:] = snapshot.rotation
             self.last_sample = snapshot.last_sample
             self.stats.in_fallback = snapshot.in_fallback
             if snapshot.hold is not None:
@@ -289,9 +304,8 @@ class ImuEkf(KalmanFilter):
             self._driven_by_imu(t + dt)  # counts the fallback
             hold = self._no_hold
             q = self._q_fallback
-        _strapdown_kernels.predict(
-            self.x, self.P, self.rotation, dt, self.gravity, self._plan, q, hold, self._ws.predict
-        )
+        step = self._predict_step if self._holds_bound() else _strapdown_kernels.predict
+        step(self.x, self.P, self.rotation, dt, self.gravity, self._plan, q, hold, self._ws.predict)
 
     # -- the input -------------------------------------------------------------------------------
     def process(self, measurement: Observation) -> Outcome:
@@ -308,10 +322,7 @@ class ImuEkf(KalmanFilter):
             and measurement.stamp - self.last_measurement_time > 0.0
             and measurement.stamp - self.last_sample <= self.imu_timeout
         ):
-            _strapdown_kernels.take_input(
-                self.x, self.P, self.rotation, measurement.packed, self.at.packed,
-                self.gravity, True, self._ws.take, self._hold, 0.0,
-            )  # fmt: skip
+            self._take(measurement.packed, True, 0.0)
             self._hold[0] = 0.0
             self.last_sample = self.last_measurement_time
         return super().process(measurement)
@@ -333,14 +344,23 @@ class ImuEkf(KalmanFilter):
             gap = sample.stamp - last
             if gap > self.imu_timeout:
                 gap = 0.0
-        _strapdown_kernels.take_input(
-            self.x, self.P, self.rotation, sample.packed, self.at.packed, self.gravity,
-            not self.rate_observed, self._ws.take, self._hold, gap,
-        )  # fmt: skip
+        self._take(sample.packed, not self.rate_observed, gap)
         self.last_sample = sample.stamp
         stats.samples += 1
         stats.in_fallback = False
         return _FUSED
+
+    def _take(self, packed: FloatArray, rate: bool, gap: float) -> None:
+        """:func:`~roboloc.core._strapdown_kernels.take_input` of a sample's ``packed``."""
+        take = self._take_step if self._holds_bound() else _strapdown_kernels.take_input
+        take(self.x, self.P, self.rotation, packed, self.at.packed, self.gravity, rate,
+             self._ws.take, self._hold, gap)  # fmt: skip
+
+    def _holds_bound(self) -> bool:
+        """Whether the state, covariance and rotation are still the arrays the compiled steps
+        were bound to (a caller may have replaced one)."""
+        bound = self._bound
+        return self.x is bound[0] and self.P is bound[1] and self.rotation is bound[2]
 
     def _fuse_gyro(self, sample: ImuSample) -> Outcome:
         """The gyro as a measurement of ``R_bi' w + b_g`` (the rates observe it)."""
@@ -403,10 +423,24 @@ class ImuEkf(KalmanFilter):
             check_indices(measurement, self.layout)  # raises, naming the index
         return status
 
+    def correct(self, measurement: Observation) -> Outcome:
+        if type(measurement) is Measurement:  # the common case, one call less
+            return self.fuse_direct(measurement)
+        return measurement.fuse(self)
+
     def fuse_direct(self, measurement: Measurement) -> Outcome:
-        status = self._rows_update(measurement, measurement.packed, orientation_rows=False)
-        if status != _strapdown_kernels.ANGLE_ROWS:
-            return Outcome(_STATUS[status], self._ws.vecs[5, 0])
+        if measurement.biases:
+            status = self._rows_update(measurement, measurement.packed, orientation_rows=False)
+        else:  # the common case inline: _rows_update without the bias terms
+            ws = self._ws
+            status = _correct_rows(
+                self.x, self.P, self.rotation, measurement.packed, measurement.threshold,
+                self._o0, False, ws.bias, ws.mats, ws.vecs, ws.idx,
+            )  # fmt: skip
+            if status == _OUTSIDE_STATE:
+                check_indices(measurement, self.layout)  # raises, naming the index
+        if status != _ANGLE_ROWS:
+            return Outcome(_STATUS[status], self._ws.nis.item(0))
         o = self._o0
         idx = measurement.indices
         angle_rows = np.flatnonzero((idx >= o) & (idx < o + 3))
@@ -547,6 +581,20 @@ class ImuEkf(KalmanFilter):
         """The estimate with the filter's own covariance (orientation block: the body-frame
         rotation error's)."""
         return super().estimate(stamp)
+
+
+def _entry_point(kernel: Any, *args: object) -> Callable[..., Any]:
+    """The compiled function of the numba ``kernel`` for the types of ``args``, to be called
+    past the dispatcher, which otherwise resolves the type of every argument of every call
+    (measured here: 0.5-0.6 us of a call of nine or ten arguments).
+
+    Only for arguments of exactly these types: the compiled function reads an array by the
+    layout it was compiled for and does not check it.  The filter binds it to its own arrays
+    (and checks at each call that it still holds them) and to records that make their arrays
+    themselves (:attr:`ImuSample.packed`)."""
+    signature = tuple(numba.typeof(a) for a in args)  # type: ignore[no-untyped-call]
+    kernel.compile(signature)
+    return cast("Callable[..., Any]", kernel.overloads[signature].entry_point)
 
 
 def _wrap(angle: float) -> float:
