@@ -317,3 +317,29 @@ def test_a_replay_through_a_fallback_does_not_count_it_again() -> None:
     loop.update(2.1)
     assert loop.stats.lagged_replayed == 1
     assert filt.stats.fallbacks == 1 and filt.stats.in_fallback
+
+
+def test_a_replaced_rotation_takes_the_dispatcher_and_agrees_to_the_bit() -> None:
+    """The compiled steps bound to the filter's own arrays (called past numba's dispatcher)
+    and the dispatcher, which a filter whose rotation was replaced falls back to, give the
+    same state, covariance and rotation."""
+    bound, replaced = _filter(biases=BIASES), _filter(biases=BIASES)
+    replaced.rotation = replaced.rotation.copy()  # no longer the array the steps were bound to
+    assert bound._holds_bound() and not replaced._holds_bound()
+    rng = np.random.default_rng(3)
+    twist = Measurement.create("odom0", "/odom", 0.0, [6, 7, 11], np.zeros(3), np.eye(3) * 0.01)
+    for filt in (bound, replaced):
+        filt.process(_sample(1.0))
+    for k in range(1, 50):
+        sample = _sample(1.0 + 0.01 * k, gyro=rng.normal(0.0, 0.2, 3), accel=(0.1, -0.2, G))
+        z = rng.normal(0.0, 0.1, 3)
+        for filt in (bound, replaced):
+            assert filt.process(sample).status == "fused"
+            reading = Measurement.create(
+                "odom0", "/odom", sample.stamp + 0.005, twist.indices, z, twist.R
+            )
+            assert filt.process(reading).status == "fused"
+    np.testing.assert_array_equal(bound.x, replaced.x)
+    np.testing.assert_array_equal(bound.P, replaced.P)
+    np.testing.assert_array_equal(bound.rotation, replaced.rotation)
+    assert np.abs(bound.x[6:9]).max() > 0.0  # the corrections moved the state
