@@ -62,6 +62,39 @@ def test_local_batch_scores_every_log_and_writes_the_summaries(local_run: BatchR
     assert "sortBy" in page and page.count("data:image/png;base64,") == 4
 
 
+def test_the_summaries_hold_the_innovation_figures_the_tune_objective_uses(
+    fleet_logs: list[Path], local_run: BatchResult
+) -> None:
+    from roboloc.fleet.tune import score_log
+
+    row = local_run.rows[0]
+    # the same figures as a tune trial without a reference scores this log by
+    scored = score_log(CONFIG.read_text(), suffix=".yaml", node=None, log=str(fleet_logs[0]),
+                       reference=None)  # fmt: skip
+    assert scored.consistency is not None and scored.prediction is not None
+    assert row.nis_consistency == pytest.approx(scored.consistency, rel=1e-12)
+    assert row.prediction_log_rms == pytest.approx(scored.prediction, rel=1e-12)
+    assert set(row.nis_per_dof) == set(row.prediction_error) == set(row.topics)
+    assert set(row.prediction_error["/gps/pose"]) == {"0", "1"}  # x, y; z is pinned in 2D
+    with local_run.summary_csv.open() as f:
+        table = list(csv.DictReader(f))
+    assert float(table[0]["nis_consistency"]) == pytest.approx(scored.consistency)
+    assert float(table[0]["prediction_log_rms"]) == pytest.approx(scored.prediction)
+    assert float(table[0]["/wheel/odom nis_per_dof"]) == pytest.approx(
+        row.nis_per_dof["/wheel/odom"]
+    )
+    assert float(table[0]["/gps/pose rms_innovation y"]) == pytest.approx(
+        row.prediction_error["/gps/pose"]["1"]
+    )
+    assert "/wheel/odom rms_innovation vx" in table[0]
+    document = json.loads(local_run.summary_json.read_text())
+    first = document["rows"][0]
+    assert first["prediction_error"]["/gps/pose"]["0"] == pytest.approx(
+        row.prediction_error["/gps/pose"]["0"]
+    )
+    assert first["nis_consistency"] == pytest.approx(scored.consistency)
+
+
 def test_scheduler_with_two_workers_gives_the_local_results(
     fleet_logs: list[Path], local_run: BatchResult, dask_cluster: Cluster, tmp_path: Path
 ) -> None:

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from roboloc import __version__
+from roboloc.peer import PEER_VARIABLES
 from roboloc.report.html import embed_png
 
 from .batch import LogRow
@@ -20,25 +21,53 @@ __all__ = ["write_summaries"]
 
 _COUNTS = ("read", "fused", "rejected", "dropped")
 _SCORES = ("ate_rmse_m", "final_error_m", "nees_position_mean")
+#: roboloc tune's two innovation terms (the same functions, :mod:`._objective`)
+_TERMS = ("nis_consistency", "prediction_log_rms")
 
 
 def _topics(rows: Sequence[LogRow]) -> list[str]:
-    return sorted({t for r in rows for t in r.topics})
+    return sorted({t for r in rows for t in (*r.topics, *r.nis_per_dof, *r.prediction_error)})
 
 
-def _columns(rows: Sequence[LogRow]) -> list[str]:
-    columns = ["name", "status", *_SCORES, "estimates", "wall_s", "final_x_m", "final_y_m"]
-    columns += [f"{t} {c}" for t in _topics(rows) for c in _COUNTS]
+def _variables(rows: Sequence[LogRow], topic: str) -> list[str]:
+    """The measured variables of a topic's prediction error, in state order."""
+    keys = {k for r in rows for k in r.prediction_error.get(topic, {})}
+    return sorted(keys, key=lambda k: (not k.isdigit(), int(k) if k.isdigit() else 0, k))
+
+
+def _variable_name(key: str) -> str:
+    """A state index as the peer's variable name (``6`` -> ``vx``); a model's row as is."""
+    return PEER_VARIABLES[int(key)] if key.isdigit() and int(key) < len(PEER_VARIABLES) else key
+
+
+Layout = list[tuple[str, list[str]]]
+"""The table's topics, each with its measured variables."""
+
+
+def _layout(rows: Sequence[LogRow]) -> Layout:
+    return [(t, _variables(rows, t)) for t in _topics(rows)]
+
+
+def _columns(layout: Layout) -> list[str]:
+    columns = ["name", "status", *_SCORES, *_TERMS, "estimates", "wall_s", "final_x_m"]
+    columns.append("final_y_m")
+    for t, variables in layout:
+        columns += [f"{t} {c}" for c in _COUNTS]
+        columns.append(f"{t} nis_per_dof")
+        columns += [f"{t} rms_innovation {_variable_name(k)}" for k in variables]
     return [*columns, "worker", "log", "reference", "error"]
 
 
-def _values(row: LogRow, topics: Sequence[str]) -> list[Any]:
+def _values(row: LogRow, layout: Layout) -> list[Any]:
     values: list[Any] = [row.name, "ok" if row.ok else row.error_kind]
-    values += [getattr(row, s) for s in _SCORES]
+    values += [getattr(row, s) for s in (*_SCORES, *_TERMS)]
     values += [row.estimates, row.wall_s, row.final_x_m, row.final_y_m]
-    for t in topics:
+    for t, variables in layout:
         counts = row.topics.get(t, {})
         values += [counts.get(c) for c in _COUNTS]
+        values.append(row.nis_per_dof.get(t))
+        errors = row.prediction_error.get(t, {})
+        values += [errors.get(k) for k in variables]
     return [*values, row.worker, row.log, row.reference, row.error]
 
 
@@ -85,12 +114,12 @@ tr.failed td { background: #fde7e7; }
 
 
 def _html(rows: Sequence[LogRow], config_source: str) -> str:
-    columns = _columns(rows)
-    topics = _topics(rows)
+    layout = _layout(rows)
+    columns = _columns(layout)
     head = "".join(f'<th onclick="sortBy(this)">{html.escape(c)}</th>' for c in columns)
     body = []
     for row in rows:
-        cells = "".join(_cell(_clean(v)) for v in _values(row, topics))
+        cells = "".join(_cell(_clean(v)) for v in _values(row, layout))
         body.append(f'<tr class="{"ok" if row.ok else "failed"}">{cells}</tr>')
     plots = []
     for row in rows:
@@ -114,15 +143,16 @@ def _html(rows: Sequence[LogRow], config_source: str) -> str:
 def write_summaries(
     out_dir: Path, rows: Sequence[LogRow], *, config_source: str
 ) -> tuple[Path, Path, Path]:
-    """``summary.csv`` (a row per log, a column per topic count), ``summary.json`` (the rows
-    as objects) and ``summary.html`` in ``out_dir``; their paths."""
+    """``summary.csv`` (a row per log; columns per topic: its counts, mean NIS per dof and
+    RMS innovation per measured variable), ``summary.json`` (the rows as objects) and
+    ``summary.html`` in ``out_dir``; their paths."""
     csv_path = out_dir / "summary.csv"
-    topics = _topics(rows)
+    layout = _layout(rows)
     with csv_path.open("w", newline="", encoding="utf-8") as f:
         writer = csv.writer(f)
-        writer.writerow(_columns(rows))
+        writer.writerow(_columns(layout))
         for row in rows:
-            writer.writerow(["" if v is None else v for v in map(_clean, _values(row, topics))])
+            writer.writerow(["" if v is None else v for v in map(_clean, _values(row, layout))])
     json_path = out_dir / "summary.json"
     document = {
         "config": config_source,

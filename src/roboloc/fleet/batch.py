@@ -32,6 +32,7 @@ from roboloc.localize.runner import RunResult, run_log
 from roboloc.localize.smooth import SMOOTHING_METHODS, smooth_log
 
 from ._engine import ProgressBar, as_completed, fleet_client
+from ._objective import innovation_terms
 
 __all__ = [
     "DEFAULT_REFERENCE_TOPIC",
@@ -90,6 +91,12 @@ class LogRow:
     topics: Mapping[str, Mapping[str, int]] = field(default_factory=dict)
     #: per topic: the fused measurements' mean NIS per degree of freedom
     nis_per_dof: Mapping[str, float] = field(default_factory=dict)
+    #: per topic, per measured variable (state index): the RMS one-step prediction error
+    prediction_error: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+    #: ``roboloc tune``'s two innovation terms of this run (:mod:`._objective`): the mean
+    #: ``|ln(NIS/dof)|`` over topics (None: nothing fused) and the mean ``ln(RMS innovation)``
+    nis_consistency: float | None = None
+    prediction_log_rms: float | None = None
     wall_s: float = 0.0
     worker: str = ""
 
@@ -115,6 +122,9 @@ class LogRow:
             "final_y_m": self.final_y_m,
             "topics": {t: dict(c) for t, c in self.topics.items()},
             "nis_per_dof": dict(self.nis_per_dof),
+            "prediction_error": {t: dict(v) for t, v in self.prediction_error.items()},
+            "nis_consistency": self.nis_consistency,
+            "prediction_log_rms": self.prediction_log_rms,
             "wall_s": self.wall_s,
             "worker": self.worker,
         }
@@ -274,6 +284,7 @@ def process_log(config: FilterConfig, job: LogJob) -> LogRow:
         elif result.extra.get("read_error"):
             error, kind = f"reading stopped early: {result.extra['read_error']}", "damaged"
         final = estimate_pose(result.final) if result.final is not None else None
+        terms = innovation_terms(scored.nis_per_dof, scored.prediction_error)
         return LogRow(
             name=job.name,
             log=job.log,
@@ -290,6 +301,10 @@ def process_log(config: FilterConfig, job: LogJob) -> LogRow:
             final_y_m=None if final is None else float(final.position[1]),
             topics=_counts(result),
             nis_per_dof=scored.nis_per_dof,
+            prediction_error=scored.prediction_error,
+            # a smoothed run records no outcomes: no terms rather than a misleading 0
+            nis_consistency=terms.consistency,
+            prediction_log_rms=terms.prediction if scored.prediction_error else None,
             wall_s=time.perf_counter() - started,
             worker=worker,
         )

@@ -12,7 +12,8 @@ Objective (lower is better; docs/fleet.md): with references, the mean ATE RMSE (
 logs; without, over the logs the mean of two terms from the innovations alone: the mean over
 sensors (topics) of ``|ln(mean NIS per degree of freedom)|`` -- 0 when every sensor's
 innovations are as large as the filter expects -- plus :func:`prediction_term`, the mean
-``ln`` of the RMS one-step prediction error per measured variable.
+``ln`` of the RMS one-step prediction error per measured variable (both in
+:mod:`roboloc.fleet._objective`, which ``roboloc batch``'s summary uses too).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from roboloc.errors import ConfigError, DataError, RobolocError
 from roboloc.eval import read_trajectory
 
 from ._engine import ProgressBar, fleet_client, import_optuna
+from ._objective import consistency_term, prediction_term
 from ._spec import TunedParameter, edit_yaml_text, is_yaml_file, parse_spec
 from .batch import DEFAULT_REFERENCE_TOPIC, run_and_score
 
@@ -96,26 +98,6 @@ def _finite(value: float) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def _consistency(nis_per_dof: Mapping[str, float]) -> float:
-    values = [abs(math.log(v)) for v in nis_per_dof.values() if v > 0.0 and math.isfinite(v)]
-    if not values:
-        raise DataError("No sensor's measurement was fused, so there is no NIS to score.")
-    return sum(values) / len(values)
-
-
-def prediction_term(prediction_error: Mapping[str, Mapping[str, float]]) -> float:
-    """The mean over topics and measured variables of ``ln(RMS innovation)`` (each in its
-    variable's units): a change of configuration changes it by the mean log-ratio of the
-    prediction errors, so it is unit-free in comparisons; 0 without innovations."""
-    values = [
-        math.log(v)
-        for per_variable in prediction_error.values()
-        for v in per_variable.values()
-        if v > 0.0 and math.isfinite(v)
-    ]
-    return sum(values) / len(values) if values else 0.0
-
-
 def score_log(
     text: str,
     *,
@@ -141,7 +123,7 @@ def score_log(
         scored = run_and_score(config, log, reference=ref)
         if ref is not None and scored.ate_rmse_m is not None:
             return LogScore(log=log, score=scored.ate_rmse_m, ate_rmse_m=scored.ate_rmse_m)
-        consistency = _consistency(scored.nis_per_dof)
+        consistency = consistency_term(scored.nis_per_dof)
         prediction = prediction_term(scored.prediction_error)
         return LogScore(
             log=log,
