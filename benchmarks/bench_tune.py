@@ -44,7 +44,8 @@ SCENARIOS = ("gradual_turns", "straight_sharp_turns", "wheel_slip", "gps_outage"
 PNC = "process_noise_covariance"
 SPEC = (
     f"{PNC}.x=1e-5:1,{PNC}.y=1e-5:1,{PNC}.yaw=1e-6:1,{PNC}.vx=1e-5:1,{PNC}.vyaw=1e-5:1,"
-    "pose0_rejection_threshold=2:30,odom0_covariance_scale,pose0_covariance_scale"
+    f"{PNC}.ax=1e-6:1,pose0_rejection_threshold=2:30,odom0_twist_rejection_threshold=2:30,"
+    "odom0_covariance_scale,pose0_covariance_scale"
 )
 
 
@@ -117,8 +118,12 @@ def _tune_rows(folder: Path, seconds: float, trials: int) -> None:
     print(f"| fleet | {size} |")
     print("| --- | --- |")
     print(f"| trials | {len(result.objectives)} (TPE, seed 0, 2 workers) |")
-    print(f"| tune objective: start / best (mean ATE, m) | {result.start_objective:.4f} / "
+    start = "-" if result.start_objective is None else f"{result.start_objective:.4f}"
+    print(f"| tune objective: start / best (mean ATE, m) | {start} / "
           f"{result.best_objective:.4f} |")  # fmt: skip
+    done = [v for v in result.objectives if v is not None]
+    best = [min(done[: k + 1]) for k in range(3, len(done), 4)]
+    print(f"| best so far after every 4 completed trials | {', '.join(f'{v:.4f}' for v in best)} |")
     print(f"| held-out mean ATE: start / tuned (m) | {result.holdout_original:.4f} / "
           f"{result.holdout_tuned:.4f} ({100 * gain:.1f} % lower; target 20 %) |")  # fmt: skip
     print(f"| tune wall time | {wall:.0f} s |")

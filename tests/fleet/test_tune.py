@@ -150,6 +150,22 @@ def test_tune_searches_writes_the_best_and_scores_the_held_out_log(
     assert output.with_suffix(".report.png").stat().st_size > 0
 
 
+def test_an_unset_threshold_has_the_original_scored_on_its_own(
+    fleet_logs: list[Path], tmp_path: Path
+) -> None:
+    from roboloc.fleet import tune
+    from roboloc.fleet.tune import score_log
+
+    log = str(fleet_logs[0])
+    # the file sets no twist gate (inf): no trial can hold the original value
+    result = tune(CONFIG, [log], references=[log], params="odom0_twist_rejection_threshold=2:30",
+                  trials=1, output=tmp_path / "t.yaml", workers=1, progress=False)  # fmt: skip
+    original = score_log(CONFIG.read_text(), suffix=".yaml", node=None, log=log, reference=log)
+    assert result.start_objective == pytest.approx(original.score, rel=1e-12)
+    assert result.objectives[0] is not None
+    assert 2.0 <= result.best_values["odom0_twist_rejection_threshold"] <= 30.0
+
+
 def test_a_launch_xml_that_roboloc_run_reads_is_refused_naming_the_formats(
     tmp_path: Path,
 ) -> None:

@@ -263,7 +263,8 @@ def tune(
     sampler = optuna.samplers.TPESampler(seed=seed, constant_liar=True)
     study = optuna.create_study(direction="minimize", sampler=sampler)
     start = {p.name: p.start for p in space if p.low <= p.start <= p.high}
-    if len(start) == len(space):
+    enqueued = len(start) == len(space)
+    if enqueued:
         study.enqueue_trial(start)  # the original values are the first trial
     suffix = Path(config_path).suffix
     objectives: list[float | None] = []
@@ -302,13 +303,17 @@ def tune(
         tuned_text = edit_yaml_text(text, best_values, config, source=source)
         held_original = scorer.mean(text, held) if held else None
         held_tuned = scorer.mean(tuned_text, held) if held else None
+        # an original value outside its range (a threshold left unset, inf) cannot be a
+        # trial: the original file is then scored on the searched logs on its own
+        start_value = objectives[0] if enqueued else scorer.mean(text, tune_logs)
     out.write_text(tuned_text, encoding="utf-8")
-    start_objective = objectives[0] if len(start) == len(space) else None
     result = TuneResult(
         parameters=space,
         best_values=best_values,
         best_objective=float(best.value),
-        start_objective=start_objective,
+        start_objective=start_value
+        if start_value is not None and math.isfinite(start_value)
+        else None,
         objectives=tuple(objectives),
         importances=_importances(optuna, study, len(done)),
         tune_logs=tuple(tune_logs),
