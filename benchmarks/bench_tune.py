@@ -18,7 +18,7 @@ The batch logs are full length because a 45 s log runs in about a second, and th
 workers' start, not the runs, is what is timed.
 
 Nothing is asserted.  Run: ``.venv/bin/python benchmarks/bench_tune.py [--trials N]
-[--skip-tune | --skip-batch]``.
+[--twist-gate] [--skip-tune | --skip-batch]``.
 """
 
 from __future__ import annotations
@@ -44,9 +44,11 @@ SCENARIOS = ("gradual_turns", "straight_sharp_turns", "wheel_slip", "gps_outage"
 PNC = "process_noise_covariance"
 SPEC = (
     f"{PNC}.x=1e-5:1,{PNC}.y=1e-5:1,{PNC}.yaw=1e-6:1,{PNC}.vx=1e-5:1,{PNC}.vyaw=1e-5:1,"
-    f"{PNC}.ax=1e-6:1,pose0_rejection_threshold=2:30,odom0_twist_rejection_threshold=2:30,"
-    "odom0_covariance_scale,pose0_covariance_scale"
+    "pose0_rejection_threshold=2:30,odom0_covariance_scale,pose0_covariance_scale"
 )
+#: ``--twist-gate``: also the wheel odometry's twist gate (unset in the start file) and the ax
+#: process noise, the two values that let a filter reject a wheel slip (docs/fleet.md)
+TWIST_GATE = f",{PNC}.ax=1e-6:1,odom0_twist_rejection_threshold=2:30"
 
 
 def _cut(motion: tuple[Motion | Kidnap, ...], seconds: float) -> tuple[Motion | Kidnap, ...]:
@@ -87,6 +89,11 @@ def main() -> None:
     parser.add_argument("--skip-batch", action="store_true")
     parser.add_argument("--skip-tune", action="store_true")
     parser.add_argument(
+        "--twist-gate",
+        action="store_true",
+        help="also search ax's process noise and odom0's twist gate",
+    )
+    parser.add_argument(
         "--batch-seconds", type=float, default=math.inf,
         help="length of the batch logs (default: the scenarios as shipped, 60-120 s)",
     )  # fmt: skip
@@ -96,19 +103,20 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench_tune_") as tmp:
         folder = Path(tmp)
         if not args.skip_tune:
-            _tune_rows(folder / "tune", args.seconds, args.trials)
+            spec = SPEC + TWIST_GATE if args.twist_gate else SPEC
+            _tune_rows(folder / "tune", args.seconds, args.trials, spec)
         if not args.skip_batch:
             _batch_rows(folder / "batch", args.batch_seconds, args.repeat)
     print(f"machine load (1 min) at end: {os.getloadavg()[0]:.1f}")
 
 
-def _tune_rows(folder: Path, seconds: float, trials: int) -> None:
+def _tune_rows(folder: Path, seconds: float, trials: int, spec: str) -> None:
     folder.mkdir()
     tune_logs, held = fleet(folder, seconds)
     logs = tune_logs + held
     started = time.perf_counter()
     result = tune(
-        CONFIG, logs, references=logs, params=SPEC, trials=trials, holdout=len(held),
+        CONFIG, logs, references=logs, params=spec, trials=trials, holdout=len(held),
         output=folder / "tuned.yaml", seed=0, workers=2, progress=False,
     )  # fmt: skip
     wall = time.perf_counter() - started

@@ -163,7 +163,10 @@ def test_an_unset_threshold_has_the_original_scored_on_its_own(
     original = score_log(CONFIG.read_text(), suffix=".yaml", node=None, log=log, reference=log)
     assert result.start_objective == pytest.approx(original.score, rel=1e-12)
     assert result.objectives[0] is not None
-    assert 2.0 <= result.best_values["odom0_twist_rejection_threshold"] <= 30.0
+    # the one trial is the start with the unset gate at its range's loosest end
+    assert result.best_values["odom0_twist_rejection_threshold"] == pytest.approx(30.0)
+    report = json.loads(result.report.read_text())
+    assert report["parameters"][0]["start"] is None  # inf: not a number in the report
 
 
 def test_a_launch_xml_that_roboloc_run_reads_is_refused_naming_the_formats(

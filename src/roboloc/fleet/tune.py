@@ -262,10 +262,10 @@ def tune(
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     sampler = optuna.samplers.TPESampler(seed=seed, constant_liar=True)
     study = optuna.create_study(direction="minimize", sampler=sampler)
-    start = {p.name: p.start for p in space if p.low <= p.start <= p.high}
-    enqueued = len(start) == len(space)
-    if enqueued:
-        study.enqueue_trial(start)  # the original values are the first trial
+    # the original values are the first trial; one outside its range (a threshold left
+    # unset) is taken at the range's nearest end, the closest the search comes to it
+    study.enqueue_trial({p.name: min(max(p.start, p.low), p.high) for p in space})
+    enqueued = all(p.low <= p.start <= p.high for p in space)
     suffix = Path(config_path).suffix
     objectives: list[float | None] = []
     with fleet_client(workers=workers, scheduler=scheduler) as client:
